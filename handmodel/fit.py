@@ -76,6 +76,10 @@ class FitOptions:
         min_bend_range_rad: a digit whose joints bend less than this over the trial cannot
             identify its depths; its depths stay at the priors and a warning is raised.
         slide_penalty: weight of the D term in the refined method (per m^2 of depth change).
+        nail_height_ratio: the fingertip marker sits on the nail, dorsal of the distal
+            segment's axis, by this fraction of the DIP (IP) marker's depth (a stated prior:
+            the dorsal skin runs from the DIP to the nail at about the same height, a little
+            lower toward the tip; a grasp cannot identify it). 0 puts the marker on the axis.
         max_frames: complete frames (evenly spread) the optimizer uses per digit; the lengths
             are then averaged over all complete frames.
     """
@@ -94,6 +98,7 @@ class FitOptions:
     skin_bound_m_per_rad: float = 0.008
     min_length_noise_m: float = 3e-4
     min_skin_model_gain: float = 0.05
+    nail_height_ratio: float = 0.75
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -240,7 +245,9 @@ class _DigitCost:
     radian of bend (nine numbers); the bend is counted from the trial's most extended posture.
     """
 
-    def __init__(self, digit: str, prep: _Prepared, method: str, slide_penalty: float):
+    def __init__(
+        self, digit: str, prep: _Prepared, method: str, slide_penalty: float, nail_ratio: float
+    ):
         chain = prep.chains[digit]
         ok = np.isfinite(chain).all(axis=(1, 2)) & np.isfinite(prep.wrist_centre).all(axis=1)
         ok &= np.isfinite(prep.rotation).all(axis=(1, 2))
@@ -248,15 +255,20 @@ class _DigitCost:
         self.valid = ok
         self.markers = chain[ok]
         self.wc = prep.wrist_centre[ok]
-        self.z = prep.back[ok]
+        # the palm side of the base joint's bisector: the back of the metacarpals, whose
+        # dorsal normal is the palm frame's z (not the normal through the wrist *marker*,
+        # which tilts with the tissue over the wrist)
+        self.z = prep.rotation[ok][:, :, 2]
+        self.nail_ratio = nail_ratio
         ref = thumb_axis_reference(prep.side_sign)
         self.thumb_ref = np.einsum("tij,j->ti", prep.rotation[ok], ref)
         self.axis = flexion_axis(digit, self.markers, prep.rotation[ok][:, :, 2], self.thumb_ref)
         prior = np.array(anth.NOMINAL_MARKER_DEPTH_M[digit])
         self.start = centres_from_markers(
-            digit, self.markers, prior[None], self.z, axis=self.axis, iterations=4
-        )
-        bend = joint_bends(self.start, self.axis, self.z)
+            digit, self.markers, prior[None], self.z, axis=self.axis, iterations=4,
+            tip_height_m=nail_ratio * prior[2],
+        )  # fmt: skip
+        bend = joint_bends(self.start, self.axis, self.z, nail_ratio * prior[2])
         self.bend_ref = np.percentile(bend, 2, axis=0) if len(bend) else np.zeros(3)
         self.bend = bend - self.bend_ref
         self.method = method
@@ -301,6 +313,7 @@ class _DigitCost:
         return centres_from_markers(
             self.digit, self.markers[None], x[:, None, :3], self.z[None], axis=self.axis[None],
             start=self.start[None], iterations=self.iterations, skin=skin,
+            tip_height_m=self.nail_ratio * x[:, None, 2],
         )  # fmt: skip
 
     def lengths(self, x: np.ndarray) -> np.ndarray:
@@ -502,7 +515,9 @@ def _phalanx_variance(fit: DigitFit) -> float:
 def _fit_digit(
     digit: str, prep: _Prepared, method: str, options: FitOptions, seed: int, start=None
 ):
-    full_cost = _DigitCost(digit, prep, method, options.slide_penalty)  # every complete frame
+    full_cost = _DigitCost(  # every complete frame
+        digit, prep, method, options.slide_penalty, options.nail_height_ratio
+    )
     cost = full_cost.subset(options.max_frames)  # what the optimizer iterates on
     n = int(full_cost.valid.sum())
     if n < 10:
@@ -580,7 +595,8 @@ def _assemble(prep, subject, side, fits, centres, options, method):
         lengths = tuple(link.length_m for link in fit.links[1:])
         rest = THUMB_REST_RPY_RIGHT if d == "thumb" else (0.0, 0.0, 0.0)
         rest = (s * rest[0], rest[1], s * rest[2])
-        digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, name=d)
+        tip_h = options.nail_height_ratio * fit.depths_m[2]
+        digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, tip_h, name=d)
         links = list(fit.links)
         links[0] = LinkDiagnostics(
             links[0].name,

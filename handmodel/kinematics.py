@@ -95,5 +95,5 @@ def digit_fk(
         angle = q[..., j] * (side_sign if mirrored else 1)
         R = R @ _ROT[axis](angle)
     frames.append(R)
-    centres.append(pos + R[..., :, 0] * p.lengths_m[seg])
+    centres.append(pos + R @ np.asarray(p.tip_in_distal_m, dtype=float))
     return np.stack(centres, axis=-2), np.stack(frames, axis=-3)

@@ -150,9 +150,35 @@ def flexion_axis(
     return np.where(bad[..., None], np.nan, a * sign)
 
 
-def joint_normals(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
+def segment_directions(
+    points: np.ndarray, axis: np.ndarray, tip_height_m: np.ndarray | float | None = None
+) -> np.ndarray:
+    """Unit directions (..., 3, 3) of the three segments of a digit.
+
+    The last segment runs from the third joint toward the fingertip marker; a marker on the
+    nail sits ``tip_height_m`` dorsal of the distal segment's axis, so the segment's own
+    direction is the marker line turned back by ``asin(tip_height_m / |tip - joint|)`` about
+    the flexion axis.
+    """
+    u = unit(np.diff(points, axis=-2))
+    if tip_height_m is None:
+        return u
+    dist = np.linalg.norm(points[..., 3, :] - points[..., 2, :], axis=-1)
+    sin = np.clip(np.asarray(tip_height_m) / np.maximum(dist, EPS), -0.9, 0.9)[..., None]
+    u3 = u[..., 2, :]
+    bone = np.sqrt(1.0 - sin * sin) * u3 + sin * cross(axis, u3)
+    first = np.broadcast_to(u[..., :2, :], (*bone.shape[:-1], 2, 3))
+    return np.concatenate([first, bone[..., None, :]], axis=-2)
+
+
+def joint_normals(
+    points: np.ndarray,
+    axis: np.ndarray,
+    z_palm: np.ndarray,
+    tip_height_m: np.ndarray | float | None = None,
+) -> np.ndarray:
     """Bisector directions (..., 3, 3) of the three joints of a digit (see module doc)."""
-    u = unit(np.diff(points, axis=-2))  # (..., 3 segments, 3)
+    u = segment_directions(points, axis, tip_height_m)
     dorsal = unit(cross(u, axis[..., None, :]))
     # the palm's dorsal normal, projected into the digit's flexion plane (a no-op for the
     # fingers, whose axes are perpendicular to it; the thumb's plane is oblique to the palm)
@@ -169,27 +195,31 @@ def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.nda
     return z, cross(axis, z)
 
 
-def _directions(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
+def _directions(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None):
     """Unit directions (..., 4, 3): the palm side at the base joint, then the three segments."""
     _, u0 = _palm_side(axis, z_palm)
-    u = unit(np.diff(points, axis=-2))
+    u = segment_directions(points, axis, tip_height_m)
     u0 = np.broadcast_to(u0[..., None, :], (*u.shape[:-2], 1, 3))
     return np.concatenate([u0, u], axis=-2)
 
 
-def joint_tangents(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
+def joint_tangents(
+    points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
+) -> np.ndarray:
     """Directions (..., 3, 3) along the digit at each joint: the mean of the two sides.
 
     At the base joint the proximal side is the palm (see :func:`_palm_side`), so neither
     the tangents nor the bends depend on the wrist centre, which a still wrist leaves free.
     """
-    u = _directions(points, axis, z_palm)
+    u = _directions(points, axis, z_palm, tip_height_m)
     return unit(u[..., :-1, :] + u[..., 1:, :])
 
 
-def joint_bends(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
+def joint_bends(
+    points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
+) -> np.ndarray:
     """Bend angle (..., 3) at each joint between its two sides (radians)."""
-    u = _directions(points, axis, z_palm)
+    u = _directions(points, axis, z_palm, tip_height_m)
     cos = np.clip(np.sum(u[..., :-1, :] * u[..., 1:, :], axis=-1), -1.0, 1.0)
     return np.arccos(cos)
 
@@ -204,6 +234,7 @@ def centres_from_markers(
     axis: np.ndarray | None = None,
     start: np.ndarray | None = None,
     skin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    tip_height_m: np.ndarray | float | None = None,
 ) -> np.ndarray:
     """Joint centres of one digit from its skin markers.
 
@@ -224,6 +255,8 @@ def centres_from_markers(
             (:func:`joint_tangents`) per radian of bend beyond ``bend_ref`` (the bend of the
             posture in which the markers were placed); the bends are those of the current
             centres, iterated with the bisectors.
+        tip_height_m: (...) height of the fingertip marker above the distal segment's axis
+            (a nail marker; :func:`segment_directions`); None for a marker on the axis.
 
     Returns:
         (..., 4, 3) centres; the tip stays the tip marker.
@@ -232,16 +265,17 @@ def centres_from_markers(
     if axis is None:
         axis = flexion_axis(digit, markers, z_palm, thumb_ref)
     pts = markers if start is None else start
+    h = tip_height_m
     for _ in range(iterations):
-        n = joint_normals(pts, axis, z_palm)
+        n = joint_normals(pts, axis, z_palm, h)
         if skin is None:
             inner = markers[..., :3, :] - depths_m[..., :, None] * n
         else:
             compression, excursion, bend_ref = skin
-            bend = joint_bends(pts, axis, z_palm) - bend_ref
+            bend = joint_bends(pts, axis, z_palm, h) - bend_ref
             depth = depths_m + compression * bend
             inner = markers[..., :3, :] - depth[..., :, None] * n
-            inner = inner - (excursion * bend)[..., :, None] * joint_tangents(pts, axis, z_palm)
+            inner = inner - (excursion * bend)[..., :, None] * joint_tangents(pts, axis, z_palm, h)
         tip = np.broadcast_to(markers[..., 3:, :], (*inner.shape[:-2], 1, 3))
         pts = np.concatenate([inner, tip], axis=-2)
     return pts

@@ -64,12 +64,16 @@ class DigitParameters:
             (thumb: CMC, MCP, IP), along the joint's bisector, toward the palm.
         rest_rpy_rad: orientation (roll, pitch, yaw) of the digit's base frame at q = 0 in the
             palm frame; x of that frame runs along the first segment.
+        tip_height_m: height of the fingertip marker (on the nail) above the distal
+            segment's axis, dorsal; the distal length runs from the DIP (IP) centre to the
+            marker, so the marker sits at ``tip_in_distal_m`` in the distal segment's frame.
     """
 
     base_in_palm_m: tuple[float, float, float]
     lengths_m: tuple[float, float, float]
     marker_depths_m: tuple[float, float, float]
     rest_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tip_height_m: float = 0.0
     name: str = field(default="digit", compare=False)
 
     def __post_init__(self) -> None:
@@ -87,6 +91,13 @@ class DigitParameters:
             f"{n}.base_in_palm_m (distance from the wrist)", (self.base_length_m,), *_BASE_RANGE_M
         )
         _in_range(f"{n}.marker_depths_m", self.marker_depths_m, *_DEPTH_RANGE_M)
+        (h,) = _vec([self.tip_height_m], 1, f"{n}.tip_height_m")
+        object.__setattr__(self, "tip_height_m", h)
+        if not -0.5 * self.lengths_m[2] <= h <= 0.5 * self.lengths_m[2]:
+            raise ParameterError(
+                f"{n}.tip_height_m",
+                f"{h * 1000:.2f} mm is more than half the distal length from its axis",
+            )
         for v in self.rest_rpy_rad:
             if abs(v) > math.pi:
                 raise ParameterError(f"{n}.rest_rpy_rad", f"{v} rad is outside [-pi, pi]")
@@ -103,8 +114,9 @@ class DigitParameters:
 
     @property
     def tip_in_distal_m(self) -> tuple[float, float, float]:
-        """Fingertip marker in the distal segment frame (x along the segment)."""
-        return (self.lengths_m[2], 0.0, 0.0)
+        """Fingertip marker in the distal segment frame (x along the segment, z dorsal)."""
+        h = self.tip_height_m
+        return (math.sqrt(self.lengths_m[2] ** 2 - h * h), 0.0, h)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -112,6 +124,7 @@ class DigitParameters:
             "lengths_m": list(self.lengths_m),
             "marker_depths_m": list(self.marker_depths_m),
             "rest_rpy_rad": list(self.rest_rpy_rad),
+            "tip_height_m": self.tip_height_m,
         }
 
 
@@ -305,6 +318,7 @@ class HandParameters:
                     lengths_m=data["digits"][d]["lengths_m"],
                     marker_depths_m=data["digits"][d]["marker_depths_m"],
                     rest_rpy_rad=data["digits"][d].get("rest_rpy_rad", (0.0, 0.0, 0.0)),
+                    tip_height_m=data["digits"][d].get("tip_height_m", 0.0),
                     name=d,
                 )
                 for d in anth.DIGITS

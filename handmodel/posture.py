@@ -68,7 +68,7 @@ def palm_and_centres(
     centres: dict[str, np.ndarray] = {d: chains[d] for d in ("index", "middle", "little")}
     for it in range(iterations):
         # the first pass takes the MCP markers; later ones the MCP centres (gaps filled)
-        R, o, back = palm_axes(
+        R, o, _ = palm_axes(
             w, *(centres[f][:, 0] for f in ("index", "middle", "little")),
             params.wrist_depth_m, s, fill_gaps=it > 0,
         )  # fmt: skip
@@ -77,13 +77,18 @@ def palm_and_centres(
             axis = flexion_axis(d, chains[d], R[..., :, 2], thumb_ref)
             depths = np.array(params.digit(d).marker_depths_m)
             centres[d] = centres_from_markers(
-                d, chains[d], depths[None], back, axis=axis, iterations=12
-            )
+                d, chains[d], depths[None], R[..., :, 2], axis=axis, iterations=12,
+                tip_height_m=params.digit(d).tip_height_m,
+            )  # fmt: skip
     return R, o, centres
 
 
-def _finger_angles(u: np.ndarray, rest: np.ndarray, s: int) -> np.ndarray:
-    """MCP abduction and flexion, PIP and DIP flexion from segment directions (T, 3, 3)."""
+def _finger_angles(u: np.ndarray, rest: np.ndarray, s: int, tip_angle: float = 0.0) -> np.ndarray:
+    """MCP abduction and flexion, PIP and DIP flexion from segment directions (T, 3, 3).
+
+    The last direction is the line to the fingertip marker, ``tip_angle`` dorsal of the
+    distal segment's axis.
+    """
     local = np.einsum("ji,tkj->tki", rest, u)  # directions in the digit's rest frame
     u1, u2, u3 = local[:, 0], local[:, 1], local[:, 2]
     yaw = np.arctan2(u1[:, 1], u1[:, 0])
@@ -94,7 +99,7 @@ def _finger_angles(u: np.ndarray, rest: np.ndarray, s: int) -> np.ndarray:
     def hinge(p, q):
         return np.arctan2(np.sum(q * np.cross(a, p), axis=-1), np.sum(q * p, axis=-1))
 
-    return np.stack([abd, mcp, hinge(u1, u2), hinge(u2, u3)], axis=-1)
+    return np.stack([abd, mcp, hinge(u1, u2), hinge(u2, u3) + tip_angle], axis=-1)
 
 
 def _thumb_initial(u: np.ndarray, p, s: int) -> np.ndarray:
@@ -130,8 +135,9 @@ def _thumb_angles(u: np.ndarray, p, s: int, iterations: int = 20) -> np.ndarray:
     h = 1e-7
 
     def residual(q):
-        _, frames = digit_fk("thumb", p, q, s)
-        return (frames[..., :, 0] - u).reshape(q.shape[0], 9)
+        c, frames = digit_fk("thumb", p, q, s)
+        dirs = np.concatenate([frames[..., :2, :, 0], unit(c[..., 3:, :] - c[..., 2:3, :])], -2)
+        return (dirs - u).reshape(q.shape[0], 9)
 
     lam = 1e-6
     for _ in range(iterations):
@@ -178,7 +184,8 @@ def estimate_posture(
             if d == "thumb":
                 qd[ok] = _thumb_angles(u[ok], p, s)
             else:
-                qd[ok] = _finger_angles(u[ok], rpy_matrix(p.rest_rpy_rad), s)
+                tip_angle = float(np.arcsin(p.tip_height_m / p.lengths_m[2]))
+                qd[ok] = _finger_angles(u[ok], rpy_matrix(p.rest_rpy_rad), s, tip_angle)
         # frames without the digit's markers hold the last valid angles
         idx = np.where(ok, np.arange(n), 0)
         np.maximum.accumulate(idx, out=idx)

@@ -167,10 +167,12 @@ def sample_subject(rng: np.random.Generator, subject: str, side: str = "right") 
         depths = tuple(
             v * float(np.clip(rng.normal(1.0, 0.12), 0.7, 1.3)) for v in p.marker_depths_m
         )
+        # the fingertip marker sits on the nail, dorsal of the distal segment's axis
+        tip_h = depths[2] * float(rng.uniform(0.55, 0.95))
         rest = p.rest_rpy_rad
         if d == "thumb":
             rest = tuple(r + rng.normal(0, math.radians(4)) for r in THUMB_REST_RPY_RIGHT)
-        digits[d] = DigitParameters(b, lengths, depths, rest, name=d)
+        digits[d] = DigitParameters(b, lengths, depths, rest, tip_h, name=d)
     truth = base.replace(
         wrist_depth_m=anth.NOMINAL_WRIST_DEPTH_M * float(np.clip(rng.normal(1, 0.12), 0.7, 1.3)),
         source="synth",
@@ -388,6 +390,7 @@ def _simulate_markers(
             truth.wrist_depth_m * back, mcp["index"], mcp["middle"], mcp["little"], s
         )
     back = np.broadcast_to(back, (n, 3))
+    palm_z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (n, 3))
     labels = [anth.WRIST_MARKER]
     pts = [truth.wrist_depth_m * back]
     skin_truth: dict[str, dict[str, np.ndarray]] = {}
@@ -395,13 +398,16 @@ def _simulate_markers(
         p = truth.digit(d)
         c = centres[:, k]
         axis = _true_flexion_axis(d, c, frames[:, k])
-        normals = joint_normals(c, axis, back)
-        tangent = joint_tangents(c, axis, back)
+        # the base joint's palm side is the back of the metacarpals (the palm's z), the
+        # third joint's distal side the distal bone (the tip marker sits on the nail above it)
+        h = p.tip_height_m
+        normals = joint_normals(c, axis, palm_z, h)
+        tangent = joint_tangents(c, axis, palm_z, h)
         # Skin excursion and compression grow with the bend away from the posture in which
         # the markers were placed (natural full extension), where both are zero.
         rest, rest_frames = digit_fk(d, p, np.array(_EXTENSION[d]), s)
-        bend_ref = joint_bends(rest, _true_flexion_axis(d, rest, rest_frames), back[0])
-        bend = joint_bends(c, axis, back) - bend_ref
+        bend_ref = joint_bends(rest, _true_flexion_axis(d, rest, rest_frames), palm_z[0], h)
+        bend = joint_bends(c, axis, palm_z, h) - bend_ref
         depth = np.array(p.marker_depths_m) * (1 - skin.compression * bend)
         k_slide = excursions[d]
         m = c[:, :3] + depth[..., None] * normals + (k_slide * bend)[..., None] * tangent

@@ -50,6 +50,7 @@ def xacro_mappings(params: HandParameters) -> dict[str, str]:
         mappings[f"{d}_base"] = _fmt([x, s * y, z])
         mappings[f"{d}_rest"] = _fmt([s * r, pitch, s * yaw])
         mappings[f"{d}_lengths"] = _fmt(p.lengths_m)
+        mappings[f"{d}_tip_height"] = _fmt([p.tip_height_m])
         mappings[f"{d}_radii"] = _fmt([c * hb for c in anth.SEGMENT_RADIUS_RATIO[d]])
     return mappings
 

@@ -10,7 +10,14 @@ import pytest
 from handmodel import anthropometry as anth
 from handmodel.errors import FitError
 from handmodel.fit import FitOptions, combine_trials, fit_trial, infer_side
-from handmodel.synth import GraspSpec, SkinArtefacts, simulate_cohort, simulate_study
+from handmodel.synth import (
+    GraspSpec,
+    SkinArtefacts,
+    sample_subject,
+    simulate_cohort,
+    simulate_grasp,
+    simulate_study,
+)
 
 SHORT = GraspSpec(duration_s=4.0)
 
@@ -27,8 +34,16 @@ def phalanx_errors_mm(params, truth) -> np.ndarray:
 
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_noise_free_trials_recover_every_phalanx(side):
-    """No noise, sliding or gaps: every phalanx of three subjects within 0.05 mm, both methods."""
-    for sim in simulate_cohort(3, seed=3, side=side, spec=SHORT, skin=SkinArtefacts.none()):
+    """No noise, sliding or gaps, and the two stated priors true (the nail markers' height and
+    the wrist marker's depth): every phalanx of three subjects within 0.05 mm, both methods."""
+    rng = np.random.default_rng(3)
+    ratio = FitOptions().nail_height_ratio
+    for i in range(3):
+        truth = sample_subject(rng, f"S{i + 1:02d}", side)
+        truth = truth.replace(wrist_depth_m=FitOptions().wrist_depth_m)
+        for d in anth.DIGITS:
+            truth = truth.with_digit(d, tip_height_m=ratio * truth.digit(d).marker_depths_m[2])
+        sim = simulate_grasp(truth, rng, spec=SHORT, skin=SkinArtefacts.none())
         result = fit_trial(sim.trial)
         assert result.params.side == side
         for fit in (result, result.esm):

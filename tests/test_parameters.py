@@ -106,7 +106,7 @@ def test_json_key_order_is_stable(right_params):
     assert list(data["digits"]) == list(anth.DIGITS)
     for d in anth.DIGITS:
         assert list(data["digits"][d]) == [
-            "base_in_palm_m", "lengths_m", "marker_depths_m", "rest_rpy_rad",
+            "base_in_palm_m", "lengths_m", "marker_depths_m", "rest_rpy_rad", "tip_height_m",
         ]  # fmt: skip
     # the same parameters built twice give identical text
     again = HandParameters.from_buchholz(0.19, 0.085).to_json()

@@ -54,13 +54,21 @@ def test_markers_in_palm_frame(case):
 
 
 def test_wrong_lengths_do_not_change_the_angles(case):
-    """Angles come from segment directions only: other link lengths give the same q."""
+    """Angles come from segment directions only: other link lengths give the same q, except
+    the DIP, whose distal segment lies asin(h / l3) below the line to the nail marker."""
     sim, model, posture, _ = case
-    other = sim.truth.with_digit(
-        "index", lengths_m=tuple(v * 1.1 for v in sim.truth.index.lengths_m)
-    )
+    p = sim.truth.index
+    other = sim.truth.with_digit("index", lengths_m=tuple(v * 1.1 for v in p.lengths_m))
     q = estimate_posture(sim.trial, other, model.joint_names).q
-    np.testing.assert_allclose(q, posture.q, atol=1e-9)
+    dip = model.joint_names.index("index_dip_flex")
+    keep = [i for i in range(q.shape[1]) if i != dip]
+    np.testing.assert_allclose(q[:, keep], posture.q[:, keep], atol=1e-9)
+    assert p.tip_height_m > 0.003  # the simulated nail marker sits above the distal axis
+    shift = np.arcsin(p.tip_height_m / (1.1 * p.lengths_m[2])) - np.arcsin(
+        p.tip_height_m / p.lengths_m[2]
+    )
+    unclipped = (posture.q[:, dip] < 1.5) & (posture.q[:, dip] > -0.5)
+    np.testing.assert_allclose(q[unclipped, dip] - posture.q[unclipped, dip], shift, atol=1e-9)
 
 
 def test_gap_marks_the_digit_invalid_and_holds_its_angles(case):

@@ -13,6 +13,7 @@ from handmodel import synth
 from handmodel.cli import main
 from handmodel.errors import HandModelError
 from handmodel.formats import load_trial
+from handmodel.kinematics import digit_fk
 from handmodel.model import HandModel
 from handmodel.parameters import HandParameters
 from handmodel.synth import GraspSpec, SkinArtefacts
@@ -84,6 +85,8 @@ def test_markers_lie_on_the_joint_bisectors(clean):
         palm = _in_palm(sim)
         for k, d in enumerate(anth.DIGITS):
             c = sim.centres_in_palm_m[:, k]
+            qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[d]], 1)
+            bones = digit_fk(d, sim.truth.digit(d), qd, sim.truth.mirror_sign)[1][..., :, 0]
             u = np.diff(c, axis=1)
             u /= np.linalg.norm(u, axis=-1, keepdims=True)
             normal = np.cross(u[:, 0], u[:, 1])
@@ -97,10 +100,12 @@ def test_markers_lie_on_the_joint_bisectors(clean):
                     atol=1e-9,
                     err_msg=f"{label} is out of the digit's plane",
                 )
-                if j > 0:  # the bisector makes equal angles with both segments
+                if j > 0:  # the bisector makes equal angles with both segments (the distal
+                    # one is the bone, below the line to the nail marker: from the true FK)
+                    distal = bones[:, j] if j == 2 else u[:, j]
                     np.testing.assert_allclose(
                         np.einsum("ti,ti->t", off, u[:, j - 1]),
-                        -np.einsum("ti,ti->t", off, u[:, j]),
+                        -np.einsum("ti,ti->t", off, distal),
                         atol=1e-9,
                         err_msg=label,
                     )

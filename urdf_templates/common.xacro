@@ -70,12 +70,13 @@
     </joint>
   </xacro:macro>
 
-  <!-- The fixed fingertip frame at the fingertip marker, at (length, 0, 0) of the distal link. -->
-  <xacro:macro name="tip_frame" params="digit parent length">
+  <!-- The fingertip marker: at distance "length" from the last joint, "height" dorsal of the
+       distal segment's axis (a marker on the nail). -->
+  <xacro:macro name="tip_frame" params="digit parent length height">
     <joint name="${digit}_tip_joint" type="fixed">
       <parent link="${parent}"/>
       <child link="${digit}_tip"/>
-      <origin xyz="${length} 0 0" rpy="0 0 0"/>
+      <origin xyz="${(length**2 - height**2)**0.5} 0 ${height}" rpy="0 0 0"/>
     </joint>
     <xacro:joint_link name="${digit}_tip"/>
   </xacro:macro>

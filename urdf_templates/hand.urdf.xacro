@@ -18,22 +18,27 @@
   <xacro:arg name="thumb_base" default="0.013578 0.0165816 0"/>
   <xacro:arg name="thumb_rest" default="-1.308996939 0.3490658504 0.6981317008"/>
   <xacro:arg name="thumb_lengths" default="0.046686 0.036456 0.029388"/>
+  <xacro:arg name="thumb_tip_height" default="0"/>
   <xacro:arg name="thumb_radii" default="0.010575 0.009306 0.008037"/>
   <xacro:arg name="index_base" default="0.083142 0.0212346 0"/>
   <xacro:arg name="index_rest" default="0 0 0"/>
   <xacro:arg name="index_lengths" default="0.04557 0.026598 0.018042"/>
+  <xacro:arg name="index_tip_height" default="0"/>
   <xacro:arg name="index_radii" default="0.00846 0.0074448 0.0065988"/>
   <xacro:arg name="middle_base" default="0.082956 0 0"/>
   <xacro:arg name="middle_rest" default="0 0 0"/>
   <xacro:arg name="middle_lengths" default="0.049476 0.03162 0.020088"/>
+  <xacro:arg name="middle_tip_height" default="0"/>
   <xacro:arg name="middle_radii" default="0.0087984 0.0077832 0.006768"/>
   <xacro:arg name="ring_base" default="0.076074 -0.0174276 0"/>
   <xacro:arg name="ring_rest" default="0 0 0"/>
   <xacro:arg name="ring_lengths" default="0.045384 0.03069 0.019902"/>
+  <xacro:arg name="ring_tip_height" default="0"/>
   <xacro:arg name="ring_radii" default="0.0082908 0.0073602 0.0065142"/>
   <xacro:arg name="little_base" default="0.068448 -0.0340092 0"/>
   <xacro:arg name="little_rest" default="0 0 0"/>
   <xacro:arg name="little_lengths" default="0.037944 0.021762 0.017298"/>
+  <xacro:arg name="little_tip_height" default="0"/>
   <xacro:arg name="little_radii" default="0.0072756 0.0065142 0.005922"/>
   <!-- Joint limits: "name lower upper" triples (radians); the defaults are DESIGN.md's. -->
   <xacro:arg name="joint_limits" default="wrist_flex -1.221730476 1.308996939 wrist_dev -0.6108652382 0.3490658504 wrist_rot -1.396263402 1.483529864 thumb_cmc_flex -0.436332313 0.6108652382 thumb_cmc_abd -0.1745329252 1.047197551 thumb_cmc_rot -0.7853981634 1.047197551 thumb_mcp_flex -0.1745329252 0.9599310886 thumb_mcp_abd -0.2617993878 1.047197551 thumb_ip_flex -0.2617993878 1.396263402 index_mcp_abd -0.2268928028 0.7330382858 index_mcp_flex -0.7853981634 1.570796327 index_pip_flex -0.0872664626 1.745329252 index_dip_flex -0.5235987756 1.570796327 middle_mcp_abd -0.1396263402 0.6108652382 middle_mcp_flex -0.7853981634 1.570796327 middle_pip_flex -0.0872664626 1.745329252 middle_dip_flex -0.5235987756 1.570796327 ring_mcp_abd -0.3490658504 0.2443460953 ring_mcp_flex -0.7853981634 1.570796327 ring_pip_flex -0.0872664626 1.745329252 ring_dip_flex -0.5235987756 1.570796327 little_mcp_abd -0.5759586532 0.3316125579 little_mcp_flex -0.7853981634 1.570796327 little_pip_flex -0.0872664626 1.745329252 little_dip_flex -0.5235987756 1.570796327"/>
@@ -65,23 +70,28 @@
   <xacro:thumb s="${s}" base="${thumb_base}" lim="${lim}"
                rest="${[float(v) for v in '$(arg thumb_rest)'.split()]}"
                l="${[float(v) for v in '$(arg thumb_lengths)'.split()]}"
-               r="${[float(v) for v in '$(arg thumb_radii)'.split()]}"/>
+               r="${[float(v) for v in '$(arg thumb_radii)'.split()]}"
+               h="${float('$(arg thumb_tip_height)')}"/>
   <xacro:finger name="index" s="${s}" base="${index_base}" lim="${lim}"
                 rest="${[float(v) for v in '$(arg index_rest)'.split()]}"
                 l="${[float(v) for v in '$(arg index_lengths)'.split()]}"
-                r="${[float(v) for v in '$(arg index_radii)'.split()]}"/>
+                r="${[float(v) for v in '$(arg index_radii)'.split()]}"
+                h="${float('$(arg index_tip_height)')}"/>
   <xacro:finger name="middle" s="${s}" base="${middle_base}" lim="${lim}"
                 rest="${[float(v) for v in '$(arg middle_rest)'.split()]}"
                 l="${[float(v) for v in '$(arg middle_lengths)'.split()]}"
-                r="${[float(v) for v in '$(arg middle_radii)'.split()]}"/>
+                r="${[float(v) for v in '$(arg middle_radii)'.split()]}"
+                h="${float('$(arg middle_tip_height)')}"/>
   <xacro:finger name="ring" s="${s}" base="${ring_base}" lim="${lim}"
                 rest="${[float(v) for v in '$(arg ring_rest)'.split()]}"
                 l="${[float(v) for v in '$(arg ring_lengths)'.split()]}"
-                r="${[float(v) for v in '$(arg ring_radii)'.split()]}"/>
+                r="${[float(v) for v in '$(arg ring_radii)'.split()]}"
+                h="${float('$(arg ring_tip_height)')}"/>
   <xacro:finger name="little" s="${s}" base="${little_base}" lim="${lim}"
                 rest="${[float(v) for v in '$(arg little_rest)'.split()]}"
                 l="${[float(v) for v in '$(arg little_lengths)'.split()]}"
-                r="${[float(v) for v in '$(arg little_radii)'.split()]}"/>
+                r="${[float(v) for v in '$(arg little_radii)'.split()]}"
+                h="${float('$(arg little_tip_height)')}"/>
 
   <!-- Keep the fingertip frames as bodies when MuJoCo imports this URDF. -->
   <mujoco>

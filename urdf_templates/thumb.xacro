@@ -2,7 +2,7 @@
 <!-- The thumb: 3-DOF CMC (flexion, abduction, axial rotation), 2-DOF MCP (flexion,
      abduction), 1-DOF IP. Inputs are right-hand coordinates; s = -1 mirrors them. -->
 <robot xmlns:xacro="http://www.ros.org/wiki/xacro">
-  <xacro:macro name="thumb" params="s base rest l r lim">
+  <xacro:macro name="thumb" params="s base rest l r lim h">
     <xacro:hinge name="thumb_cmc_flex" parent="palm" child="thumb_cmc_flex_link"
                  xyz="${base[0]} ${s*base[1]} ${base[2]}"
                  rpy="${s*rest[0]} ${rest[1]} ${s*rest[2]}" axis="0 1 0"
@@ -28,6 +28,6 @@
                  xyz="${l[1]} 0 0" rpy="0 0 0" axis="0 1 0"
                  lower="${lim['thumb_ip_flex'][0]}" upper="${lim['thumb_ip_flex'][1]}"/>
     <xacro:capsule_link name="thumb_distal" length="${l[2]}" radius="${r[2]}"/>
-    <xacro:tip_frame digit="thumb" parent="thumb_distal" length="${l[2]}"/>
+    <xacro:tip_frame digit="thumb" parent="thumb_distal" length="${l[2]}" height="${h}"/>
   </xacro:macro>
 </robot>
