@@ -185,7 +185,11 @@ def evaluate(
         hand_length_m, hand_breadth_m, side=params.side, subject=params.subject
     )
     baseline_model = HandModel.from_parameters(baseline_params)
-    baseline = _summary("baseline", "buchholz", baseline_model.fingertips(posture.q), posture)
+    # every hand gets its own postures from the markers: joint angles are defined relative to
+    # each hand's own base frames (a fitted thumb's differs from the nominal one)
+    baseline_posture = estimate_posture(trial, baseline_params, baseline_model.joint_names)
+    baseline_tips = baseline_model.fingertips(baseline_posture.q)
+    baseline = _summary("baseline", "buchholz", baseline_tips, baseline_posture)
     oracle = None
     if truth is not None:
         truth_model = HandModel.from_parameters(truth)

@@ -547,8 +547,11 @@ def _fit_digit(
     elif method != "esm":
         cost.noise_m = max(full_cost.length_noise(x0), options.min_length_noise_m)
         x, _ = _least_squares(cost, x0, lower, upper)
-    elif start is None:  # the paper's evolutionary strategy, with restarts
-        x, _ = _cma_minimize(cost, x0, lower, upper, options, seed)
+    elif start is None:  # the paper's evolutionary strategy, with restarts; the global
+        # search only has to find the basin, on fewer frames; the later passes polish
+        search = full_cost.subset(max(12, options.max_frames // 3))
+        x, _ = _cma_minimize(search, x0, lower, upper, options, seed)
+        cost.evaluations += search.evaluations
     else:  # a later pass: polish the last solution locally (the cost is a sum of squares)
         x, _ = _least_squares(cost, x0, lower, upper)
     f = float(full_cost(x[None])[0])
@@ -572,6 +575,32 @@ def _fit_digit(
     return fit, full
 
 
+def _thumb_rest_rpy(centres_in_palm: np.ndarray, s: int, ip_depth_m: float, options) -> tuple:
+    """The thumb's base frame at q = 0, measured: the metacarpal frame of its most extended
+    postures (x along the metacarpal, y the MCP/IP flexion axis, the normal of the thumb's
+    plane), as roll, pitch, yaw in the palm frame; the nominal one without such frames."""
+    c = centres_in_palm[np.isfinite(centres_in_palm).all(axis=(1, 2))]
+    nominal = THUMB_REST_RPY_RIGHT
+    if len(c) < 10:
+        return (s * nominal[0], nominal[1], s * nominal[2])
+    ref = thumb_axis_reference(s)
+    axis = flexion_axis("thumb", c, np.broadcast_to([0.0, 0.0, 1.0], (len(c), 3)), ref[None])
+    h = options.nail_height_ratio * ip_depth_m
+    bend = joint_bends(c, axis, np.broadcast_to([0.0, 0.0, 1.0], (len(c), 3)), h).sum(axis=1)
+    ext = bend <= np.percentile(bend, 5)
+    x = unit(unit(c[ext, 1] - c[ext, 0]).mean(axis=0))
+    y = axis[ext].mean(axis=0)
+    y = unit(y - np.dot(y, x) * x)
+    z = np.cross(x, y)
+    return _rpy(np.stack([x, y, z], axis=1))
+
+
+def _rpy(m: np.ndarray) -> tuple[float, float, float]:
+    """URDF roll, pitch, yaw of a rotation matrix (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    pitch = -math.asin(max(-1.0, min(1.0, float(m[2, 0]))))
+    return (math.atan2(m[2, 1], m[2, 2]), pitch, math.atan2(m[1, 0], m[0, 0]))
+
+
 def _assemble(prep, subject, side, fits, centres, options, method):
     warns: list[str] = []
     wrist_depth = options.wrist_depth_m
@@ -593,8 +622,9 @@ def _assemble(prep, subject, side, fits, centres, options, method):
         if d == "middle":  # on the palm x axis by the frame's definition
             base = np.array([np.linalg.norm(base), 0.0, 0.0])
         lengths = tuple(link.length_m for link in fit.links[1:])
-        rest = THUMB_REST_RPY_RIGHT if d == "thumb" else (0.0, 0.0, 0.0)
-        rest = (s * rest[0], rest[1], s * rest[2])
+        rest = (0.0, 0.0, 0.0)
+        if d == "thumb":
+            rest = _thumb_rest_rpy(to_frame(centres[d], R, o), s, fit.depths_m[2], options)
         tip_h = options.nail_height_ratio * fit.depths_m[2]
         digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, tip_h, name=d)
         links = list(fit.links)

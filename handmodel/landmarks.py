@@ -160,32 +160,16 @@ def segment_directions(
     direction is the marker line turned back by ``asin(tip_height_m / |tip - joint|)`` about
     the flexion axis.
     """
-    u = unit(np.diff(points, axis=-2))
+    d = np.diff(points, axis=-2)
+    norm = np.sqrt(np.einsum("...i,...i->...", d, d))
+    u = d / np.maximum(norm, EPS)[..., None]
     if tip_height_m is None:
         return u
-    dist = np.linalg.norm(points[..., 3, :] - points[..., 2, :], axis=-1)
-    sin = np.clip(np.asarray(tip_height_m) / np.maximum(dist, EPS), -0.9, 0.9)[..., None]
+    sin = np.clip(np.asarray(tip_height_m) / np.maximum(norm[..., 2], EPS), -0.9, 0.9)[..., None]
     u3 = u[..., 2, :]
     bone = np.sqrt(1.0 - sin * sin) * u3 + sin * cross(axis, u3)
     first = np.broadcast_to(u[..., :2, :], (*bone.shape[:-1], 2, 3))
     return np.concatenate([first, bone[..., None, :]], axis=-2)
-
-
-def joint_normals(
-    points: np.ndarray,
-    axis: np.ndarray,
-    z_palm: np.ndarray,
-    tip_height_m: np.ndarray | float | None = None,
-) -> np.ndarray:
-    """Bisector directions (..., 3, 3) of the three joints of a digit (see module doc)."""
-    u = segment_directions(points, axis, tip_height_m)
-    dorsal = unit(cross(u, axis[..., None, :]))
-    # the palm's dorsal normal, projected into the digit's flexion plane (a no-op for the
-    # fingers, whose axes are perpendicular to it; the thumb's plane is oblique to the palm)
-    z, _ = _palm_side(axis, z_palm)
-    z = np.broadcast_to(z[..., None, :], (*dorsal.shape[:-2], 1, 3))
-    prev = np.concatenate([z, dorsal[..., :-1, :]], axis=-2)
-    return unit(prev + dorsal)
 
 
 def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,12 +179,38 @@ def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.nda
     return z, cross(axis, z)
 
 
-def _directions(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None):
-    """Unit directions (..., 4, 3): the palm side at the base joint, then the three segments."""
-    _, u0 = _palm_side(axis, z_palm)
+def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
+    """Bisectors, and with ``bends`` tangents and bends (..., 3[, 3]), of a digit's joints.
+
+    ``palm_side`` is :func:`_palm_side` of the axis (the proximal side of the base joint).
+    Segment directions are computed once and shared (this is the fit's inner loop).
+    """
+    z, u0 = palm_side
     u = segment_directions(points, axis, tip_height_m)
-    u0 = np.broadcast_to(u0[..., None, :], (*u.shape[:-2], 1, 3))
-    return np.concatenate([u0, u], axis=-2)
+    lead = u.shape[:-2]
+    dirs = np.concatenate([np.broadcast_to(u0[..., None, :], (*lead, 1, 3)), u], axis=-2)
+    dorsal = unit(cross(u, axis[..., None, :]))
+    z = np.broadcast_to(z[..., None, :], (*lead, 1, 3))
+    normals = unit(np.concatenate([z, dorsal[..., :-1, :]], -2) + dorsal)
+    if not bends:
+        return normals, None, None
+    tangents = unit(dirs[..., :-1, :] + dirs[..., 1:, :])
+    cos = np.clip(np.einsum("...i,...i->...", dirs[..., :-1, :], dirs[..., 1:, :]), -1.0, 1.0)
+    return normals, tangents, np.arccos(cos)
+
+
+def joint_normals(
+    points: np.ndarray,
+    axis: np.ndarray,
+    z_palm: np.ndarray,
+    tip_height_m: np.ndarray | float | None = None,
+) -> np.ndarray:
+    """Bisector directions (..., 3, 3) of the three joints of a digit (see module doc).
+
+    At the base joint the palm's dorsal normal is projected into the digit's flexion plane (a
+    no-op for the fingers, whose axes are perpendicular to it; the thumb's plane is oblique).
+    """
+    return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m)[0]
 
 
 def joint_tangents(
@@ -211,17 +221,14 @@ def joint_tangents(
     At the base joint the proximal side is the palm (see :func:`_palm_side`), so neither
     the tangents nor the bends depend on the wrist centre, which a still wrist leaves free.
     """
-    u = _directions(points, axis, z_palm, tip_height_m)
-    return unit(u[..., :-1, :] + u[..., 1:, :])
+    return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[1]
 
 
 def joint_bends(
     points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
 ) -> np.ndarray:
     """Bend angle (..., 3) at each joint between its two sides (radians)."""
-    u = _directions(points, axis, z_palm, tip_height_m)
-    cos = np.clip(np.sum(u[..., :-1, :] * u[..., 1:, :], axis=-1), -1.0, 1.0)
-    return np.arccos(cos)
+    return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[2]
 
 
 def centres_from_markers(
@@ -266,16 +273,17 @@ def centres_from_markers(
         axis = flexion_axis(digit, markers, z_palm, thumb_ref)
     pts = markers if start is None else start
     h = tip_height_m
+    side = _palm_side(axis, z_palm)
     for _ in range(iterations):
-        n = joint_normals(pts, axis, z_palm, h)
+        n, t, bend = _joint_geometry(pts, axis, side, h, bends=skin is not None)
         if skin is None:
             inner = markers[..., :3, :] - depths_m[..., :, None] * n
         else:
             compression, excursion, bend_ref = skin
-            bend = joint_bends(pts, axis, z_palm, h) - bend_ref
+            bend = bend - bend_ref
             depth = depths_m + compression * bend
             inner = markers[..., :3, :] - depth[..., :, None] * n
-            inner = inner - (excursion * bend)[..., :, None] * joint_tangents(pts, axis, z_palm, h)
+            inner = inner - (excursion * bend)[..., :, None] * t
         tip = np.broadcast_to(markers[..., 3:, :], (*inner.shape[:-2], 1, 3))
         pts = np.concatenate([inner, tip], axis=-2)
     return pts
