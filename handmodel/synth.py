@@ -349,6 +349,44 @@ def _true_flexion_axis(digit: str, centres: np.ndarray, frames: np.ndarray) -> n
     return unit(np.cross([0.0, 0.0, 1.0], centres[..., 1, :] - centres[..., 0, :]))
 
 
+def lab_drift(rng: np.random.Generator, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The palm's pose in the lab over time ``t`` (s): a random placement plus a slow drift.
+
+    The hand drifts by a few mm and a few degrees over the trial. Returns the palm axes in the
+    lab (T, 3, 3) and the palm origin (T, 3).
+    """
+    duration = max(t[-1], 1.0)
+    w = 2 * np.pi / duration
+    ph = rng.uniform(0, 2 * np.pi, 6)
+    drift = 0.003 * np.stack([np.sin(w * t + ph[i]) for i in range(3)], axis=-1)
+    ang = np.radians(2.0) * np.stack([np.sin(w * t + ph[3 + i]) for i in range(3)], axis=-1)
+    base_rot = rot_z(rng.uniform(-np.pi, np.pi)) @ rot_x(np.pi / 2 * rng.uniform(-0.2, 0.2))
+    R = base_rot @ rot_z(ang[:, 2]) @ rot_y(ang[:, 1]) @ rot_x(ang[:, 0])
+    return R, np.array([0.35, 0.10, 0.95]) + drift
+
+
+def measured(
+    markers_lab: np.ndarray, labels: list[str], rng: np.random.Generator, skin: SkinArtefacts
+) -> np.ndarray:
+    """True marker positions (T, M, 3) as a camera system reports them: noise and gaps.
+
+    Gaps (NaN) fall on four of the fingertip and thumb markers, one or two each.
+    """
+    n = markers_lab.shape[0]
+    if skin.noise_m > 0:
+        markers_lab = markers_lab + rng.normal(0.0, skin.noise_m, markers_lab.shape)
+    else:
+        markers_lab = markers_lab.copy()
+    if skin.gaps:
+        candidates = [i for i, lab in enumerate(labels) if lab.endswith("_TIP") or "THUMB" in lab]
+        for i in rng.choice(candidates, size=4, replace=False):
+            for _ in range(int(rng.integers(1, 3))):
+                length = int(rng.integers(5, 25))
+                start = int(rng.integers(0, max(1, n - length)))
+                markers_lab[start : start + length, i] = np.nan
+    return markers_lab
+
+
 def _simulate_markers(
     truth: HandParameters,
     q_digits: dict[str, np.ndarray],
@@ -361,7 +399,6 @@ def _simulate_markers(
     s = truth.mirror_sign
     n = next(iter(q_digits.values())).shape[0]
     t = np.arange(n) / rate_hz
-    duration = max(t[-1], 1.0)
     q_by_joint: dict[str, np.ndarray] = {}
     centres = np.zeros((n, 5, 4, 3))
     frames = np.zeros((n, 5, 3, 3, 3))
@@ -370,14 +407,7 @@ def _simulate_markers(
             q_by_joint[name] = q_digits[d][:, j]
         centres[:, k], frames[:, k] = digit_fk(d, truth.digit(d), q_digits[d], s)
 
-    # The hand drifts slightly in the lab: a few mm and a few degrees, slowly.
-    w = 2 * np.pi / duration
-    ph = rng.uniform(0, 2 * np.pi, 6)
-    drift = 0.003 * np.stack([np.sin(w * t + ph[i]) for i in range(3)], axis=-1)
-    ang = np.radians(2.0) * np.stack([np.sin(w * t + ph[3 + i]) for i in range(3)], axis=-1)
-    base_rot = rot_z(rng.uniform(-np.pi, np.pi)) @ rot_x(np.pi / 2 * rng.uniform(-0.2, 0.2))
-    R = base_rot @ rot_z(ang[:, 2]) @ rot_y(ang[:, 1]) @ rot_x(ang[:, 0])
-    origin = np.array([0.35, 0.10, 0.95]) + drift
+    R, origin = lab_drift(rng, t)
 
     # Skin markers in the palm frame. The wrist marker sits above the wrist centre along the
     # back-of-hand normal, which itself depends on the marker (a fast fixed point).
@@ -417,15 +447,7 @@ def _simulate_markers(
         pts.append(c[:, 3])
     markers_palm = np.stack(pts, axis=1)
     markers_lab = np.einsum("tij,tmj->tmi", R, markers_palm) + origin[:, None, :]
-    if skin.noise_m > 0:
-        markers_lab = markers_lab + rng.normal(0.0, skin.noise_m, markers_lab.shape)
-    if skin.gaps:
-        candidates = [i for i, lab in enumerate(labels) if lab.endswith("_TIP") or "THUMB" in lab]
-        for i in rng.choice(candidates, size=4, replace=False):
-            for _ in range(int(rng.integers(1, 3))):
-                length = int(rng.integers(5, 25))
-                start = int(rng.integers(0, max(1, n - length)))
-                markers_lab[start : start + length, i] = np.nan
+    markers_lab = measured(markers_lab, labels, rng, skin)
     trial = MarkerTrial(
         positions_m=markers_lab,
         labels=tuple(labels),
