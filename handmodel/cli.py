@@ -64,7 +64,10 @@ def cmd_synth(args) -> int:
     )
     spec = GraspSpec(duration_s=args.duration_s, rate_hz=args.rate_hz)
     t0 = time.perf_counter()
-    study = synth.simulate_study(args.subjects, args.seed, args.side, spec, skin, args.calibration)
+    simulate = synth.simulate_study
+    if args.simulator == "myohand":
+        from .myohand import simulate_study as simulate
+    study = simulate(args.subjects, args.seed, args.side, spec, skin, args.calibration)
     out = Path(args.out)
     sims, paths = [], []
     for grasp, cal in study:
@@ -263,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-gaps", action="store_true", help="no occlusion gaps")
     p.add_argument("--calibration", action="store_true",
                    help="also write ID_cal.<format>: each joint level flexing alone")  # fmt: skip
+    p.add_argument("--simulator", choices=("ours", "myohand"), default="ours",
+                   help="ours (default) or MyoHand, the anatomical hand of myo-sim "
+                   "(pip install handmodel[myohand])")  # fmt: skip
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=cmd_synth)
 

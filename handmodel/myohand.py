@@ -84,16 +84,16 @@ _FLEXION_SIGN = {"thumb": -1.0, **{f: 1.0 for f in anth.FINGERS}}
 # Natural full extension (where the markers are placed) and the grasp synergy, in MyoHand's
 # joints (radians; abduction positive radially, as MyoHand's axes point).
 _REST_Q: dict[str, float] = {
-    "cmc_flexion_r": 0.25,
-    "cmc_abduction_r": -0.35,
+    "cmc_flexion_r": 0.40,
+    "cmc_abduction_r": -0.45,
     "mp_flexion_r": 0.0,
     "ip_flexion_r": -0.10,
 }
 _SYNERGY_Q: dict[str, float] = {
-    "cmc_flexion_r": -0.65,
-    "cmc_abduction_r": 0.75,
-    "mp_flexion_r": -0.45,
-    "ip_flexion_r": -0.60,
+    "cmc_flexion_r": -0.50,
+    "cmc_abduction_r": 1.00,
+    "mp_flexion_r": -0.70,
+    "ip_flexion_r": -1.00,
 }
 for _k, _f, _abd, _syn in (
     (2, "index", (0.06, -0.10), (1.10, 1.35, 1.00)),
@@ -497,8 +497,28 @@ def _clean_skin(skin: SkinArtefacts) -> bool:
     return skin.sliding_m_per_rad == 0 and skin.sliding_sd_m_per_rad == 0 and skin.compression == 0
 
 
+def _lift(point: np.ndarray, direction: np.ndarray, clearance: float, verts: np.ndarray):
+    """The marker ``clearance`` away from the nearest bone vertex, moving from ``point`` (a
+    vertex) along ``direction``; returns the marker and that nearest vertex."""
+    near = verts[np.linalg.norm(verts - point, axis=1) < clearance + 0.01]
+
+    def gap(t: float) -> float:
+        return float(np.min(np.linalg.norm(near - (point + t * direction), axis=1))) - clearance
+
+    lo, hi = 0.0, 3 * clearance + 0.005
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if gap(mid) < 0 else (lo, mid)
+    marker = point + hi * direction
+    return marker, near[np.argmin(np.linalg.norm(near - marker, axis=1))]
+
+
 def place_markers(model, subject: MyoHandSubject, skin: SkinArtefacts) -> list[MarkerPlacement]:
-    """The subject's markers on its scaled MyoHand, in the order of the default labels."""
+    """The subject's markers on its scaled MyoHand, in the order of the default labels.
+
+    A marker's lift (``lift_m``) is its distance from the nearest vertex of any bone of the
+    hand at the rest posture: the tissue between the bone surface and the marker centre.
+    """
     q0 = rest_qpos(model)
     xpos, xmat, xanchor, xaxis = (a[0] for a in _poses(model, q0))
     clean = _clean_skin(skin)
@@ -511,75 +531,92 @@ def place_markers(model, subject: MyoHandSubject, skin: SkinArtefacts) -> list[M
         b = _body_id(model, body)
         return xmat[b].T @ (p if direction else p - xpos[b])
 
+    bones = {model.body(b).name: b for b in _hand_bodies(model)}
+    all_verts = np.concatenate(
+        [world_verts(b) for b in bones if np.any(model.geom_bodyid == bones[b])]
+    )
+
+    def placement(label, body, parent, joints, marker, surface, lift_dir, slide_dir, anchor):
+        skinned = bool(joints)
+        return MarkerPlacement(
+            label,
+            body,
+            parent,
+            tuple(joints),
+            local(body, marker),
+            local(body, surface),
+            local(body, lift_dir, True),
+            local(body, slide_dir, True),
+            float(np.linalg.norm(marker - surface)),
+            float(np.linalg.norm(marker - anchor)),
+            (0.5 if clean else subject.blend_weight[label]) if skinned else 1.0,
+            (0.0 if clean else subject.excursion_m_per_rad[label]) if skinned else 0.0,
+            skin.compression if skinned else 0.0,
+        )
+
     origin, palm = _palm_frame(model, xanchor)
-    out = []
     # WRIST: over the most dorsal point of the proximal capitate, lifted along the palm's z to
     # its stated distance from the wrist joint centre
     verts = world_verts(_HAND_BODY)
     x = (verts - origin) @ palm[:, 0]
     lo, hi = (w * subject.scale for w in _WRIST_WINDOW_M)
     near = verts[(x >= lo) & (x <= hi)]
-    surface = near[np.argmax(near @ palm[:, 2])]
-    r = surface - origin
+    top = near[np.argmax(near @ palm[:, 2])]
+    r = top - origin
     rz = float(r @ palm[:, 2])
-    lift = -rz + math.sqrt(max(rz * rz - float(r @ r) + subject.wrist_depth_m**2, 0.0))
-    if lift < 0.002:
+    marker = (
+        top + (-rz + math.sqrt(max(rz * rz - r @ r + subject.wrist_depth_m**2, 0.0))) * palm[:, 2]
+    )
+    dist = np.linalg.norm(all_verts - marker, axis=1)
+    if dist.min() < 0.002:
         raise HandModelError(
             f"{subject.subject}: a WRIST marker {subject.wrist_depth_m * 1e3:.1f} mm from the "
-            "wrist joint centre would lie inside the capitate"
+            "wrist joint centre would lie within 2 mm of the bones"
         )
-    marker = surface + lift * palm[:, 2]
-    out.append(
-        MarkerPlacement(
+    out = [
+        placement(
             anth.WRIST_MARKER,
             _HAND_BODY,
             "",
             (),
-            local(_HAND_BODY, marker),
-            local(_HAND_BODY, surface),
-            local(_HAND_BODY, palm[:, 2], True),
-            local(_HAND_BODY, palm[:, 0], True),
-            lift,
-            float(np.linalg.norm(marker - origin)),
+            marker,
+            all_verts[np.argmin(dist)],
+            palm[:, 2],
+            palm[:, 0],
+            origin,
         )
-    )
+    ]
     for d in anth.DIGITS:
-        bones = _CHAINS[d]
+        chain = _CHAINS[d]
         labels = anth.digit_markers(d)
         anchors = [xanchor[_joint_id(model, _JOINTS[d][k][0])] for k in range(3)]
         flex_axes = [_FLEXION_SIGN[d] * xaxis[_joint_id(model, _JOINTS[d][k][0])] for k in range(3)]
         if d == "thumb":  # the CMC's saddle axes are far from the thumb's flexion plane
             flex_axes[0] = flex_axes[1]
-        dist_verts = world_verts(bones[3])
-        tip_axis = _unit(anchors[2] - anchors[1])
-        tip_point = dist_verts[np.argmax(dist_verts @ tip_axis)]
+        dist_verts = world_verts(chain[3])
+        tip_point = dist_verts[np.argmax(dist_verts @ _unit(anchors[2] - anchors[1]))]
         ends = [*anchors[1:], tip_point]
         for k in range(3):
-            parent, body = bones[k], bones[k + 1]
+            parent, body = chain[k], chain[k + 1]
             along = _unit(ends[k] - anchors[k])  # the distal bone's long axis
             dorsal = _unit(np.cross(along, flex_axes[k]))
             verts = np.concatenate([world_verts(parent), world_verts(body)])
             s = (verts - anchors[k]) @ along
             lo, hi = (w * subject.scale for w in _JOINT_WINDOW_M)
             near = verts[(s >= lo) & (s <= hi)]
-            surface = near[np.argmax(near @ dorsal)]
-            lift_m = subject.lift_m[labels[k]]
-            marker = surface + lift_m * dorsal
+            top = near[np.argmax(near @ dorsal)]
+            marker, surface = _lift(top, dorsal, subject.lift_m[labels[k]], all_verts)
             out.append(
-                MarkerPlacement(
+                placement(
                     labels[k],
                     body,
                     parent,
                     _JOINTS[d][k],
-                    local(body, marker),
-                    local(body, surface),
-                    local(body, dorsal, True),
-                    local(body, along, True),
-                    lift_m,
-                    float(np.linalg.norm(marker - anchors[k])),
-                    0.5 if clean else subject.blend_weight[labels[k]],
-                    0.0 if clean else subject.excursion_m_per_rad[labels[k]],
-                    skin.compression,
+                    marker,
+                    surface,
+                    dorsal,
+                    along,
+                    anchors[k],
                 )
             )
         # the fingertip marker on the nail: dorsal of the distal phalanx's tuft
@@ -587,22 +624,10 @@ def place_markers(model, subject: MyoHandSubject, skin: SkinArtefacts) -> list[M
         dorsal = _unit(np.cross(along, flex_axes[2]))
         s = (dist_verts - anchors[2]) @ along / float((tip_point - anchors[2]) @ along)
         near = dist_verts[(s >= _NAIL_WINDOW[0]) & (s <= _NAIL_WINDOW[1])]
-        surface = near[np.argmax(near @ dorsal)]
-        lift_m = subject.lift_m[labels[3]]
-        marker = surface + lift_m * dorsal
+        top = near[np.argmax(near @ dorsal)]
+        marker, surface = _lift(top, dorsal, subject.lift_m[labels[3]], all_verts)
         out.append(
-            MarkerPlacement(
-                labels[3],
-                bones[3],
-                "",
-                (),
-                local(bones[3], marker),
-                local(bones[3], surface),
-                local(bones[3], dorsal, True),
-                local(bones[3], along, True),
-                lift_m,
-                float(np.linalg.norm(marker - anchors[2])),
-            )
+            placement(labels[3], chain[3], "", (), marker, surface, dorsal, along, anchors[2])
         )
     return out
 
