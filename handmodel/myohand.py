@@ -506,7 +506,7 @@ def _lift(point: np.ndarray, direction: np.ndarray, clearance: float, verts: np.
         return float(np.min(np.linalg.norm(near - (point + t * direction), axis=1))) - clearance
 
     lo, hi = 0.0, 3 * clearance + 0.005
-    for _ in range(60):
+    for _ in range(40):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if gap(mid) < 0 else (lo, mid)
     marker = point + hi * direction
@@ -852,12 +852,14 @@ def _synergy_qpos(hand: _Hand, s: np.ndarray) -> np.ndarray:
     return _qpos(hand.model, {j: _REST_Q[j] + s * _SYNERGY_Q[j] for j in names}, len(s))
 
 
-def _ball_centre(hand: _Hand, radius: float) -> np.ndarray:
+_PATH_S = np.linspace(0.0, 1.0, 401)  # synergy scales at which the fingertip paths are sampled
+
+
+def _ball_centre(hand: _Hand, radius: float, paths: np.ndarray) -> np.ndarray:
     """Where the ball sits in the palm frame (right-hand coordinates): every digit's synergy
-    path comes within ``radius`` of it (1.5 mm inside, so that contact happens)."""
+    path (``paths``, (S, 5, 3) at ``_PATH_S``) comes within ``radius`` of it (1.5 mm inside,
+    so that contact happens)."""
     hl, hb = hand.truth.hand_length_m, hand.truth.hand_breadth_m
-    s = np.linspace(0.0, 1.0, 201)
-    paths = _tips_in_palm(hand, _synergy_qpos(hand, s))  # (S, 5, 3)
     ball = np.array([0.60 * hl, 0.05 * hb, -0.055 * hl / 0.186])
     for _ in range(60):
         dist = np.linalg.norm(paths - ball, axis=-1)  # (S, 5)
@@ -872,19 +874,21 @@ def _ball_centre(hand: _Hand, radius: float) -> np.ndarray:
     return ball
 
 
-def _contact_scale(hand: _Hand, digit: str, ball: np.ndarray, radius: float) -> float:
+def _contact_scale(
+    hand: _Hand, digit: str, ball: np.ndarray, radius: float, paths: np.ndarray
+) -> float:
     """Smallest synergy scale at which the digit's fingertip marker reaches the contact sphere
     (the closest approach when it never does)."""
     k = anth.DIGITS.index(digit)
-    s = np.linspace(0.0, 1.0, 401)
-    dist = np.linalg.norm(_tips_in_palm(hand, _synergy_qpos(hand, s))[:, k] - ball, axis=-1)
+    s = _PATH_S
+    dist = np.linalg.norm(paths[:, k] - ball, axis=-1)
     inside = np.nonzero(dist <= radius)[0]
     if inside.size == 0:
         return float(s[np.argmin(dist)])
     if inside[0] == 0:
         return 0.0
     lo, hi = s[inside[0] - 1], s[inside[0]]
-    for _ in range(40):
+    for _ in range(20):
         mid = 0.5 * (lo + hi)
         tip = _tips_in_palm(hand, _synergy_qpos(hand, np.array([mid])))[0, k]
         lo, hi = (mid, hi) if np.linalg.norm(tip - ball) > radius else (lo, mid)
@@ -953,11 +957,12 @@ def _grasp(
     n = round(spec.duration_s * spec.rate_hz)
     t = np.arange(n) / spec.rate_hz
     radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
-    ball = _ball_centre(hand, radius)
+    paths = _tips_in_palm(hand, _synergy_qpos(hand, _PATH_S))
+    ball = _ball_centre(hand, radius, paths)
     q_by_name: dict[str, np.ndarray] = {}
     grip = np.ones(n, dtype=bool)
     for k, d in enumerate(anth.DIGITS):
-        scale = _contact_scale(hand, d, ball, radius)
+        scale = _contact_scale(hand, d, ball, radius, paths)
         delay = rng.uniform(0.0, 0.06) + (0.03 * k if d != "thumb" else 0.0)
         names = _digit_joint_names(d)
         prof = np.stack(

@@ -1,0 +1,369 @@
+"""Tests of handmodel.myohand: the MyoHand trials obey MyoHand's own kinematics and meshes.
+
+Every check recomputes the geometry here from a MyoHand built independently with myo-sim and
+MuJoCo (``data.xanchor``, ``data.xaxis``, the meshes), never from the simulator's tables.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")  # both are in the test extra: make test installs them
+compose = pytest.importorskip("myo_sim.build.compose")
+
+from handmodel import anthropometry as anth  # noqa: E402
+from handmodel import myohand, synth  # noqa: E402
+from handmodel.cli import main  # noqa: E402
+from handmodel.fit import FitOptions, fit_trial  # noqa: E402
+from handmodel.markers import validate_trial  # noqa: E402
+from handmodel.synth import GraspSpec, SkinArtefacts  # noqa: E402
+
+NONE = SkinArtefacts.none()
+SPEC = GraspSpec(duration_s=3.0, cycles=1)
+# MyoHand's bodies and joints per digit, written out here (not taken from the module)
+BONES = {
+    "thumb": ("trapezium_r", "firstmc_r", "proximal_thumb_r", "distal_thumb_r"),
+    "index": ("secondmc_r", "2proxph_r", "midph2_r", "distph2_r"),
+    "middle": ("thirdmc_r", "3proxph_r", "midph3_r", "distph3_r"),
+    "ring": ("fourthmc_r", "4proxph_r", "midph4_r", "distph4_r"),
+    "little": ("fifthmc_r", "5proxph_r", "midph5_r", "distph5_r"),
+}
+FLEX = {
+    "thumb": ("cmc_flexion_r", "mp_flexion_r", "ip_flexion_r"),
+    **{f: (f"mcp{k}_flexion_r", f"pm{k}_flexion_r", f"md{k}_flexion_r")
+       for k, f in enumerate(anth.FINGERS, start=2)},
+}  # fmt: skip
+
+
+class Myo:
+    """MyoHand built here, with forward kinematics at given joint angles."""
+
+    def __init__(self, model):
+        self.model = model
+        self.data = mujoco.MjData(model)
+
+    def at(self, names, q) -> mujoco.MjData:
+        self.data.qpos[:] = 0.0
+        for n, v in zip(names, q):
+            self.data.qpos[self.model.jnt_qposadr[self.model.joint(n).id]] = v
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data
+
+    def anchor(self, joint: str) -> np.ndarray:
+        return self.data.xanchor[self.model.joint(joint).id].copy()
+
+    def axis(self, joint: str) -> np.ndarray:
+        return self.data.xaxis[self.model.joint(joint).id].copy()
+
+    def palm(self):
+        """Palm frame of DESIGN.md from the anchors: origin, axes (columns) in the world."""
+        o = self.anchor("flexion_r")
+        x = self.anchor("mcp3_flexion_r") - o
+        x /= np.linalg.norm(x)
+        y = self.anchor("mcp2_flexion_r") - self.anchor("mcp5_flexion_r")
+        y -= (y @ x) * x
+        y /= np.linalg.norm(y)
+        return o, np.stack([x, y, np.cross(x, y)], axis=1)
+
+    def vertices(self, bodies=None) -> np.ndarray:
+        """World vertices of the bone meshes (of the given bodies, else of the whole hand)."""
+        m, d = self.model, self.data
+        out = []
+        for g in range(m.ngeom):
+            if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH:
+                continue
+            name = m.body(m.geom_bodyid[g]).name
+            if bodies is not None and name not in bodies:
+                continue
+            if bodies is None and not _in_hand(m, m.geom_bodyid[g]):
+                continue
+            k = m.geom_dataid[g]
+            v = m.mesh_vert[m.mesh_vertadr[k] : m.mesh_vertadr[k] + m.mesh_vertnum[k]]
+            out.append(d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T)
+        return np.concatenate(out)
+
+
+def _in_hand(m, b) -> bool:
+    lunate = m.body("lunate_r").id
+    while b > 0:
+        if b == lunate:
+            return True
+        b = m.body_parentid[b]
+    return False
+
+
+@pytest.fixture(scope="session")
+def nominal() -> Myo:
+    """MyoHand as myo-sim builds it, compiled once."""
+    return Myo(compose.build_right_hand_from_arm_spec().compile())
+
+
+@pytest.fixture(scope="session")
+def clean_study():
+    """One nominal (unscaled) subject without artefacts: a grasp and a calibration trial."""
+    subject = myohand.MyoHandSubject.nominal("N01")
+    grasp = myohand.simulate_grasp(subject, np.random.default_rng(1), SPEC, NONE)
+    cal = myohand.simulate_calibration(subject, np.random.default_rng(2), skin=NONE)
+    return grasp, cal
+
+
+@pytest.fixture(scope="session")
+def right_left():
+    """The same two subjects (one seed) as right and as left hands, with every artefact but the
+    noise (which is drawn in the lab, so it is not mirrored)."""
+    skin = dataclasses.replace(SkinArtefacts(), noise_m=0.0)
+    right = myohand.simulate_study(2, 7, "right", SPEC, skin, calibration=False)
+    left = myohand.simulate_study(2, 7, "left", SPEC, skin, calibration=False)
+    return [g for g, _ in right], [g for g, _ in left]
+
+
+def _to_world(sim, myo: Myo, t: int) -> np.ndarray:
+    """The trial's markers at frame t in MyoHand's world (via the true palm, which myo sets)."""
+    palm = sim.palm_rotation[t].T @ (sim.trial.positions_m[t] - sim.palm_origin_m[t]).T
+    o, r = myo.palm()
+    return (r @ palm).T + o
+
+
+def _marker(sim, label: str) -> int:
+    return sim.trial.labels.index(label)
+
+
+# ------------------------------------------------------------------ truth = MyoHand's anchors
+def test_truth_lengths_are_distances_of_myohand_anchors(nominal, clean_study):
+    grasp, _ = clean_study
+    truth = grasp.truth
+    for t in (0, 60, 120):
+        nominal.at(grasp.joint_names, grasp.q[t])
+        o, r = nominal.palm()
+        world = _to_world(grasp, nominal, t)
+        for d in anth.DIGITS:
+            a = [nominal.anchor(j) for j in FLEX[d]]
+            tip = world[_marker(grasp, anth.digit_markers(d)[3])]
+            expected = [np.linalg.norm(a[1] - a[0]), np.linalg.norm(a[2] - a[1]),
+                        np.linalg.norm(tip - a[2])]  # fmt: skip
+            np.testing.assert_allclose(truth.digit(d).lengths_m, expected, atol=1e-9, err_msg=d)
+            np.testing.assert_allclose(truth.digit(d).base_in_palm_m, r.T @ (a[0] - o), atol=1e-9)
+            np.testing.assert_allclose(
+                grasp.centres_in_palm_m[t, anth.DIGITS.index(d)],
+                np.stack([*(r.T @ (x - o) for x in a), r.T @ (tip - o)]),
+                atol=1e-9,
+            )
+
+
+def test_scaled_subject_scales_myohand_bones(nominal):
+    """A sampled subject's links are MyoHand's times the overall and the bone's own factor."""
+    subject = myohand.sample_subject(np.random.default_rng(3), "S", "right")
+    scaled = Myo(myohand.subject_model(subject))
+    nominal.at([], [])
+    scaled.at([], [])
+    assert abs(subject.scale - 1.0) > 0.01
+    for d in anth.DIGITS:
+        for k in (0, 1):  # link k runs inside bone k + 1 of the chain
+            j0, j1 = FLEX[d][k], FLEX[d][k + 1]
+            base = np.linalg.norm(nominal.anchor(j1) - nominal.anchor(j0))
+            got = np.linalg.norm(scaled.anchor(j1) - scaled.anchor(j0))
+            factor = subject.scale * subject.bone_scale[BONES[d][k + 1]]
+            np.testing.assert_allclose(got, base * factor, rtol=1e-9, err_msg=f"{d} {k}")
+
+
+def test_joint_angles_stay_in_myohand_ranges(nominal, clean_study, right_left):
+    m = nominal.model
+    for sim in (*clean_study, *right_left[0]):
+        for c, name in enumerate(sim.joint_names):
+            lo, hi = m.jnt_range[m.joint(name).id]
+            assert np.all(sim.q[:, c] >= lo - 1e-12) and np.all(sim.q[:, c] <= hi + 1e-12), name
+        moved = np.ptp(sim.q, axis=0)
+        assert moved.max() > 0.3  # the digits do move
+
+
+# ------------------------------------------------------------------ markers on the skin
+def test_markers_at_rest_lie_their_lift_above_the_bones(nominal, clean_study):
+    """At rest (frame 0 of the calibration) each marker is ``lift_m`` from the nearest bone
+    vertex, that vertex is the stated surface point, and the markers sit dorsally."""
+    _, cal = clean_study
+    arrays = cal.truth_arrays()
+    nominal.at(cal.joint_names, cal.q[0])
+    np.testing.assert_allclose(cal.q[0], arrays["rest_q"], atol=0)
+    o, r = nominal.palm()
+    world = _to_world(cal, nominal, 0)
+    verts = nominal.vertices()
+    for i, label in enumerate(arrays["marker_labels"]):
+        m = world[_marker(cal, label)]
+        dist = np.linalg.norm(verts - m, axis=1)
+        lift = arrays["marker_lift_m"][i]
+        assert 0.002 < lift < 0.02, label
+        np.testing.assert_allclose(dist.min(), lift, atol=1e-9, err_msg=label)
+        b = nominal.model.body(str(arrays["marker_body"][i])).id
+        surface = nominal.data.xpos[b] + nominal.data.xmat[b].reshape(3, 3) @ (
+            arrays["marker_surface_in_body_m"][i]
+        )
+        np.testing.assert_allclose(surface, verts[np.argmin(dist)], atol=1e-9, err_msg=label)
+        if not label.startswith("THUMB"):
+            assert (r.T @ (m - surface))[2] > 0.6 * lift, f"{label} is not on the back"
+        depth = arrays["marker_depth_m"][i]
+        if label == anth.WRIST_MARKER:
+            assert 0.015 <= depth <= 0.025
+            np.testing.assert_allclose(np.linalg.norm(m - o), depth, atol=1e-9)
+            np.testing.assert_allclose(cal.truth.wrist_depth_m, depth, atol=1e-12)
+
+
+def test_marker_depths_are_distances_to_the_anchors(nominal, clean_study):
+    _, cal = clean_study
+    nominal.at(cal.joint_names, cal.q[0])
+    world = _to_world(cal, nominal, 0)
+    for d in anth.DIGITS:
+        for k, label in enumerate(anth.digit_markers(d)[:3]):
+            depth = np.linalg.norm(world[_marker(cal, label)] - nominal.anchor(FLEX[d][k]))
+            np.testing.assert_allclose(cal.truth.digit(d).marker_depths_m[k], depth, atol=1e-9)
+            assert 0.004 < depth < 0.016, label
+
+
+def test_without_artefacts_a_marker_turns_by_half_its_joint(nominal, clean_study):
+    """In the calibration only one joint of each marker moves (the MCP: its flexion); its
+    marker turns about that joint's MyoHand axis, through its anchor, by half the angle."""
+    _, cal = clean_study
+    names = list(cal.joint_names)
+    nominal.at(names, cal.q[0])
+    world0 = _to_world(cal, nominal, 0)
+    rest = {}
+    for d in anth.DIGITS:
+        for k in range(3):
+            b = nominal.model.body(BONES[d][k]).id
+            rest[d, k] = (nominal.data.xmat[b].reshape(3, 3).copy(), nominal.anchor(FLEX[d][k]))
+    checked = 0
+    for t in range(0, cal.q.shape[0], 7):
+        nominal.at(names, cal.q[t])
+        world = _to_world(cal, nominal, t)
+        for d in anth.DIGITS:
+            for k, label in enumerate(anth.digit_markers(d)[:3]):
+                if d == "thumb" and k == 0:
+                    continue  # the CMC's two joints move together
+                joint = FLEX[d][k]
+                angle = cal.q[t, names.index(joint)] - cal.q[0, names.index(joint)]
+                b = nominal.model.body(BONES[d][k]).id  # the proximal bone
+                rp0, a0 = rest[d, k]
+                rp = nominal.data.xmat[b].reshape(3, 3)
+                a = nominal.anchor(joint)
+                on_parent = rp @ rp0.T @ (world0[_marker(cal, label)] - a0)  # w = 0
+                u = nominal.axis(joint)
+                half = _rotate(on_parent, u, 0.5 * angle)
+                np.testing.assert_allclose(
+                    world[_marker(cal, label)] - a, half, atol=1e-9, err_msg=f"{label} t={t}"
+                )
+                checked += abs(angle) > 0.3
+    assert checked > 20  # the joints did bend
+
+
+def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' rotation of v about the unit axis."""
+    axis = axis / np.linalg.norm(axis)
+    c, s = np.cos(angle), np.sin(angle)
+    return v * c + np.cross(axis, v) * s + axis * (axis @ v) * (1 - c)
+
+
+def test_artefacts_change_the_markers_but_not_the_truth():
+    clean = myohand.simulate_study(1, 5, "right", SPEC, NONE, calibration=False)[0][0]
+    noisy = myohand.simulate_study(1, 5, "right", SPEC, SkinArtefacts(), calibration=False)[0][0]
+    assert clean.truth.digits == noisy.truth.digits
+    np.testing.assert_array_equal(clean.q, noisy.q)
+    weights = noisy.truth_arrays()["marker_blend_weight"]
+    skinned = weights[weights < 1]
+    assert np.all(clean.truth_arrays()["marker_blend_weight"][weights < 1] == 0.5)
+    assert skinned.std() > 0.02 and np.all((skinned > 0.2) & (skinned < 0.8))
+    diff = np.nanmax(np.linalg.norm(noisy.trial.positions_m - clean.trial.positions_m, axis=-1))
+    assert diff > 0.001
+    assert np.isnan(noisy.trial.positions_m).any() and not np.isnan(clean.trial.positions_m).any()
+
+
+# ------------------------------------------------------------------ sides, seeds, files
+def test_left_is_the_mirror_image_of_right(right_left):
+    mirror = np.diag([1.0, -1.0, 1.0])
+    for right, left in zip(*right_left):
+        assert left.trial.side == "left" and right.trial.side == "right"
+        assert left.trial.labels == right.trial.labels
+        assert left.truth == right.truth.mirrored()
+        palm_r = np.einsum(
+            "tji,tmj->tmi", right.palm_rotation, right.trial.positions_m - right.palm_origin_m[:, None]
+        )  # fmt: skip
+        palm_l = np.einsum(
+            "tji,tmj->tmi", left.palm_rotation, left.trial.positions_m - left.palm_origin_m[:, None]
+        )  # fmt: skip
+        np.testing.assert_allclose(palm_l, palm_r @ mirror, atol=1e-12)
+        np.testing.assert_allclose(left.centres_in_palm_m, right.centres_in_palm_m @ mirror)
+        np.testing.assert_allclose(left.ball_centre_in_palm_m, right.ball_centre_in_palm_m @ mirror)
+
+
+def test_same_seed_same_files(tmp_path):
+    def write(folder: Path, seed: int) -> list[bytes]:
+        study = myohand.simulate_study(1, seed, "right", SPEC, SkinArtefacts(), calibration=True)
+        paths = []
+        for sim, name in ((study[0][0], "S01.trc"), (study[0][1], "S01_cal.trc")):
+            paths += synth.write_simulated(sim, folder / name)
+        return [p.read_bytes() for p in paths]
+
+    a, b, c = write(tmp_path / "a", 11), write(tmp_path / "b", 11), write(tmp_path / "c", 12)
+    assert a == b
+    assert a[0] != c[0]
+
+
+def test_truth_files_hold_the_marker_placement(tmp_path, clean_study):
+    grasp, _ = clean_study
+    synth.write_simulated(grasp, tmp_path / "N01.trc")
+    truth, arrays = synth.load_truth(tmp_path / "N01.trc")
+    assert truth == grasp.truth
+    assert str(arrays["simulator"]) == "myohand"
+    assert list(arrays["joint_names"]) == list(grasp.joint_names)
+    np.testing.assert_array_equal(arrays["q"], grasp.q)
+    labels = list(arrays["marker_labels"])
+    assert sorted(labels) == sorted(anth.REQUIRED_MARKERS)
+    assert str(arrays["marker_joints"][labels.index("INDEX_MCP")]).split(",") == [
+        "mcp2_flexion_r",
+        "mcp2_abduction_r",
+    ]
+    assert str(arrays["marker_body"][labels.index("RING_TIP")]) == "distph4_r"
+    assert arrays["marker_offset_in_body_m"].shape == (21, 3)
+
+
+def test_cli_synth_myohand(tmp_path, capsys):
+    out = tmp_path / "m"
+    rc = main(["synth", "--simulator", "myohand", "--out", str(out), "--subjects", "1",
+               "--duration-s", "2", "--side", "left", "--calibration"])  # fmt: skip
+    assert rc == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["S01.trc", "S01.truth.json", "S01.truth.npz", "S01_cal.trc",
+                     "S01_cal.truth.json", "S01_cal.truth.npz"]  # fmt: skip
+    truth, arrays = synth.load_truth(out / "S01.trc")
+    assert truth.side == "left" and str(arrays["simulator"]) == "myohand"
+    assert main(["synth", "--simulator", "myohand", "--out", str(out), "--subjects", "1"]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ the fitter can use it
+def test_trial_validates_and_fits(right_left):
+    sim = right_left[1][0]  # a left hand with artefacts and gaps
+    validate_trial(sim.trial)
+    result = fit_trial(sim.trial, options=FitOptions(method="esm", restarts=0, max_iterations=15))
+    assert result.params.side == "left"
+    for d in anth.DIGITS:
+        assert np.all(np.isfinite(result.params.digit(d).lengths_m))
+
+
+def test_independent_of_the_fitter():
+    """The simulator imports nothing from the fitter's geometry (no bisector, no skin model)."""
+    tree = ast.parse(inspect.getsource(myohand))
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            imported.add(node.module or "")
+        elif isinstance(node, ast.Import):
+            imported.update(a.name for a in node.names)
+    assert not {m for m in imported if m.split(".")[-1] in ("landmarks", "fit")}
+    used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert not used & {"joint_normals", "joint_tangents", "back_normal", "centres_from_markers"}
+    assert dataclasses.is_dataclass(myohand.MyoHandTrial)
