@@ -200,8 +200,9 @@ def test_markers_at_rest_lie_their_lift_above_the_bones(nominal, clean_study):
         assert 0.002 < lift < 0.02, label
         np.testing.assert_allclose(dist.min(), lift, atol=1e-9, err_msg=label)
         b = nominal.model.body(str(arrays["marker_body"][i])).id
-        surface = nominal.data.xpos[b] + nominal.data.xmat[b].reshape(3, 3) @ (
-            arrays["marker_surface_in_body_m"][i]
+        surface = (
+            nominal.data.xpos[b]
+            + nominal.data.xmat[b].reshape(3, 3) @ (arrays["marker_surface_in_body_m"][i])
         )
         np.testing.assert_allclose(surface, verts[np.argmin(dist)], atol=1e-9, err_msg=label)
         if not label.startswith("THUMB"):
@@ -288,12 +289,12 @@ def test_left_is_the_mirror_image_of_right(right_left):
         assert left.trial.side == "left" and right.trial.side == "right"
         assert left.trial.labels == right.trial.labels
         assert left.truth == right.truth.mirrored()
-        palm_r = np.einsum(
-            "tji,tmj->tmi", right.palm_rotation, right.trial.positions_m - right.palm_origin_m[:, None]
-        )  # fmt: skip
-        palm_l = np.einsum(
-            "tji,tmj->tmi", left.palm_rotation, left.trial.positions_m - left.palm_origin_m[:, None]
-        )  # fmt: skip
+        palm_r, palm_l = (
+            np.einsum(
+                "tji,tmj->tmi", s.palm_rotation, s.trial.positions_m - s.palm_origin_m[:, None]
+            )
+            for s in (right, left)
+        )
         np.testing.assert_allclose(palm_l, palm_r @ mirror, atol=1e-12)
         np.testing.assert_allclose(left.centres_in_palm_m, right.centres_in_palm_m @ mirror)
         np.testing.assert_allclose(left.ball_centre_in_palm_m, right.ball_centre_in_palm_m @ mirror)
