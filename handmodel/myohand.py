@@ -10,13 +10,14 @@ or :mod:`handmodel.fit`):
 
 - a subject is MyoHand scaled overall to a hand length of the paper's population, then per
   bone by a few percent, with its own hand breadth and thumb base (offset and orientation);
-- a marker over a joint sits on the dorsal bone surface at the joint (the most dorsal mesh
-  vertex of the two bones within a few mm of the joint anchor along the distal bone), lifted
-  along that bone's dorsal direction by a soft-tissue thickness, and moves with the two bones
+- a marker over a joint sits over the dorsal bone surface at the joint (the most dorsal mesh
+  vertex of the two bones within 1.5 mm of the joint anchor along the distal bone), lifted
+  along that bone's dorsal direction until it is a soft-tissue thickness away from every bone
+  vertex, and moves with the two bones
   by a blend weight (skinning: it turns by ``w`` times the joint's rotation about MyoHand's own
   axes of that joint; ``w`` is one half without artefacts). The fingertip marker sits on the
   nail, rigidly on the distal phalanx; the WRIST marker on the back of the hand over the
-  capitate, 15-25 mm above the wrist joint centre;
+  capitate's head, 15-25 mm from the wrist joint centre;
 - skin artefacts: the blend weight varies per marker, the skin slides along the distal bone in
   proportion to the joint's rotation, the tissue is compressed in proportion to it, plus the
   measurement noise, the hand's drift in the lab and the occlusion gaps of our simulator.
@@ -81,30 +82,28 @@ _JOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
 # flex with negative angles, and so does its CMC toward the little finger).
 _FLEXION_SIGN = {"thumb": -1.0, **{f: 1.0 for f in anth.FINGERS}}
 
-# Natural full extension (where the markers are placed) and the grasp synergy, in MyoHand's
-# joints (radians; abduction positive radially, as MyoHand's axes point).
-_REST_Q: dict[str, float] = {
-    "cmc_flexion_r": 0.40,
-    "cmc_abduction_r": -0.45,
-    "mp_flexion_r": 0.0,
-    "ip_flexion_r": -0.10,
-}
-_SYNERGY_Q: dict[str, float] = {
-    "cmc_flexion_r": -0.50,
-    "cmc_abduction_r": 1.00,
-    "mp_flexion_r": -0.70,
-    "ip_flexion_r": -1.00,
-}
-for _k, _f, _abd, _syn in (
-    (2, "index", (0.06, -0.10), (1.10, 1.35, 1.00)),
-    (3, "middle", (0.0, 0.0), (1.15, 1.40, 1.00)),
-    (4, "ring", (-0.05, 0.06), (1.20, 1.40, 1.00)),
-    (5, "little", (-0.10, 0.14), (1.35, 1.40, 1.00)),
-):
-    _REST_Q.update({f"mcp{_k}_flexion_r": 0.06, f"mcp{_k}_abduction_r": _abd[0]})
-    _REST_Q.update({f"pm{_k}_flexion_r": 0.12, f"md{_k}_flexion_r": 0.08})
-    _SYNERGY_Q.update({f"mcp{_k}_flexion_r": _syn[0], f"mcp{_k}_abduction_r": _abd[1]})
-    _SYNERGY_Q.update({f"pm{_k}_flexion_r": _syn[1], f"md{_k}_flexion_r": _syn[2]})
+
+def _motion_tables() -> tuple[dict[str, float], dict[str, float]]:
+    """Natural full extension (where the markers are placed) and the grasp synergy (the change
+    at full grip), in MyoHand's joints (radians; abduction positive radially, as MyoHand's
+    axes point; the thumb flexes with negative angles)."""
+    rest = {"cmc_flexion_r": 0.40, "cmc_abduction_r": -0.45, "mp_flexion_r": 0.0}
+    synergy = {"cmc_flexion_r": -0.50, "cmc_abduction_r": 1.00, "mp_flexion_r": -0.70}
+    rest["ip_flexion_r"], synergy["ip_flexion_r"] = -0.10, -1.00
+    fingers = {  # abduction at rest and its change, then MCP, PIP, DIP flexion changes
+        "index": ((0.06, -0.10), (1.10, 1.35, 1.00)),
+        "middle": ((0.0, 0.0), (1.15, 1.40, 1.00)),
+        "ring": ((-0.05, 0.06), (1.20, 1.40, 1.00)),
+        "little": ((-0.10, 0.14), (1.35, 1.40, 1.00)),
+    }
+    for f, (abd, flex) in fingers.items():
+        (mcp_flex, mcp_abd), (pip,), (dip,) = _JOINTS[f]
+        rest.update({mcp_flex: 0.06, mcp_abd: abd[0], pip: 0.12, dip: 0.08})
+        synergy.update({mcp_flex: flex[0], mcp_abd: abd[1], pip: flex[1], dip: flex[2]})
+    return rest, synergy
+
+
+_REST_Q, _SYNERGY_Q = _motion_tables()
 
 # Marker placement (metres). Lift: skin and soft tissue over the bone plus the marker radius
 # (5 mm markers); the search window runs along the distal bone from the joint anchor.

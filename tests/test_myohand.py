@@ -11,18 +11,17 @@ import dataclasses
 import inspect
 from pathlib import Path
 
+import mujoco  # mujoco and myo-sim are in the test extra: make test installs them
 import numpy as np
 import pytest
+from myo_sim.build import compose
 
-mujoco = pytest.importorskip("mujoco")  # both are in the test extra: make test installs them
-compose = pytest.importorskip("myo_sim.build.compose")
-
-from handmodel import anthropometry as anth  # noqa: E402
-from handmodel import myohand, synth  # noqa: E402
-from handmodel.cli import main  # noqa: E402
-from handmodel.fit import FitOptions, fit_trial  # noqa: E402
-from handmodel.markers import validate_trial  # noqa: E402
-from handmodel.synth import GraspSpec, SkinArtefacts  # noqa: E402
+from handmodel import anthropometry as anth
+from handmodel import myohand, synth
+from handmodel.cli import main
+from handmodel.fit import FitOptions, fit_trial
+from handmodel.markers import validate_trial
+from handmodel.synth import GraspSpec, SkinArtefacts
 
 NONE = SkinArtefacts.none()
 SPEC = GraspSpec(duration_s=3.0, cycles=1)
@@ -368,3 +367,14 @@ def test_independent_of_the_fitter():
     used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
     assert not used & {"joint_normals", "joint_tangents", "back_normal", "centres_from_markers"}
     assert dataclasses.is_dataclass(myohand.MyoHandTrial)
+
+
+def test_bad_requests_are_one_sentence():
+    from handmodel.errors import HandModelError
+
+    with pytest.raises(HandModelError, match="at least one subject"):
+        myohand.simulate_study(0)
+    with pytest.raises(HandModelError, match="side"):
+        myohand.simulate_study(1, side="both")
+    with pytest.raises(HandModelError, match="scale factors"):
+        dataclasses.replace(myohand.MyoHandSubject.nominal(), scale=3.0)
