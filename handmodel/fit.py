@@ -78,9 +78,9 @@ class FitOptions:
         slide_penalty: weight of the D term in the refined method (per m^2 of depth change).
         nail_height_ratio: the fingertip marker sits on the nail, dorsal of the distal
             segment's axis, by this fraction of the DIP (IP) marker's depth (a stated prior
-            that a grasp cannot identify: on our two simulators the equivalent height lies
-            between 0 (MyoHand's skinned markers) and 0.95 (ours); 0.5 halves the worst
-            middle/distal bias of either). 0 puts the marker on the axis.
+            from anatomy: the dorsal skin runs from the DIP to the nail at about the same
+            height, a little lower toward the tip; a grasp cannot identify it, see
+            docs/method.md). 0 puts the marker on the axis.
         max_frames: complete frames (evenly spread) the optimizer uses per digit; the lengths
             are then averaged over all complete frames.
     """
@@ -99,7 +99,7 @@ class FitOptions:
     skin_bound_m_per_rad: float = 0.008
     min_length_noise_m: float = 3e-4
     min_skin_model_gain: float = 0.05
-    nail_height_ratio: float = 0.5
+    nail_height_ratio: float = 0.75
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
