@@ -76,6 +76,11 @@ class FitOptions:
         min_bend_range_rad: a digit whose joints bend less than this over the trial cannot
             identify its depths; its depths stay at the priors and a warning is raised.
         slide_penalty: weight of the D term in the refined method (per m^2 of depth change).
+        nail_height_ratio: the fingertip marker sits on the nail, dorsal of the distal
+            segment's axis, by this fraction of the DIP (IP) marker's depth (a stated prior
+            from anatomy: the dorsal skin runs from the DIP to the nail at about the same
+            height, a little lower toward the tip; a grasp cannot identify it, see
+            docs/method.md). 0 puts the marker on the axis.
         max_frames: complete frames (evenly spread) the optimizer uses per digit; the lengths
             are then averaged over all complete frames.
     """
@@ -94,6 +99,7 @@ class FitOptions:
     skin_bound_m_per_rad: float = 0.008
     min_length_noise_m: float = 3e-4
     min_skin_model_gain: float = 0.05
+    nail_height_ratio: float = 0.75
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -240,7 +246,9 @@ class _DigitCost:
     radian of bend (nine numbers); the bend is counted from the trial's most extended posture.
     """
 
-    def __init__(self, digit: str, prep: _Prepared, method: str, slide_penalty: float):
+    def __init__(
+        self, digit: str, prep: _Prepared, method: str, slide_penalty: float, nail_ratio: float
+    ):
         chain = prep.chains[digit]
         ok = np.isfinite(chain).all(axis=(1, 2)) & np.isfinite(prep.wrist_centre).all(axis=1)
         ok &= np.isfinite(prep.rotation).all(axis=(1, 2))
@@ -248,15 +256,20 @@ class _DigitCost:
         self.valid = ok
         self.markers = chain[ok]
         self.wc = prep.wrist_centre[ok]
-        self.z = prep.back[ok]
+        # the palm side of the base joint's bisector: the back of the metacarpals, whose
+        # dorsal normal is the palm frame's z (not the normal through the wrist *marker*,
+        # which tilts with the tissue over the wrist)
+        self.z = prep.rotation[ok][:, :, 2]
+        self.nail_ratio = nail_ratio
         ref = thumb_axis_reference(prep.side_sign)
         self.thumb_ref = np.einsum("tij,j->ti", prep.rotation[ok], ref)
         self.axis = flexion_axis(digit, self.markers, prep.rotation[ok][:, :, 2], self.thumb_ref)
         prior = np.array(anth.NOMINAL_MARKER_DEPTH_M[digit])
         self.start = centres_from_markers(
-            digit, self.markers, prior[None], self.z, axis=self.axis, iterations=4
-        )
-        bend = joint_bends(self.start, self.axis, self.z)
+            digit, self.markers, prior[None], self.z, axis=self.axis, iterations=4,
+            tip_height_m=nail_ratio * prior[2],
+        )  # fmt: skip
+        bend = joint_bends(self.start, self.axis, self.z, nail_ratio * prior[2])
         self.bend_ref = np.percentile(bend, 2, axis=0) if len(bend) else np.zeros(3)
         self.bend = bend - self.bend_ref
         self.method = method
@@ -301,6 +314,7 @@ class _DigitCost:
         return centres_from_markers(
             self.digit, self.markers[None], x[:, None, :3], self.z[None], axis=self.axis[None],
             start=self.start[None], iterations=self.iterations, skin=skin,
+            tip_height_m=self.nail_ratio * x[:, None, 2],
         )  # fmt: skip
 
     def lengths(self, x: np.ndarray) -> np.ndarray:
@@ -502,7 +516,9 @@ def _phalanx_variance(fit: DigitFit) -> float:
 def _fit_digit(
     digit: str, prep: _Prepared, method: str, options: FitOptions, seed: int, start=None
 ):
-    full_cost = _DigitCost(digit, prep, method, options.slide_penalty)  # every complete frame
+    full_cost = _DigitCost(  # every complete frame
+        digit, prep, method, options.slide_penalty, options.nail_height_ratio
+    )
     cost = full_cost.subset(options.max_frames)  # what the optimizer iterates on
     n = int(full_cost.valid.sum())
     if n < 10:
@@ -532,8 +548,11 @@ def _fit_digit(
     elif method != "esm":
         cost.noise_m = max(full_cost.length_noise(x0), options.min_length_noise_m)
         x, _ = _least_squares(cost, x0, lower, upper)
-    elif start is None:  # the paper's evolutionary strategy, with restarts
-        x, _ = _cma_minimize(cost, x0, lower, upper, options, seed)
+    elif start is None:  # the paper's evolutionary strategy, with restarts; the global
+        # search only has to find the basin, on fewer frames; the later passes polish
+        search = full_cost.subset(max(12, options.max_frames // 3))
+        x, _ = _cma_minimize(search, x0, lower, upper, options, seed)
+        cost.evaluations += search.evaluations
     else:  # a later pass: polish the last solution locally (the cost is a sum of squares)
         x, _ = _least_squares(cost, x0, lower, upper)
     f = float(full_cost(x[None])[0])
@@ -557,6 +576,32 @@ def _fit_digit(
     return fit, full
 
 
+def _thumb_rest_rpy(centres_in_palm: np.ndarray, s: int, ip_depth_m: float, options) -> tuple:
+    """The thumb's base frame at q = 0, measured: the metacarpal frame of its most extended
+    postures (x along the metacarpal, y the MCP/IP flexion axis, the normal of the thumb's
+    plane), as roll, pitch, yaw in the palm frame; the nominal one without such frames."""
+    c = centres_in_palm[np.isfinite(centres_in_palm).all(axis=(1, 2))]
+    nominal = THUMB_REST_RPY_RIGHT
+    if len(c) < 10:
+        return (s * nominal[0], nominal[1], s * nominal[2])
+    ref = thumb_axis_reference(s)
+    axis = flexion_axis("thumb", c, np.broadcast_to([0.0, 0.0, 1.0], (len(c), 3)), ref[None])
+    h = options.nail_height_ratio * ip_depth_m
+    bend = joint_bends(c, axis, np.broadcast_to([0.0, 0.0, 1.0], (len(c), 3)), h).sum(axis=1)
+    ext = bend <= np.percentile(bend, 5)
+    x = unit(unit(c[ext, 1] - c[ext, 0]).mean(axis=0))
+    y = axis[ext].mean(axis=0)
+    y = unit(y - np.dot(y, x) * x)
+    z = np.cross(x, y)
+    return _rpy(np.stack([x, y, z], axis=1))
+
+
+def _rpy(m: np.ndarray) -> tuple[float, float, float]:
+    """URDF roll, pitch, yaw of a rotation matrix (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    pitch = -math.asin(max(-1.0, min(1.0, float(m[2, 0]))))
+    return (math.atan2(m[2, 1], m[2, 2]), pitch, math.atan2(m[1, 0], m[0, 0]))
+
+
 def _assemble(prep, subject, side, fits, centres, options, method):
     warns: list[str] = []
     wrist_depth = options.wrist_depth_m
@@ -578,9 +623,11 @@ def _assemble(prep, subject, side, fits, centres, options, method):
         if d == "middle":  # on the palm x axis by the frame's definition
             base = np.array([np.linalg.norm(base), 0.0, 0.0])
         lengths = tuple(link.length_m for link in fit.links[1:])
-        rest = THUMB_REST_RPY_RIGHT if d == "thumb" else (0.0, 0.0, 0.0)
-        rest = (s * rest[0], rest[1], s * rest[2])
-        digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, name=d)
+        rest = (0.0, 0.0, 0.0)
+        if d == "thumb":
+            rest = _thumb_rest_rpy(to_frame(centres[d], R, o), s, fit.depths_m[2], options)
+        tip_h = options.nail_height_ratio * fit.depths_m[2]
+        digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, tip_h, name=d)
         links = list(fit.links)
         links[0] = LinkDiagnostics(
             links[0].name,

@@ -150,16 +150,26 @@ def flexion_axis(
     return np.where(bad[..., None], np.nan, a * sign)
 
 
-def joint_normals(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
-    """Bisector directions (..., 3, 3) of the three joints of a digit (see module doc)."""
-    u = unit(np.diff(points, axis=-2))  # (..., 3 segments, 3)
-    dorsal = unit(cross(u, axis[..., None, :]))
-    # the palm's dorsal normal, projected into the digit's flexion plane (a no-op for the
-    # fingers, whose axes are perpendicular to it; the thumb's plane is oblique to the palm)
-    z, _ = _palm_side(axis, z_palm)
-    z = np.broadcast_to(z[..., None, :], (*dorsal.shape[:-2], 1, 3))
-    prev = np.concatenate([z, dorsal[..., :-1, :]], axis=-2)
-    return unit(prev + dorsal)
+def segment_directions(
+    points: np.ndarray, axis: np.ndarray, tip_height_m: np.ndarray | float | None = None
+) -> np.ndarray:
+    """Unit directions (..., 3, 3) of the three segments of a digit.
+
+    The last segment runs from the third joint toward the fingertip marker; a marker on the
+    nail sits ``tip_height_m`` dorsal of the distal segment's axis, so the segment's own
+    direction is the marker line turned back by ``asin(tip_height_m / |tip - joint|)`` about
+    the flexion axis.
+    """
+    d = np.diff(points, axis=-2)
+    norm = np.sqrt(np.einsum("...i,...i->...", d, d))
+    u = d / np.maximum(norm, EPS)[..., None]
+    if tip_height_m is None:
+        return u
+    sin = np.clip(np.asarray(tip_height_m) / np.maximum(norm[..., 2], EPS), -0.9, 0.9)[..., None]
+    u3 = u[..., 2, :]
+    bone = np.sqrt(1.0 - sin * sin) * u3 + sin * cross(axis, u3)
+    first = np.broadcast_to(u[..., :2, :], (*bone.shape[:-1], 2, 3))
+    return np.concatenate([first, bone[..., None, :]], axis=-2)
 
 
 def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,29 +179,56 @@ def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.nda
     return z, cross(axis, z)
 
 
-def _directions(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
-    """Unit directions (..., 4, 3): the palm side at the base joint, then the three segments."""
-    _, u0 = _palm_side(axis, z_palm)
-    u = unit(np.diff(points, axis=-2))
-    u0 = np.broadcast_to(u0[..., None, :], (*u.shape[:-2], 1, 3))
-    return np.concatenate([u0, u], axis=-2)
+def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
+    """Bisectors, and with ``bends`` tangents and bends (..., 3[, 3]), of a digit's joints.
+
+    ``palm_side`` is :func:`_palm_side` of the axis (the proximal side of the base joint).
+    Segment directions are computed once and shared (this is the fit's inner loop).
+    """
+    z, u0 = palm_side
+    u = segment_directions(points, axis, tip_height_m)
+    lead = u.shape[:-2]
+    dirs = np.concatenate([np.broadcast_to(u0[..., None, :], (*lead, 1, 3)), u], axis=-2)
+    dorsal = unit(cross(u, axis[..., None, :]))
+    z = np.broadcast_to(z[..., None, :], (*lead, 1, 3))
+    normals = unit(np.concatenate([z, dorsal[..., :-1, :]], -2) + dorsal)
+    if not bends:
+        return normals, None, None
+    tangents = unit(dirs[..., :-1, :] + dirs[..., 1:, :])
+    cos = np.clip(np.einsum("...i,...i->...", dirs[..., :-1, :], dirs[..., 1:, :]), -1.0, 1.0)
+    return normals, tangents, np.arccos(cos)
 
 
-def joint_tangents(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
+def joint_normals(
+    points: np.ndarray,
+    axis: np.ndarray,
+    z_palm: np.ndarray,
+    tip_height_m: np.ndarray | float | None = None,
+) -> np.ndarray:
+    """Bisector directions (..., 3, 3) of the three joints of a digit (see module doc).
+
+    At the base joint the palm's dorsal normal is projected into the digit's flexion plane (a
+    no-op for the fingers, whose axes are perpendicular to it; the thumb's plane is oblique).
+    """
+    return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m)[0]
+
+
+def joint_tangents(
+    points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
+) -> np.ndarray:
     """Directions (..., 3, 3) along the digit at each joint: the mean of the two sides.
 
     At the base joint the proximal side is the palm (see :func:`_palm_side`), so neither
     the tangents nor the bends depend on the wrist centre, which a still wrist leaves free.
     """
-    u = _directions(points, axis, z_palm)
-    return unit(u[..., :-1, :] + u[..., 1:, :])
+    return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[1]
 
 
-def joint_bends(points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray) -> np.ndarray:
+def joint_bends(
+    points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
+) -> np.ndarray:
     """Bend angle (..., 3) at each joint between its two sides (radians)."""
-    u = _directions(points, axis, z_palm)
-    cos = np.clip(np.sum(u[..., :-1, :] * u[..., 1:, :], axis=-1), -1.0, 1.0)
-    return np.arccos(cos)
+    return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[2]
 
 
 def centres_from_markers(
@@ -204,6 +241,7 @@ def centres_from_markers(
     axis: np.ndarray | None = None,
     start: np.ndarray | None = None,
     skin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    tip_height_m: np.ndarray | float | None = None,
 ) -> np.ndarray:
     """Joint centres of one digit from its skin markers.
 
@@ -224,6 +262,8 @@ def centres_from_markers(
             (:func:`joint_tangents`) per radian of bend beyond ``bend_ref`` (the bend of the
             posture in which the markers were placed); the bends are those of the current
             centres, iterated with the bisectors.
+        tip_height_m: (...) height of the fingertip marker above the distal segment's axis
+            (a nail marker; :func:`segment_directions`); None for a marker on the axis.
 
     Returns:
         (..., 4, 3) centres; the tip stays the tip marker.
@@ -232,16 +272,18 @@ def centres_from_markers(
     if axis is None:
         axis = flexion_axis(digit, markers, z_palm, thumb_ref)
     pts = markers if start is None else start
+    h = tip_height_m
+    side = _palm_side(axis, z_palm)
     for _ in range(iterations):
-        n = joint_normals(pts, axis, z_palm)
+        n, t, bend = _joint_geometry(pts, axis, side, h, bends=skin is not None)
         if skin is None:
             inner = markers[..., :3, :] - depths_m[..., :, None] * n
         else:
             compression, excursion, bend_ref = skin
-            bend = joint_bends(pts, axis, z_palm) - bend_ref
+            bend = bend - bend_ref
             depth = depths_m + compression * bend
             inner = markers[..., :3, :] - depth[..., :, None] * n
-            inner = inner - (excursion * bend)[..., :, None] * joint_tangents(pts, axis, z_palm)
+            inner = inner - (excursion * bend)[..., :, None] * t
         tip = np.broadcast_to(markers[..., 3:, :], (*inner.shape[:-2], 1, 3))
         pts = np.concatenate([inner, tip], axis=-2)
     return pts

@@ -167,10 +167,12 @@ def sample_subject(rng: np.random.Generator, subject: str, side: str = "right") 
         depths = tuple(
             v * float(np.clip(rng.normal(1.0, 0.12), 0.7, 1.3)) for v in p.marker_depths_m
         )
+        # the fingertip marker sits on the nail, dorsal of the distal segment's axis
+        tip_h = depths[2] * float(rng.uniform(0.55, 0.95))
         rest = p.rest_rpy_rad
         if d == "thumb":
             rest = tuple(r + rng.normal(0, math.radians(4)) for r in THUMB_REST_RPY_RIGHT)
-        digits[d] = DigitParameters(b, lengths, depths, rest, name=d)
+        digits[d] = DigitParameters(b, lengths, depths, rest, tip_h, name=d)
     truth = base.replace(
         wrist_depth_m=anth.NOMINAL_WRIST_DEPTH_M * float(np.clip(rng.normal(1, 0.12), 0.7, 1.3)),
         source="synth",
@@ -349,6 +351,44 @@ def _true_flexion_axis(digit: str, centres: np.ndarray, frames: np.ndarray) -> n
     return unit(np.cross([0.0, 0.0, 1.0], centres[..., 1, :] - centres[..., 0, :]))
 
 
+def lab_drift(rng: np.random.Generator, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The palm's pose in the lab over time ``t`` (s): a random placement plus a slow drift.
+
+    The hand drifts by a few mm and a few degrees over the trial. Returns the palm axes in the
+    lab (T, 3, 3) and the palm origin (T, 3).
+    """
+    duration = max(t[-1], 1.0)
+    w = 2 * np.pi / duration
+    ph = rng.uniform(0, 2 * np.pi, 6)
+    drift = 0.003 * np.stack([np.sin(w * t + ph[i]) for i in range(3)], axis=-1)
+    ang = np.radians(2.0) * np.stack([np.sin(w * t + ph[3 + i]) for i in range(3)], axis=-1)
+    base_rot = rot_z(rng.uniform(-np.pi, np.pi)) @ rot_x(np.pi / 2 * rng.uniform(-0.2, 0.2))
+    R = base_rot @ rot_z(ang[:, 2]) @ rot_y(ang[:, 1]) @ rot_x(ang[:, 0])
+    return R, np.array([0.35, 0.10, 0.95]) + drift
+
+
+def measured(
+    markers_lab: np.ndarray, labels: list[str], rng: np.random.Generator, skin: SkinArtefacts
+) -> np.ndarray:
+    """True marker positions (T, M, 3) as a camera system reports them: noise and gaps.
+
+    Gaps (NaN) fall on four of the fingertip and thumb markers, one or two each.
+    """
+    n = markers_lab.shape[0]
+    if skin.noise_m > 0:
+        markers_lab = markers_lab + rng.normal(0.0, skin.noise_m, markers_lab.shape)
+    else:
+        markers_lab = markers_lab.copy()
+    if skin.gaps:
+        candidates = [i for i, lab in enumerate(labels) if lab.endswith("_TIP") or "THUMB" in lab]
+        for i in rng.choice(candidates, size=4, replace=False):
+            for _ in range(int(rng.integers(1, 3))):
+                length = int(rng.integers(5, 25))
+                start = int(rng.integers(0, max(1, n - length)))
+                markers_lab[start : start + length, i] = np.nan
+    return markers_lab
+
+
 def _simulate_markers(
     truth: HandParameters,
     q_digits: dict[str, np.ndarray],
@@ -361,7 +401,6 @@ def _simulate_markers(
     s = truth.mirror_sign
     n = next(iter(q_digits.values())).shape[0]
     t = np.arange(n) / rate_hz
-    duration = max(t[-1], 1.0)
     q_by_joint: dict[str, np.ndarray] = {}
     centres = np.zeros((n, 5, 4, 3))
     frames = np.zeros((n, 5, 3, 3, 3))
@@ -370,14 +409,7 @@ def _simulate_markers(
             q_by_joint[name] = q_digits[d][:, j]
         centres[:, k], frames[:, k] = digit_fk(d, truth.digit(d), q_digits[d], s)
 
-    # The hand drifts slightly in the lab: a few mm and a few degrees, slowly.
-    w = 2 * np.pi / duration
-    ph = rng.uniform(0, 2 * np.pi, 6)
-    drift = 0.003 * np.stack([np.sin(w * t + ph[i]) for i in range(3)], axis=-1)
-    ang = np.radians(2.0) * np.stack([np.sin(w * t + ph[3 + i]) for i in range(3)], axis=-1)
-    base_rot = rot_z(rng.uniform(-np.pi, np.pi)) @ rot_x(np.pi / 2 * rng.uniform(-0.2, 0.2))
-    R = base_rot @ rot_z(ang[:, 2]) @ rot_y(ang[:, 1]) @ rot_x(ang[:, 0])
-    origin = np.array([0.35, 0.10, 0.95]) + drift
+    R, origin = lab_drift(rng, t)
 
     # Skin markers in the palm frame. The wrist marker sits above the wrist centre along the
     # back-of-hand normal, which itself depends on the marker (a fast fixed point).
@@ -388,6 +420,7 @@ def _simulate_markers(
             truth.wrist_depth_m * back, mcp["index"], mcp["middle"], mcp["little"], s
         )
     back = np.broadcast_to(back, (n, 3))
+    palm_z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (n, 3))
     labels = [anth.WRIST_MARKER]
     pts = [truth.wrist_depth_m * back]
     skin_truth: dict[str, dict[str, np.ndarray]] = {}
@@ -395,13 +428,16 @@ def _simulate_markers(
         p = truth.digit(d)
         c = centres[:, k]
         axis = _true_flexion_axis(d, c, frames[:, k])
-        normals = joint_normals(c, axis, back)
-        tangent = joint_tangents(c, axis, back)
+        # the base joint's palm side is the back of the metacarpals (the palm's z), the
+        # third joint's distal side the distal bone (the tip marker sits on the nail above it)
+        h = p.tip_height_m
+        normals = joint_normals(c, axis, palm_z, h)
+        tangent = joint_tangents(c, axis, palm_z, h)
         # Skin excursion and compression grow with the bend away from the posture in which
         # the markers were placed (natural full extension), where both are zero.
         rest, rest_frames = digit_fk(d, p, np.array(_EXTENSION[d]), s)
-        bend_ref = joint_bends(rest, _true_flexion_axis(d, rest, rest_frames), back[0])
-        bend = joint_bends(c, axis, back) - bend_ref
+        bend_ref = joint_bends(rest, _true_flexion_axis(d, rest, rest_frames), palm_z[0], h)
+        bend = joint_bends(c, axis, palm_z, h) - bend_ref
         depth = np.array(p.marker_depths_m) * (1 - skin.compression * bend)
         k_slide = excursions[d]
         m = c[:, :3] + depth[..., None] * normals + (k_slide * bend)[..., None] * tangent
@@ -417,15 +453,7 @@ def _simulate_markers(
         pts.append(c[:, 3])
     markers_palm = np.stack(pts, axis=1)
     markers_lab = np.einsum("tij,tmj->tmi", R, markers_palm) + origin[:, None, :]
-    if skin.noise_m > 0:
-        markers_lab = markers_lab + rng.normal(0.0, skin.noise_m, markers_lab.shape)
-    if skin.gaps:
-        candidates = [i for i, lab in enumerate(labels) if lab.endswith("_TIP") or "THUMB" in lab]
-        for i in rng.choice(candidates, size=4, replace=False):
-            for _ in range(int(rng.integers(1, 3))):
-                length = int(rng.integers(5, 25))
-                start = int(rng.integers(0, max(1, n - length)))
-                markers_lab[start : start + length, i] = np.nan
+    markers_lab = measured(markers_lab, labels, rng, skin)
     trial = MarkerTrial(
         positions_m=markers_lab,
         labels=tuple(labels),
