@@ -59,6 +59,19 @@ class UnitsError(TrialError):
     """The units of a trial are unknown or its coordinates are implausible for a hand."""
 
 
+class TrialWarning(UserWarning):
+    """Part of a trial file was ignored or is doubtful; the message names the file.
+
+    Attributes:
+        path: the trial file, or None.
+    """
+
+    def __init__(self, message: str, path: str | Path | None = None):
+        self.path = None if path is None else Path(path)
+        prefix = f"{self.path}: " if self.path is not None else ""
+        super().__init__(prefix + message)
+
+
 class ModelError(HandModelError):
     """A URDF or kinematic model is unusable (missing joint or frame, wrong structure)."""
 

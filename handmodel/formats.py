@@ -13,14 +13,15 @@ from __future__ import annotations
 import csv
 import io
 import math
-import struct
+import warnings
+from collections import Counter
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from .errors import DependencyError, TrialError, UnitsError
-from .markers import MarkerSet, MarkerTrial, validate_trial
+from .errors import DependencyError, TrialError, TrialWarning, UnitsError
+from .markers import DEFAULT_LABELS, MarkerSet, MarkerTrial, canonical_label, validate_trial
 from .output import atomic_path, write_atomic
 
 SUFFIXES: tuple[str, ...] = (".c3d", ".trc", ".csv")
@@ -118,6 +119,27 @@ def _split_prefix(labels: list[str]) -> str | None:
     return None
 
 
+def _drop_unneeded_duplicates(raw: _Raw, markerset: MarkerSet, path: Path) -> _Raw:
+    """Drop, with a warning, labels outside the marker set that are empty or occur twice.
+
+    A lab's body marker set must not keep the hand from being read; the markers the marker
+    set needs must still be unique (MarkerSet.apply refuses a duplicate of those).
+    """
+    needed = set(DEFAULT_LABELS) | set(markerset.mapping.values())
+    keys = [markerset.mapping.get(canonical_label(lb), canonical_label(lb)) for lb in raw.labels]
+    counts = Counter(keys)
+    drop = {k for k, n in counts.items() if k not in needed and (n > 1 or not k)}
+    if not drop:
+        return raw
+    shown = ", ".join(f"'{k}' ({counts[k]}x)" if k else f"{counts[k]} empty" for k in sorted(drop))
+    warnings.warn(
+        TrialWarning(f"ignoring marker labels that are not in the marker set: {shown}", path),
+        stacklevel=4,
+    )
+    keep = [i for i, k in enumerate(keys) if k not in drop]
+    return raw._replace(positions=raw.positions[:, keep], labels=[raw.labels[i] for i in keep])
+
+
 def _to_trial(
     raw: _Raw,
     path: Path,
@@ -135,6 +157,7 @@ def _to_trial(
         raise UnitsError(
             f"the file's units '{raw.units}' are not m, cm or mm; pass --units m, cm or mm", path
         )
+    raw = _drop_unneeded_duplicates(raw, markerset, path)
     labels = markerset.apply(raw.labels, path)
     positions = raw.positions * UNIT_FACTORS[unit]
     positions[np.isnan(positions).any(axis=2)] = np.nan  # a gap in one coordinate is a gap
@@ -218,219 +241,19 @@ def read_csv(path: str | Path, units: str | None = None) -> MarkerTrial:
 # --------------------------------------------------------------------------------------------
 # C3D
 
-# Parameters ezc3d reads as a number and crashes on (segmentation fault) if they hold none.
-_C3D_SCALARS: dict[str, tuple[str, ...]] = {
-    "POINT": ("USED", "FRAMES", "RATE", "SCALE"),
-    "ANALOG": ("USED", "RATE", "GEN_SCALE"),
-    "ROTATION": ("USED", "DATA_START", "RATIO"),
-}
-
-
-def _c3d_float_sign(raw: bytes, offset: int, processor: int) -> float:
-    """Sign (+1/-1) of a 4-byte C3D float in the file's processor format."""
-    if processor == 86:  # MIPS, big-endian IEEE
-        return -1.0 if raw[offset] & 0x80 else 1.0
-    if processor == 85:  # DEC: 16-bit words swapped, sign in the high bit of byte 1
-        return -1.0 if raw[offset + 1] & 0x80 else 1.0
-    return -1.0 if raw[offset + 3] & 0x80 else 1.0
-
-
-def _check_c3d_structure(raw: bytes, path: Path) -> int:
-    """Walk the header and parameter section of a C3D file before ezc3d sees it.
-
-    ezc3d crashes the interpreter (segmentation fault) or hangs on some corrupt parameter
-    sections (records running into each other, character parameters without dimensions,
-    empty POINT:USED and the like, a negative ROTATION:RATIO), so its input is checked here
-    first.
-
-    Returns:
-        The number of frames the header declares.
-
-    Raises:
-        TrialError: the file is not a well-formed C3D file or is truncated.
-    """
-
-    def bad(reason: str) -> TrialError:
-        return TrialError(f"is not a valid C3D file ({reason})", path)
-
-    if len(raw) < 512:
-        raise bad("it is shorter than a C3D header")
-    if raw[1] != 0x50:
-        raise bad("the header does not start with the C3D key")
-    param_block = raw[0]
-    if param_block < 2:
-        raise bad("the parameter section pointer is invalid")
-    start = (param_block - 1) * 512
-    if len(raw) < start + 4:
-        raise bad("its parameter section pointer lies past the end of the file")
-    n_blocks, processor = raw[start + 2], raw[start + 3]
-    if processor not in (84, 85, 86):
-        raise bad(f"unknown processor type {processor}")
-    end = start + n_blocks * 512
-    if n_blocks == 0:
-        raise bad("the parameter section is empty")
-    if len(raw) < end:
-        raise TrialError("is a truncated C3D file (inside the parameter section)", path)
-    order = ">" if processor == 86 else "<"
-
-    groups: dict[int, str] = {}
-    params: list[tuple[int, str, int, tuple[int, ...], bytes]] = []
-    pos = start + 4
-    while pos + 2 <= end:
-        n_chars = struct.unpack_from("b", raw, pos)[0]
-        if n_chars == 0:
-            break
-        group_id = struct.unpack_from("b", raw, pos + 1)[0]
-        if group_id == 0:
-            raise bad("a parameter record has group id 0")
-        p = pos + 2
-        n = abs(n_chars)
-        if p + n + 2 > end:
-            raise bad("a parameter record runs past the parameter section")
-        name_bytes = raw[p : p + n]
-        if any(c < 32 or c == 127 for c in name_bytes):
-            raise bad("a parameter name contains control characters")
-        name = name_bytes.decode("latin-1").upper()
-        p += n
-        offset = struct.unpack_from(order + "H", raw, p)[0]
-        nxt = p + offset if offset != 0 else end
-        if nxt > end or (offset != 0 and nxt <= p + 1):
-            raise bad(f"the record of {name} points outside the parameter section")
-        p += 2
-        if group_id > 0:
-            if p + 2 > nxt:
-                raise bad(f"parameter {name} is cut short")
-            dtype = struct.unpack_from("b", raw, p)[0]
-            n_dims = raw[p + 1]
-            if dtype not in (-1, 1, 2, 4):
-                raise bad(f"parameter {name} has unknown data type {dtype}")
-            p += 2
-            if p + n_dims > nxt:
-                raise bad(f"parameter {name} is cut short")
-            dims = tuple(raw[p : p + n_dims])
-            p += n_dims
-            size = abs(dtype) * math.prod(dims)
-            values = raw[p : p + size]
-            p += size
-            params.append((group_id, name, dtype, dims, values))
-        else:
-            groups[-group_id] = name
-        if p + 1 > nxt:
-            raise bad(f"the record of {name} is cut short")
-        p += 1 + raw[p]
-        if p > nxt:
-            raise bad(f"the description of {name} runs into the next record")
-        if offset == 0:
-            break
-        pos = nxt
-
-    point_id = next((gid for gid, g in groups.items() if g == "POINT"), None)
-    if point_id is None or not any(g == point_id and n == "USED" for g, n, *_ in params):
-        raise bad("it has no POINT:USED parameter")
-    for group_id, name, dtype, dims, values in params:
-        if group_id not in groups:
-            raise bad(f"parameter {name} belongs to no group")
-        group = groups[group_id]
-        if dtype == -1 and not dims:
-            raise bad(f"{group}:{name} is a character parameter without dimensions")
-        if name in _C3D_SCALARS.get(group, ()) and math.prod(dims) == 0:
-            raise bad(f"{group}:{name} is empty")
-        if group == "ROTATION" and name == "RATIO" and dtype != -1 and values:
-            if dtype == 4:
-                negative = _c3d_float_sign(values, 0, processor) < 0
-            else:
-                negative = struct.unpack_from(order + {1: "b", 2: "h"}[dtype], values)[0] < 0
-            if negative:  # ezc3d loops forever
-                raise bad("ROTATION:RATIO is negative")
-
-    # Header: words (16 bit) 2 points, 3 analog samples per frame, 4-5 first/last frame,
-    # 7-8 scale (float, negative for float data), 9 first block of the data.
-    n_points, n_analog, first, last = struct.unpack_from(order + "4H", raw, 2)
-    data_block = struct.unpack_from(order + "H", raw, 16)[0]
-    n_frames = last - first + 1 if last >= first else 0
-    if n_frames and data_block <= param_block:
-        raise bad("the data section pointer is invalid")
-    bytes_per_value = 4 if _c3d_float_sign(raw, 12, processor) < 0 else 2
-    needed = (data_block - 1) * 512 + n_frames * (4 * n_points + n_analog) * bytes_per_value
-    if n_frames and len(raw) < needed:
-        raise TrialError(
-            f"is a truncated C3D file (the header declares {n_frames} frames, the file holds "
-            "fewer)",
-            path,
-        )
-    return n_frames
-
-
-def _c3d_param(c3d, group: str, name: str):
-    try:
-        return c3d["parameters"][group][name]["value"]
-    except (KeyError, TypeError):
-        return None
-
-
-def _c3d_strings(value) -> list[str]:
-    if value is None:
-        return []
-    if isinstance(value, str):
-        return [value]
-    return [str(v) for v in value]
-
 
 def _read_c3d_raw(path: Path) -> _Raw:
-    raw = _read_bytes(path)
-    declared_frames = _check_c3d_structure(raw, path)
-    try:
-        import ezc3d
-    except ImportError as exc:  # pragma: no cover - ezc3d is a dependency
-        raise DependencyError("ezc3d", "reading C3D files") from exc
-    try:
-        c3d = ezc3d.c3d(str(path))
-        points = np.asarray(c3d["data"]["points"], dtype=np.float64)
-        residuals = np.asarray(c3d["data"]["meta_points"]["residuals"], dtype=np.float64)
-    except Exception as exc:  # ezc3d raises OSError, RuntimeError, ... for bad files
-        raise TrialError(f"is not a readable C3D file ({_one_line(exc)})", path) from None
-    if points.ndim != 3 or points.shape[0] < 3:
-        raise TrialError(f"has point data of unexpected shape {points.shape}", path)
-    n_markers, n_frames = points.shape[1], points.shape[2]
-    if declared_frames and n_frames < declared_frames:
-        raise TrialError(
-            f"is a truncated C3D file (the header declares {declared_frames} frames, "
-            f"{n_frames} were read)",
-            path,
-        )
-    xyz = np.transpose(points[:3], (2, 1, 0)).copy()  # frames x markers x 3
-    gaps = np.all(xyz == 0.0, axis=2) | np.any(np.isnan(xyz), axis=2)
-    if residuals.shape == (1, n_markers, n_frames):
-        gaps |= residuals[0].T < 0
-    xyz[gaps] = np.nan
+    from . import c3d
 
-    labels: list[str] = []
-    for name in ("LABELS", *(f"LABELS{i}" for i in range(2, 100))):
-        value = _c3d_param(c3d, "POINT", name)
-        if value is None and name != "LABELS":
-            break
-        labels.extend(_c3d_strings(value))
-    labels = [lb.strip() for lb in labels[:n_markers]]
-    if len(labels) < n_markers:
-        raise TrialError(f"has {n_markers} points but POINT:LABELS names only {len(labels)}", path)
-    labels = [lb or f"POINT{i + 1}" for i, lb in enumerate(labels)]
-
-    rate_value = _c3d_param(c3d, "POINT", "RATE")
-    try:
-        rate_hz = float(np.ravel(rate_value)[0])
-    except (TypeError, ValueError, IndexError):
-        rate_hz = float(c3d["header"]["points"]["frame_rate"])
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise TrialError(f"has an invalid POINT:RATE of {rate_hz} Hz", path)
-
-    unit_values = [u.strip() for u in _c3d_strings(_c3d_param(c3d, "POINT", "UNITS"))]
-    unit = unit_values[0] if unit_values and unit_values[0] else None
-
-    side_values = _c3d_strings(_c3d_param(c3d, "HANDMODEL", "SIDE"))
-    side = side_values[0].strip().lower() if side_values else None
-    subject_values = _c3d_strings(_c3d_param(c3d, "SUBJECTS", "NAMES"))
-    subject = subject_values[0].strip() if len(subject_values) == 1 else None
-    return _Raw(xyz, labels, rate_hz, unit, side or None, subject or None)
+    content = c3d.read(path)
+    return _Raw(
+        content.positions,
+        content.labels,
+        content.rate_hz,
+        content.units,
+        content.side,
+        content.subject,
+    )
 
 
 def write_c3d(trial: MarkerTrial, path: str | Path, force: bool = False) -> Path:
