@@ -40,6 +40,9 @@ TIMEOUT_S = 20.0
 
 TIMEOUT_S_PER_MB = 2.0
 
+WILD_SAMPLE_M = 0.02
+"""A sample further than this from both neighbours, which are close to each other, is wild."""
+
 MEMORY_BYTES = 512 * 2**20
 """Heap ezc3d may use for one file, plus :data:`MEMORY_PER_FILE_BYTE` per byte of it (ezc3d
 needs about 30 bytes per byte of a file)."""
@@ -402,6 +405,21 @@ def _declared_frames(path: Path, head: _Header) -> int:
     return head.n_frames
 
 
+def _wild_samples(xyz_m: np.ndarray) -> np.ndarray:
+    """frames x points booleans: samples that leave both neighbours by more than
+    :data:`WILD_SAMPLE_M` and come back (a corrupt value or a one-frame swap, not motion)."""
+    wild = np.zeros(xyz_m.shape[:2], dtype=bool)
+    if xyz_m.shape[0] < 3:
+        return wild
+    with np.errstate(invalid="ignore", over="ignore"):
+        step = np.linalg.norm(np.diff(xyz_m, axis=0), axis=2)  # frames-1 x points
+        across = np.linalg.norm(xyz_m[2:] - xyz_m[:-2], axis=2)
+        wild[1:-1] = np.minimum(step[:-1], step[1:]) - 0.5 * across > WILD_SAMPLE_M
+        wild[0] = step[0] - step[1] > WILD_SAMPLE_M
+        wild[-1] = step[-1] - step[-2] > WILD_SAMPLE_M
+    return wild
+
+
 def _first(value, default=None):
     try:
         flat = np.ravel(value)
@@ -503,6 +521,21 @@ def read(path: str | Path) -> C3DContent:
     side = side_values[0].strip().lower() if side_values else None
     subject_values = _strings(params.get("SUBJECTS", {}).get("NAMES"))
     subject = subject_values[0].strip() if len(subject_values) == 1 else None
+    metres = {"m": 1.0, "cm": 0.01, "mm": 0.001}.get((units or "mm").lower(), 0.001)
+    wild = _wild_samples(xyz * metres)
+    if wild.any():
+        frame, col = (int(v) for v in np.argwhere(wild)[0])
+        more = int(wild.sum()) - 1
+        warnings.warn(
+            TrialWarning(
+                f"marker {labels[col] or col + 1} leaves its neighbouring frames by more than "
+                f"{WILD_SAMPLE_M * 1000:g} mm and comes back at frame index {frame} (0-based)"
+                + (f", and {more} more such sample(s)" if more else "")
+                + ": a corrupt sample?",
+                path,
+            ),
+            stacklevel=3,
+        )
     manufacturer = params.get("MANUFACTURER", {})
     vendor = " ".join(
         s.strip() for s in _strings(manufacturer.get("COMPANY")) + _strings(

@@ -1,0 +1,316 @@
+"""Tests of the C3D reader: ezc3d in an isolated worker, the checks after it, corrupt files.
+
+The files are made here with ezc3d and then edited byte by byte into the shapes of the
+vendor files of docs/results/c3d.md (those files are not ours to commit).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import warnings
+from pathlib import Path
+
+import ezc3d
+import numpy as np
+import pytest
+from helpers import assert_one_line
+
+from handmodel import c3d
+from handmodel.anthropometry import DIGITS, REQUIRED_MARKERS, digit_markers
+from handmodel.errors import TrialError, TrialWarning
+from handmodel.formats import load_trial, write_c3d
+from handmodel.markers import MarkerTrial
+
+N_FRAMES = 40
+RATE_HZ = 100.0
+
+
+def _hand_m(n_frames: int = N_FRAMES, seed: int = 5) -> np.ndarray:
+    """frames x 21 x 3 (m): a flat hand (wrist to middle tip 0.18 m) that moves and curls."""
+    rest = {"WRIST": (0.0, 0.0, 0.0)}
+    for k, digit in enumerate(DIGITS):
+        y = 0.03 - 0.015 * k
+        x = 0.02 if digit == "thumb" else 0.09
+        for j, label in enumerate(digit_markers(digit)):
+            rest[label] = (x + 0.03 * j, y, 0.0)
+    base = np.array([rest[label] for label in REQUIRED_MARKERS])
+    t = np.linspace(0, 1, n_frames)[:, None, None]
+    curl = 0.01 * np.sin(2 * np.pi * t) * (base[None, :, 0:1] > 0.05)
+    rng = np.random.default_rng(seed)
+    pos = base[None] + np.concatenate([0.02 * t, 0.01 * t, 0 * t], axis=2)
+    pos[:, :, 2:] += curl
+    return pos + rng.normal(0, 2e-4, pos.shape)
+
+
+def _ezc3d_file(path: Path, values_mm: np.ndarray, labels, rate=RATE_HZ) -> Path:
+    """A C3D written by ezc3d itself; ``values_mm`` frames x points x 3."""
+    f = ezc3d.c3d()
+    f["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    f["parameters"]["POINT"]["RATE"]["value"] = [rate]
+    f["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
+    points = np.ones((4, values_mm.shape[1], values_mm.shape[0]))
+    points[:3] = np.transpose(values_mm, (2, 1, 0))
+    f["data"]["points"] = points
+    f["data"]["meta_points"]["residuals"] = np.zeros((1, values_mm.shape[1], values_mm.shape[0]))
+    f.write(str(path))
+    return path
+
+
+@pytest.fixture
+def good(tmp_path) -> Path:
+    trial = MarkerTrial(_hand_m(), REQUIRED_MARKERS, RATE_HZ, side="right")
+    return write_c3d(trial, tmp_path / "good.c3d")
+
+
+def _value_offset(raw: bytes, name: bytes) -> int:
+    """Byte offset of the value of POINT parameter ``name`` (group 1) in ``raw``."""
+    start = (raw[0] - 1) * 512
+    for lead in (bytes([len(name)]), bytes([256 - len(name)])):
+        at = raw.find(lead + b"\x01" + name, start)
+        if at >= 0:
+            p = at + 2 + len(name) + 2
+            n_dims = raw[p + 1]
+            return p + 2 + n_dims
+    raise AssertionError(f"no POINT:{name!r}")
+
+
+def _edited(path: Path, out: Path, edits: dict[int, bytes]) -> Path:
+    raw = bytearray(path.read_bytes())
+    for at, value in edits.items():
+        raw[at : at + len(value)] = value
+    out.write_bytes(bytes(raw))
+    return out
+
+
+# ezc3d's reading, isolated --------------------------------------------------------------------
+
+
+def test_isolated_read_is_ezc3d_read(good):
+    direct = ezc3d.c3d(str(good))
+    isolated = c3d.read_ezc3d(good)
+    np.testing.assert_array_equal(isolated["points"], direct["data"]["points"][:3])
+    np.testing.assert_array_equal(isolated["residuals"], direct["data"]["meta_points"]["residuals"])
+    assert isolated["parameters"]["POINT"]["LABELS"] == list(REQUIRED_MARKERS)
+    trial = load_trial(good)
+    np.testing.assert_allclose(trial.positions_m, _hand_m(), atol=1e-6)
+
+
+def test_worker_survives_a_crash_and_a_second_process(tmp_path, good):
+    # ezc3d dies with a segmentation fault on a POINT group whose description length runs
+    # past the record: the child dies, the worker and this process go on.
+    raw = bytearray(good.read_bytes())
+    start = (raw[0] - 1) * 512
+    assert raw[start + 6 : start + 11] == b"POINT"
+    raw[start + 4 + 2 + 5 + 2] = 255
+    crash = tmp_path / "crash.c3d"
+    crash.write_bytes(bytes(raw))
+    with pytest.raises(TrialError) as exc:
+        load_trial(crash)
+    assert_one_line(exc, "crash.c3d", "C3D")
+    worker = c3d._worker
+    assert worker is not None and worker.alive()
+    assert load_trial(good).n_frames == N_FRAMES
+    assert c3d._worker is worker  # the same worker: it never read the file itself
+    pid = os.fork()
+    if pid == 0:  # a forked caller gets its own worker, and the parent's stays usable
+        code = 1
+        try:
+            code = 0 if load_trial(good).n_frames == N_FRAMES else 1
+        finally:
+            os._exit(code)
+    assert os.waitpid(pid, 0)[1] == 0
+    assert load_trial(good).n_frames == N_FRAMES
+
+
+def test_hang_becomes_a_timeout(tmp_path, monkeypatch):
+    # ezc3d loops forever on a negative ROTATION:RATIO
+    f = ezc3d.c3d()
+    f["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    f["parameters"]["POINT"]["LABELS"]["value"] = ["A"]
+    f["data"]["points"] = np.ones((4, 1, 5))
+    f.add_parameter("ROTATION", "RATIO", [1])
+    path = tmp_path / "hang.c3d"
+    f.write(str(path))
+    raw = path.read_bytes()
+    at = raw.index(b"\x05\x04RATIO") + 2 + 5 + 2 + 2
+    _edited(path, path, {at: b"\xff\xff"})
+    monkeypatch.setattr(c3d, "TIMEOUT_S", 1.0)
+    monkeypatch.setattr(c3d, "TIMEOUT_S_PER_MB", 0.0)
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "hang.c3d", "did not finish reading it in 1 s")
+    assert c3d._worker is not None and c3d._worker.alive()
+
+
+def test_huge_declared_sizes_fail_fast(tmp_path, good):
+    # POINT:USED and the header set to 65535 points: ezc3d would allocate gigabytes
+    raw = good.read_bytes()
+    bad = _edited(
+        good, tmp_path / "huge.c3d", {2: b"\xff\xff", _value_offset(raw, b"USED"): b"\xff\xff"}
+    )
+    with pytest.raises(TrialError) as exc:
+        load_trial(bad)
+    assert_one_line(exc, "huge.c3d", "C3D")
+
+
+# Vendor files ezc3d reads correctly ------------------------------------------------------------
+
+
+def test_duplicate_labels_outside_the_marker_set_are_ignored(tmp_path):
+    # Motion Analysis Walk1.c3d has RKNE twice; a body marker set must not stop the hand
+    hand_mm = _hand_m() * 1000
+    extra = np.full((N_FRAMES, 3, 3), 500.0)
+    values = np.concatenate([hand_mm, extra], axis=1)
+    path = _ezc3d_file(tmp_path / "walk.c3d", values, [*REQUIRED_MARKERS, "RKNE", "RKNE", ""])
+    with pytest.warns(TrialWarning) as caught:
+        trial = load_trial(path)
+    text = str(caught[0].message)
+    assert "walk.c3d" in text and "RKNE" in text and "empty" in text
+    assert trial.labels == REQUIRED_MARKERS
+    np.testing.assert_allclose(trial.positions_m, _hand_m(), atol=1e-6)
+
+
+def test_duplicate_needed_label_is_refused(tmp_path):
+    values = np.concatenate([_hand_m() * 1000, _hand_m()[:, :1] * 1000], axis=1)
+    path = _ezc3d_file(tmp_path / "twice.c3d", values, [*REQUIRED_MARKERS, "wrist"])
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "twice.c3d", "WRIST")
+
+
+def test_file_ending_on_a_frame_before_point_frames_is_read_with_a_warning(tmp_path, good):
+    # NDI Optotrak.c3d: header and POINT:FRAMES say 1149 frames, the file ends after 29
+    raw = good.read_bytes()
+    data_start = (struct.unpack_from("<H", raw, 16)[0] - 1) * 512
+    end = data_start + N_FRAMES * 21 * 16
+    cut = _edited(good, tmp_path / "opto.c3d", {8: struct.pack("<H", 1149)})
+    cut.write_bytes(cut.read_bytes()[:end])
+    frames_at = _value_offset(raw, b"FRAMES")
+    cut.write_bytes(_edited(cut, cut, {frames_at: struct.pack("<H", 1149)}).read_bytes())
+    with pytest.warns(TrialWarning, match="1149 frames"):
+        trial = load_trial(cut)
+    np.testing.assert_allclose(trial.positions_m, _hand_m(), atol=1e-6)
+
+
+def test_file_cut_inside_a_frame_is_truncated(tmp_path, good):
+    raw = good.read_bytes()
+    data_start = (struct.unpack_from("<H", raw, 16)[0] - 1) * 512
+    cut = tmp_path / "cut.c3d"
+    cut.write_bytes(raw[: data_start + 10 * 21 * 16 + 7])
+    with pytest.raises(TrialError) as exc:
+        load_trial(cut)
+    assert_one_line(exc, "cut.c3d", "truncated", f"{N_FRAMES} frames", "holds 10")
+
+
+@pytest.mark.parametrize("blocks", [1, 2])
+def test_parameter_block_count_smaller_than_used(tmp_path, good, blocks):
+    # BTKData parameterOverflow.c3d, c3d.org Dance1 / golfswing1 / FP1: the count in the
+    # parameter header is too small; the old structure check refused them, ezc3d reads them
+    raw = good.read_bytes()
+    start = (raw[0] - 1) * 512
+    path = _edited(good, tmp_path / "overflow.c3d", {start + 2: bytes([blocks])})
+    np.testing.assert_allclose(load_trial(path).positions_m, _hand_m(), atol=1e-6)
+
+
+# What ezc3d gets wrong silently ---------------------------------------------------------------
+
+
+def test_point_used_against_labels_and_header(tmp_path, good):
+    # c3d.org sample27 (Kyowa Dengyo): POINT:USED 12, the header and POINT:LABELS 11;
+    # ezc3d decodes 12 points and returns scrambled data
+    raw = good.read_bytes()
+    path = _edited(good, tmp_path / "kyowa.c3d", {_value_offset(raw, b"USED"): b"\x16\x00"})
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "kyowa.c3d", "POINT:USED says 22", "the header 21", "LABELS names 21")
+
+
+def test_header_analog_samples_without_analog_channels(tmp_path, good):
+    # c3d.org sample28: the header says 6 analog samples per frame, ANALOG:USED is 0; ezc3d
+    # reads the points out of step (1.25 m jumps between frames)
+    path = _edited(good, tmp_path / "analog.c3d", {4: b"\x06\x00"})
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "analog.c3d", "6 analog samples", "ANALOG:USED is 0")
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "words"),
+    [
+        (b"RATE", struct.pack("<f", float("nan")), ("RATE",)),
+        (b"RATE", struct.pack("<f", 0.0), ("RATE", "0.0 Hz")),  # header too (else ezc3d
+        # takes the header's rate, rightly)
+        (b"RATE", struct.pack("<f", float("inf")), ("RATE",)),
+        (b"RATE", struct.pack("<f", 50.0), ("rate 100", "POINT:RATE 50")),
+        (b"SCALE", struct.pack("<f", -0.5), ("scale", "POINT:SCALE -0.5")),
+        (b"SCALE", struct.pack("<f", float("nan")), ("SCALE",)),
+    ],
+)
+def test_rate_and_scale(tmp_path, good, name, value, words):
+    raw = good.read_bytes()
+    edits = {_value_offset(raw, name): value}
+    if value == struct.pack("<f", 0.0):
+        edits[20] = value
+    path = _edited(good, tmp_path / "param.c3d", edits)
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "param.c3d", *words)
+
+
+def test_not_a_c3d_file(tmp_path, good):
+    short = tmp_path / "short.c3d"
+    short.write_bytes(good.read_bytes()[:100])
+    with pytest.raises(TrialError) as exc:
+        load_trial(short)
+    assert_one_line(exc, "short.c3d", "shorter than a C3D header")
+    nokey = _edited(good, tmp_path / "nokey.c3d", {1: b"\x00"})
+    with pytest.raises(TrialError) as exc:
+        load_trial(nokey)
+    assert_one_line(exc, "nokey.c3d", "C3D key")
+
+
+# Random corruptions ---------------------------------------------------------------------------
+
+
+def _links_m(positions: np.ndarray) -> np.ndarray:
+    """The hand as a fit sees it, cheaply: mean distance of consecutive markers per chain."""
+    out = []
+    for digit in DIGITS:
+        chain = ["WRIST", *digit_markers(digit)]
+        idx = [REQUIRED_MARKERS.index(m) for m in chain]
+        d = np.linalg.norm(np.diff(positions[:, idx], axis=1), axis=2)
+        out.append(np.nanmean(np.where(np.isfinite(d), d, np.nan), axis=0))
+    return np.concatenate(out)
+
+
+def test_random_single_byte_corruptions(tmp_path, good):
+    """300 seeded corruptions: a clean error, or the same hand, or a warning."""
+    raw = good.read_bytes()
+    truth = _links_m(load_trial(good).positions_m)
+    rng = np.random.default_rng(20261213)
+    outcomes = {"refused": 0, "same": 0, "warned": 0}
+    silent = []
+    for k in range(300):
+        data = bytearray(raw)
+        at = int(rng.integers(len(raw)))
+        data[at] = (data[at] + int(rng.integers(1, 256))) % 256
+        path = tmp_path / f"c{k}.c3d"
+        path.write_bytes(bytes(data))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                trial = load_trial(path)
+            except TrialError as exc:
+                assert "\n" not in str(exc) and f"c{k}.c3d" in str(exc)
+                outcomes["refused"] += 1
+                continue
+        off_m = np.nanmax(np.abs(_links_m(trial.positions_m) - truth))
+        if any(issubclass(w.category, TrialWarning) for w in caught):
+            outcomes["warned"] += 1
+        elif not off_m <= 1e-3:
+            silent.append((at, float(off_m)))
+        else:
+            outcomes["same"] += 1
+    assert not silent, f"accepted without a warning, hand off (byte, m): {silent}"
+    assert outcomes["refused"] > 0 and outcomes["same"] > 0
