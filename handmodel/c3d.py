@@ -312,7 +312,7 @@ def _explain(message: str) -> str:
     if any(word in message for word in words):
         return (
             f"{message}; it declares more data than can be held, a corrupt point count, frame "
-            "count or rate"
+            "count or rate?"
         )
     return message
 
@@ -374,35 +374,54 @@ def _header(path: Path) -> _Header:
     )
 
 
-def _declared_frames(path: Path, head: _Header) -> int:
-    """``POINT:FRAMES`` as written (ezc3d reports the frames it read), else the header's count.
-
-    A byte search for the one record, not a walk of the parameter section: finding nothing is
-    no error.
-    """
+def _scalar_parameter(path: Path, head: _Header, group: str, name: str) -> float | None:
+    """A scalar parameter as written, found by a byte search for its record (not a walk of
+    the parameter section: finding nothing is no error, just None)."""
     try:
         with path.open("rb") as f:
             f.seek(max(head.param_block - 1, 0) * 512)
             section = f.read(255 * 512)
     except OSError:
-        return head.n_frames
-    group = re.search(rb"[\x05\xfb]([\x81-\xff])POINT", section)
-    if group is None:
-        return head.n_frames
-    gid = bytes([256 - group.group(1)[0]])
-    record = re.search(rb"[\x06\xfa]" + re.escape(gid) + rb"FRAMES", section)
-    if record is None:
-        return head.n_frames
-    at = record.end() + 2  # past the offset to the next record
-    dtype, n_dims = struct.unpack_from("bB", section, at) if at + 2 <= len(section) else (0, 1)
-    value = section[at + 2 : at + 6]
-    order = ">" if head.processor == 86 else "<"
+        return None
+    g = group.encode()
+    found = re.search(bytes([len(g)]) + rb"([\x81-\xff])" + re.escape(g), section)
+    found = found or re.search(bytes([256 - len(g)]) + rb"([\x81-\xff])" + re.escape(g), section)
+    if found is None:
+        return None
+    gid = bytes([256 - found.group(1)[0]])
+    n = name.encode()
+    lead = re.escape(bytes([len(n)])) + b"|" + re.escape(bytes([256 - len(n)]))
+    record = re.search(b"(?:" + lead + b")" + re.escape(gid + n), section)
+    if record is None or record.end() + 4 > len(section):
+        return None
+    dtype, n_dims = struct.unpack_from("bB", section, record.end() + 2)
+    value = section[record.end() + 4 : record.end() + 8]
     if n_dims == 0 and dtype == 2 and len(value) >= 2:
-        return struct.unpack(order + "H", value[:2])[0] or head.n_frames
-    if n_dims == 0 and dtype == 4 and len(value) == 4:
-        frames = _float32(value, head.processor)
-        return int(frames) if math.isfinite(frames) and frames >= 1 else head.n_frames
-    return head.n_frames
+        return float(struct.unpack((">" if head.processor == 86 else "<") + "H", value[:2])[0])
+    if n_dims in (0, 1) and dtype == 4 and len(value) == 4:
+        if n_dims == 1:
+            value = section[record.end() + 5 : record.end() + 9]
+        return _float32(value, head.processor) if len(value) == 4 else None
+    return None
+
+
+def _declared_frames(path: Path, head: _Header) -> int:
+    """``POINT:FRAMES`` as written (ezc3d reports the frames it read), else the header's."""
+    frames = _scalar_parameter(path, head, "POINT", "FRAMES")
+    if frames is None or not math.isfinite(frames) or frames < 1:
+        return head.n_frames
+    return int(frames)
+
+
+def _why_ezc3d_failed(path: Path, head: _Header) -> str | None:
+    """The rate that keeps ezc3d from sizing the data, if one does."""
+    for group, name in (("POINT", "RATE"), ("ANALOG", "RATE")):
+        value = _scalar_parameter(path, head, group, name)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            return f"{group}:{name} is {value:g}, so the data cannot be sized"
+    if not (math.isfinite(head.rate_hz) and head.rate_hz >= 0):
+        return f"the header's rate is {head.rate_hz:g} Hz, so the data cannot be sized"
+    return None
 
 
 def _wild_samples(xyz_m: np.ndarray) -> np.ndarray:
@@ -445,7 +464,13 @@ def read(path: str | Path) -> C3DContent:
     """
     path = Path(path)
     head = _header(path)
-    raw = read_ezc3d(path)
+    try:
+        raw = read_ezc3d(path)
+    except TrialError as exc:
+        why = _why_ezc3d_failed(path, head) if "than can be held" in str(exc) else None
+        if why is None:
+            raise
+        raise TrialError(f"is not a readable C3D file ({why})", path) from None
     params = raw["parameters"]
     point = params.get("POINT", {})
     points, residuals = raw["points"], raw["residuals"]

@@ -11,10 +11,11 @@ import dataclasses
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from . import __version__
-from .errors import HandModelError, ModelError, OutputExistsError
+from .errors import HandModelError, ModelError, OutputExistsError, TrialWarning
 
 
 def _add_trial_options(p: argparse.ArgumentParser) -> None:
@@ -338,10 +339,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_show_warning = warnings.showwarning
+
+
+def _one_line_warning(message, category, *args, **kwargs) -> None:
+    """A trial warning as one line on stderr (no source line); others as Python shows them."""
+    if issubclass(category, TrialWarning):
+        print(f"handmodel: warning: {message}", file=sys.stderr)
+    else:
+        _show_warning(message, category, *args, **kwargs)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    warnings.showwarning = _one_line_warning
     try:
         return int(args.func(args) or 0)
     except HandModelError as exc:

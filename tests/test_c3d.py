@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import struct
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -15,6 +16,8 @@ import ezc3d
 import numpy as np
 import pytest
 from helpers import assert_one_line
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from handmodel import c3d
 from handmodel.anthropometry import DIGITS, REQUIRED_MARKERS, digit_markers
@@ -238,7 +241,7 @@ def test_header_analog_samples_without_analog_channels(tmp_path, good):
 @pytest.mark.parametrize(
     ("name", "value", "words"),
     [
-        (b"RATE", struct.pack("<f", float("nan")), ("RATE",)),
+        (b"RATE", struct.pack("<f", float("nan")), ("POINT:RATE is nan",)),
         (b"RATE", struct.pack("<f", 0.0), ("RATE", "0.0 Hz")),  # header too (else ezc3d
         # takes the header's rate, rightly)
         (b"RATE", struct.pack("<f", float("inf")), ("RATE",)),
@@ -256,6 +259,25 @@ def test_rate_and_scale(tmp_path, good, name, value, words):
     with pytest.raises(TrialError) as exc:
         load_trial(path)
     assert_one_line(exc, "param.c3d", *words)
+
+
+def test_nan_analog_rate_is_named(tmp_path):
+    # ezc3d says only "vector::_M_default_append" for this file
+    f = ezc3d.c3d()
+    f["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    f["parameters"]["POINT"]["LABELS"]["value"] = ["A"]
+    f["parameters"]["ANALOG"]["RATE"]["value"] = [1000.0]
+    f["parameters"]["ANALOG"]["LABELS"]["value"] = ["EMG"]
+    f["data"]["points"] = np.ones((4, 1, 5))
+    f["data"]["analogs"] = np.ones((1, 1, 50))
+    path = tmp_path / "emg.c3d"
+    f.write(str(path))
+    raw = path.read_bytes()
+    at = raw.index(b"\xfc\x02RATE") + 2 + 4 + 2
+    _edited(path, path, {at + 2 + raw[at + 1]: struct.pack("<f", float("nan"))})
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "emg.c3d", "ANALOG:RATE is nan")
 
 
 def test_not_a_c3d_file(tmp_path, good):
@@ -312,5 +334,41 @@ def test_random_single_byte_corruptions(tmp_path, good):
             silent.append((at, float(off_m)))
         else:
             outcomes["same"] += 1
+    print(outcomes)  # for the report: refused / same hand / warned
     assert not silent, f"accepted without a warning, hand off (byte, m): {silent}"
     assert outcomes["refused"] > 0 and outcomes["same"] > 0
+
+
+def _c3d_bytes(trial: MarkerTrial) -> bytes:
+    with tempfile.TemporaryDirectory() as folder:
+        return write_c3d(trial, Path(folder) / "base.c3d").read_bytes()
+
+
+_FUZZ_BASE = _c3d_bytes(MarkerTrial(_hand_m(12), REQUIRED_MARKERS, RATE_HZ))
+
+
+@settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(
+    edits=st.lists(st.tuples(st.integers(0, len(_FUZZ_BASE) - 1), st.integers(0, 255)), max_size=8),
+    cut=st.integers(0, len(_FUZZ_BASE)),
+)
+def test_fuzz_reader_gives_a_trial_or_one_clean_error(tmp_path, edits, cut):
+    data = bytearray(_FUZZ_BASE[:cut] if cut >= 512 else _FUZZ_BASE)
+    for at, value in edits:
+        if at < len(data):
+            data[at] = value
+    path = tmp_path / "fuzz.c3d"
+    path.write_bytes(bytes(data))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrialWarning)
+        try:
+            trial = load_trial(path, validate=False)
+        except TrialError as exc:
+            assert "\n" not in str(exc) and "fuzz.c3d" in str(exc)
+            return
+    assert trial.positions_m.shape[2] == 3 and trial.rate_hz > 0
