@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
+import os
 import platform
 import statistics
 import sys
@@ -34,6 +36,18 @@ def _short(text: str, limit: int = 150) -> str:
 
 def _message(exc: Exception, path: Path) -> str:
     return _short(str(exc).replace(f"{path}: ", ""))
+
+
+def _median_step(points) -> float:
+    """Median frame-to-frame displacement of ezc3d's points (file units): smooth motion gives
+    a few units, points read out of step give hundreds."""
+    import numpy as np
+
+    xyz = np.where(np.all(points == 0, axis=0, keepdims=True), np.nan, points)
+    if xyz.shape[2] < 2:
+        return math.nan
+    step = np.linalg.norm(np.diff(xyz, axis=2), axis=0)
+    return float(np.nanmedian(step)) if np.isfinite(step).any() else math.nan
 
 
 def _load(path: Path, units: str | None) -> tuple[str, bool]:
@@ -58,6 +72,7 @@ def survey(path: Path) -> dict:
         raw = c3d.read_ezc3d(path)
         shape = raw["points"].shape
         row["ezc3d"] = f"reads ({shape[1]} points, {shape[2]} frames)"
+        row["step_mm"] = _median_step(raw["points"])
         row["ezc3d_ok"] = True
     except TrialError as exc:
         row["ezc3d"] = _message(exc, path)
@@ -95,18 +110,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--markdown", type=Path, default=Path("docs/results/c3d.md"))
     args = parser.parse_args(argv)
     files = sorted(p for p in args.folder.rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
-    seen: dict[str, Path] = {}
-    unique = []
+    seen: dict[str, list[Path]] = {}
     for path in files:
-        digest = hashlib.sha1(path.read_bytes()).hexdigest()
-        if digest not in seen:
-            seen[digest] = path
-            unique.append(path)
+        seen.setdefault(hashlib.sha1(path.read_bytes()).hexdigest(), []).append(path)
+    copies = {paths[0]: paths[1:] for paths in seen.values()}
+    unique = sorted(copies)
+    load_before = os.getloadavg()[0]
     rows = []
     for path in unique:
         rows.append(survey(path))
         print(f"{len(rows)}/{len(unique)} {path.relative_to(args.folder)}", file=sys.stderr)
 
+    load_after = os.getloadavg()[0]
+    first = next((r["file"] for r in rows if r["ezc3d_ok"]), None)
+    start_ms = math.nan
+    if first is not None:  # the first read of a session also starts the worker
+        c3d._close_worker()
+        start = time.perf_counter()
+        c3d.read_ezc3d(first)
+        start_ms = 1000 * (time.perf_counter() - start)
     n_ezc3d = sum(r["ezc3d_ok"] for r in rows)
     read_both = [r for r in rows if r["ezc3d_ok"] and r["ours_ok"]]
     refused = [r for r in rows if r["ezc3d_ok"] and not r["ours_ok"]]
@@ -128,9 +150,21 @@ def main(argv: list[str] | None = None) -> int:
         "disagrees).",
         f"- Cost of reading in the isolated worker instead of in the process: median "
         f"{statistics.median(overheads):.1f} ms per file (min {overheads[0]:.1f}, max "
-        f"{overheads[-1]:.1f}) over the {len(overheads)} files ezc3d reads."
+        f"{overheads[-1]:.1f}) over the {len(overheads)} files ezc3d reads; the first read of "
+        f"a session also starts the worker process: {start_ms:.0f} ms. Measured with the "
+        f"machine's load average at {load_before:.1f} to {load_after:.1f} on "
+        f"{os.cpu_count()} cores (other jobs running), so these are upper bounds."
         if overheads
         else "",
+        "",
+        "Files ezc3d reads but `load_trial` refuses, with the median frame-to-frame step of "
+        "ezc3d's points (file units; smooth motion moves a few units per frame):",
+        "",
+        *(
+            f"- `{r['file'].relative_to(args.folder)}`: {r['ours']} (median step "
+            f"{r['step_mm']:.1f})"
+            for r in refused
+        ),
         "",
         "| file | vendor | byte order | storage | points | frames | rate (Hz) | units | ezc3d "
         "| load_trial |",
@@ -138,8 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for r in rows:
         rate = f"{r['rate_hz']:g}" if "rate_hz" in r else ""
+        name = str(r["file"].relative_to(args.folder))
+        name = name if len(name) <= 80 else "..." + name[-77:]
+        also = ", ".join(f"`{p.name}`" for p in copies[r["file"]])
         cells = [
-            f"`{_short(r['file'].relative_to(args.folder), 80)}`",
+            f"`{name}`" + (f" (also {also})" if also else ""),
             _short(r.get("vendor") or "", 40),
             r.get("byte_order", ""),
             r.get("storage", ""),
