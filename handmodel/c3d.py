@@ -64,6 +64,8 @@ class C3DContent(NamedTuple):
         side: ``HANDMODEL:SIDE`` (lower case), or None.
         subject: ``SUBJECTS:NAMES`` if it names one subject, else None.
         info: vendor, byte order, storage, counts and rate, for reports.
+        wild: frames x points, True where a sample leaves its neighbouring frames by more
+            than :data:`WILD_SAMPLE_M` and comes back (a corrupt value, not motion).
     """
 
     positions: np.ndarray
@@ -73,6 +75,7 @@ class C3DContent(NamedTuple):
     side: str | None
     subject: str | None
     info: dict[str, Any]
+    wild: np.ndarray
 
 
 # --------------------------------------------------------------------------------------------
@@ -548,19 +551,6 @@ def read(path: str | Path) -> C3DContent:
     subject = subject_values[0].strip() if len(subject_values) == 1 else None
     metres = {"m": 1.0, "cm": 0.01, "mm": 0.001}.get((units or "mm").lower(), 0.001)
     wild = _wild_samples(xyz * metres)
-    if wild.any():
-        frame, col = (int(v) for v in np.argwhere(wild)[0])
-        more = int(wild.sum()) - 1
-        warnings.warn(
-            TrialWarning(
-                f"marker {labels[col] or col + 1} leaves its neighbouring frames by more than "
-                f"{WILD_SAMPLE_M * 1000:g} mm and comes back at frame index {frame} (0-based)"
-                + (f", and {more} more such sample(s)" if more else "")
-                + ": a corrupt sample?",
-                path,
-            ),
-            stacklevel=3,
-        )
     manufacturer = params.get("MANUFACTURER", {})
     vendor = " ".join(
         s.strip() for s in _strings(manufacturer.get("COMPANY")) + _strings(
@@ -575,4 +565,4 @@ def read(path: str | Path) -> C3DContent:
         "rate_hz": rate_hz,
         "units": units,
     }
-    return C3DContent(xyz, labels, rate_hz, units, side or None, subject or None, info)
+    return C3DContent(xyz, labels, rate_hz, units, side or None, subject or None, info, wild)

@@ -20,6 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import c3d
+from .c3d import WILD_SAMPLE_M
 from .errors import DependencyError, TrialError, TrialWarning, UnitsError
 from .markers import DEFAULT_LABELS, MarkerSet, MarkerTrial, canonical_label, validate_trial
 from .output import atomic_path, write_atomic
@@ -58,6 +60,7 @@ class _Raw(NamedTuple):
     units: str | None  # the file's own units as written, None if it has none
     side: str | None = None
     subject: str | None = None
+    wild: np.ndarray | None = None  # frames x markers, samples the reader finds implausible
 
 
 def unit_name(units: str, path: str | Path | None = None) -> str:
@@ -137,7 +140,33 @@ def _drop_unneeded_duplicates(raw: _Raw, markerset: MarkerSet, path: Path) -> _R
         stacklevel=4,
     )
     keep = [i for i, k in enumerate(keys) if k not in drop]
-    return raw._replace(positions=raw.positions[:, keep], labels=[raw.labels[i] for i in keep])
+    wild = None if raw.wild is None else raw.wild[:, keep]
+    return raw._replace(
+        positions=raw.positions[:, keep], labels=[raw.labels[i] for i in keep], wild=wild
+    )
+
+
+def _warn_wild(raw: _Raw, labels: tuple[str, ...], markerset: MarkerSet, path: Path) -> None:
+    """Warn of implausible samples (as the reader found them) of the markers in use."""
+    if raw.wild is None:
+        return
+    needed = set(DEFAULT_LABELS) | set(markerset.mapping.values())
+    cols = [i for i, lb in enumerate(labels) if lb in needed]
+    wild = raw.wild[:, cols]
+    if not wild.any():
+        return
+    frame, col = (int(v) for v in np.argwhere(wild)[0])
+    more = int(wild.sum()) - 1
+    warnings.warn(
+        TrialWarning(
+            f"marker {labels[cols[col]]} leaves its neighbouring frames by more than "
+            f"{WILD_SAMPLE_M * 1000:g} mm and comes back at frame index {frame} (0-based)"
+            + (f", and {more} more such sample(s)" if more else "")
+            + ": a corrupt sample?",
+            path,
+        ),
+        stacklevel=4,
+    )
 
 
 def _to_trial(
@@ -159,6 +188,7 @@ def _to_trial(
         )
     raw = _drop_unneeded_duplicates(raw, markerset, path)
     labels = markerset.apply(raw.labels, path)
+    _warn_wild(raw, labels, markerset, path)
     positions = raw.positions * UNIT_FACTORS[unit]
     positions[np.isnan(positions).any(axis=2)] = np.nan  # a gap in one coordinate is a gap
     trial = MarkerTrial(
@@ -243,8 +273,6 @@ def read_csv(path: str | Path, units: str | None = None) -> MarkerTrial:
 
 
 def _read_c3d_raw(path: Path) -> _Raw:
-    from . import c3d
-
     content = c3d.read(path)
     return _Raw(
         content.positions,
@@ -253,6 +281,7 @@ def _read_c3d_raw(path: Path) -> _Raw:
         content.units,
         content.side,
         content.subject,
+        content.wild,
     )
 
 

@@ -174,6 +174,25 @@ def test_duplicate_labels_outside_the_marker_set_are_ignored(tmp_path):
     np.testing.assert_allclose(trial.positions_m, _hand_m(), atol=1e-6)
 
 
+def test_wild_samples_are_reported_for_the_markers_in_use(tmp_path):
+    values = np.concatenate([_hand_m() * 1000, np.full((N_FRAMES, 1, 3), 500.0)], axis=1)
+    values[7, -1] += 900.0  # a body marker: not ours, no word
+    body = _ezc3d_file(tmp_path / "body.c3d", values, [*REQUIRED_MARKERS, "RKNE"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TrialWarning)
+        load_trial(body)
+    col = REQUIRED_MARKERS.index("INDEX_TIP")
+    values[12, col, 2] += 30.0  # 30 mm out and back in one frame
+    hand = _ezc3d_file(tmp_path / "hand.c3d", values, [*REQUIRED_MARKERS, "RKNE"])
+    with pytest.warns(TrialWarning, match="INDEX_TIP .* frame index 12"):
+        load_trial(hand)
+    values[12, col, 2] -= 15.0  # 15 mm: within what the check lets pass
+    calm = _ezc3d_file(tmp_path / "calm.c3d", values, [*REQUIRED_MARKERS, "RKNE"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TrialWarning)
+        load_trial(calm)
+
+
 def test_duplicate_needed_label_is_refused(tmp_path):
     values = np.concatenate([_hand_m() * 1000, _hand_m()[:, :1] * 1000], axis=1)
     path = _ezc3d_file(tmp_path / "twice.c3d", values, [*REQUIRED_MARKERS, "wrist"])
