@@ -38,6 +38,7 @@ _UNIT_ALIASES: dict[str, str] = {
     "meters": "m",
     "metre": "m",
     "metres": "m",
+    "mete": "m",  # "meters" cut to C3D's 4-character unit field (c3d.org sample15)
     "cm": "cm",
     "centimeter": "cm",
     "centimeters": "cm",
