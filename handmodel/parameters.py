@@ -130,6 +130,9 @@ class HandParameters:
         hand_breadth_m: hand breadth across MCP II-V, sizes the visual geometry.
         wrist_depth_m: dorsal wrist marker to the wrist joint centre.
         source: where the numbers came from ("buchholz", "fit:refined", "synth", ...).
+        markers: an explicit marker model (:class:`handmodel.markermodel.MarkerModel`); when
+            None, the one derived from these parameters
+            (:func:`handmodel.markermodel.derived_marker_model`).
     """
 
     subject: str
@@ -143,8 +146,16 @@ class HandParameters:
     hand_breadth_m: float
     wrist_depth_m: float = anth.NOMINAL_WRIST_DEPTH_M
     source: str = "user"
+    markers: Any = None
 
     def __post_init__(self) -> None:
+        if self.markers is not None:
+            from .markermodel import MarkerModel
+
+            if not isinstance(self.markers, MarkerModel):
+                raise ParameterError(
+                    "markers", f"expected a MarkerModel, got {type(self.markers).__name__}"
+                )
         if not isinstance(self.subject, str) or not self.subject.strip():
             raise ParameterError("subject", "must be a non-empty string")
         if self.side not in SIDES:
@@ -207,7 +218,10 @@ class HandParameters:
             digits[d] = dataclasses.replace(
                 p, base_in_palm_m=(x, -y, z), rest_rpy_rad=(-r, pitch, -yaw)
             )
-        return self.replace(side="left" if self.side == "right" else "right", **digits)
+        markers = None if self.markers is None else self.markers.mirrored()
+        return self.replace(
+            side="left" if self.side == "right" else "right", markers=markers, **digits
+        )
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -274,6 +288,7 @@ class HandParameters:
             "hand_breadth_m": self.hand_breadth_m,
             "wrist_depth_m": self.wrist_depth_m,
             "digits": {d: p.to_dict() for d, p in self.digits.items()},
+            **({} if self.markers is None else {"markers": self.markers.to_dict()}),
         }
 
     def to_json(self) -> str:
@@ -298,6 +313,11 @@ class HandParameters:
             raise ParameterError("digits", "expected an object with one object per digit")
         if units.get("length", "m") != "m" or units.get("angle", "rad") != "rad":
             raise ParameterError("units", f"expected metres and radians, got {units}")
+        markers = None
+        if data.get("markers") is not None:
+            from .markermodel import MarkerModel
+
+            markers = MarkerModel.from_dict(data["markers"])
         try:
             digits = {
                 d: DigitParameters(
@@ -316,6 +336,7 @@ class HandParameters:
                 hand_breadth_m=data["hand_breadth_m"],
                 wrist_depth_m=data.get("wrist_depth_m", anth.NOMINAL_WRIST_DEPTH_M),
                 source=data.get("source", "user"),
+                markers=markers,
                 **digits,
             )
         except KeyError as exc:

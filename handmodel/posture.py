@@ -1,15 +1,15 @@
-"""Postures: the 25 joint angles of every frame, from the markers and a hand's parameters.
+"""Postures: the palm pose and the 25 joint angles of every frame, from the markers and a hand.
 
-The joint centres come from the skin markers exactly as in the fit (:mod:`handmodel.landmarks`,
-with the hand's marker depths); the angles use only the directions of the segments, never
-the fingertip position, so that predicting the fingertip from them is a real test of the
-link lengths. The angle conventions are the URDF's: ``HandModel.fingertips(q)`` reproduces
-the posture.
+:func:`estimate_posture` runs the inverse kinematics (:mod:`handmodel.ik`): the hand's model
+markers (:mod:`handmodel.markermodel`) fitted to the measured ones, the palm pose included,
+the joint limits as bounds. :func:`closed_form_posture` is its starting point: joint centres
+from the skin markers as in the fit (:mod:`handmodel.landmarks`, with the hand's marker
+depths and an assumed wrist depth), angles in closed form from the segment directions.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,18 +29,24 @@ from .parameters import HandParameters
 
 @dataclass(frozen=True)
 class Posture:
-    """Joint angles of a trial and the geometry they came from.
+    """Palm pose and joint angles of a trial (from the IK) and what they explain.
 
     Attributes:
         joint_names: names of the columns of ``q``.
-        q: (T, 25) joint angles (radians), NaN-free (a digit without markers in a frame keeps
-            its previous angles, see ``valid``).
+        q: (T, 25) joint angles (radians), within the joint limits.
         valid: (T, 5) whether each digit's markers were all present in the frame.
-        clipped: per joint, how many frames were clipped to the joint limits.
-        centres_in_palm_m: (T, 5, 4, 3) joint centres (base, second, third, tip marker).
+        converged: (T,) whether the IK converged in the frame.
+        clipped: per joint, how many frames sit at a joint limit (the IK's bounds).
+        centres_in_palm_m: (T, 5, 4, 3) the model's joint centres (base, second, third joint,
+            end of the distal segment) at q.
         tips_in_palm_m: (T, 5, 3) the measured fingertip markers in the palm frame.
-        markers_in_palm_m: (T, M, 3) every marker in the palm frame.
+        markers_in_palm_m: (T, M, 3) every measured marker in the palm frame (trial order).
         palm_rotation: (T, 3, 3) palm axes in the lab; ``palm_origin_m`` (T, 3) its origin.
+        model_labels: the model's marker labels (columns of the next two).
+        model_markers_in_palm_m: (T, K, 3) the model's markers at the posture, palm frame.
+        residuals_m: (T, K) distance model marker - measured marker (NaN where not measured;
+            markers left out of the IK have residuals too: their prediction error).
+        cost: (T,) the IK's robust cost per frame.
     """
 
     joint_names: tuple[str, ...]
@@ -52,10 +58,69 @@ class Posture:
     markers_in_palm_m: np.ndarray
     palm_rotation: np.ndarray
     palm_origin_m: np.ndarray
+    converged: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    model_labels: tuple[str, ...] = ()
+    model_markers_in_palm_m: np.ndarray = field(default=None, repr=False)  # type: ignore
+    residuals_m: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    cost: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
 
     @property
     def n_clipped_frames(self) -> int:
-        return int(sum(self.clipped.values()))
+        """Frames with at least one joint at a limit."""
+        lo = np.array([anth.JOINT_LIMITS_RAD[n][0] for n in self.joint_names])
+        hi = np.array([anth.JOINT_LIMITS_RAD[n][1] for n in self.joint_names])
+        at = (self.q <= lo + 1e-9) | (self.q >= hi - 1e-9)
+        return int(at.any(axis=1).sum())
+
+    def residual(self, label: str) -> np.ndarray:
+        """(T,) residual of one model marker (metres)."""
+        return self.residuals_m[:, self.model_labels.index(label.upper())]
+
+    @classmethod
+    def from_ik(
+        cls, trial, params, joint_names, q, q_by_digit, palm_rotation, palm_origin_m,
+        model_labels, model_markers_in_palm_m, residuals_m, converged, cost,
+    ) -> Posture:  # fmt: skip
+        """Assemble the posture of an IK solution (see :func:`handmodel.ik.solve`)."""
+        s = params.mirror_sign
+        n = trial.n_frames
+        centres = np.stack(
+            [digit_fk(d, params.digit(d), q_by_digit[d], s)[0] for d in anth.DIGITS], axis=1
+        )
+        markers_palm = to_frame(trial.positions_m, palm_rotation, palm_origin_m)
+        tips = np.full((n, 5, 3), np.nan)
+        valid = np.zeros((n, 5), dtype=bool)
+        index = {lab: i for i, lab in enumerate(trial.labels)}
+        for k, d in enumerate(anth.DIGITS):
+            labels = anth.digit_markers(d)
+            if labels[3] in index:
+                tips[:, k] = markers_palm[:, index[labels[3]]]
+            cols = [index[lab] for lab in labels if lab in index]
+            valid[:, k] = len(cols) == 4 and np.isfinite(trial.positions_m[:, cols]).all(
+                axis=(1, 2)
+            ) if cols else False
+        lo = np.array([anth.JOINT_LIMITS_RAD[j][0] for j in joint_names])
+        hi = np.array([anth.JOINT_LIMITS_RAD[j][1] for j in joint_names])
+        at = (q <= lo + 1e-9) | (q >= hi - 1e-9)
+        wrist = [joint_names.index(j) for j in anth.WRIST_JOINTS]
+        at[:, wrist] = False  # the wrist angles are measured in closed form, not bounded
+        clipped = {j: int(at[:, i].sum()) for i, j in enumerate(joint_names) if at[:, i].any()}
+        return cls(
+            joint_names=tuple(joint_names),
+            q=q,
+            valid=valid,
+            clipped=clipped,
+            centres_in_palm_m=centres,
+            tips_in_palm_m=tips,
+            markers_in_palm_m=markers_palm,
+            palm_rotation=palm_rotation,
+            palm_origin_m=palm_origin_m,
+            converged=converged,
+            model_labels=tuple(model_labels),
+            model_markers_in_palm_m=model_markers_in_palm_m,
+            residuals_m=residuals_m,
+            cost=cost,
+        )
 
 
 def palm_and_centres(
@@ -146,65 +211,69 @@ def _thumb_angles(u: np.ndarray, p, s: int, iterations: int = 20) -> np.ndarray:
     return q
 
 
-def estimate_posture(
-    trial: MarkerTrial, params: HandParameters, joint_names: tuple[str, ...]
-) -> Posture:
-    """Joint angles of every frame of a trial for a hand.
+def closed_form_posture(
+    trial: MarkerTrial, params: HandParameters
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The IK's starting point: palm pose and per-digit angles in closed form (unbounded).
 
-    Args:
-        trial: the markers.
-        params: the hand (its marker depths place the joint centres).
-        joint_names: the order of q (``HandModel.joint_names``).
+    The palm frame from the WRIST marker and an assumed wrist depth, joint centres by the
+    fit's bisector geometry, angles from the segment directions. A digit without its markers
+    in a frame holds its previous angles; frames without a palm frame hold the previous one.
 
     Returns:
-        The posture; angles outside the joint limits are clipped and counted.
+        palm rotation (T, 3, 3), palm origin (T, 3), angles per digit (T, n_joints).
     """
     s = params.mirror_sign
     R, o, centres = palm_and_centres(trial, params)
     n = trial.n_frames
+    ok_palm = np.isfinite(R).all(axis=(1, 2)) & np.isfinite(o).all(axis=1)
+    if not ok_palm.any():
+        R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        o = np.zeros((n, 3))
+        centre = np.nanmean(trial.positions_m.reshape(-1, 3), axis=0)
+        o[:] = np.nan_to_num(centre)
+    else:
+        idx = np.where(ok_palm, np.arange(n), -1)
+        np.maximum.accumulate(idx, out=idx)
+        idx = np.where(idx < 0, np.argmax(ok_palm), idx)
+        R, o = R[idx], o[idx]
     angles: dict[str, np.ndarray] = {}
-    valid = np.zeros((n, 5), dtype=bool)
-    centres_palm = np.full((n, 5, 4, 3), np.nan)
-    for k, d in enumerate(anth.DIGITS):
+    for d in anth.DIGITS:
         c = to_frame(centres[d], R, o)
-        centres_palm[:, k] = c
         ok = np.isfinite(c).all(axis=(1, 2))
-        valid[:, k] = ok
         u = unit(np.diff(c, axis=-2))
         p = params.digit(d)
-        names = anth.DIGIT_JOINTS[d]
-        qd = np.zeros((n, len(names)))
+        qd = np.zeros((n, len(anth.DIGIT_JOINTS[d])))
         if ok.any():
             if d == "thumb":
                 qd[ok] = _thumb_angles(u[ok], p, s)
             else:
                 qd[ok] = _finger_angles(u[ok], rpy_matrix(p.rest_rpy_rad), s)
-        # frames without the digit's markers hold the last valid angles
         idx = np.where(ok, np.arange(n), 0)
         np.maximum.accumulate(idx, out=idx)
-        qd = qd[idx]
-        for j, name in enumerate(names):
-            angles[name] = qd[:, j]
-    angles.update(wrist_angles(trial, R, s))
-    clipped = {}
-    q = np.zeros((n, len(joint_names)))
-    for i, name in enumerate(joint_names):
-        lo, hi = anth.JOINT_LIMITS_RAD[name]
-        a = angles.get(name, np.zeros(n))
-        clipped[name] = int(np.sum((a < lo) | (a > hi)))
-        q[:, i] = np.clip(a, lo, hi)
-    markers_palm = to_frame(trial.positions_m, R, o)
-    return Posture(
-        joint_names=tuple(joint_names),
-        q=q,
-        valid=valid,
-        clipped={k: v for k, v in clipped.items() if v},
-        centres_in_palm_m=centres_palm,
-        tips_in_palm_m=centres_palm[:, :, 3],
-        markers_in_palm_m=markers_palm,
-        palm_rotation=R,
-        palm_origin_m=o,
-    )
+        angles[d] = qd[idx]
+    return R, o, angles
+
+
+def estimate_posture(
+    trial: MarkerTrial,
+    params: HandParameters,
+    joint_names: tuple[str, ...] = anth.JOINT_NAMES,
+    options=None,
+    markers=None,
+) -> Posture:
+    """Palm pose and joint angles of every frame of a trial for a hand, by IK.
+
+    Args:
+        trial: the markers.
+        params: the hand.
+        joint_names: the order of q (``HandModel.joint_names``).
+        options: :class:`handmodel.ik.IKOptions`.
+        markers: the hand's marker model (default: its own).
+    """
+    from .ik import solve
+
+    return solve(trial, params, joint_names, options, markers)
 
 
 def wrist_angles(trial: MarkerTrial, palm_rotation: np.ndarray, s: int) -> dict[str, np.ndarray]:

@@ -51,7 +51,17 @@ def xacro_mappings(params: HandParameters) -> dict[str, str]:
         mappings[f"{d}_rest"] = _fmt([s * r, pitch, s * yaw])
         mappings[f"{d}_lengths"] = _fmt(p.lengths_m)
         mappings[f"{d}_radii"] = _fmt([c * hb for c in anth.SEGMENT_RADIUS_RATIO[d]])
+    mappings["markers"] = " ".join(
+        f"{label} {link} {_fmt([x, s * y, z])}" for label, (link, (x, y, z)) in marker_frames(params)
+    )
     return mappings
+
+
+def marker_frames(params: HandParameters) -> list[tuple[str, tuple[str, tuple]]]:
+    """(label, (link, xyz)) of every marker frame of a hand, in the hand's own coordinates."""
+    from .markermodel import MarkerKinematics
+
+    return list(MarkerKinematics(params).rest_in_links().items())
 
 
 def _format_numbers(doc: minidom.Document) -> None:

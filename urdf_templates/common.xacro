@@ -79,4 +79,19 @@
     </joint>
     <xacro:joint_link name="${digit}_tip"/>
   </xacro:macro>
+
+  <!-- One fixed frame per marker, marker_<LABEL>, on the link that carries it, at its
+       rest-posture (q = 0) position in that link's frame (right-hand coordinates; s mirrors
+       y). items: a list of (label, link, x, y, z). -->
+  <xacro:macro name="marker_frames" params="items s">
+    <xacro:if value="${len(items) > 0}">
+      <joint name="marker_${items[0][0]}_joint" type="fixed">
+        <parent link="${items[0][1]}"/>
+        <child link="marker_${items[0][0]}"/>
+        <origin xyz="${items[0][2]} ${s*items[0][3]} ${items[0][4]}" rpy="0 0 0"/>
+      </joint>
+      <xacro:joint_link name="marker_${items[0][0]}"/>
+      <xacro:marker_frames items="${items[1:]}" s="${s}"/>
+    </xacro:if>
+  </xacro:macro>
 </robot>

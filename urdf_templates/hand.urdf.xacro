@@ -38,6 +38,10 @@
   <!-- Joint limits: "name lower upper" triples (radians); the defaults are DESIGN.md's. -->
   <xacro:arg name="joint_limits" default="wrist_flex -1.221730476 1.308996939 wrist_dev -0.6108652382 0.3490658504 wrist_rot -1.396263402 1.483529864 thumb_cmc_flex -0.436332313 0.6108652382 thumb_cmc_abd -0.1745329252 1.047197551 thumb_cmc_rot -0.7853981634 1.047197551 thumb_mcp_flex -0.1745329252 0.9599310886 thumb_mcp_abd -0.2617993878 1.047197551 thumb_ip_flex -0.2617993878 1.396263402 index_mcp_abd -0.2268928028 0.7330382858 index_mcp_flex -0.7853981634 1.570796327 index_pip_flex -0.0872664626 1.745329252 index_dip_flex -0.5235987756 1.570796327 middle_mcp_abd -0.1396263402 0.6108652382 middle_mcp_flex -0.7853981634 1.570796327 middle_pip_flex -0.0872664626 1.745329252 middle_dip_flex -0.5235987756 1.570796327 ring_mcp_abd -0.3490658504 0.2443460953 ring_mcp_flex -0.7853981634 1.570796327 ring_pip_flex -0.0872664626 1.745329252 ring_dip_flex -0.5235987756 1.570796327 little_mcp_abd -0.5759586532 0.3316125579 little_mcp_flex -0.7853981634 1.570796327 little_pip_flex -0.0872664626 1.745329252 little_dip_flex -0.5235987756 1.570796327"/>
 
+  <!-- Markers: "LABEL link x y z" groups (right-hand coordinates, metres), one fixed frame
+       marker_LABEL each at its rest-posture position on its link. -->
+  <xacro:arg name="markers" default=""/>
+
   <xacro:include filename="common.xacro"/>
   <xacro:include filename="wrist.xacro"/>
   <xacro:include filename="finger.xacro"/>
@@ -82,6 +86,9 @@
                 rest="${[float(v) for v in '$(arg little_rest)'.split()]}"
                 l="${[float(v) for v in '$(arg little_lengths)'.split()]}"
                 r="${[float(v) for v in '$(arg little_radii)'.split()]}"/>
+
+  <xacro:property name="_mk" value="${'$(arg markers)'.split()}"/>
+  <xacro:marker_frames s="${s}" items="${[(_mk[i], _mk[i + 1], float(_mk[i + 2]), float(_mk[i + 3]), float(_mk[i + 4])) for i in python.range(0, len(_mk), 5)]}"/>
 
   <!-- Keep the fingertip frames as bodies when MuJoCo imports this URDF. -->
   <mujoco>
