@@ -23,6 +23,7 @@ The wrist angles come from the forearm markers when the trial has them (zero oth
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -50,20 +51,28 @@ class IKOptions:
         loss: robust loss on each marker's 3D residual: "cauchy", "huber" or "l2".
         scale_m: the loss's scale (residuals well below it count as least squares).
         max_iterations: Gauss-Newton iterations per frame at most.
-        tolerance: a frame has converged when its largest step is below this (rad or m).
+        tolerance: a frame has converged when its largest step is below this (rad or m)...
+        cost_tolerance: ... or when a step lowers its cost by less than this fraction.
         weights: per marker label a weight (default 1).
         exclude: marker labels left out of the cost.
         coupling: per digit ``(a, b)``: its distal joint follows ``a + b * driver`` (DIP from
             PIP, the thumb's IP from its MCP flexion) instead of being solved for.
+        stream_frames: frames per warm-started stream (see :func:`solve`); the first frame of
+            each stream starts from the closed-form posture.
+        stream_iterations: iterations per frame within a stream; frames that need more
+            are continued together afterwards (up to ``max_iterations``).
     """
 
     loss: str = "cauchy"
     scale_m: float = 0.005
-    max_iterations: int = 40
-    tolerance: float = 1e-7
+    max_iterations: int = 30
+    tolerance: float = 1e-6
+    cost_tolerance: float = 1e-5
     weights: Mapping[str, float] = field(default_factory=dict)
     exclude: tuple[str, ...] = ()
     coupling: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    stream_frames: int = 32
+    stream_iterations: int = 8
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -149,19 +158,27 @@ class _Problem:
         q[..., j] = np.clip(a + b * q[..., drv], self.lo[d][j], self.hi[d][j])
         return q
 
-    def palm_frame_markers(self, q: dict[str, np.ndarray], frames: np.ndarray) -> np.ndarray:
-        """(n, M, 3) model markers in the palm frame for the given frames."""
+    def palm_frame_markers(self, q: dict[str, np.ndarray], frames: np.ndarray):
+        """Model markers (n, M, 3) in the palm frame for the given frames, and per digit the
+        Jacobian (n, K, 3, free) of its markers w.r.t. its free variables."""
         n = len(frames)
         out = np.empty((n, len(self.labels), 3))
         k = len(self.kin.palm)
         out[:, :k] = self.kin.palm_positions()
+        jac = {}
         for d in self.digits:
-            out[:, self.slices[d]] = self.kin.digit_positions(d, self.full_q(d, q[d]))
-        return out
+            pos, J = self.kin.digit_positions_and_jacobian(d, self.full_q(d, q[d]))
+            out[:, self.slices[d]] = pos
+            if d in self.coupling:
+                j, drv, _, b = self.coupling[d]
+                J = J.copy()
+                J[..., drv] += b * J[..., j]
+            jac[d] = J[..., self.free[d]]
+        return out, jac
 
     def cost_terms(self, P, R, o, frames):
         """Residuals (n, M, 3), their norms, robust weights (n, M) and cost (n,)."""
-        r = np.einsum("tij,tmj->tmi", R, P) + o[:, None, :] - self.y[frames]
+        r = _rotate(R, P) + o[:, None, :] - self.y[frames]
         rn = np.sqrt(np.einsum("tmi,tmi->tm", r, r))
         c = self.options.scale_m
         present = self.present[frames]
@@ -178,32 +195,42 @@ class _Problem:
         return r, rn, w * w0, np.sum(rho * w0, axis=1)
 
 
-def _step(prob: _Problem, q, R, o, frames, P, r, w, lam):
+def _rotate(R: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """R (n, 3, 3) applied to points P (n, M, 3)."""
+    return np.matmul(P, np.swapaxes(R, -1, -2))
+
+
+def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     """One damped Gauss-Newton step for the given frames: new (q, R, o) candidates."""
     n = len(frames)
     digits = prob.digits
     nvar = 6 + sum(len(prob.free[d]) for d in digits)
     M = len(prob.labels)
-    J = np.zeros((n, M, 3, nvar))
-    X = np.einsum("tij,tmj->tmi", R, P)  # R p, markers relative to the palm origin
-    J[:, :, :, 0:3] = np.eye(3)
-    J[:, :, :, 3:6] = _skew_apply(X)
+    X = _rotate(R, P)  # R p, markers relative to the palm origin
+    Jp = np.empty((n, M, 3, 6))  # w.r.t. the palm's translation and rotation
+    Jp[..., 0:3] = np.eye(3)
+    Jp[..., 3:6] = _skew_apply(X)
+    wf = np.repeat(w, 3, axis=1)[..., None]  # (n, 3M, 1)
+    rf = r.reshape(n, M * 3, 1)
+    Jpf = Jp.reshape(n, M * 3, 6)
+    JpW = np.swapaxes(Jpf * wf, 1, 2)  # (n, 6, 3M)
+    H = np.zeros((n, nvar, nvar))
+    g = np.zeros((n, nvar))
+    H[:, :6, :6] = JpW @ Jpf
+    g[:, :6] = (JpW @ rf)[..., 0]
     col = 6
-    h = 1e-6
-    for d in digits:
+    for d in digits:  # the digits' blocks: each digit's markers depend on its joints only
+        k = len(prob.free[d])
         sl = prob.slices[d]
-        base = P[:, sl]
-        for j in prob.free[d]:
-            qp = q[d].copy()
-            qp[:, j] += h
-            dP = (prob.kin.digit_positions(d, prob.full_q(d, qp)) - base) / h
-            J[:, sl, :, col] = np.einsum("tij,tmj->tmi", R, dP)
-            col += 1
-    Jf = J.reshape(n, M * 3, nvar)
-    wf = np.repeat(w, 3, axis=1)
-    rf = r.reshape(n, M * 3)
-    H = np.einsum("tki,tk,tkj->tij", Jf, wf, Jf)
-    g = np.einsum("tki,tk,tk->ti", Jf, wf, rf)
+        rows = slice(3 * sl.start, 3 * sl.stop)
+        Jd = np.matmul(R[:, None], jac[d]).reshape(n, -1, k)  # (n, 3K, k)
+        JdW = np.swapaxes(Jd * wf[:, rows], 1, 2)  # (n, k, 3K)
+        c = slice(col, col + k)
+        H[:, c, c] = JdW @ Jd
+        H[:, c, :6] = JdW @ Jpf[:, rows]
+        H[:, :6, c] = np.swapaxes(H[:, c, :6], 1, 2)
+        g[:, c] = (JdW @ rf[:, rows])[..., 0]
+        col += k
     # active bounds: a joint at a limit whose descent direction (-g) points outward
     x = np.concatenate([q[d][:, prob.free[d]] for d in digits], axis=1)
     lo = np.concatenate([prob.lo[d][prob.free[d]] for d in digits])
@@ -213,13 +240,27 @@ def _step(prob: _Problem, q, R, o, frames, P, r, w, lam):
     act = np.concatenate([np.zeros((n, 6), dtype=bool), active], axis=1)
     diag = np.einsum("tii->ti", H)
     scale = np.maximum(diag, 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-12))
-    A = H + (lam[:, None] * scale)[:, :, None] * np.eye(nvar)
-    keep = ~act
-    A = A * (keep[:, :, None] & keep[:, None, :]) + np.where(act, 1.0, 0.0)[:, :, None] * np.eye(
-        nvar
-    )
+    eye = np.eye(nvar)
+    A = H + (lam[:, None] * scale)[:, :, None] * eye
     g = np.where(act, 0.0, g)
-    dx = -np.linalg.solve(A, g[..., None])[..., 0]
+    bound_lo = np.concatenate([np.full((n, 6), -np.inf), np.broadcast_to(lo, (n, len(lo)))], 1)
+    bound_hi = np.concatenate([np.full((n, 6), np.inf), np.broadcast_to(hi, (n, len(hi)))], 1)
+    xx = np.concatenate([np.zeros((n, 6)), x], axis=1)
+    fixed = act.copy()
+    fixed_dx = np.zeros((n, nvar))
+    for _ in range(3):  # variables whose step crosses a bound stop at it; the rest re-solved
+        keep = ~fixed
+        rhs = -g - np.matmul(A, fixed_dx[..., None])[..., 0]
+        Ar = A * (keep[:, :, None] & keep[:, None, :]) + fixed[:, :, None] * eye
+        rhs = np.where(fixed, fixed_dx, rhs)
+        dx = np.linalg.solve(Ar, rhs[..., None])[..., 0]
+        over = keep & ((xx + dx < bound_lo) | (xx + dx > bound_hi))
+        if not over.any():
+            break
+        fixed_dx = np.where(over, np.clip(xx + dx, bound_lo, bound_hi) - xx, fixed_dx)
+        fixed |= over
+    # the decrease the quadratic model predicts (for the damping's gain ratio)
+    pred = -(np.sum(g * dx, axis=1) + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx))
     o_new = o + dx[:, 0:3]
     R_new = _rodrigues(dx[:, 3:6]) @ R
     q_new = {}
@@ -234,42 +275,52 @@ def _step(prob: _Problem, q, R, o, frames, P, r, w, lam):
         qd[:, f] = new
         q_new[d] = qd
         col += k
-    return q_new, R_new, o_new, step
+    return q_new, R_new, o_new, step, pred
 
 
-def _solve_frames(prob: _Problem, q, R, o, frames):
+def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
     """Damped Gauss-Newton on the given frames from (q, R, o); returns the solution, the
     final cost and the converged flag per frame (arrays over ``frames``)."""
     opt = prob.options
     q = {d: v.copy() for d, v in q.items()}
     R, o = R.copy(), o.copy()
     n = len(frames)
-    lam = np.full(n, 1e-4)
+    lam = np.full(n, 1e-8)
+    nu = np.full(n, 2.0)
     converged = np.zeros(n, dtype=bool)
-    P = prob.palm_frame_markers(q, frames)
+    P, jac = prob.palm_frame_markers(q, frames)
     r, _, w, cost = prob.cost_terms(P, R, o, frames)
     active = np.arange(n)
-    for _ in range(opt.max_iterations):
+    for _ in range(max_iterations or opt.max_iterations):
         if active.size == 0:
             break
         fa = frames[active]
         qa = {d: q[d][active] for d in q}
-        qn, Rn, on, step = _step(prob, qa, R[active], o[active], fa, P[active], r[active],
-                                 w[active], lam[active])  # fmt: skip
-        Pn = prob.palm_frame_markers(qn, fa)
+        ja = {d: jac[d][active] for d in jac}
+        qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], fa, P[active], ja,
+                                       r[active], w[active], lam[active])  # fmt: skip
+        Pn, jn = prob.palm_frame_markers(qn, fa)
         rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
-        better = cn <= cost[active] * (1 + 1e-12) + 1e-18
+        old = cost[active]
+        gain = (old - cn) / np.maximum(pred, 1e-300)
+        better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
+        small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
         acc = active[better]
         for d in q:
             q[d][acc] = qn[d][better]
+            jac[d][acc] = jn[d][better]
         R[acc], o[acc], P[acc], r[acc], w[acc], cost[acc] = (
             Rn[better], on[better], Pn[better], rn_[better], wn[better], cn[better]
         )
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
+        # Nielsen's damping update: by the gain ratio of the accepted steps
+        gb = gain[better]
+        lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
+        nu[acc] = 2.0
         rej = active[~better]
-        lam[rej] = lam[rej] * 8.0
-        done = (better & (step < opt.tolerance)) | (lam[active] > 1e8)
-        converged[active[better & (step < opt.tolerance)]] = True
+        lam[rej] = lam[rej] * nu[rej]
+        nu[rej] = nu[rej] * 2.0
+        done = small | (lam[active] > 1e8)
+        converged[active[small]] = True
         active = active[~done]
     return q, R, o, cost, converged
 
@@ -299,31 +350,53 @@ def solve(
     kin = MarkerKinematics(params, markers)
     prob = _Problem(trial, kin, options)
     T = trial.n_frames
-    R0, o0, q0 = closed_form_posture(trial, params)
-    q0 = {
-        d: np.clip(v, prob.lo[d], prob.hi[d]) for d, v in q0.items()
-    }  # a start inside the bounds
-    for d in prob.coupling:
-        q0[d] = prob.full_q(d, q0[d])
     frames = np.arange(T)
-    q, R, o, cost, conv = _solve_frames(prob, q0, R0, o0, frames)
-    # frames that did not converge: again from the previous frame's solution
-    retry = np.nonzero(~conv & (frames > 0))[0]
-    for _ in range(2):
-        if retry.size == 0:
-            break
-        prev = retry - 1
-        q1, R1, o1, c1, v1 = _solve_frames(
-            prob, {d: q[d][prev] for d in q}, R[prev], o[prev], retry
-        )
-        better = (c1 < cost[retry]) | (v1 & ~conv[retry])
-        idx = retry[better]
+
+    def start(idx):
+        """The closed-form start of some frames, inside the bounds."""
+        sub = dataclasses.replace(trial, positions_m=trial.positions_m[idx])
+        R0, o0, q0 = closed_form_posture(sub, params)
+        q0 = {d: prob.full_q(d, np.clip(v, prob.lo[d], prob.hi[d])) for d, v in q0.items()}
+        return q0, R0, o0
+
+    # Frames are solved in S interleaved streams of consecutive frames: every frame but the
+    # first of its stream starts from the previous frame's solution (warm start), and all
+    # streams are solved at once (vectorized).
+    seg = max(1, min(int(options.stream_frames), -(-T // 64)))  # at least 64 streams
+    heads = np.arange(0, T, seg)
+    q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    R, o = np.zeros((T, 3, 3)), np.zeros((T, 3))
+    cost, conv = np.zeros(T), np.zeros(T, dtype=bool)
+
+    def store(idx, sol):
+        qs, Rs, os_, cs, vs = sol
         for d in q:
-            q[d][idx] = q1[d][better]
-        R[idx], o[idx], cost[idx] = R1[better], o1[better], c1[better]
-        conv[idx] = v1[better]
-        retry = np.nonzero(~conv & (frames > 0))[0]
-    P = prob.palm_frame_markers(q, frames)
+            q[d][idx] = qs[d]
+        R[idx], o[idx], cost[idx], conv[idx] = Rs, os_, cs, vs
+
+    q0, R0, o0 = start(heads)
+    store(heads, _solve_frames(prob, q0, R0, o0, heads, options.stream_iterations))
+    for t in range(1, seg):
+        idx = heads + t
+        idx = idx[idx < T]
+        prev = idx - 1
+        init = {d: q[d][prev] for d in q}
+        store(idx, _solve_frames(prob, init, R[prev], o[prev], idx, options.stream_iterations))
+    # frames not converged within the stream's iterations: continued, all at once
+    retry = np.nonzero(~conv)[0]
+    if retry.size:
+        init = {d: q[d][retry] for d in q}
+        store(retry, _solve_frames(prob, init, R[retry], o[retry], retry))
+    # frames that still did not converge: again from the closed form, keeping the better
+    retry = np.nonzero(~conv)[0]
+    if retry.size:
+        q0, R0, o0 = start(retry)
+        q1, R1, o1, c1, v1 = _solve_frames(prob, q0, R0, o0, retry)
+        better = (v1 & ~conv[retry]) | ((v1 == conv[retry]) & (c1 < cost[retry]))
+        idx = retry[better]
+        store(idx, ({d: q1[d][better] for d in q1}, R1[better], o1[better], c1[better],
+                    v1[better]))  # fmt: skip
+    P, _ = prob.palm_frame_markers(q, frames)
     lab = np.einsum("tij,tmj->tmi", R, P) + o[:, None, :]
     residual = np.linalg.norm(lab - _measured(trial, prob), axis=-1)  # NaN where absent
     angles = {}

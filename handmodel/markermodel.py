@@ -37,8 +37,8 @@ import numpy as np
 
 from . import anthropometry as anth
 from .errors import ParameterError
-from .kinematics import digit_fk
-from .landmarks import back_normal, joint_bends, joint_tangents, unit
+from .kinematics import _ROT, chain_spec, digit_fk, rpy_matrix
+from .landmarks import back_normal, cross, unit
 
 KINDS = ("skin", "segment", "centre")
 
@@ -315,6 +315,15 @@ def derived_marker_model(params) -> MarkerModel:
     return MarkerModel(tuple(out), tuple(back))
 
 
+def _dunit(v: np.ndarray, dv: np.ndarray | None):
+    """unit(v) and, with dv (broadcastable against v), its derivative along dv."""
+    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    vh = v / np.maximum(n, 1e-300)
+    if dv is None:
+        return vh, None
+    return vh, (dv - vh * np.sum(vh * dv, axis=-1, keepdims=True)) / np.maximum(n, 1e-300)
+
+
 def flexion_axis_of_chain(digit: str, centres: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """The digit's flexion axis (..., 3) from its chain (..., 4, 3) and frames (..., 3, 3, 3).
 
@@ -325,6 +334,40 @@ def flexion_axis_of_chain(digit: str, centres: np.ndarray, frames: np.ndarray) -
         return frames[..., 1, :, 1]
     u1 = centres[..., 1, :] - centres[..., 0, :]
     return unit(np.stack([-u1[..., 1], u1[..., 0], np.zeros_like(u1[..., 0])], axis=-1))
+
+
+def chain_fk(digit: str, p, q: np.ndarray, side_sign: int = 1):
+    """:func:`kinematics.digit_fk` plus every joint's axis in the palm frame.
+
+    Returns:
+        centres (..., 4, 3), segment frames (..., 3, 3, 3), joint axes (..., n, 3) and the
+        segment index at whose proximal end each joint sits (n,).
+    """
+    spec = chain_spec(digit)
+    batch = q.shape[:-1]
+    R = np.broadcast_to(rpy_matrix(p.rest_rpy_rad), (*batch, 3, 3))
+    pos = np.broadcast_to(np.asarray(p.base_in_palm_m, dtype=float), (*batch, 3))
+    centres, frames, axes = [pos], [], []
+    col = {"x": 0, "y": 1, "z": 2}
+    seg = 0
+    for j, (axis, mirrored, start) in enumerate(spec):
+        if start != seg:
+            frames.append(R)
+            pos = pos + R[..., :, 0] * p.lengths_m[seg]
+            centres.append(pos)
+            seg = start
+        sign = side_sign if mirrored else 1
+        axes.append(sign * R[..., :, col[axis]])
+        R = R @ _ROT[axis](q[..., j] * sign)
+    frames.append(R)
+    centres.append(pos + R[..., :, 0] * p.lengths_m[seg])
+    starts = np.array([st for _, _, st in spec], dtype=int)
+    return (
+        np.stack(centres, axis=-2),
+        np.stack(frames, axis=-3),
+        np.stack(axes, axis=-2),
+        starts,
+    )
 
 
 class MarkerKinematics:
@@ -370,39 +413,134 @@ class MarkerKinematics:
 
     def digit_positions(self, digit: str, q: np.ndarray) -> np.ndarray:
         """(..., K, 3) the digit's markers in the palm frame at its joint angles q (..., n)."""
+        return self.digit_positions_and_jacobian(digit, q, jacobian=False)[0]
+
+    def digit_positions_and_jacobian(
+        self, digit: str, q: np.ndarray, jacobian: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The digit's markers (..., K, 3) and their Jacobian (..., K, 3, n) in the palm frame.
+
+        The Jacobian is analytic and exact for every kind (forward-mode derivatives of the
+        skin geometry through the flexion axis, the dorsal normals and the bend).
+        """
+        q = np.asarray(q, dtype=float)
         c = self._compiled[digit]
-        centres, frames = digit_fk(digit, self.params.digit(digit), q, self.side_sign)
+        centres, frames, axes, starts = chain_fk(
+            digit, self.params.digit(digit), q, self.side_sign
+        )
         seg = c["seg"]
         origin = centres[..., seg, :]  # (..., K, 3)
         R = frames[..., seg, :, :]  # (..., K, 3, 3)
-        pos = origin + np.einsum("...kij,kj->...ki", R, c["offset"])
-        if not c["skin"].any():
-            return pos
+        pos = origin + np.matmul(R, c["offset"][:, :, None])[..., 0]
+        J = None
+        if jacobian:  # rigid: joint i turns every marker on a segment at or distal to its own
+            arm = pos[..., :, None, :] - centres[..., starts, :][..., None, :, :]
+            J = cross(np.broadcast_to(axes[..., None, :, :], arm.shape), arm)  # (..., K, n, 3)
+            J = J * (starts[None, :] <= seg[:, None])[..., None]
         k = np.nonzero(c["skin"])[0]
-        sk = seg[k]
-        a = flexion_axis_of_chain(digit, centres, frames)[..., None, :]  # (..., 1, 3)
-        u = np.diff(centres, axis=-2)  # (..., 3, 3) segment vectors
-        z_seg = unit(np.cross(u, a))  # dorsal normals of the segments
-        zb = self.back - np.sum(self.back * a, axis=-1, keepdims=True) * a
-        z_prev = np.concatenate([unit(zb), z_seg[..., :-1, :]], axis=-2)
+        if k.size:
+            p, dp = self._skin(digit, c, k, centres, frames, axes, starts, jacobian)
+            pos = pos.copy()
+            pos[..., k, :] = p
+            if jacobian:
+                J = J.copy()
+                J[..., k, :, :] = np.swapaxes(dp, -3, -2)  # (..., n, k, 3) -> (..., k, n, 3)
+        return pos, None if J is None else np.swapaxes(J, -1, -2)
+
+    def _skin(self, digit, c, k, centres, frames, axes, starts, jacobian):
+        """Skin markers (..., k, 3) and their derivatives (..., n, k, 3) (module doc)."""
+        sk = c["seg"][k]
+        back = self.back
+        u = np.diff(centres, axis=-2)  # (..., 3, 3)
+        if digit == "thumb":
+            a = frames[..., 1, :, 1]
+        else:
+            v = np.stack([-u[..., 0, 1], u[..., 0, 0], np.zeros_like(u[..., 0, 0])], axis=-1)
+            a, _ = _dunit(v, None)
+        zb = back - np.sum(back * a, axis=-1, keepdims=True) * a
+        zpb, _ = _dunit(zb, None)
+        vs = cross(u, a[..., None, :])
+        z_seg, _ = _dunit(vs, None)
+        z_prev = np.concatenate([zpb[..., None, :], z_seg[..., :-1, :]], axis=-2)
         zp, zd = z_prev[..., sk, :], z_seg[..., sk, :]
-        x = np.cross(a, zd)  # flexion frame of the distal side: (x, a, zd)
-        theta = np.arctan2(np.sum(a * np.cross(zp, zd), axis=-1), np.sum(zp * zd, axis=-1))
-        phi = -(1.0 - c["blend"][k]) * theta
+        ak = a[..., None, :]
+        x = cross(ak, zd)
+        zz = cross(zp, zd)
+        S = np.sum(ak * zz, axis=-1)
+        C = np.sum(zp * zd, axis=-1)
+        theta = np.arctan2(S, C)
+        blend = c["blend"][k]
+        phi = -(1.0 - blend) * theta
         cp, sp = np.cos(phi)[..., None], np.sin(phi)[..., None]
         xr = cp * x - sp * zd
         zr = cp * zd + sp * x
         off = c["offset"][k]
-        p = centres[..., sk, :] + off[:, 0, None] * xr + off[:, 1, None] * a + off[:, 2, None] * zr
-        if np.any(c["depth_rate"][k]) or np.any(c["excursion"][k]):
-            a1 = a[..., 0, :]
-            bend = joint_bends(centres, a1, self.back)[..., sk] - c["bend_ref"][k]
-            tang = joint_tangents(centres, a1, self.back)[..., sk, :]
-            p = p + (c["depth_rate"][k] * bend)[..., None] * zr
-            p = p + (c["excursion"][k] * bend)[..., None] * tang
-        pos = pos.copy()
-        pos[..., k, :] = p
-        return pos
+        ox, oy, oz = off[:, 0, None], off[:, 1, None], off[:, 2, None]
+        p = centres[..., sk, :] + ox * xr + oy * ak + oz * zr
+        rate, exc, ref = c["depth_rate"][k], c["excursion"][k], c["bend_ref"][k]
+        has_skin = bool(np.any(rate) or np.any(exc))
+        if has_skin:
+            ub = cross(a, zpb)  # the palm side's direction (landmarks._palm_side)
+            uh, _ = _dunit(u, None)
+            D = np.concatenate([ub[..., None, :], uh], axis=-2)  # (..., 4, 3)
+            cosb = np.clip(np.sum(D[..., :-1, :] * D[..., 1:, :], axis=-1), -1.0, 1.0)
+            bend_all = np.arccos(cosb)
+            tang_all, _ = _dunit(D[..., :-1, :] + D[..., 1:, :], None)
+            bend = bend_all[..., sk] - ref
+            tang = tang_all[..., sk, :]
+            p = p + (rate * bend)[..., None] * zr + (exc * bend)[..., None] * tang
+        if not jacobian:
+            return p, None
+        # forward-mode derivatives: one tangent per joint on a new axis -3 (or -2 for vectors)
+        W = axes  # (..., n, 3)
+        seg_mask = (starts[:, None] <= np.arange(3)[None, :]).astype(float)  # (n, 3)
+        du = cross(W[..., :, None, :], u[..., None, :, :]) * seg_mask[..., None]  # (..., n,3,3)
+        arm = centres[..., None, :3, :] - centres[..., starts, :][..., :, None, :]
+        dcen = cross(W[..., :, None, :], arm) * seg_mask[..., None]  # (..., n, 3, 3)
+        if digit == "thumb":
+            da = cross(W, a[..., None, :]) * (starts <= 1)[:, None]
+        else:
+            dv = np.stack(
+                [-du[..., 0, 1], du[..., 0, 0], np.zeros_like(du[..., 0, 0])], axis=-1
+            )
+            _, da = _dunit(v[..., None, :], dv)
+        dzb = -np.sum(back * da, axis=-1, keepdims=True) * a[..., None, :] - np.sum(
+            back * a, axis=-1, keepdims=True
+        )[..., None, :] * da
+        _, dzpb = _dunit(zb[..., None, :], dzb)
+        dvs = cross(du, a[..., None, None, :]) + cross(u[..., None, :, :], da[..., :, None, :])
+        _, dz_seg = _dunit(vs[..., None, :, :], dvs)  # (..., n, 3, 3)
+        dz_prev = np.concatenate([dzpb[..., :, None, :], dz_seg[..., :, :-1, :]], axis=-2)
+        dzp, dzd = dz_prev[..., sk, :], dz_seg[..., sk, :]  # (..., n, k, 3)
+        dak = da[..., :, None, :]
+        zp_, zd_, x_, zz_ = (t[..., None, :, :] for t in (zp, zd, x, zz))
+        dx = cross(dak, zd_) + cross(ak[..., None, :, :], dzd)
+        dS = np.sum(dak * zz_, axis=-1) + np.sum(
+            ak[..., None, :, :] * (cross(dzp, zd_) + cross(zp_, dzd)), axis=-1
+        )
+        dC = np.sum(dzp * zd_, axis=-1) + np.sum(zp_ * dzd, axis=-1)
+        S_, C_ = S[..., None, :], C[..., None, :]
+        dtheta = (C_ * dS - S_ * dC) / np.maximum(S_**2 + C_**2, 1e-300)
+        dphi = (-(1.0 - blend) * dtheta)[..., None]
+        cp_, sp_ = cp[..., None, :, :], sp[..., None, :, :]
+        dxr = -sp_ * dphi * x_ + cp_ * dx - cp_ * dphi * zd_ - sp_ * dzd
+        dzr = -sp_ * dphi * zd_ + cp_ * dzd + cp_ * dphi * x_ + sp_ * dx
+        dp = dcen[..., sk, :] + ox * dxr + oy * dak + oz * dzr
+        if has_skin:
+            dub = cross(da, zpb[..., None, :]) + cross(a[..., None, :], dzpb)
+            _, duh = _dunit(u[..., None, :, :], du)
+            dD = np.concatenate([dub[..., :, None, :], duh], axis=-2)  # (..., n, 4, 3)
+            D_ = D[..., None, :, :]
+            dcos = np.sum(dD[..., :-1, :] * D_[..., 1:, :] + D_[..., :-1, :] * dD[..., 1:, :], -1)
+            sinb = np.sqrt(np.maximum(1.0 - cosb**2, 1e-24))[..., None, :]
+            dbend = (-dcos / sinb)[..., sk]  # (..., n, k)
+            _, dtang = _dunit((D[..., :-1, :] + D[..., 1:, :])[..., None, :, :],
+                              dD[..., :-1, :] + dD[..., 1:, :])  # fmt: skip
+            dtang = dtang[..., sk, :]
+            bend_ = bend[..., None, :, None]
+            dp = dp + rate[:, None] * (dbend[..., None] * zr[..., None, :, :] + bend_ * dzr)
+            dp = dp + exc[:, None] * (dbend[..., None] * tang[..., None, :, :] + bend_ * dtang)
+        return p, dp
 
     def positions(self, q_by_digit: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
         """Every marker in the palm frame: labels and (..., M, 3), palm markers first."""

@@ -52,7 +52,8 @@ def xacro_mappings(params: HandParameters) -> dict[str, str]:
         mappings[f"{d}_lengths"] = _fmt(p.lengths_m)
         mappings[f"{d}_radii"] = _fmt([c * hb for c in anth.SEGMENT_RADIUS_RATIO[d]])
     mappings["markers"] = " ".join(
-        f"{label} {link} {_fmt([x, s * y, z])}" for label, (link, (x, y, z)) in marker_frames(params)
+        f"{label} {link} {_fmt([x, s * y, z])}"
+        for label, (link, (x, y, z)) in marker_frames(params)
     )
     return mappings
 
@@ -61,7 +62,10 @@ def marker_frames(params: HandParameters) -> list[tuple[str, tuple[str, tuple]]]
     """(label, (link, xyz)) of every marker frame of a hand, in the hand's own coordinates."""
     from .markermodel import MarkerKinematics
 
-    return list(MarkerKinematics(params).rest_in_links().items())
+    frames = MarkerKinematics(params).rest_in_links().items()
+    # round-off below 1e-15 m is printed as zero, so that the text stays readable
+    return [(lab, (link, tuple(0.0 if abs(v) < 1e-15 else v for v in xyz))) for lab, (link, xyz)
+            in frames]  # fmt: skip
 
 
 def _format_numbers(doc: minidom.Document) -> None:
