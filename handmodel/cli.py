@@ -1,4 +1,4 @@
-"""The ``handmodel`` command: synth, fit, evaluate, view, export, demo.
+"""The ``handmodel`` command: synth, fit, ik, evaluate, view, export, demo.
 
 Every subcommand turns the package's errors into one line on stderr and a non-zero exit
 status (2 for bad input, 130 when interrupted).
@@ -162,6 +162,29 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_ik(args) -> int:
+    import numpy as np
+
+    from .ik import OUTPUT_FORMATS, solve, write_ik
+    from .output import check_writable
+
+    if args.output.suffix.lower() not in OUTPUT_FORMATS:
+        raise HandModelError(f"{args.output}: the output must end in "
+                             f"{', '.join(OUTPUT_FORMATS)}")  # fmt: skip
+    check_writable(args.output, args.force)
+    params = _load_params(Path(args.model))
+    trial = _load(args)
+    post = solve(trial, params)
+    bad = int((~post.converged).sum())
+    if bad:
+        print(f"warning: the IK did not converge in {bad} of {trial.n_frames} frames "
+              "(flagged in the output)", file=sys.stderr)  # fmt: skip
+    print(f"{trial.n_frames} frames, median marker residual "
+          f"{float(np.nanmedian(post.residuals_m)) * 1e3:.2f} mm")  # fmt: skip
+    print(write_ik(post, trial.rate_hz, args.output, force=args.force))
+    return 0
+
+
 def cmd_view(args) -> int:
     from . import viewer
     from .evaluation import evaluate
@@ -296,6 +319,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite the JSON file")
     _add_trial_options(p)
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("ik", help="joint angles per frame by inverse kinematics",
+                       description="Pose a hand (URDF written by handmodel, or its "
+                       ".params.json) in every frame of a trial: the palm pose and the 25 joint "
+                       "angles by robust weighted least squares on the hand's markers, the joint "
+                       "limits as bounds. Writes OpenSim .mot (degrees), .csv or .npz (SI, with "
+                       "palm pose, per-marker residuals and a convergence flag).")  # fmt: skip
+    p.add_argument("trial", type=Path)
+    p.add_argument("--model", required=True, type=Path, help="SUBJECT.urdf or .params.json")
+    p.add_argument("-o", "--output", required=True, type=Path, help="FILE.mot, .csv or .npz")
+    p.add_argument("--force", action="store_true", help="overwrite the output")
+    _add_trial_options(p)
+    p.set_defaults(func=cmd_ik)
 
     p = sub.add_parser("view", help="measured vs predicted fingertips in the browser",
                        description="Show the hand, posed through the trial, with measured "

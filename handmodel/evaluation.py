@@ -1,10 +1,20 @@
-"""Evaluation: fingertip prediction error per digit, against the SANTOS baseline and the oracle.
+"""Evaluation: fingertip error per digit, against the SANTOS baseline and the oracle.
 
-The measurement of the paper's Table 2: postures from the markers, fingertips predicted by
-forward kinematics of the subject's URDF (Pinocchio, the ``<digit>_tip`` frames), compared
-with the measured fingertip markers in the palm frame. The SANTOS baseline takes the same
-postures on a Buchholz-scaled hand; on simulated data the oracle runs the same evaluation with
-the true hand, the floor no estimator can go below.
+Every hand is posed by the inverse kinematics on its own markers (:mod:`handmodel.ik`: the
+palm pose and the 25 joint angles per frame, the hand's marker model, the joint limits as
+bounds), and its fingertip marker compared with the measured one. Two definitions:
+
+* **all markers** (the paper's Table 2): every marker, the fingertip's included, in the IK;
+  the error is the fingertip marker's residual;
+* **tip left out** (stricter, a prediction): each digit's fingertip marker is left out of
+  the IK and its distal joint (DIP, the thumb's IP) follows its proximal neighbour (PIP, the
+  thumb's MCP flexion) by a linear coupling, by default the one measured on the same trial
+  by the all-marker IK of the same hand (``distal = a + b * proximal``, least squares over
+  its frames), or a fixed ratio (e.g. 2/3, the published DIP-PIP coupling).
+
+The baseline is the Buchholz/SANTOS hand of the subject's size with the nominal marker
+depths; on simulated data the oracle is the true hand with the simulator's own marker model
+(its skin terms included when the simulator says them), the floor no estimator can beat.
 """
 
 from __future__ import annotations
@@ -16,36 +26,61 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import anthropometry as anth
+from .ik import COUPLED_JOINT, IKOptions
+from .markermodel import MarkerModel
 from .markers import MarkerTrial
-from .model import HandModel
 from .parameters import HandParameters
 from .posture import Posture, estimate_posture
+
+DEFINITIONS = ("all_markers", "tip_left_out")
 
 
 @dataclass(frozen=True)
 class DigitError:
-    """Fingertip error of one digit over the frames: mean and SD in millimetres, frame count."""
+    """Fingertip error of one digit over the frames: mean, SD, median, 95th percentile (mm)."""
 
     mean_mm: float
     sd_mm: float
     n: int
+    median_mm: float = math.nan
+    p95_mm: float = math.nan
+
+    @classmethod
+    def of(cls, e: np.ndarray) -> DigitError:
+        e = e[np.isfinite(e)]
+        if not e.size:
+            return cls(math.nan, math.nan, 0)
+        return cls(
+            float(e.mean()), float(e.std()), int(e.size),
+            float(np.median(e)), float(np.percentile(e, 95)),
+        )  # fmt: skip
 
     def to_dict(self) -> dict:
-        return {"mean_mm": self.mean_mm, "sd_mm": self.sd_mm, "n": self.n}
+        return {
+            "mean_mm": self.mean_mm,
+            "sd_mm": self.sd_mm,
+            "n": self.n,
+            "median_mm": self.median_mm,
+            "p95_mm": self.p95_mm,
+        }
 
 
 @dataclass(frozen=True)
 class ErrorSummary:
-    """Fingertip errors of one model.
+    """Fingertip errors of one hand.
 
     Attributes:
         name: "model", "baseline" or "oracle".
         source: where the hand came from (e.g. "fit:refined", "buchholz").
-        digits: per digit mean (SD) error.
-        grand_mean_mm: mean of the five digit means.
-        grand_mean_fingers_mm: mean of the digit means of II-V (the paper's grand mean).
+        digits: per digit error, all markers in the IK (the paper's definition).
+        grand_mean_mm: mean of the five digit means; ``grand_mean_fingers_mm`` of II-V.
         error_mm: (T, 5) error per frame and digit, NaN where the digit was not measured.
-        predicted_tips_m: (T, 5, 3) predicted fingertips in the palm frame.
+        predicted_tips_m: (T, 5) x 3 predicted fingertip markers in the palm frame.
+        tip_left_out: the same with each fingertip left out of its digit's IK.
+        tip_left_out_error_mm: (T, 5) per frame.
+        coupling: per digit the ``(a, b)`` of ``distal = a + b * proximal`` used.
+        marker_residual_mm: per marker label the median residual (all-marker IK).
+        posture: the all-marker posture; ``strict_posture`` the tip-left-out one.
     """
 
     name: str
@@ -55,14 +90,36 @@ class ErrorSummary:
     grand_mean_fingers_mm: float
     error_mm: np.ndarray = field(repr=False)
     predicted_tips_m: np.ndarray = field(repr=False)
+    tip_left_out: dict[str, DigitError] = field(default_factory=dict)
+    tip_left_out_error_mm: np.ndarray = field(default=None, repr=False)  # type: ignore
+    coupling: dict[str, tuple[float, float]] = field(default_factory=dict)
+    marker_residual_mm: dict[str, float] = field(default_factory=dict)
+    posture: Posture | None = field(default=None, repr=False)
+    strict_posture: Posture | None = field(default=None, repr=False)
+
+    @property
+    def tip_left_out_grand_mean_mm(self) -> float:
+        return float(np.mean([self.tip_left_out[d].mean_mm for d in anth.DIGITS]))
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "source": self.source,
             "digits": {d: e.to_dict() for d, e in self.digits.items()},
             "grand_mean_mm": self.grand_mean_mm,
             "grand_mean_fingers_mm": self.grand_mean_fingers_mm,
         }
+        if self.tip_left_out:
+            means = [self.tip_left_out[d].mean_mm for d in anth.DIGITS]
+            out["tip_left_out"] = {
+                "digits": {d: e.to_dict() for d, e in self.tip_left_out.items()},
+                "grand_mean_mm": float(np.mean(means)),
+                "grand_mean_fingers_mm": float(np.mean(means[1:])),
+                "coupling": {d: list(ab) for d, ab in self.coupling.items()},
+            }
+        out["marker_residual_median_mm"] = self.marker_residual_mm
+        if self.posture is not None and self.posture.converged is not None:
+            out["frames_not_converged"] = int((~self.posture.converged).sum())
+        return out
 
 
 @dataclass(frozen=True)
@@ -73,11 +130,10 @@ class Evaluation:
         subject: subject id.
         trial: trial name.
         model, baseline, oracle: the three error summaries (oracle None without a truth).
-        baseline_size: how the baseline's hand length and breadth were obtained
-            ("given" or "measured from the markers") and their values.
-        posture: the postures (of the evaluated model) used for model and baseline.
-        clipped_frames: frames clipped to joint limits, per joint.
-        baseline_params: the Buchholz/SANTOS hand the baseline row used.
+        baseline_size: how the baseline's hand length and breadth were obtained.
+        posture: the evaluated model's all-marker IK posture (what the viewer shows).
+        baseline_params: the Buchholz/SANTOS hand of the baseline row.
+        clipped_frames: per joint, frames at a joint limit (the IK's bounds).
     """
 
     subject: str
@@ -95,6 +151,11 @@ class Evaluation:
             "subject": self.subject,
             "trial": self.trial,
             "units": "mm",
+            "definitions": {
+                "digits": "all markers in the IK (the paper's Table 2)",
+                "tip_left_out": "the fingertip marker left out of its digit's IK; the distal "
+                "joint follows the proximal one by the stated coupling",
+            },
             "model": self.model.to_dict(),
             "baseline": self.baseline.to_dict(),
             "oracle": None if self.oracle is None else self.oracle.to_dict(),
@@ -111,41 +172,118 @@ class Evaluation:
 
 
 def format_table(data: dict) -> str:
-    """A text table of an evaluation dict (the JSON shape), mean (SD) mm per digit."""
+    """A text table of an evaluation dict (the JSON shape), mean (SD) mm per digit.
+
+    Rows ``model``, ``baseline``, ``oracle``: all markers in the IK; rows ending in ``*``:
+    the fingertip left out of its digit's IK.
+    """
     head = f"{'model':<10}" + "".join(f"{d:>14}" for d in anth.DIGITS) + f"{'grand mean':>12}"
     lines = [head]
-    for row in ("model", "baseline", "oracle"):
-        summary = data.get(row)
-        if not summary:
-            continue
-        cells = "".join(
-            f"{summary['digits'][d]['mean_mm']:>7.2f} ({summary['digits'][d]['sd_mm']:.2f})"
-            for d in anth.DIGITS
-        )
-        lines.append(f"{row:<10}{cells}{summary['grand_mean_mm']:>12.2f}")
+    for strict in (False, True):
+        for row in ("model", "baseline", "oracle"):
+            summary = data.get(row)
+            if not summary:
+                continue
+            if strict:
+                summary = summary.get("tip_left_out")
+                if not summary:
+                    continue
+            cells = "".join(
+                f"{summary['digits'][d]['mean_mm']:>7.2f} ({summary['digits'][d]['sd_mm']:.2f})"
+                for d in anth.DIGITS
+            )
+            name = row + ("*" if strict else "")
+            lines.append(f"{name:<10}{cells}{summary['grand_mean_mm']:>12.2f}")
+    if len(lines) > 4:
+        lines.append("* fingertip marker left out of its digit's IK (a prediction)")
     return "\n".join(lines)
 
 
-def _summary(name: str, source: str, predicted: np.ndarray, posture: Posture) -> ErrorSummary:
-    err = np.linalg.norm(predicted - posture.tips_in_palm_m, axis=-1) * 1000.0
-    err = np.where(posture.valid, err, np.nan)
-    digits = {}
+def _tip_columns(posture: Posture) -> list[int]:
+    return [posture.model_labels.index(anth.digit_markers(d)[3]) for d in anth.DIGITS]
+
+
+def measured_coupling(posture: Posture) -> dict[str, tuple[float, float]]:
+    """Per digit ``(a, b)`` of ``distal = a + b * proximal`` fitted to a posture's angles.
+
+    Least squares over the frames where the digit was measured and the IK converged; a digit
+    whose proximal joint barely moves gets the published ratio 2/3 through the origin.
+    """
+    out = {}
+    ok_frames = posture.converged if posture.converged is not None else True
     for k, d in enumerate(anth.DIGITS):
-        e = err[:, k][np.isfinite(err[:, k])]
-        digits[d] = DigitError(
-            float(e.mean()) if e.size else math.nan,
-            float(e.std()) if e.size else math.nan,
-            int(e.size),
-        )
+        j, drv = COUPLED_JOINT["thumb" if d == "thumb" else "finger"]
+        names = anth.DIGIT_JOINTS[d]
+        qd = posture.q[:, posture.joint_names.index(names[j])]
+        qp = posture.q[:, posture.joint_names.index(names[drv])]
+        ok = posture.valid[:, k] & ok_frames
+        if ok.sum() < 3 or np.ptp(qp[ok]) < np.radians(10):
+            out[d] = (0.0, 2.0 / 3.0)
+            continue
+        A = np.stack([np.ones(ok.sum()), qp[ok]], axis=1)
+        a, b = np.linalg.lstsq(A, qd[ok], rcond=None)[0]
+        out[d] = (float(a), float(b))
+    return out
+
+
+def evaluate_hand(
+    trial: MarkerTrial,
+    params: HandParameters,
+    name: str,
+    markers: MarkerModel | None = None,
+    coupling: str | float = "measured",
+    options: IKOptions | None = None,
+) -> ErrorSummary:
+    """Fingertip errors of one hand on a trial, both definitions (module doc).
+
+    Args:
+        trial: the markers.
+        params: the hand.
+        name: the row ("model", "baseline", "oracle").
+        markers: its marker model (default: the hand's own).
+        coupling: "measured", or a fixed DIP/PIP (IP/MCP) ratio.
+        options: IK options (the defaults otherwise).
+    """
+    options = options or IKOptions()
+    post = estimate_posture(trial, params, anth.JOINT_NAMES, options, markers)
+    cols = _tip_columns(post)
+    err = post.residuals_m[:, cols] * 1000.0
+    err = np.where(post.valid, err, np.nan)
+    if coupling == "measured":
+        ab = measured_coupling(post)
+    else:
+        ab = {d: (0.0, float(coupling)) for d in anth.DIGITS}
+    tips = tuple(anth.digit_markers(d)[3] for d in anth.DIGITS)
+    strict_opt = IKOptions(
+        loss=options.loss, scale_m=options.scale_m, max_iterations=options.max_iterations,
+        tolerance=options.tolerance, cost_tolerance=options.cost_tolerance,
+        weights=options.weights, exclude=tuple(options.exclude) + tips, coupling=ab,
+        stream_frames=options.stream_frames, stream_iterations=options.stream_iterations,
+    )  # fmt: skip
+    strict = estimate_posture(trial, params, anth.JOINT_NAMES, strict_opt, markers)
+    serr = np.where(post.valid, strict.residuals_m[:, cols] * 1000.0, np.nan)
+    digits = {d: DigitError.of(err[:, k]) for k, d in enumerate(anth.DIGITS)}
     means = [digits[d].mean_mm for d in anth.DIGITS]
+    residual = {
+        lab: float(np.nanmedian(post.residuals_m[:, m]) * 1000.0)
+        if np.isfinite(post.residuals_m[:, m]).any()
+        else math.nan
+        for m, lab in enumerate(post.model_labels)
+    }
     return ErrorSummary(
         name=name,
-        source=source,
+        source=params.source,
         digits=digits,
         grand_mean_mm=float(np.mean(means)),
         grand_mean_fingers_mm=float(np.mean(means[1:])),
         error_mm=err,
-        predicted_tips_m=predicted,
+        predicted_tips_m=post.model_markers_in_palm_m[:, cols],
+        tip_left_out={d: DigitError.of(serr[:, k]) for k, d in enumerate(anth.DIGITS)},
+        tip_left_out_error_mm=serr,
+        coupling=ab,
+        marker_residual_mm=residual,
+        posture=post,
+        strict_posture=strict,
     )
 
 
@@ -156,22 +294,24 @@ def evaluate(
     hand_breadth_m: float | None = None,
     truth: HandParameters | None = None,
     trial_name: str | None = None,
+    truth_markers: MarkerModel | None = None,
+    coupling: str | float = "measured",
 ) -> Evaluation:
-    """Fingertip prediction error of a hand on a trial, with the baseline and the oracle.
+    """Fingertip error of a hand on a trial, with the baseline and the oracle.
 
     Args:
         trial: the markers.
         params: the hand to evaluate (a fitted hand).
         hand_length_m, hand_breadth_m: the subject's measured size for the Buchholz/SANTOS
-            baseline; when absent, the size measured from the markers (the fitted hand's) is used.
+            baseline; when absent, the evaluated hand's size is used.
         truth: the true hand of a simulated trial (the oracle).
         trial_name: shown in reports (default: the trial's file name).
+        truth_markers: the simulator's marker model of the truth (default: the truth's own,
+            e.g. its explicit ``markers``); see :func:`oracle_markers`.
+        coupling: the tip-left-out definition's distal-joint coupling ("measured" or a ratio).
     """
-    model = HandModel.from_parameters(params)
-    posture = estimate_posture(trial, params, model.joint_names)
-    model_summary = _summary("model", params.source, model.fingertips(posture.q), posture)
+    model = evaluate_hand(trial, params, "model", coupling=coupling)
     if hand_length_m is None or hand_breadth_m is None:
-        # the fitted hand's size, from its Buchholz-consistent link lengths (fit._assemble)
         hand_length_m = hand_length_m or params.hand_length_m
         hand_breadth_m = hand_breadth_m or params.hand_breadth_m
         size = {
@@ -184,22 +324,29 @@ def evaluate(
     baseline_params = HandParameters.from_buchholz(
         hand_length_m, hand_breadth_m, side=params.side, subject=params.subject
     )
-    baseline_model = HandModel.from_parameters(baseline_params)
-    baseline = _summary("baseline", "buchholz", baseline_model.fingertips(posture.q), posture)
+    baseline = evaluate_hand(trial, baseline_params, "baseline", coupling=coupling)
     oracle = None
     if truth is not None:
-        truth_model = HandModel.from_parameters(truth)
-        truth_posture = estimate_posture(trial, truth, truth_model.joint_names)
-        oracle = _summary("oracle", "truth", truth_model.fingertips(truth_posture.q), truth_posture)
+        oracle = evaluate_hand(trial, truth, "oracle", truth_markers, coupling=coupling)
     name = trial_name or (trial.source.name if trial.source is not None else "trial")
     return Evaluation(
         subject=params.subject,
         trial=name,
-        model=model_summary,
+        model=model,
         baseline=baseline,
         oracle=oracle,
         baseline_size=size,
         baseline_params=baseline_params,
-        posture=posture,
-        clipped_frames=posture.clipped,
+        posture=model.posture,
+        clipped_frames=model.posture.clipped,
     )
+
+
+def oracle_markers(sim) -> MarkerModel:
+    """The marker model of a simulated trial's truth, the simulator's skin terms included.
+
+    Args:
+        sim: a :class:`handmodel.synth.SimulatedTrial`.
+    """
+    markers = MarkerModel.from_parameters(sim.truth)
+    return markers.with_skin_terms(sim.skin_in_palm) if sim.skin_in_palm else markers

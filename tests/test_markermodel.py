@@ -1,0 +1,164 @@
+"""Tests of handmodel.markermodel: the marker model against the simulator and Pinocchio."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import assert_one_line
+
+from handmodel import anthropometry as anth
+from handmodel import synth
+from handmodel.errors import ParameterError
+from handmodel.landmarks import to_frame
+from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.model import HandModel
+from handmodel.parameters import HandParameters
+from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.template import render_urdf
+
+
+def _q_by_digit(sim):
+    return {
+        d: sim.q[:, [sim.joint_names.index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS
+    }
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+@pytest.mark.parametrize("artefacts", [False, True])
+def test_reproduces_the_simulators_markers(side, artefacts):
+    """The derived model (plus the simulator's skin terms) gives the simulator's markers."""
+    skin = SkinArtefacts(noise_m=0.0, gaps=False) if artefacts else SkinArtefacts.none()
+    sim = synth.simulate_cohort(1, 4, side, GraspSpec(duration_s=1.5), skin)[0]
+    markers = MarkerModel.from_parameters(sim.truth)
+    if artefacts:
+        markers = markers.with_skin_terms(sim.skin_in_palm)
+    labels, pos = MarkerKinematics(sim.truth, markers).positions(_q_by_digit(sim))
+    measured = to_frame(sim.trial.positions_m, sim.palm_rotation, sim.palm_origin_m)
+    cols = [sim.trial.labels.index(lab) for lab in labels]
+    assert set(labels) == set(anth.REQUIRED_MARKERS)
+    np.testing.assert_allclose(pos, measured[:, cols], atol=1e-12)
+    if artefacts:  # the skin terms matter: without them the markers are off by millimetres
+        plain = MarkerKinematics(sim.truth).positions(_q_by_digit(sim))[1]
+        assert np.abs(plain - measured[:, cols]).max() > 1e-3
+
+
+def test_json_round_trip_and_explicit_model_wins(right_params):
+    derived = MarkerModel.from_parameters(right_params)
+    moved = dataclasses.replace(derived["INDEX_TIP"], offset_m=(0.0184, 0.0, 0.003))
+    explicit = MarkerModel(
+        tuple(moved if p.label == "INDEX_TIP" else p for p in derived.placements),
+        derived.back_normal,
+    )
+    hand = right_params.replace(markers=explicit)
+    back = HandParameters.from_json(hand.to_json())
+    assert back.markers == explicit and MarkerModel.from_parameters(back) == explicit
+    assert HandParameters.from_json(right_params.to_json()).markers is None
+    # the explicit placement reaches the URDF's marker frame
+    model = HandModel(render_urdf(hand))
+    tip = model.frame_in_palm(np.zeros(25), "marker_INDEX_TIP")[:3, 3]
+    distal = model.frame_in_palm(np.zeros(25), "index_distal")[:3, :]
+    np.testing.assert_allclose(tip, distal[:, 3] + distal[:, :3] @ [0.0184, 0.0, 0.003],
+                               atol=1e-9)  # fmt: skip
+    # mirrored with the hand
+    left = hand.mirrored()
+    assert left.markers["INDEX_TIP"].offset_m == (0.0184, -0.0, 0.003)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "part"),
+    [
+        ({"kind": "glued"}, "kind"),
+        ({"link": "index_nail"}, "link"),
+        ({"blend": 1.5}, "blend"),
+        ({"kind": "segment", "blend": 0.5}, "rigid"),
+        ({"offset_m": (0.0, 0.0, 5.0)}, "200 mm"),
+        ({"link": "palm"}, "digit joint"),
+    ],
+)
+def test_placement_validation(kwargs, part):
+    base = {"label": "index_pip", "kind": "skin", "link": "index_middle",
+            "offset_m": (0.0, 0.0, 0.009), "blend": 0.5}  # fmt: skip
+    assert MarkerPlacement(**base).label == "INDEX_PIP"
+    with pytest.raises(ParameterError) as exc:
+        MarkerPlacement(**{**base, **kwargs})
+    assert_one_line(exc, part)
+
+
+def test_duplicate_labels_are_refused(right_params):
+    p = MarkerModel.from_parameters(right_params).placements
+    with pytest.raises(ParameterError) as exc:
+        MarkerModel((*p, p[1]))
+    assert_one_line(exc, p[1].label, "twice")
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_jacobian_matches_finite_differences(side):
+    """Analytic Jacobians of every marker kind, skin terms included, against central
+    differences of the positions."""
+    truth = synth.sample_subject(np.random.default_rng(7), "S", side)
+    skin = {d: {"compression_m_per_rad": [-0.001, -0.0005, 0.0003],
+                "excursion_m_per_rad": [0.003, 0.002, 0.001],
+                "bend_ref_rad": [0.1, 0.2, 0.05]} for d in anth.DIGITS}  # fmt: skip
+    rng = np.random.default_rng(1)
+    for markers in (None, MarkerModel.from_parameters(truth).with_skin_terms(skin)):
+        kin = MarkerKinematics(truth, markers)
+        for d in anth.DIGITS:
+            n = len(anth.DIGIT_JOINTS[d])
+            q = rng.uniform(-0.1, 0.9, (6, n))
+            pos, J = kin.digit_positions_and_jacobian(d, q)
+            h = 1e-6
+            fd = np.stack(
+                [(kin.digit_positions(d, q + h * e) - kin.digit_positions(d, q - h * e)) / (2 * h)
+                 for e in np.eye(n)], axis=-1,
+            )  # fmt: skip
+            np.testing.assert_allclose(J, fd, atol=1e-8, err_msg=d)
+            assert np.abs(fd).max() > 0.03
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_rigid_markers_and_jacobians_match_pinocchio(side):
+    """Tip markers (rigid): positions and Jacobians equal Pinocchio's marker frames; with the
+    wrist at zero the forearm (Pinocchio's world) is the palm frame."""
+    import pinocchio as pin
+
+    params = synth.sample_subject(np.random.default_rng(3), "S", side)
+    model = HandModel.from_parameters(params)
+    kin = MarkerKinematics(params)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q = model.random_configuration(rng)
+        q[[model.q_index(j) for j in anth.WRIST_JOINTS]] = 0.0
+        pin.computeJointJacobians(model.model, model.data, q)
+        pin.framesForwardKinematics(model.model, model.data, q)
+        for d in anth.DIGITS:
+            names = anth.DIGIT_JOINTS[d]
+            qd = q[[model.q_index(j) for j in names]]
+            pos, J = kin.digit_positions_and_jacobian(d, qd)
+            k = kin.labels(d).index(anth.digit_markers(d)[3])
+            fid = model.model.getFrameId(f"marker_{anth.digit_markers(d)[3]}")
+            np.testing.assert_allclose(pos[k], model.data.oMf[fid].translation, atol=1e-9)
+            Jp = pin.getFrameJacobian(model.model, model.data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            cols = [model.model.joints[model.model.getJointId(j)].idx_v for j in names]
+            np.testing.assert_allclose(J[k], Jp[:, cols], atol=1e-9)  # URDF: 10 digits
+
+
+def test_urdf_frames_are_the_rest_posture(right_params):
+    """At q = 0 every URDF marker frame sits where the marker model puts the marker."""
+    hand = synth.sample_subject(np.random.default_rng(2), "S", "right")
+    model = HandModel.from_parameters(hand)
+    labels, pos = MarkerKinematics(hand).positions(
+        {d: np.zeros(len(anth.DIGIT_JOINTS[d])) for d in anth.DIGITS}
+    )
+    for lab, p in zip(labels, pos):
+        np.testing.assert_allclose(model.frame_in_palm(np.zeros(25), f"marker_{lab}")[:3, 3], p,
+                                   atol=1e-9)  # fmt: skip
+    # away from q = 0 a blend-0.5 skin marker is not rigid on its link: the URDF frame is
+    # the rest-posture approximation
+    q = np.zeros(25)
+    q[model.q_index("index_pip_flex")] = 1.2
+    exact = MarkerKinematics(hand).digit_positions("index", q[[model.q_index(j) for j in
+                                                               anth.DIGIT_JOINTS["index"]]])
+    frame = model.frame_in_palm(q, "marker_INDEX_PIP")[:3, 3]
+    assert np.linalg.norm(frame - exact[1]) > 1e-3
