@@ -51,7 +51,8 @@ def _restore_precision(xml: str, spec) -> str:
 
 
 def urdf_to_mjcf(urdf_text: str) -> str:
-    """Convert a handmodel URDF into MuJoCo MJCF with a site ``<digit>_tip`` at each fingertip.
+    """Convert a handmodel URDF into MuJoCo MJCF with a site ``<digit>_tip`` at each fingertip
+    and a site ``marker_<LABEL>`` at each marker frame.
 
     The URDF's ``<mujoco><compiler fusestatic="false"/></mujoco>`` keeps the fingertip bodies;
     one site is added at each fingertip body origin. The result is compiled to check it.
@@ -76,6 +77,9 @@ def urdf_to_mjcf(urdf_text: str) -> str:
         if body is None:
             raise ModelError(f"the URDF has no fingertip body {d}_tip for MuJoCo")
         body.add_site(name=f"{d}_tip", pos=[0.0, 0.0, 0.0], size=[0.002, 0.002, 0.002])
+    for body in list(spec.bodies):  # a site at every marker frame (URDF marker_<LABEL>)
+        if body.name.startswith("marker_"):
+            body.add_site(name=body.name, pos=[0.0, 0.0, 0.0], size=[0.0025, 0.0025, 0.0025])
     try:
         spec.compile()
         xml = _restore_precision(spec.to_xml(), spec)

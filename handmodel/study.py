@@ -60,7 +60,7 @@ def viewer_data(trial: MarkerTrial, evaluation: Evaluation, title: str | None = 
         rate_hz=trial.rate_hz,
         title=title or f"{evaluation.subject} - {evaluation.trial}",
         error_table=evaluation.to_dict(),
-        baseline_q=post.q,
+        baseline_q=evaluation.baseline.posture.q,
     )
 
 
