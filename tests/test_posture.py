@@ -8,6 +8,7 @@ import pytest
 from handmodel import anthropometry as anth
 from handmodel import synth
 from handmodel.model import HandModel
+from handmodel.ik import IKOptions
 from handmodel.posture import estimate_posture
 from handmodel.synth import GraspSpec, SkinArtefacts
 
@@ -53,17 +54,26 @@ def test_markers_in_palm_frame(case):
     np.testing.assert_allclose(posture.markers_in_palm_m, expected, atol=1e-9)
 
 
-def test_wrong_lengths_do_not_change_the_angles(case):
-    """Angles come from segment directions only: other link lengths give the same q."""
-    sim, model, posture, _ = case
+def test_wrong_lengths_give_a_least_squares_posture(case):
+    """With other link lengths the IK's markers fit no worse than the true angles do."""
+    from handmodel.markermodel import MarkerKinematics
+
+    sim, model, posture, true_q = case
     other = sim.truth.with_digit(
         "index", lengths_m=tuple(v * 1.1 for v in sim.truth.index.lengths_m)
     )
-    q = estimate_posture(sim.trial, other, model.joint_names).q
-    np.testing.assert_allclose(q, posture.q, atol=1e-9)
+    post = estimate_posture(sim.trial, other, model.joint_names, IKOptions(loss="l2"))
+    qd = {d: true_q[:, [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    labels, pos = MarkerKinematics(other).positions(qd)
+    lab = np.einsum("tij,tmj->tmi", sim.palm_rotation, pos) + sim.palm_origin_m[:, None]
+    meas = sim.trial.positions_m[:, [sim.trial.index(x) for x in labels]]
+    sq_true = np.sum((lab - meas) ** 2, axis=(1, 2))
+    cols = [post.model_labels.index(x) for x in labels]
+    sq_ik = np.sum(post.residuals_m[:, cols] ** 2, axis=1)
+    assert np.all(sq_ik <= sq_true * (1 + 1e-6)) and sq_true.min() > 1e-6
 
 
-def test_gap_marks_the_digit_invalid_and_holds_its_angles(case):
+def test_gap_marks_the_digit_invalid_and_the_other_markers_pose_it(case):
     sim, model, _, true_q = case
     pos = np.array(sim.trial.positions_m)
     pos[40:55, sim.trial.index("RING_DIP")] = np.nan
@@ -76,12 +86,10 @@ def test_gap_marks_the_digit_invalid_and_holds_its_angles(case):
     ring = [model.q_index(j) for j in anth.DIGIT_JOINTS["ring"]]
     thumb = [model.q_index(j) for j in anth.DIGIT_JOINTS["thumb"]]
     assert np.isfinite(post.q).all()
-    np.testing.assert_allclose(
-        post.q[40:55][:, ring], np.repeat(true_q[39:40, ring], 15, 0), atol=1e-6
-    )
-    np.testing.assert_allclose(
-        post.q[100:104][:, thumb], np.repeat(true_q[99:100, thumb], 4, 0), atol=1e-6
-    )
+    # noise-free: the digit's remaining markers still determine its angles
+    np.testing.assert_allclose(post.q[40:55][:, ring], true_q[40:55][:, ring], atol=1e-5)
+    np.testing.assert_allclose(post.q[100:104][:, thumb], true_q[100:104][:, thumb], atol=1e-4)
+    assert np.isnan(post.residual("RING_DIP")[40:55]).all()
     ok = expected.all(axis=1)
     np.testing.assert_allclose(post.q[ok], true_q[ok], atol=1e-6)
     others = [model.q_index(j) for d in ("index", "middle", "little") for j in anth.DIGIT_JOINTS[d]]
