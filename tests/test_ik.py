@@ -82,7 +82,7 @@ def test_joint_limits_are_bounds(clean):
     """Markers posed beyond a joint's limit: the IK holds that joint at the limit."""
     sim, _ = clean
     q = {d: _true_q(sim, anth.DIGIT_JOINTS[d]) for d in anth.DIGITS}
-    lo, hi = anth.JOINT_LIMITS_RAD["index_dip_flex"]
+    _, hi = anth.JOINT_LIMITS_RAD["index_dip_flex"]
     q["index"] = q["index"].copy()
     q["index"][:, 3] = hi + 0.3
     kin = MarkerKinematics(sim.truth)

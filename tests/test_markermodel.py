@@ -107,7 +107,7 @@ def test_jacobian_matches_finite_differences(side):
         for d in anth.DIGITS:
             n = len(anth.DIGIT_JOINTS[d])
             q = rng.uniform(-0.1, 0.9, (6, n))
-            pos, J = kin.digit_positions_and_jacobian(d, q)
+            _, J = kin.digit_positions_and_jacobian(d, q)
             h = 1e-6
             fd = np.stack(
                 [(kin.digit_positions(d, q + h * e) - kin.digit_positions(d, q - h * e)) / (2 * h)
@@ -162,3 +162,39 @@ def test_urdf_frames_are_the_rest_posture(right_params):
                                                                anth.DIGIT_JOINTS["index"]]])
     frame = model.frame_in_palm(q, "marker_INDEX_PIP")[:3, 3]
     assert np.linalg.norm(frame - exact[1]) > 1e-3
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_marker_frames_agree_across_simulators(side):
+    """Every marker frame at 20 random postures: Pinocchio, MuJoCo (URDF and the MJCF export's
+    sites) and yourdfpy agree to 1e-6 m (in the palm frame)."""
+    mujoco = pytest.importorskip("mujoco")
+    yourdfpy = pytest.importorskip("yourdfpy")
+    import io
+
+    from handmodel.export import urdf_to_mjcf
+
+    hand = synth.sample_subject(np.random.default_rng(9), "S", side)
+    model = HandModel.from_parameters(hand)
+    frames = [f"marker_{lab}" for lab in MarkerModel.from_parameters(hand).labels]
+    qs = model.random_configuration(np.random.default_rng(4), 20)
+    ref = np.array([[model.frame_in_palm(q, f)[:3, 3] for f in frames] for q in qs])
+    assert np.linalg.norm(ref.std(axis=0), axis=-1)[1:].min() > 0.003  # the markers move
+    robot = yourdfpy.URDF.load(io.StringIO(model.urdf))
+    for t, q in enumerate(qs):
+        robot.update_cfg({n: q[model.q_index(n)] for n in model.joint_names})
+        got = np.array([robot.get_transform(frame_to=f, frame_from="palm")[:3, 3]
+                        for f in frames])  # fmt: skip
+        assert np.abs(got - ref[t]).max() < 1e-6
+    for xml, kind in ((model.urdf, "body"), (urdf_to_mjcf(model.urdf), "site")):
+        mm = mujoco.MjModel.from_xml_string(xml)
+        md = mujoco.MjData(mm)
+        for t, q in enumerate(qs):
+            for n in model.joint_names:
+                md.qpos[mm.joint(n).qposadr[0]] = q[model.q_index(n)]
+            mujoco.mj_kinematics(mm, md)
+            palm = md.body("palm")
+            R, o = palm.xmat.reshape(3, 3), palm.xpos
+            got = np.array([R.T @ ((md.site(f) if kind == "site" else md.body(f)).xpos - o)
+                            for f in frames])  # fmt: skip
+            assert np.abs(got - ref[t]).max() < 1e-6, kind

@@ -7,8 +7,8 @@ import pytest
 
 from handmodel import anthropometry as anth
 from handmodel import synth
-from handmodel.model import HandModel
 from handmodel.ik import IKOptions
+from handmodel.model import HandModel
 from handmodel.posture import estimate_posture
 from handmodel.synth import GraspSpec, SkinArtefacts
 
@@ -58,7 +58,7 @@ def test_wrong_lengths_give_a_least_squares_posture(case):
     """With other link lengths the IK's markers fit no worse than the true angles do."""
     from handmodel.markermodel import MarkerKinematics
 
-    sim, model, posture, true_q = case
+    sim, model, _, true_q = case
     other = sim.truth.with_digit(
         "index", lengths_m=tuple(v * 1.1 for v in sim.truth.index.lengths_m)
     )

@@ -139,7 +139,8 @@ def test_joint_and_link_names(side):
     assert len(revolute) == 25
     assert sorted(revolute) == sorted(anth.JOINT_NAMES)
     others = {n: j.get("type") for n, j in joints.items() if j.get("type") != "revolute"}
-    assert others == {f"{d}_tip_joint": "fixed" for d in anth.DIGITS}
+    markers = {f"marker_{m}_joint": "fixed" for m in anth.REQUIRED_MARKERS}
+    assert others == {**{f"{d}_tip_joint": "fixed" for d in anth.DIGITS}, **markers}
     links = {link.get("name") for link in root.findall("link")}
     assert {"forearm", "palm", *(f"{d}_tip" for d in anth.DIGITS)} <= links
     children = {j.find("child").get("link") for j in joints.values()}
@@ -174,7 +175,7 @@ def test_inertias_are_physical(side, hl):
     root = ET.fromstring(render_urdf(_hand(hl, side)))
     links = {link.get("name"): link for link in root.findall("link")}
     moving = {j.find("child").get("link") for j in root.findall("joint")}
-    assert len(moving) == 30
+    assert len(moving) == 30 + len(anth.REQUIRED_MARKERS)  # links, tips and marker frames
     for name in sorted(moving | {"forearm"}):
         mass, tensor = _inertia(links[name])
         assert mass > 0, name

@@ -40,7 +40,7 @@
 
   <!-- Markers: "LABEL link x y z" groups (right-hand coordinates, metres), one fixed frame
        marker_LABEL each at its rest-posture position on its link. -->
-  <xacro:arg name="markers" default=""/>
+  <xacro:arg name="markers" default="WRIST palm 0.003085973287 -0.0008208213678 0.01567810643 THUMB_CMC thumb_metacarpal -0.006730369812 0 0.009934894171 THUMB_MCP thumb_proximal 0 0 0.0105 THUMB_IP thumb_distal 0 0 0.0085 THUMB_TIP thumb_distal 0.029388 0 0 INDEX_MCP index_proximal 0.001018726158 0 0.01045046396 INDEX_PIP index_middle 0 0 0.009 INDEX_DIP index_distal 0 0 0.0075 INDEX_TIP index_distal 0.018042 0 0 MIDDLE_MCP middle_proximal 0.001067236927 0 0.0109481051 MIDDLE_PIP middle_middle 0 0 0.0095 MIDDLE_DIP middle_distal 0 0 0.0078 MIDDLE_TIP middle_distal 0.020088 0 0 RING_MCP ring_proximal 0.001018726158 0 0.01045046396 RING_PIP ring_middle 0 0 0.009 RING_DIP ring_distal 0 0 0.0075 RING_TIP ring_distal 0.019902 0 0 LITTLE_MCP little_proximal 0.0009217046188 0 0.00945518168 LITTLE_PIP little_middle 0 0 0.008 LITTLE_DIP little_distal 0 0 0.0068 LITTLE_TIP little_distal 0.017298 0 0"/>
 
   <xacro:include filename="common.xacro"/>
   <xacro:include filename="wrist.xacro"/>
