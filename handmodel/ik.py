@@ -4,19 +4,24 @@ Per frame, weighted robust least squares of the hand's model markers
 (:mod:`handmodel.markermodel`) against the measured ones, over the palm's pose in the lab
 (6 DOF) and the 22 joint angles of the digits, with the joint limits as bounds:
 
-* Gauss-Newton with Levenberg damping on iteratively reweighted residuals (the Cauchy loss by
-  default, scale a few millimetres: a wild marker barely pulls); the bounds by an active set
-  (a joint at its limit whose gradient points outward is held there) and projection, never
-  by clipping the result;
+* Gauss-Newton with Levenberg-Marquardt damping (Nielsen's update) on iteratively
+  reweighted residuals (the Cauchy loss by default, scale a few millimetres: a wild marker
+  barely pulls); the bounds by an active set (a joint at its limit whose gradient points
+  outward is held there; a step that would cross a limit stops at it and the other
+  variables are solved again), never by clipping the result;
 * markers missing in a frame (gaps, NaN) are dropped from that frame's cost;
-* every frame starts from a closed-form posture (joint centres from the markers, angles from
-  segment directions, :func:`handmodel.posture.closed_form_posture`), where a digit without
-  its markers holds the previous frame's angles; a frame that does not converge is solved
-  again from the previous frame's solution and keeps the better of the two;
-* all frames are solved at once, vectorized with numpy (Pinocchio has no batched kinematics
-  and per-frame Python calls are two orders of magnitude too slow); the model's marker
-  function is exact for every marker kind, its Jacobian by forward differences per digit,
-  the palm's analytic. Tests check the kinematics against Pinocchio's frames.
+* frames are solved in interleaved streams of consecutive frames (``stream_frames``): the
+  first frame of a stream starts from a closed-form posture (joint centres from the
+  markers, angles from segment directions, :func:`handmodel.posture.closed_form_posture`),
+  every other frame from the previous frame's solution (warm start); all streams advance
+  together, vectorized with numpy. Frames that need more than ``stream_iterations`` are
+  continued together at the end, and a frame that still does not converge is solved again
+  from its closed-form start, keeping the better of the two; ``Posture.converged`` flags
+  the rest;
+* the model's marker function (:class:`handmodel.markermodel.MarkerKinematics`) is exact
+  for every marker kind and so is its analytic Jacobian (tested against finite differences
+  and, for rigid markers, Pinocchio's frame Jacobians). Pinocchio has no batched
+  kinematics, and per-frame Python calls into it are far too slow for whole recordings.
 
 The wrist angles come from the forearm markers when the trial has them (zero otherwise).
 """

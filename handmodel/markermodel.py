@@ -569,3 +569,24 @@ class MarkerKinematics:
                 local = frames[i].T @ (x - centres[i])
                 out[p.label] = (p.link, tuple(float(v) for v in local))
         return out
+
+
+def frame_positions_in_palm(hand_model, q: np.ndarray, labels) -> np.ndarray:
+    """The URDF's ``marker_<LABEL>`` frames through Pinocchio, in the palm frame.
+
+    Args:
+        hand_model: a :class:`handmodel.model.HandModel`.
+        q: (T, 25) or (25,) configurations in the model's joint order.
+        labels: marker labels.
+
+    Returns:
+        (T, M, 3) or (M, 3) positions (rigid on their links: exact for rigid markers, the
+        rest-posture approximation for skin markers; :class:`MarkerKinematics` is exact).
+    """
+    q = np.asarray(q, dtype=float)
+    one = q.ndim == 1
+    out = np.array([
+        [hand_model.frame_in_palm(qi, f"marker_{lab}")[:3, 3] for lab in labels]
+        for qi in np.atleast_2d(q)
+    ])  # fmt: skip
+    return out[0] if one else out

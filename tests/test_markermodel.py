@@ -12,7 +12,12 @@ from handmodel import anthropometry as anth
 from handmodel import synth
 from handmodel.errors import ParameterError
 from handmodel.landmarks import to_frame
-from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.markermodel import (
+    MarkerKinematics,
+    MarkerModel,
+    MarkerPlacement,
+    frame_positions_in_palm,
+)
 from handmodel.model import HandModel
 from handmodel.parameters import HandParameters
 from handmodel.synth import GraspSpec, SkinArtefacts
@@ -176,9 +181,10 @@ def test_marker_frames_agree_across_simulators(side):
 
     hand = synth.sample_subject(np.random.default_rng(9), "S", side)
     model = HandModel.from_parameters(hand)
-    frames = [f"marker_{lab}" for lab in MarkerModel.from_parameters(hand).labels]
+    labels = MarkerModel.from_parameters(hand).labels
+    frames = [f"marker_{lab}" for lab in labels]
     qs = model.random_configuration(np.random.default_rng(4), 20)
-    ref = np.array([[model.frame_in_palm(q, f)[:3, 3] for f in frames] for q in qs])
+    ref = frame_positions_in_palm(model, qs, labels)
     assert np.linalg.norm(ref.std(axis=0), axis=-1)[1:].min() > 0.003  # the markers move
     robot = yourdfpy.URDF.load(io.StringIO(model.urdf))
     for t, q in enumerate(qs):
