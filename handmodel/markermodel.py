@@ -433,17 +433,19 @@ class MarkerKinematics:
         R = frames[..., seg, :, :]  # (..., K, 3, 3)
         pos = origin + np.matmul(R, c["offset"][:, :, None])[..., 0]
         J = None
+        rigid = np.nonzero(~c["skin"])[0]
         if jacobian:  # rigid: joint i turns every marker on a segment at or distal to its own
-            arm = pos[..., :, None, :] - centres[..., starts, :][..., None, :, :]
-            J = cross(np.broadcast_to(axes[..., None, :, :], arm.shape), arm)  # (..., K, n, 3)
-            J = J * (starts[None, :] <= seg[:, None])[..., None]
+            J = np.empty((*pos.shape[:-1], len(starts), 3))
+            if rigid.size:
+                arm = pos[..., rigid, None, :] - centres[..., starts, :][..., None, :, :]
+                Jr = cross(np.broadcast_to(axes[..., None, :, :], arm.shape), arm)
+                J[..., rigid, :, :] = Jr * (starts[None, :] <= seg[rigid, None])[..., None]
         k = np.nonzero(c["skin"])[0]
         if k.size:
             p, dp = self._skin(digit, c, k, centres, frames, axes, starts, jacobian)
             pos = pos.copy()
             pos[..., k, :] = p
             if jacobian:
-                J = J.copy()
                 J[..., k, :, :] = np.swapaxes(dp, -3, -2)  # (..., n, k, 3) -> (..., k, n, 3)
         return pos, None if J is None else np.swapaxes(J, -1, -2)
 

@@ -132,7 +132,7 @@ def test_mujoco_loads_the_mjcf_export(hand, tmp_path):
         body = root.find(f".//body[@name='{tip}']")
         assert body is not None and body.find(f"site[@name='{tip}']") is not None
     model = mujoco.MjModel.from_xml_path(str(path))
-    assert model.nsite == 5
+    assert model.nsite == 5 + len(anth.REQUIRED_MARKERS)  # tips and marker frames
     data = mujoco.MjData(model)
     _assert_agree(_mujoco_tips(model, data, hand, "site"), hand, "MuJoCo (MJCF)")
     # the limits survive the conversion at full precision
