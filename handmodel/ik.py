@@ -1,0 +1,531 @@
+"""Inverse kinematics: the palm pose and 25 joint angles of every frame from the markers.
+
+Per frame, weighted robust least squares of the hand's model markers
+(:mod:`handmodel.markermodel`) against the measured ones, over the palm's pose in the lab
+(6 DOF) and the 22 joint angles of the digits, with the joint limits as bounds:
+
+* Gauss-Newton with Levenberg-Marquardt damping (Nielsen's update) on iteratively
+  reweighted residuals (the Cauchy loss by default, scale a few millimetres: a wild marker
+  barely pulls); the bounds by an active set (a joint at its limit whose gradient points
+  outward is held there; a step that would cross a limit stops at it and the other
+  variables are solved again), never by clipping the result;
+* markers missing in a frame (gaps, NaN) are dropped from that frame's cost;
+* frames are solved in interleaved streams of consecutive frames (``stream_frames``): the
+  first frame of a stream starts from a closed-form posture (joint centres from the
+  markers, angles from segment directions, :func:`handmodel.posture.closed_form_posture`),
+  every other frame from the previous frame's solution (warm start); all streams advance
+  together, vectorized with numpy. Frames that need more than ``stream_iterations`` are
+  continued together at the end, and a frame that still does not converge is solved again
+  from its closed-form start, keeping the better of the two; ``Posture.converged`` flags
+  the rest;
+* the model's marker function (:class:`handmodel.markermodel.MarkerKinematics`) is exact
+  for every marker kind and so is its analytic Jacobian (tested against finite differences
+  and, for rigid markers, Pinocchio's frame Jacobians). Pinocchio has no batched
+  kinematics, and per-frame Python calls into it are far too slow for whole recordings.
+
+The wrist angles come from the forearm markers when the trial has them (zero otherwise).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import anthropometry as anth
+from .errors import HandModelError
+from .markermodel import MarkerKinematics, MarkerModel
+from .markers import MarkerTrial
+from .parameters import HandParameters
+
+LOSSES = ("cauchy", "huber", "l2")
+
+# The coupled (distal) joint and the joint that drives it, per digit kind (indices into
+# DIGIT_JOINTS[digit]): DIP from PIP, the thumb's IP from its MCP flexion.
+COUPLED_JOINT = {"thumb": (5, 3), "finger": (3, 2)}
+
+
+@dataclass(frozen=True)
+class IKOptions:
+    """Options of the IK.
+
+    Attributes:
+        loss: robust loss on each marker's 3D residual: "cauchy", "huber" or "l2".
+        scale_m: the loss's scale (residuals well below it count as least squares).
+        max_iterations: Gauss-Newton iterations per frame at most.
+        tolerance: a frame has converged when its largest step is below this (rad or m)...
+        cost_tolerance: ... or when a step lowers its cost by less than this fraction.
+        weights: per marker label a weight (default 1).
+        exclude: marker labels left out of the cost.
+        coupling: per digit ``(a, b)``: its distal joint follows ``a + b * driver`` (DIP from
+            PIP, the thumb's IP from its MCP flexion) instead of being solved for.
+        stream_frames: frames per warm-started stream (see :func:`solve`); the first frame of
+            each stream starts from the closed-form posture.
+        stream_iterations: iterations per frame within a stream; frames that need more
+            are continued together afterwards (up to ``max_iterations``).
+    """
+
+    loss: str = "cauchy"
+    scale_m: float = 0.005
+    max_iterations: int = 30
+    tolerance: float = 1e-6
+    cost_tolerance: float = 1e-5
+    weights: Mapping[str, float] = field(default_factory=dict)
+    exclude: tuple[str, ...] = ()
+    coupling: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    stream_frames: int = 32
+    stream_iterations: int = 8
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise HandModelError(f"IKOptions.loss must be one of {LOSSES}, got {self.loss!r}")
+        if not (math.isfinite(self.scale_m) and self.scale_m > 0):
+            raise HandModelError(f"IKOptions.scale_m must be positive, got {self.scale_m}")
+        if self.max_iterations < 1 or not self.tolerance > 0:
+            raise HandModelError("IKOptions needs max_iterations >= 1 and a positive tolerance")
+        for d in self.coupling:
+            if d not in anth.DIGITS:
+                raise HandModelError(f"IKOptions.coupling: unknown digit {d!r}")
+        object.__setattr__(self, "exclude", tuple(x.upper() for x in self.exclude))
+
+
+def _skew_apply(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) the matrices -[v]x (the derivative of R p w.r.t. a left rotation)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    o = np.zeros_like(x)
+    return -np.stack([o, -z, y, z, o, -x, -y, x, o], axis=-1).reshape(*v.shape, 3)
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices (T, 3, 3) of rotation vectors (T, 3)."""
+    th = np.linalg.norm(w, axis=-1)[:, None, None]
+    K = -_skew_apply(w)
+    small = th < 1e-12
+    th_s = np.where(small, 1.0, th)
+    a = np.where(small, 1.0, np.sin(th_s) / th_s)
+    b = np.where(small, 0.5, (1 - np.cos(th_s)) / th_s**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+class _Problem:
+    """The markers of one hand against one trial, with the digit variables laid out."""
+
+    def __init__(self, trial: MarkerTrial, kin: MarkerKinematics, options: IKOptions):
+        self.kin = kin
+        self.options = options
+        self.digits = anth.DIGITS
+        self.labels = list(kin.labels(None))
+        self.slices = {}
+        start = len(self.labels)
+        for d in self.digits:
+            lab = kin.labels(d)
+            self.slices[d] = slice(start, start + len(lab))
+            self.labels.extend(lab)
+            start += len(lab)
+        T = trial.n_frames
+        M = len(self.labels)
+        y = np.full((T, M, 3), np.nan)
+        w0 = np.zeros(M)
+        index = {lab: i for i, lab in enumerate(trial.labels)}
+        for m, lab in enumerate(self.labels):
+            if lab in index:
+                y[:, m] = trial.positions_m[:, index[lab]]
+                w0[m] = 0.0 if lab in options.exclude else float(options.weights.get(lab, 1.0))
+        self.present = np.isfinite(y).all(axis=-1) & (w0 > 0)
+        self.y = np.where(self.present[..., None], y, 0.0)
+        self.w0 = w0
+        # per digit the free variables (coupled joint removed) and their bounds
+        self.free: dict[str, np.ndarray] = {}
+        self.lo: dict[str, np.ndarray] = {}
+        self.hi: dict[str, np.ndarray] = {}
+        self.coupling: dict[str, tuple[int, int, float, float]] = {}
+        for d in self.digits:
+            names = anth.DIGIT_JOINTS[d]
+            lim = np.array([anth.JOINT_LIMITS_RAD[n] for n in names])
+            free = np.arange(len(names))
+            if d in options.coupling:
+                j, drv = COUPLED_JOINT["thumb" if d == "thumb" else "finger"]
+                a, b = options.coupling[d]
+                self.coupling[d] = (j, drv, float(a), float(b))
+                free = free[free != j]
+            self.free[d] = free
+            self.lo[d], self.hi[d] = lim[:, 0], lim[:, 1]
+
+    def full_q(self, d: str, q: np.ndarray) -> np.ndarray:
+        """Apply the digit's coupling (if any) to angles (..., n)."""
+        if d not in self.coupling:
+            return q
+        j, drv, a, b = self.coupling[d]
+        q = q.copy()
+        q[..., j] = np.clip(a + b * q[..., drv], self.lo[d][j], self.hi[d][j])
+        return q
+
+    def palm_frame_markers(self, q: dict[str, np.ndarray], frames: np.ndarray):
+        """Model markers (n, M, 3) in the palm frame for the given frames, and per digit the
+        Jacobian (n, K, 3, free) of its markers w.r.t. its free variables."""
+        n = len(frames)
+        out = np.empty((n, len(self.labels), 3))
+        k = len(self.kin.palm)
+        out[:, :k] = self.kin.palm_positions()
+        jac = {}
+        for d in self.digits:
+            pos, J = self.kin.digit_positions_and_jacobian(d, self.full_q(d, q[d]))
+            out[:, self.slices[d]] = pos
+            if d in self.coupling:
+                j, drv, _, b = self.coupling[d]
+                J = J.copy()
+                J[..., drv] += b * J[..., j]
+            jac[d] = J[..., self.free[d]]
+        return out, jac
+
+    def cost_terms(self, P, R, o, frames):
+        """Residuals (n, M, 3), their norms, robust weights (n, M) and cost (n,)."""
+        r = _rotate(R, P) + o[:, None, :] - self.y[frames]
+        rn = np.sqrt(np.einsum("tmi,tmi->tm", r, r))
+        c = self.options.scale_m
+        present = self.present[frames]
+        w0 = self.w0[None, :] * present
+        if self.options.loss == "cauchy":
+            rho = 0.5 * c * c * np.log1p((rn / c) ** 2)
+            w = 1.0 / (1.0 + (rn / c) ** 2)
+        elif self.options.loss == "huber":
+            rho = np.where(rn <= c, 0.5 * rn**2, c * (rn - 0.5 * c))
+            w = np.where(rn <= c, 1.0, c / np.maximum(rn, 1e-300))
+        else:
+            rho = 0.5 * rn**2
+            w = np.ones_like(rn)
+        return r, rn, w * w0, np.sum(rho * w0, axis=1)
+
+
+def _rotate(R: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """R (n, 3, 3) applied to points P (n, M, 3)."""
+    return np.matmul(P, np.swapaxes(R, -1, -2))
+
+
+def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
+    """One damped Gauss-Newton step for the given frames: new (q, R, o) candidates."""
+    n = len(frames)
+    digits = prob.digits
+    nvar = 6 + sum(len(prob.free[d]) for d in digits)
+    M = len(prob.labels)
+    X = _rotate(R, P)  # R p, markers relative to the palm origin
+    Jp = np.empty((n, M, 3, 6))  # w.r.t. the palm's translation and rotation
+    Jp[..., 0:3] = np.eye(3)
+    Jp[..., 3:6] = _skew_apply(X)
+    wf = np.repeat(w, 3, axis=1)[..., None]  # (n, 3M, 1)
+    rf = r.reshape(n, M * 3, 1)
+    Jpf = Jp.reshape(n, M * 3, 6)
+    JpW = np.swapaxes(Jpf * wf, 1, 2)  # (n, 6, 3M)
+    H = np.zeros((n, nvar, nvar))
+    g = np.zeros((n, nvar))
+    H[:, :6, :6] = JpW @ Jpf
+    g[:, :6] = (JpW @ rf)[..., 0]
+    col = 6
+    for d in digits:  # the digits' blocks: each digit's markers depend on its joints only
+        k = len(prob.free[d])
+        sl = prob.slices[d]
+        rows = slice(3 * sl.start, 3 * sl.stop)
+        Jd = np.matmul(R[:, None], jac[d]).reshape(n, -1, k)  # (n, 3K, k)
+        JdW = np.swapaxes(Jd * wf[:, rows], 1, 2)  # (n, k, 3K)
+        c = slice(col, col + k)
+        H[:, c, c] = JdW @ Jd
+        H[:, c, :6] = JdW @ Jpf[:, rows]
+        H[:, :6, c] = np.swapaxes(H[:, c, :6], 1, 2)
+        g[:, c] = (JdW @ rf[:, rows])[..., 0]
+        col += k
+    # active bounds: a joint at a limit whose descent direction (-g) points outward
+    x = np.concatenate([q[d][:, prob.free[d]] for d in digits], axis=1)
+    lo = np.concatenate([prob.lo[d][prob.free[d]] for d in digits])
+    hi = np.concatenate([prob.hi[d][prob.free[d]] for d in digits])
+    eps = 1e-12
+    active = ((x <= lo + eps) & (g[:, 6:] > 0)) | ((x >= hi - eps) & (g[:, 6:] < 0))
+    act = np.concatenate([np.zeros((n, 6), dtype=bool), active], axis=1)
+    diag = np.einsum("tii->ti", H)
+    scale = np.maximum(diag, 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-12))
+    eye = np.eye(nvar)
+    A = H + (lam[:, None] * scale)[:, :, None] * eye
+    g = np.where(act, 0.0, g)
+    bound_lo = np.concatenate([np.full((n, 6), -np.inf), np.broadcast_to(lo, (n, len(lo)))], 1)
+    bound_hi = np.concatenate([np.full((n, 6), np.inf), np.broadcast_to(hi, (n, len(hi)))], 1)
+    xx = np.concatenate([np.zeros((n, 6)), x], axis=1)
+    fixed = act.copy()
+    fixed_dx = np.zeros((n, nvar))
+    for _ in range(3):  # variables whose step crosses a bound stop at it; the rest re-solved
+        keep = ~fixed
+        rhs = -g - np.matmul(A, fixed_dx[..., None])[..., 0]
+        Ar = A * (keep[:, :, None] & keep[:, None, :]) + fixed[:, :, None] * eye
+        rhs = np.where(fixed, fixed_dx, rhs)
+        dx = np.linalg.solve(Ar, rhs[..., None])[..., 0]
+        over = keep & ((xx + dx < bound_lo) | (xx + dx > bound_hi))
+        if not over.any():
+            break
+        fixed_dx = np.where(over, np.clip(xx + dx, bound_lo, bound_hi) - xx, fixed_dx)
+        fixed |= over
+    # the decrease the quadratic model predicts (for the damping's gain ratio)
+    pred = -(np.sum(g * dx, axis=1) + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx))
+    o_new = o + dx[:, 0:3]
+    R_new = _rodrigues(dx[:, 3:6]) @ R
+    q_new = {}
+    col = 6
+    step = np.abs(dx[:, :6]).max(axis=1)
+    for d in digits:
+        k = len(prob.free[d])
+        qd = q[d].copy()
+        f = prob.free[d]
+        new = np.clip(qd[:, f] + dx[:, col : col + k], prob.lo[d][f], prob.hi[d][f])
+        step = np.maximum(step, np.abs(new - qd[:, f]).max(axis=1))
+        qd[:, f] = new
+        q_new[d] = qd
+        col += k
+    return q_new, R_new, o_new, step, pred
+
+
+def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
+    """Damped Gauss-Newton on the given frames from (q, R, o); returns the solution, the
+    final cost and the converged flag per frame (arrays over ``frames``)."""
+    opt = prob.options
+    q = {d: v.copy() for d, v in q.items()}
+    R, o = R.copy(), o.copy()
+    n = len(frames)
+    lam = np.full(n, 1e-8)
+    nu = np.full(n, 2.0)
+    converged = np.zeros(n, dtype=bool)
+    P, jac = prob.palm_frame_markers(q, frames)
+    r, _, w, cost = prob.cost_terms(P, R, o, frames)
+    active = np.arange(n)
+    for _ in range(max_iterations or opt.max_iterations):
+        if active.size == 0:
+            break
+        fa = frames[active]
+        qa = {d: q[d][active] for d in q}
+        ja = {d: jac[d][active] for d in jac}
+        qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], fa, P[active], ja,
+                                       r[active], w[active], lam[active])  # fmt: skip
+        Pn, jn = prob.palm_frame_markers(qn, fa)
+        rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
+        old = cost[active]
+        gain = (old - cn) / np.maximum(pred, 1e-300)
+        better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
+        small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
+        acc = active[better]
+        for d in q:
+            q[d][acc] = qn[d][better]
+            jac[d][acc] = jn[d][better]
+        R[acc], o[acc], P[acc], r[acc], w[acc], cost[acc] = (
+            Rn[better], on[better], Pn[better], rn_[better], wn[better], cn[better]
+        )
+        # Nielsen's damping update: by the gain ratio of the accepted steps
+        gb = np.clip(gain[better], 0.0, 1.0)
+        lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
+        nu[acc] = 2.0
+        rej = active[~better]
+        lam[rej] = lam[rej] * nu[rej]
+        nu[rej] = nu[rej] * 2.0
+        done = small | (lam[active] > 1e8)
+        converged[active[small]] = True
+        active = active[~done]
+    return q, R, o, cost, converged
+
+
+def solve(
+    trial: MarkerTrial,
+    params: HandParameters,
+    joint_names: tuple[str, ...] = anth.JOINT_NAMES,
+    options: IKOptions | None = None,
+    markers: MarkerModel | None = None,
+):
+    """Inverse kinematics of a trial for a hand.
+
+    Args:
+        trial: the markers (lab frame).
+        params: the hand.
+        joint_names: the order of the output's q (``HandModel.joint_names``).
+        options: see :class:`IKOptions`.
+        markers: the marker model (default: the hand's own).
+
+    Returns:
+        A :class:`handmodel.posture.Posture` (palm pose, q, per-marker residuals, convergence).
+    """
+    from .posture import Posture, closed_form_posture, wrist_angles
+
+    options = options or IKOptions()
+    kin = MarkerKinematics(params, markers)
+    prob = _Problem(trial, kin, options)
+    T = trial.n_frames
+    frames = np.arange(T)
+
+    def start(idx):
+        """The closed-form start of some frames, inside the bounds."""
+        sub = dataclasses.replace(trial, positions_m=trial.positions_m[idx])
+        R0, o0, q0 = closed_form_posture(sub, params)
+        q0 = {d: prob.full_q(d, np.clip(v, prob.lo[d], prob.hi[d])) for d, v in q0.items()}
+        return q0, R0, o0
+
+    # Frames are solved in S interleaved streams of consecutive frames: every frame but the
+    # first of its stream starts from the previous frame's solution (warm start), and all
+    # streams are solved at once (vectorized).
+    seg = max(1, min(int(options.stream_frames), -(-T // 64)))  # at least 64 streams
+    heads = np.arange(0, T, seg)
+    q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    R, o = np.zeros((T, 3, 3)), np.zeros((T, 3))
+    cost, conv = np.zeros(T), np.zeros(T, dtype=bool)
+
+    def store(idx, sol):
+        qs, Rs, os_, cs, vs = sol
+        for d in q:
+            q[d][idx] = qs[d]
+        R[idx], o[idx], cost[idx], conv[idx] = Rs, os_, cs, vs
+
+    q0, R0, o0 = start(heads)
+    store(heads, _solve_frames(prob, q0, R0, o0, heads, options.stream_iterations))
+    for t in range(1, seg):
+        idx = heads + t
+        idx = idx[idx < T]
+        prev = idx - 1
+        init = {d: q[d][prev] for d in q}
+        store(idx, _solve_frames(prob, init, R[prev], o[prev], idx, options.stream_iterations))
+    # frames not converged within the stream's iterations: continued, all at once
+    retry = np.nonzero(~conv)[0]
+    if retry.size:
+        init = {d: q[d][retry] for d in q}
+        store(retry, _solve_frames(prob, init, R[retry], o[retry], retry))
+    # frames that still did not converge: again from the closed form, keeping the better
+    retry = np.nonzero(~conv)[0]
+    if retry.size:
+        q0, R0, o0 = start(retry)
+        q1, R1, o1, c1, v1 = _solve_frames(prob, q0, R0, o0, retry)
+        better = (v1 & ~conv[retry]) | ((v1 == conv[retry]) & (c1 < cost[retry]))
+        idx = retry[better]
+        store(idx, ({d: q1[d][better] for d in q1}, R1[better], o1[better], c1[better],
+                    v1[better]))  # fmt: skip
+    P, _ = prob.palm_frame_markers(q, frames)
+    lab = np.einsum("tij,tmj->tmi", R, P) + o[:, None, :]
+    residual = np.linalg.norm(lab - _measured(trial, prob), axis=-1)  # NaN where absent
+    angles = {}
+    for d in anth.DIGITS:
+        qd = prob.full_q(d, q[d])
+        for j, name in enumerate(anth.DIGIT_JOINTS[d]):
+            angles[name] = qd[:, j]
+    angles.update(wrist_angles(trial, R, params.mirror_sign))
+    qout = np.stack([angles[n] for n in joint_names], axis=1)
+    return Posture.from_ik(
+        trial=trial,
+        params=params,
+        joint_names=tuple(joint_names),
+        q=qout,
+        q_by_digit={d: prob.full_q(d, q[d]) for d in anth.DIGITS},
+        palm_rotation=R,
+        palm_origin_m=o,
+        model_labels=tuple(prob.labels),
+        model_markers_in_palm_m=P,
+        residuals_m=residual,
+        converged=conv,
+        cost=cost,
+    )
+
+
+def _measured(trial: MarkerTrial, prob: _Problem) -> np.ndarray:
+    """(T, M, 3) the measured markers in the model's label order (NaN where absent)."""
+    out = np.full((trial.n_frames, len(prob.labels), 3), np.nan)
+    index = {lab: i for i, lab in enumerate(trial.labels)}
+    for m, lab in enumerate(prob.labels):
+        if lab in index:
+            out[:, m] = trial.positions_m[:, index[lab]]
+    return out
+
+
+OUTPUT_FORMATS = (".mot", ".csv", ".npz")
+
+
+def ik_table(posture, rate_hz: float) -> tuple[list[str], np.ndarray]:
+    """Columns and rows (T x columns) of an IK result: time, joint angles (rad), palm pose
+    (origin in m, rotation as a unit quaternion w x y z), convergence flag, residuals (m)."""
+    T = posture.q.shape[0]
+    t = np.arange(T) / rate_hz
+    quat = _quaternions(posture.palm_rotation)
+    cols = ["time_s", *(f"{n}_rad" for n in posture.joint_names)]
+    cols += ["palm_x_m", "palm_y_m", "palm_z_m", "palm_qw", "palm_qx", "palm_qy", "palm_qz"]
+    cols += ["converged", *(f"residual_{lab}_m" for lab in posture.model_labels)]
+    rows = np.column_stack(
+        [t, posture.q, posture.palm_origin_m, quat, posture.converged.astype(float),
+         posture.residuals_m]
+    )  # fmt: skip
+    return cols, rows
+
+
+def _quaternions(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z) of rotation matrices (T, 3, 3)."""
+    w = np.sqrt(np.maximum(0.0, 1 + R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2])) / 2
+    x = np.sqrt(np.maximum(0.0, 1 + R[:, 0, 0] - R[:, 1, 1] - R[:, 2, 2])) / 2
+    y = np.sqrt(np.maximum(0.0, 1 - R[:, 0, 0] + R[:, 1, 1] - R[:, 2, 2])) / 2
+    z = np.sqrt(np.maximum(0.0, 1 - R[:, 0, 0] - R[:, 1, 1] + R[:, 2, 2])) / 2
+    x = np.copysign(x, R[:, 2, 1] - R[:, 1, 2])
+    y = np.copysign(y, R[:, 0, 2] - R[:, 2, 0])
+    z = np.copysign(z, R[:, 1, 0] - R[:, 0, 1])
+    return np.stack([w, x, y, z], axis=1)
+
+
+def mot_text(posture, rate_hz: float, name: str = "handmodel_ik") -> str:
+    """OpenSim motion (.mot) text: a header ending ``endheader``, a ``time`` column and one
+    column per joint in degrees (OpenSim's coordinate convention), tab-separated."""
+    T = posture.q.shape[0]
+    t = np.arange(T) / rate_hz
+    deg = np.degrees(posture.q)
+    header = [
+        name,
+        "version=1",
+        f"nRows={T}",
+        f"nColumns={deg.shape[1] + 1}",
+        "inDegrees=yes",
+        "endheader",
+        "\t".join(["time", *posture.joint_names]),
+    ]
+    body = [
+        "\t".join([f"{t[i]:.6f}", *(f"{v:.8f}" for v in deg[i])]) for i in range(T)
+    ]
+    return "\n".join(header + body) + "\n"
+
+
+def write_ik(posture, rate_hz: float, path, force: bool = False):
+    """Write an IK result as OpenSim ``.mot`` (degrees), ``.csv`` or ``.npz`` (SI units).
+
+    Raises:
+        HandModelError: an unknown suffix.
+        OutputExistsError: ``path`` exists and ``force`` is false.
+    """
+    import io
+    from pathlib import Path
+
+    from .output import check_writable, write_atomic
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in OUTPUT_FORMATS:
+        raise HandModelError(
+            f"{path}: unknown IK output format '{path.suffix}'; use one of "
+            f"{', '.join(OUTPUT_FORMATS)}"
+        )
+    check_writable(path, force)
+    if suffix == ".mot":
+        return write_atomic(path, mot_text(posture, rate_hz, path.stem), force=force)
+    if suffix == ".csv":
+        cols, rows = ik_table(posture, rate_hz)
+        lines = [",".join(cols)] + [",".join(f"{v:.10g}" for v in row) for row in rows]
+        return write_atomic(path, "\n".join(lines) + "\n", force=force)
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        time_s=np.arange(posture.q.shape[0]) / rate_hz,
+        joint_names=np.array(posture.joint_names),
+        q_rad=posture.q,
+        palm_rotation=posture.palm_rotation,
+        palm_origin_m=posture.palm_origin_m,
+        marker_labels=np.array(posture.model_labels),
+        residuals_m=posture.residuals_m,
+        converged=posture.converged,
+    )
+    return write_atomic(path, buf.getvalue(), force=force)
+
