@@ -18,20 +18,29 @@ from .errors import HandModelError, ModelError, OutputExistsError
 
 
 def _add_trial_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--markerset", type=Path, help="TOML file mapping the lab's marker labels")
+    p.add_argument(
+        "--markerset",
+        help="built-in marker set (mediapipe, keypoints, dfki-glove) or a TOML file mapping "
+        "the lab's marker labels",
+    )
     p.add_argument("--units", choices=("m", "mm", "cm"), help="override the file's units")
     p.add_argument(
         "--side", choices=("right", "left"), help="default: from the file or the markers"
+    )
+    p.add_argument(
+        "--rate-hz", type=float, dest="trial_rate_hz",
+        help="sampling rate of a file that states none (keypoint CSV without frame times)",
     )
 
 
 def _load(args, path=None):
     from .formats import load_trial
-    from .markers import MarkerSet
 
-    markerset = MarkerSet.from_file(args.markerset) if args.markerset else None
     path = args.trial if path is None else path
-    return load_trial(path, markerset=markerset, units=args.units, side=args.side)
+    return load_trial(
+        path, markerset=args.markerset, units=args.units, side=args.side,
+        rate_hz=getattr(args, "trial_rate_hz", None),
+    )
 
 
 def _load_params(path: Path):

@@ -1,8 +1,11 @@
-"""Reading and writing marker trials: C3D (via ezc3d), TRC (OpenSim) and CSV.
+"""Reading and writing marker trials: C3D (via ezc3d), TRC (OpenSim), CSV, Qualisys TSV and
+long-format keypoint CSV (caliscope).
 
 Every reader returns a :class:`~handmodel.markers.MarkerTrial` in metres with NaN gaps. A bad
-file ends in one :class:`~handmodel.errors.TrialError` sentence naming it, never a raw
-exception. Writers are atomic and refuse to overwrite without ``force``.
+file ends in one :class:`~handmodel.errors.TrialError` sentence naming it (and the line, frame
+and marker where there is one), never a raw exception. Text files are read line by line into
+numpy chunks, so a long trial costs about its numbers in memory, not its text. Writers are
+atomic and refuse to overwrite without ``force``.
 
 CSV layout (handmodel's own): a header ``frame,time,LABEL_X,LABEL_Y,LABEL_Z,...``, one row per
 frame, empty fields for gaps; the file carries no units, so reading needs them (``--units``).
@@ -11,20 +14,35 @@ frame, empty fields for gaps; the file carries no units, so reading needs them (
 from __future__ import annotations
 
 import csv
-import io
 import math
 import struct
+from collections.abc import Iterator
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
 from .errors import DependencyError, TrialError, UnitsError
 from .markers import MarkerSet, MarkerTrial, validate_trial
 from .output import atomic_path, write_atomic
+from .textio import (
+    MAX_LINE_CHARS,
+    LineReader,
+    RawTrial,
+    RowSink,
+    check_labels,
+    check_regular_file,
+    decode_label,
+    parse_cell,
+    plain_line,
+    shown,
+    xyz_describer,
+)
 
 SUFFIXES: tuple[str, ...] = (".c3d", ".trc", ".csv")
-"""File types :func:`load_trial` and :func:`write_trial` know (case-insensitive)."""
+"""File types :func:`write_trial` writes (case-insensitive)."""
+
+READ_SUFFIXES: tuple[str, ...] = (".c3d", ".trc", ".csv", ".tsv")
+"""File types :func:`load_trial` reads; a text file is recognised by its content first."""
 
 UNIT_FACTORS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 """Metres per unit."""
@@ -49,14 +67,7 @@ _UNIT_ALIASES: dict[str, str] = {
 # Decimal places that keep 1e-9 m in each unit.
 _DECIMALS: dict[str, int] = {"m": 9, "cm": 7, "mm": 6}
 
-
-class _Raw(NamedTuple):
-    positions: np.ndarray  # frames x markers x 3, in `units`, NaN gaps
-    labels: list[str]
-    rate_hz: float
-    units: str | None  # the file's own units as written, None if it has none
-    side: str | None = None
-    subject: str | None = None
+_Raw = RawTrial
 
 
 def unit_name(units: str, path: str | Path | None = None) -> str:
@@ -67,7 +78,7 @@ def unit_name(units: str, path: str | Path | None = None) -> str:
     """
     key = str(units).strip().lower()
     if key not in _UNIT_ALIASES:
-        raise UnitsError(f"unknown units '{units}'; use m, cm or mm", path)
+        raise UnitsError(f"unknown units {shown(units)}; use m, cm or mm", path)
     return _UNIT_ALIASES[key]
 
 
@@ -76,38 +87,33 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
-def _suffix(path: Path) -> str:
+def _suffix(path: Path, known: tuple[str, ...] = SUFFIXES) -> str:
     suffix = path.suffix.lower()
-    if suffix not in SUFFIXES:
-        shown = f"'{path.suffix}'" if path.suffix else "no suffix"
-        raise TrialError(f"unknown file type ({shown}); expected .c3d, .trc or .csv", path)
+    if suffix not in known:
+        what = shown(path.suffix) if path.suffix else "no suffix"
+        raise TrialError(
+            f"unknown file type ({what}); expected {', '.join(known[:-1])} or {known[-1]}", path
+        )
     return suffix
 
 
 def _check_input(path: str | Path) -> Path:
-    path = Path(path)
-    if not path.exists():
-        raise TrialError("no such file", path)
-    if path.is_dir():
-        raise TrialError("is a folder, not a trial file", path)
-    return path
+    return check_regular_file(path)
 
 
 def _read_bytes(path: Path) -> bytes:
     try:
-        return path.read_bytes()
+        with open_binary_file(path) as handle:
+            return handle.read()
     except OSError as exc:
         raise TrialError(f"cannot be read ({exc.strerror or _one_line(exc)})", path) from None
 
 
-def _read_text(path: Path) -> str:
-    raw = _read_bytes(path)
-    if b"\x00" in raw:
-        raise TrialError("is not a text file (it contains NUL bytes)", path)
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return raw.decode("latin-1")
+def open_binary_file(path: Path):
+    """Open a regular file for reading (never blocks on a FIFO)."""
+    from .textio import open_binary
+
+    return open_binary(path)
 
 
 def _split_prefix(labels: list[str]) -> str | None:
@@ -133,20 +139,87 @@ def _to_trial(
         unit = _UNIT_ALIASES[raw.units.strip().lower()]
     else:
         raise UnitsError(
-            f"the file's units '{raw.units}' are not m, cm or mm; pass --units m, cm or mm", path
+            f"the file's units {shown(raw.units)} are not m, cm or mm; pass --units m, cm or mm",
+            path,
         )
-    labels = markerset.apply(raw.labels, path)
-    positions = raw.positions * UNIT_FACTORS[unit]
+    side = side if side is not None else raw.side
+    labels = markerset.apply(raw.labels, path, side)
+    if side is None:
+        side = markerset.side_of(raw.labels)
+    positions = raw.positions  # the reader's own array: scaled in place, not copied
+    if UNIT_FACTORS[unit] != 1.0:
+        positions *= UNIT_FACTORS[unit]
     positions[np.isnan(positions).any(axis=2)] = np.nan  # a gap in one coordinate is a gap
     trial = MarkerTrial(
         positions_m=positions,
         labels=labels,
         rate_hz=raw.rate_hz,
-        side=side if side is not None else raw.side,
+        side=side,
         source=path,
         subject=raw.subject if raw.subject is not None else _split_prefix(raw.labels),
+        markerset=markerset,
     )
     return trial, unit
+
+
+def _sniff(path: Path) -> str:
+    """The format of a trial file: ``c3d``, ``trc``, ``csv``, ``keypoint-csv``, ``qualisys``.
+
+    Text formats are told by their first line (a ``.txt`` TRC is a TRC); a file whose content
+    says nothing falls back on its suffix, whose reader then explains what is wrong.
+    """
+    from .keypointcsv import looks_like_keypoint_csv
+    from .qualisys import looks_like_qualisys
+
+    suffix = path.suffix.lower()
+    if suffix == ".c3d":
+        return "c3d"
+    with open_binary_file(path) as handle:
+        head = handle.read(4096)
+    if len(head) >= 2 and head[1] == 0x50 and suffix not in READ_SUFFIXES and b"\n" not in head:
+        return "c3d"
+    first = head.split(b"\n", 1)[0].split(b"\r", 1)[0].decode("latin-1").lstrip("\xef\xbb\xbf")
+    if first.startswith("PathFileType"):
+        return "trc"
+    if looks_like_qualisys(first):
+        return "qualisys"
+    if looks_like_keypoint_csv(first):
+        return "keypoint-csv"
+    fields = [f.strip().strip('"').lower() for f in first.split(",")[:2]]
+    if fields == ["frame", "time"]:
+        return "csv"
+    return {".trc": "trc", ".csv": "csv", ".tsv": "qualisys"}[_suffix(path, READ_SUFFIXES)]
+
+
+def _read_raw(
+    fmt: str, path: Path, mset: MarkerSet, side: str | None, rate_hz: float | None
+) -> tuple[_Raw, MarkerSet]:
+    if rate_hz is not None and fmt not in ("keypoint-csv", "qualisys"):
+        raise TrialError(
+            "states its own rate; --rate-hz applies only to keypoint CSV files and Qualisys "
+            "exports without one",
+            path,
+        )
+    if fmt == "keypoint-csv":
+        from .keypointcsv import read_keypoint_csv_raw
+
+        if not mset.point_ids:
+            if mset.name is None and not mset.mapping and mset.source is None:
+                mset = MarkerSet.from_name("mediapipe")
+            else:
+                raise TrialError(
+                    f"is a keypoint CSV (points by id) but the marker set "
+                    f"{shown(mset.name or mset.source or 'given')} has no point ids; use "
+                    "--markerset mediapipe",
+                    path,
+                )
+        return read_keypoint_csv_raw(path, mset.point_ids, side, rate_hz), mset
+    if fmt == "qualisys":
+        from .qualisys import read_qualisys_raw
+
+        return read_qualisys_raw(path, rate_hz), mset
+    readers = {"c3d": _read_c3d_raw, "trc": _read_trc_raw, "csv": _read_csv_raw}
+    return readers[fmt](path), mset
 
 
 def load_trial(
@@ -155,34 +228,51 @@ def load_trial(
     units: str | None = None,
     side: str | None = None,
     validate: bool = True,
+    rate_hz: float | None = None,
 ) -> MarkerTrial:
-    """Read a trial file (``.c3d``, ``.trc`` or ``.csv``) into metres with canonical labels.
+    """Read a trial file into metres with canonical labels.
+
+    Formats: C3D, TRC (OpenSim, Pose2Sim, ...), handmodel CSV, Qualisys TSV and long-format
+    keypoint CSV (caliscope: ``sync_index, point_id, x, y, z``). A text file is recognised by
+    its first line, then by its suffix (``.trc``, ``.csv``, ``.tsv``).
 
     Args:
-        path: the trial file; the reader is chosen by its suffix (case-insensitive).
-        markerset: a MarkerSet or a marker-set file mapping the lab's labels onto the
-            defaults; None keeps the file's labels (upper-cased).
+        path: the trial file (a regular file; a FIFO or device is refused).
+        markerset: a MarkerSet, a built-in's name (``"mediapipe"``, ``"keypoints"``,
+            ``"dfki-glove"``) or a marker-set file; None keeps the file's labels
+            (upper-cased) as skin markers, except that a keypoint CSV is read as ``mediapipe``.
         units: ``"m"``, ``"cm"`` or ``"mm"``, overriding the file's units (required for CSV).
-        side: ``"right"`` or ``"left"``; None keeps what the file says, if anything.
-        validate: run :func:`~handmodel.markers.validate_trial`.
+        side: ``"right"`` or ``"left"``; None keeps what the file says, if anything. For a
+            keypoint CSV or a whole-body file with both hands, it chooses the hand.
+        validate: run :func:`~handmodel.markers.validate_trial` (requiring what the marker
+            set requires).
+        rate_hz: the sampling rate of a file without one (a keypoint CSV without frame times,
+            a Qualisys export with FREQUENCY EXT); refused for files that state theirs.
 
     Raises:
-        TrialError: missing, unreadable, corrupt or truncated file, unknown suffix, or (with
-            ``validate``) unusable content; MissingMarkerError and UnitsError are subclasses.
+        TrialError: missing, unreadable, special, corrupt or truncated file, unknown type, or
+            (with ``validate``) unusable content; MissingMarkerError and UnitsError are
+            subclasses.
     """
     path = _check_input(path)
-    suffix = _suffix(path)
-    if markerset is None:
-        mset = MarkerSet.default()
-    elif isinstance(markerset, MarkerSet):
-        mset = markerset
-    else:
-        mset = MarkerSet.from_file(markerset)
+    if side is not None:
+        side = str(side).strip().lower()
+        if side not in ("right", "left"):
+            raise TrialError(f"side must be right or left, not {shown(side)}", path)
+    if rate_hz is not None:
+        try:
+            rate_hz = float(rate_hz)
+        except (TypeError, ValueError):
+            raise TrialError(f"the rate {shown(rate_hz)} is not a number", path) from None
+        if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1e6):
+            raise TrialError(f"the rate must be a positive number of Hz, not {rate_hz:g}", path)
+    fmt = _sniff(path)
+    mset = MarkerSet.resolve(markerset)
     if units is not None:
         unit_name(units, path)
-    readers = {".c3d": _read_c3d_raw, ".trc": _read_trc_raw, ".csv": _read_csv_raw}
-    raw = readers[suffix](path)
+    raw, mset = _read_raw(fmt, path, mset, side, rate_hz)
     trial, unit = _to_trial(raw, path, units, mset, side)
+    del raw
     if validate:
         validate_trial(trial, units=unit)
     return trial
@@ -481,13 +571,20 @@ _TRC_KEYS = (
 )
 
 
-def _parse_row(
+def _header_line(lines: LineReader, what: str) -> str:
+    line = lines.readline()
+    if line is None:
+        raise TrialError(f"is a truncated {what} file (the header ends early)", lines.path)
+    return line
+
+
+def _fit_fields(
     fields: list[str], n_values: int, path: Path, line_no: int, short: str
-) -> list[float]:
-    """Floats of the first ``n_values`` fields; empty fields are NaN.
+) -> list[str]:
+    """The first ``n_values`` fields of a row.
 
     ``short`` says what a row with too few fields is: ``"pad"`` (trailing gaps left out, pad
-    with NaN), ``"truncated"`` (the file ends inside it) or ``"error"``.
+    with empty fields), ``"truncated"`` (the file ends inside it) or ``"error"``.
     """
     if len(fields) > n_values:
         if any(f.strip() for f in fields[n_values:]):
@@ -495,8 +592,8 @@ def _parse_row(
                 f"line {line_no} has {len(fields)} fields, more than the {n_values} expected",
                 path,
             )
-        fields = fields[:n_values]
-    elif len(fields) < n_values:
+        return fields[:n_values]
+    if len(fields) < n_values:
         if short == "truncated":
             raise TrialError(
                 f"is truncated (its last line {line_no} has {len(fields)} of {n_values} fields)",
@@ -504,77 +601,110 @@ def _parse_row(
             )
         if short == "error":
             raise TrialError(f"line {line_no} has {len(fields)} of {n_values} fields", path)
-        fields = fields + [""] * (n_values - len(fields))
-    out = []
-    for field in fields:
-        text = field.strip()
-        if not text:
-            out.append(math.nan)
-            continue
-        try:
-            out.append(float(text))
-        except ValueError:
-            raise TrialError(
-                f"line {line_no} has a non-numeric value '{text[:20]}'", path
-            ) from None
-    return out
+        return fields + [""] * (n_values - len(fields))
+    return fields
+
+
+def _frames_bound(path: Path, n_values: int) -> int:
+    """Most rows a file of this size can hold (for a header that claims more)."""
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return 1
+    return max(1, size // max(1, n_values))
 
 
 def _read_trc_raw(path: Path) -> _Raw:
-    text = _read_text(path)
-    lines = text.splitlines()
-    if not lines or not lines[0].startswith("PathFileType"):
-        raise TrialError(
-            "is not a TRC file (the first line does not start with PathFileType)", path
-        )
-    if len(lines) < 5:
-        raise TrialError("is a truncated TRC file (the TRC header needs five lines)", path)
-    keys = [k.strip() for k in lines[1].split("\t")]
-    values = [v.strip() for v in lines[2].split("\t")]
-    header = {k: v for k, v in zip(keys, values) if k}
-    missing = [k for k in ("DataRate", "NumFrames", "NumMarkers") if k not in header]
-    if missing:
-        raise TrialError(f"has a TRC header without {', '.join(missing)} on line 2", path)
-    try:
-        rate_hz = float(header["DataRate"])
-        n_frames = int(float(header["NumFrames"]))
-        n_markers = int(float(header["NumMarkers"]))
-    except ValueError:
-        raise TrialError(
-            "has non-numeric DataRate, NumFrames or NumMarkers on line 3", path
-        ) from None
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise TrialError(f"has an invalid DataRate of {rate_hz} Hz", path)
-    if n_frames < 0 or n_markers < 0:
-        raise TrialError("has a negative NumFrames or NumMarkers", path)
-    unit = header.get("Units", "").strip() or None
-    axes = lines[4].split()
-    if not axes or not axes[0].upper().startswith("X"):
-        raise TrialError("is not a TRC file (line 5 does not name the axes X1 Y1 Z1 ...)", path)
-    label_fields = lines[3].split("\t")
-    if not label_fields[0].strip().lower().startswith("frame"):
-        raise TrialError("is not a TRC file (line 4 does not start with Frame#)", path)
-    labels = [f.strip() for f in label_fields[2:] if f.strip()]
-    if len(labels) != n_markers:
-        raise TrialError(f"declares {n_markers} markers but line 4 names {len(labels)}", path)
+    with LineReader(path) as lines:
+        first = lines.readline()
+        if first is None or not first.startswith("PathFileType"):
+            raise TrialError(
+                "is not a TRC file (the first line does not start with PathFileType)", path
+            )
+        head = [first]
+        for _ in range(4):
+            line = lines.readline()
+            if line is None:
+                raise TrialError(
+                    "is a truncated TRC file (the TRC header needs five lines)", path
+                )
+            head.append(line)
+        keys = [k.strip() for k in head[1].split("\t")]
+        values = [v.strip() for v in head[2].split("\t")]
+        header = {k: v for k, v in zip(keys, values) if k}
+        missing = [k for k in ("DataRate", "NumFrames", "NumMarkers") if k not in header]
+        if missing:
+            raise TrialError(f"has a TRC header without {', '.join(missing)} on line 2", path)
+        rate_hz = _header_number(header["DataRate"], "DataRate", path, 3)
+        n_frames = _header_count(header["NumFrames"], "NumFrames", path, 3)
+        n_markers = _header_count(header["NumMarkers"], "NumMarkers", path, 3)
+        if not rate_hz > 0:
+            raise TrialError(f"has an invalid DataRate of {rate_hz:g} Hz on line 3", path)
+        unit = header.get("Units", "").strip() or None
+        if unit is not None:
+            unit = decode_label(unit)
+        axes = head[4].split()
+        if not axes or not axes[0].upper().startswith("X"):
+            raise TrialError(
+                "is not a TRC file (line 5 does not name the axes X1 Y1 Z1 ...)", path
+            )
+        label_fields = head[3].split("\t")
+        if not label_fields[0].strip().lower().startswith("frame"):
+            raise TrialError("is not a TRC file (line 4 does not start with Frame#)", path)
+        labels = [decode_label(f.strip()) for f in label_fields[2:] if f.strip()]
+        check_labels(labels, path, "line 4")
+        if len(labels) != n_markers:
+            raise TrialError(f"declares {n_markers} markers but line 4 names {len(labels)}", path)
 
-    n_values = 2 + 3 * n_markers
-    rows: list[list[float]] = []
-    data_lines = [(i + 1, line) for i, line in enumerate(lines[5:], start=5) if line.strip()]
-    ends_with_newline = text.endswith(("\n", "\r"))
-    for k, (line_no, line) in enumerate(data_lines):
-        fields = line.split("\t") if "\t" in line else line.split()
-        cut = k == len(data_lines) - 1 and not ends_with_newline
-        rows.append(_parse_row(fields, n_values, path, line_no, "truncated" if cut else "pad"))
-    if len(rows) < n_frames:
+        n_values = 2 + 3 * n_markers
+        lines.max_chars = max(MAX_LINE_CHARS, 64 * n_values)
+        sink = RowSink(
+            n_values,
+            path,
+            xyz_describer(labels, 2, ("Frame#", "Time")),
+            min(n_frames, _frames_bound(path, n_values)),
+        )
+        pending: tuple[int, str] | None = None  # the last non-empty line, parsed one late
+        for line in lines:
+            if not line.strip():
+                continue
+            if pending is not None:
+                _add_trc_row(sink, pending, n_values, path, "pad")
+            pending = (lines.line_no, line)
+        if pending is not None:
+            cut = "pad" if lines.ended_with_newline else "truncated"
+            _add_trc_row(sink, pending, n_values, path, cut)
+    if sink.n_rows < n_frames:
         raise TrialError(
             f"is a truncated TRC file (the header declares {n_frames} frames, "
-            f"{len(rows)} were read)",
+            f"{sink.n_rows} were read)",
             path,
         )
-    data = np.array(rows, dtype=np.float64).reshape(len(rows), n_values)
-    positions = data[:, 2:].reshape(len(rows), n_markers, 3)
+    data, _ = sink.array()
+    positions = data[:, 2:].reshape(len(data), n_markers, 3)
+    del data
     return _Raw(positions, labels, rate_hz, unit)
+
+
+def _add_trc_row(sink: RowSink, pending: tuple[int, str], n_values: int, path: Path, short: str):
+    line_no, line = pending
+    fields = line.split("\t") if "\t" in line else line.split()
+    fields = _fit_fields(fields, n_values, path, line_no, short)
+    sink.add(fields, line_no, plain_line(line))
+
+
+def _header_number(text: str, key: str, path: Path, line_no: int) -> float:
+    value = parse_cell(text, lambda: f"line {line_no}, {key}", path)
+    if math.isnan(value):
+        raise TrialError(f"line {line_no} has no value for {key}", path)
+    return value
+
+
+def _header_count(text: str, key: str, path: Path, line_no: int) -> int:
+    value = _header_number(text, key, path, line_no)
+    if value < 0 or value != int(value) or value > 1e12:
+        raise TrialError(f"line {line_no} has an invalid {key} {shown(text)}", path)
+    return int(value)
 
 
 def _format_rows(
@@ -629,64 +759,104 @@ def write_trc(trial: MarkerTrial, path: str | Path, force: bool = False, units: 
 _AXES = ("_X", "_Y", "_Z")
 
 
-def _read_csv_raw(path: Path) -> _Raw:
-    text = _read_text(path)
-    try:
-        table = list(csv.reader(io.StringIO(text)))
-    except csv.Error as exc:
-        raise TrialError(f"is not a valid CSV file ({_one_line(exc)})", path) from None
-    table_lines = [(i + 1, row) for i, row in enumerate(table) if any(f.strip() for f in row)]
-    if not table_lines:
-        raise TrialError("is empty", path)
-    header = [h.strip() for h in table_lines[0][1]]
-    while header and not header[-1]:
-        header.pop()
-    if len(header) < 2 or [h.lower() for h in header[:2]] != ["frame", "time"]:
-        raise TrialError(
-            "is not a handmodel CSV file (the header must start with frame,time)", path
-        )
-    columns = header[2:]
-    if len(columns) % 3:
-        raise TrialError(
-            f"has {len(columns)} coordinate columns, not a multiple of three (LABEL_X,_Y,_Z)",
-            path,
-        )
-    labels = []
-    for k in range(0, len(columns), 3):
-        triple = columns[k : k + 3]
-        base = triple[0][:-2]
-        if not base or [c.upper() for c in triple] != [(base + a).upper() for a in _AXES]:
+def _csv_records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
+    """Non-blank CSV records with the number of the line each ends on."""
+    reader = csv.reader(iter(lines))
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
             raise TrialError(
-                f"columns {', '.join(triple)} are not LABEL_X, LABEL_Y, LABEL_Z of one marker",
+                f"is not a valid CSV file (line {reader.line_num}: {shown(exc, 60)})", path
+            ) from None
+        if any(f.strip() for f in row):
+            yield reader.line_num, row
+
+
+def _read_csv_raw(path: Path) -> _Raw:
+    with LineReader(path) as lines:
+        records = _csv_records(lines, path)
+        first = next(records, None)
+        if first is None:
+            raise TrialError("is empty", path)
+        header = [decode_label(h.strip()) for h in first[1]]
+        while header and not header[-1]:
+            header.pop()
+        if len(header) < 2 or [h.lower() for h in header[:2]] != ["frame", "time"]:
+            raise TrialError(
+                "is not a handmodel CSV file (the header must start with frame,time)", path
+            )
+        check_labels(header, path, "the header")
+        columns = header[2:]
+        if len(columns) % 3:
+            raise TrialError(
+                f"has {len(columns)} coordinate columns, not a multiple of three "
+                "(LABEL_X,_Y,_Z)",
                 path,
             )
-        labels.append(base)
-    n_values = len(header)
-    ends_with_newline = text.endswith(("\n", "\r"))
-    rows = []
-    body = table_lines[1:]
-    for k, (line_no, fields) in enumerate(body):
-        cut = k == len(body) - 1 and not ends_with_newline
-        rows.append(_parse_row(fields, n_values, path, line_no, "truncated" if cut else "error"))
-    n_markers = len(labels)
-    data = np.array(rows, dtype=np.float64).reshape(len(rows), n_values)
-    times = data[:, 1]
-    if len(rows) < 2:
+        labels = []
+        for k in range(0, len(columns), 3):
+            triple = columns[k : k + 3]
+            base = triple[0][:-2]
+            if not base or [c.upper() for c in triple] != [(base + a).upper() for a in _AXES]:
+                raise TrialError(
+                    f"columns {shown(', '.join(triple), 60)} are not LABEL_X, LABEL_Y, LABEL_Z "
+                    "of one marker",
+                    path,
+                )
+            labels.append(base)
+        n_values = len(header)
+        sink = RowSink(n_values, path, xyz_describer(labels, 2, ("frame", "time")))
+        pending: tuple[int, list[str]] | None = None
+        for record in records:
+            if pending is not None:
+                _add_csv_row(sink, pending, n_values, path, "error")
+            pending = record
+        if pending is not None:
+            cut = "error" if lines.ended_with_newline else "truncated"
+            _add_csv_row(sink, pending, n_values, path, cut)
+    if sink.n_rows < 2:
         raise TrialError("needs at least two rows to tell the sampling rate from the time", path)
+    data, _ = sink.array()
+    rate_hz = _rate_from_times(data[:, 1], path)
+    positions = data[:, 2:].reshape(len(data), len(labels), 3)
+    del data
+    return _Raw(positions, labels, rate_hz, None)
+
+
+def _add_csv_row(sink: RowSink, record: tuple[int, list[str]], n_values: int, path, short):
+    line_no, fields = record
+    fields = _fit_fields(fields, n_values, path, line_no, short)
+    sink.add(fields, line_no, all(plain_line(f) for f in fields))
+
+
+def _rate_from_times(times: np.ndarray, path: Path) -> float:
+    """The sampling rate of evenly spaced times (seconds)."""
     if not np.all(np.isfinite(times)):
-        raise TrialError("has a missing or non-finite value in the time column", path)
+        row = int(np.flatnonzero(~np.isfinite(times))[0])
+        raise TrialError(
+            f"has a missing value in the time column at frame index {row} (0-based)", path
+        )
     steps = np.diff(times)
     span = times[-1] - times[0]
     if np.any(steps <= 0) or span <= 0:
-        raise TrialError("has a time column that does not increase", path)
-    mean_step = span / (len(rows) - 1)
+        row = int(np.flatnonzero(steps <= 0)[0]) + 1 if np.any(steps <= 0) else len(times) - 1
+        raise TrialError(
+            f"has a time column that does not increase (at frame index {row}, 0-based)", path
+        )
+    mean_step = span / (len(times) - 1)
     if np.max(np.abs(steps - mean_step)) > 0.01 * mean_step + 1e-6:
-        raise TrialError("has unevenly spaced times (dropped frames?)", path)
+        row = int(np.argmax(np.abs(steps - mean_step))) + 1
+        raise TrialError(
+            f"has unevenly spaced times (dropped frames? first at frame index {row}, 0-based)",
+            path,
+        )
     rate_hz = 1.0 / mean_step
     if abs(rate_hz - round(rate_hz)) <= 1e-6 * rate_hz:
         rate_hz = float(round(rate_hz))
-    positions = data[:, 2:].reshape(len(rows), n_markers, 3)
-    return _Raw(positions, labels, rate_hz, None)
+    return rate_hz
 
 
 def write_csv(trial: MarkerTrial, path: str | Path, units: str = "m", force: bool = False) -> Path:

@@ -2,8 +2,10 @@
 
 A :class:`MarkerTrial` holds frames x markers x 3 positions in metres with NaN where a marker is
 occluded, the canonical (upper-case) labels of DESIGN.md and the sampling rate. A
-:class:`MarkerSet` maps a lab's own marker names onto those labels. :func:`validate_trial`
-checks that a trial is usable for fitting and explains in one sentence why not.
+:class:`MarkerSet` maps a lab's own marker names onto those labels and says what each point is
+(:data:`POINT_KINDS`): a skin marker over a joint, a marker fixed on one segment, or a joint
+centre (a keypoint). :func:`validate_trial` checks that a trial is usable for fitting and
+explains in one sentence why not. Built-in marker sets are in :mod:`handmodel.markersets`.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from .anthropometry import (
     DIGITS,
+    FINGERS,
     FOREARM_MARKERS,
     REQUIRED_MARKERS,
     WRIST_MARKER,
@@ -30,7 +33,34 @@ SIDES: tuple[str, str] = ("right", "left")
 """Valid values of :attr:`MarkerTrial.side` (besides None)."""
 
 DEFAULT_LABELS: tuple[str, ...] = REQUIRED_MARKERS + FOREARM_MARKERS
+"""The default skin-marker labels (DESIGN.md)."""
+
+SEGMENT_MARKER_LABELS: tuple[str, ...] = (
+    "HAND_TOP",
+    "HAND_LEFT",
+    "HAND_RIGHT",
+    *(f"{d.upper()}_PHALANX" for d in DIGITS),
+)
+"""Canonical labels of sparse markers fixed on a segment: a rigid triad on the back of the hand
+and one marker on a phalanx of each digit (the tips keep ``<DIGIT>_TIP``)."""
+
+CANONICAL_LABELS: tuple[str, ...] = DEFAULT_LABELS + SEGMENT_MARKER_LABELS
 """Every label a marker-set file may map onto."""
+
+POINT_KINDS: tuple[str, str, str] = ("skin", "segment", "centre")
+"""What a point of a marker set is: ``"skin"`` a skin marker over a joint (the default),
+``"segment"`` a marker fixed on one segment (a URDF link), ``"centre"`` a joint centre or
+keypoint (a tip keypoint is the end of the distal link)."""
+
+SEGMENT_LINKS: tuple[str, ...] = (
+    "forearm",
+    "palm",
+    "thumb_metacarpal",
+    "thumb_proximal",
+    "thumb_distal",
+    *(f"{f}_{s}" for f in FINGERS for s in ("proximal", "middle", "distal")),
+)
+"""URDF links a ``"segment"`` marker may sit on (the template's link names)."""
 
 HAND_SIZE_RANGE_M: tuple[float, float] = (0.05, 0.5)
 """Plausible median distance WRIST to MIDDLE_TIP (or extent of the marker cloud)."""
@@ -61,6 +91,9 @@ class MarkerTrial:
         side: ``"right"``, ``"left"`` or None if unknown.
         source: the file the trial was read from, or None.
         subject: subject name, or None.
+        markerset: the marker set the labels were read with, or None (then every point is a
+            skin marker, as DESIGN.md's defaults are); it says what each point is
+            (:attr:`point_kinds`) and what :func:`validate_trial` requires.
     """
 
     positions_m: np.ndarray = field(repr=False)
@@ -69,6 +102,7 @@ class MarkerTrial:
     side: str | None = None
     source: Path | None = None
     subject: str | None = None
+    markerset: MarkerSet | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         source = None if self.source is None else Path(self.source)
@@ -107,6 +141,11 @@ class MarkerTrial:
             side = str(side).strip().lower()
             if side not in SIDES:
                 raise TrialError(f"side must be 'right', 'left' or None, not {self.side!r}", source)
+        if self.markerset is not None and not isinstance(self.markerset, MarkerSet):
+            raise TrialError(
+                f"markerset must be a MarkerSet or None, not {type(self.markerset).__name__}",
+                source,
+            )
         positions.setflags(write=False)
         object.__setattr__(self, "positions_m", positions)
         object.__setattr__(self, "labels", labels)
@@ -119,6 +158,31 @@ class MarkerTrial:
             f"MarkerTrial({self.n_frames} frames x {self.n_markers} markers at {self.rate_hz:g} Hz,"
             f" side={self.side!r}, subject={self.subject!r}, source={self.source!r})"
         )
+
+    @property
+    def point_kinds(self) -> dict[str, str]:
+        """Per label, what the point is: ``"skin"``, ``"segment"`` or ``"centre"``."""
+        if self.markerset is None:
+            return {label: "skin" for label in self.labels}
+        return {label: self.markerset.kind(label) for label in self.labels}
+
+    def kind(self, label: str) -> str:
+        """What one point is (``"skin"``, ``"segment"`` or ``"centre"``).
+
+        Raises:
+            MissingMarkerError: the trial has no such marker.
+        """
+        key = self.labels[self.index(label)]
+        return "skin" if self.markerset is None else self.markerset.kind(key)
+
+    def segment(self, label: str) -> str | None:
+        """The URDF link a ``"segment"`` marker sits on, else None.
+
+        Raises:
+            MissingMarkerError: the trial has no such marker.
+        """
+        key = self.labels[self.index(label)]
+        return None if self.markerset is None else self.markerset.segment(key)
 
     @property
     def n_frames(self) -> int:
@@ -251,19 +315,41 @@ def _load_mapping_file(path: Path) -> object:
     )
 
 
+def _labels_table(data: dict, key: str, path: Path) -> dict[str, str]:
+    table = data.get(key, {})
+    if not isinstance(table, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in table.items()
+    ):
+        raise TrialError(f"the '{key}' table must map labels to strings", path)
+    return {canonical_label(k): v.strip() for k, v in table.items()}
+
+
 @dataclass(frozen=True)
 class MarkerSet:
-    """How a lab's marker labels map onto the default labels of DESIGN.md.
+    """How a lab's marker labels map onto canonical labels, and what each point is.
 
     Attributes:
         mapping: lab label -> canonical label, both upper-case (comparison is
             case-insensitive). Labels not in the mapping are kept (upper-cased).
         source: the marker-set file, or None.
+        name: the marker set's name (a built-in's name, the file's ``name``), or None.
+        kinds: canonical label -> ``"skin"``, ``"segment"`` or ``"centre"``
+            (:data:`POINT_KINDS`); labels not listed are ``default_kind``.
+        default_kind: the kind of labels not in ``kinds``.
+        segments: canonical label -> URDF link (:data:`SEGMENT_LINKS`) of each ``"segment"``
+            marker.
+        side_mappings: per side (``"right"``, ``"left"``), more lab labels -> canonical labels
+            that hold only for that hand (``RThumb1`` is the right thumb's CMC).
+        point_ids: per side, point id -> canonical label, for files that number their points
+            (a long-format keypoint CSV).
+        required: the canonical labels :func:`validate_trial` requires.
 
     The file format (TOML, or YAML if pyyaml is installed) has one table ``markers`` whose
-    keys are the DEFAULT labels and whose values are the LAB's labels, a string or a list of
-    alternative strings::
+    keys are canonical labels (:data:`CANONICAL_LABELS`) and whose values are the LAB's
+    labels, a string or a list of alternative strings; optionally a ``name``, a default
+    ``kind``, a ``required`` list and ``kinds`` and ``segments`` tables::
 
+        name = "my-lab"
         [markers]
         WRIST = "RWRA"
         INDEX_MCP = "RIMCP"
@@ -274,17 +360,97 @@ class MarkerSet:
 
     mapping: Mapping[str, str] = field(default_factory=dict)
     source: Path | None = None
+    name: str | None = None
+    kinds: Mapping[str, str] = field(default_factory=dict)
+    default_kind: str = "skin"
+    segments: Mapping[str, str] = field(default_factory=dict)
+    side_mappings: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+    point_ids: Mapping[str, Mapping[int, str]] = field(default_factory=dict)
+    required: tuple[str, ...] = REQUIRED_MARKERS
 
     def __post_init__(self) -> None:
-        clean: dict[str, str] = {}
-        for lab, canonical in dict(self.mapping).items():
-            clean[canonical_label(lab)] = canonical_label(canonical)
+        where = self.source
+        clean = {canonical_label(k): canonical_label(v) for k, v in dict(self.mapping).items()}
         object.__setattr__(self, "mapping", clean)
+        sided: dict[str, dict[str, str]] = {}
+        for side, table in dict(self.side_mappings).items():
+            if side not in SIDES:
+                raise TrialError(f"side_mappings has side {side!r}, not right or left", where)
+            sided[side] = {canonical_label(k): canonical_label(v) for k, v in table.items()}
+        object.__setattr__(self, "side_mappings", sided)
+        ids: dict[str, dict[int, str]] = {}
+        for side, table in dict(self.point_ids).items():
+            if side not in SIDES:
+                raise TrialError(f"point_ids has side {side!r}, not right or left", where)
+            ids[side] = {int(k): canonical_label(v) for k, v in table.items()}
+        object.__setattr__(self, "point_ids", ids)
+        if self.default_kind not in POINT_KINDS:
+            raise TrialError(
+                f"the default kind {self.default_kind!r} is not one of {', '.join(POINT_KINDS)}",
+                where,
+            )
+        kinds = {canonical_label(k): str(v).strip().lower() for k, v in dict(self.kinds).items()}
+        for label, kind in kinds.items():
+            if kind not in POINT_KINDS:
+                raise TrialError(
+                    f"the kind of {label} is {kind!r}, not one of {', '.join(POINT_KINDS)}", where
+                )
+        object.__setattr__(self, "kinds", kinds)
+        segments = {canonical_label(k): str(v).strip() for k, v in dict(self.segments).items()}
+        for label, link in segments.items():
+            if link not in SEGMENT_LINKS:
+                raise TrialError(
+                    f"the segment of {label} is {link!r}, not a link of the hand model (such as "
+                    "palm, index_middle, thumb_proximal)",
+                    where,
+                )
+        if isinstance(self.required, str):
+            raise TrialError("required must be a sequence of labels, not one string", where)
+        required = tuple(canonical_label(r) for r in self.required)
+        object.__setattr__(self, "required", required)
+        for label in sorted(set(kinds) | set(segments) | set(required)):
+            if self.kind(label) == "segment" and label not in segments:
+                raise TrialError(f"{label} is a segment marker without a segment", where)
+        object.__setattr__(self, "segments", segments)
 
     @classmethod
     def default(cls) -> MarkerSet:
-        """The identity marker set: files already use the default labels."""
+        """The identity marker set: files already use the default labels (skin markers)."""
         return cls({})
+
+    @classmethod
+    def from_name(cls, name: str) -> MarkerSet:
+        """A built-in marker set (``mediapipe``, ``keypoints``, ``dfki-glove``).
+
+        Raises:
+            TrialError: no built-in marker set has that name.
+        """
+        from .markersets import builtin_markerset
+
+        return builtin_markerset(name)
+
+    @classmethod
+    def resolve(cls, spec: MarkerSet | str | Path | None) -> MarkerSet:
+        """A marker set from a MarkerSet, a built-in's name, a marker-set file, or None.
+
+        Raises:
+            TrialError: an unknown name that is not a file either, or a bad file.
+        """
+        from .markersets import BUILTIN_NAMES
+
+        if spec is None:
+            return cls.default()
+        if isinstance(spec, MarkerSet):
+            return spec
+        text = str(spec)
+        if text.strip().lower() in BUILTIN_NAMES and not Path(text).exists():
+            return cls.from_name(text)
+        if not isinstance(spec, Path) and not Path(text).suffix:
+            raise TrialError(
+                f"unknown marker set {_quoted(text)}; use one of {', '.join(BUILTIN_NAMES)} or a "
+                ".toml file"
+            )
+        return cls.from_file(text)
 
     @classmethod
     def from_file(cls, path: str | Path) -> MarkerSet:
@@ -304,9 +470,10 @@ class MarkerSet:
         mapping: dict[str, str] = {}
         for key, value in data["markers"].items():
             canonical = canonical_label(key)
-            if canonical not in DEFAULT_LABELS:
+            if canonical not in CANONICAL_LABELS:
                 raise TrialError(
-                    f"'{key}' in the markers table is not a default label (such as INDEX_MCP)",
+                    f"{_quoted(key)} in the markers table is not a canonical label (such as "
+                    "INDEX_MCP or HAND_TOP)",
                     path,
                 )
             names = [value] if isinstance(value, str) else value
@@ -323,35 +490,94 @@ class MarkerSet:
                 lab = canonical_label(name)
                 if lab in mapping and mapping[lab] != canonical:
                     raise TrialError(
-                        f"lab label '{name}' is mapped onto both {mapping[lab]} and {canonical}",
+                        f"lab label {_quoted(name)} is mapped onto both {mapping[lab]} and "
+                        f"{canonical}",
                         path,
                     )
                 mapping[lab] = canonical
-        return cls(mapping, source=path)
+        name = data.get("name")
+        if name is not None and not isinstance(name, str):
+            raise TrialError("the marker set's name must be a string", path)
+        default_kind = data.get("kind", "skin")
+        if not isinstance(default_kind, str):
+            raise TrialError("the marker set's kind must be a string", path)
+        required = data.get("required", REQUIRED_MARKERS)
+        if not isinstance(required, (list, tuple)) or not all(
+            isinstance(r, str) for r in required
+        ):
+            raise TrialError("required must be a list of labels", path)
+        return cls(
+            mapping,
+            source=path,
+            name=name,
+            kinds=_labels_table(data, "kinds", path),
+            default_kind=default_kind.strip().lower(),
+            segments=_labels_table(data, "segments", path),
+            required=tuple(required),
+        )
 
-    def apply(self, labels: Iterable[str], path: str | Path | None = None) -> tuple[str, ...]:
+    def kind(self, label: str) -> str:
+        """What the point of a canonical label is (``"skin"``, ``"segment"`` or ``"centre"``)."""
+        return self.kinds.get(canonical_label(label), self.default_kind)
+
+    def segment(self, label: str) -> str | None:
+        """The URDF link a segment marker sits on, or None."""
+        return self.segments.get(canonical_label(label))
+
+    def side_of(self, labels: Iterable[str]) -> str | None:
+        """The hand whose side-specific labels a file uses, None if none or both."""
+        keys = {canonical_label(label) for label in labels}
+        sides = [s for s in SIDES if keys & set(self.side_mappings.get(s, {}))]
+        return sides[0] if len(sides) == 1 else None
+
+    def apply(
+        self,
+        labels: Iterable[str],
+        path: str | Path | None = None,
+        side: str | None = None,
+    ) -> tuple[str, ...]:
         """Canonical labels of a file's labels.
 
         Args:
             labels: the labels as the file has them.
             path: the trial file, for error messages.
+            side: the hand, for marker sets with side-specific labels; None to take the one
+                hand whose labels the file has.
 
         Raises:
-            TrialError: two labels end up with the same canonical label.
+            TrialError: two labels end up with the same canonical label, or the file has
+                side-specific labels of both hands and no side is given.
         """
+        labels = list(labels)
+        if side is None and self.side_mappings:
+            keys = {canonical_label(label) for label in labels}
+            both = all(keys & set(self.side_mappings.get(s, {})) for s in SIDES)
+            if both:
+                raise TrialError(
+                    "the file has labels of both hands; pass --side right or --side left", path
+                )
+            side = self.side_of(labels)
+        mapping = {**self.mapping, **self.side_mappings.get(side, {})} if side else self.mapping
         out: list[str] = []
         origin: dict[str, str] = {}
         for label in labels:
             key = canonical_label(label)
-            canonical = self.mapping.get(key, key)
+            canonical = mapping.get(key, key)
             if canonical in origin:
                 raise TrialError(
-                    f"marker labels '{origin[canonical]}' and '{label}' both stand for {canonical}",
+                    f"marker labels {_quoted(origin[canonical])} and {_quoted(label)} both stand "
+                    f"for {_quoted(canonical)}",
                     path,
                 )
             origin[canonical] = str(label)
             out.append(canonical)
         return tuple(out)
+
+
+def _quoted(text: object) -> str:
+    """A label as shown in a message: quoted, control characters escaped, cut at 40."""
+    text = str(text)
+    return repr(text[:40]) + ("..." if len(text) > 40 else "")
 
 
 def _format_length(length_m: float) -> str:
@@ -360,14 +586,23 @@ def _format_length(length_m: float) -> str:
     return f"{length_m * 1000:.3g} mm"
 
 
-def _hand_size_m(trial: MarkerTrial) -> tuple[float, str]:
-    """Median wrist-to-middle-tip distance, else median largest extent of the marker cloud."""
+def _hand_size_m(trial: MarkerTrial, labels: Sequence[str] = ()) -> tuple[float, str]:
+    """Median wrist-to-middle-tip distance, else median largest extent of the marker cloud.
+
+    The cloud is made of ``labels`` (those the trial has), or of every marker if none; it is
+    measured on at most 2000 evenly spaced frames.
+    """
     if all(trial.has(m) for m in _SIZE_MARKERS):
         d = np.linalg.norm(trial.marker(_SIZE_MARKERS[1]) - trial.marker(_SIZE_MARKERS[0]), axis=1)
         d = d[np.isfinite(d)]
         if d.size:
             return float(np.median(d)), f"median distance {_SIZE_MARKERS[0]} to {_SIZE_MARKERS[1]}"
+    present = [lb for lb in labels if trial.has(lb)]
     pos = trial.positions_m
+    if present:
+        pos = pos[:, [trial.index(lb) for lb in present], :]
+    if len(pos) > 2000:
+        pos = pos[np.linspace(0, len(pos) - 1, 2000).astype(int)]
     extents = []
     for frame in pos:
         pts = frame[np.all(np.isfinite(frame), axis=1)]
@@ -394,9 +629,13 @@ def _units_hint(size_m: float, declared: str | None) -> str:
     return f"expected {lo * 1000:g} to {hi * 1000:g} mm; check the units and the marker labels"
 
 
+MAX_COORDINATE_M = 1000.0
+"""Largest coordinate a lab can have (1 km from its origin); beyond it a cell is corrupt."""
+
+
 def validate_trial(
     trial: MarkerTrial,
-    required: Sequence[str] = REQUIRED_MARKERS,
+    required: Sequence[str] | None = None,
     max_missing_fraction: float = 0.5,
     min_frames: int = 10,
     units: str | None = None,
@@ -405,7 +644,8 @@ def validate_trial(
 
     Args:
         trial: the trial.
-        required: labels that must be present.
+        required: labels that must be present; None: what the trial's marker set requires
+            (its ``required``; the 21 default markers without a marker set).
         max_missing_fraction: largest allowed fraction of frames in which a required marker
             is missing.
         min_frames: smallest allowed number of frames.
@@ -414,11 +654,13 @@ def validate_trial(
 
     Raises:
         MissingMarkerError: required markers are absent (lists them and the trial's labels).
-        TrialError: too few frames, a required marker missing in too many frames, or an
-            infinite coordinate.
+        TrialError: too few frames, a required marker missing in too many frames, an
+            infinite coordinate or one farther than 1 km from the origin.
         UnitsError: the hand's size is implausible (0.05 to 0.5 m), e.g. mm declared as m.
     """
     path = trial.source
+    if required is None:
+        required = REQUIRED_MARKERS if trial.markerset is None else trial.markerset.required
     required = tuple(str(r).strip().upper() for r in required)
     missing = [r for r in required if not trial.has(r)]
     if missing:
@@ -435,6 +677,17 @@ def validate_trial(
             f"(0-based)",
             path,
         )
+    with np.errstate(invalid="ignore"):
+        far = (trial.positions_m > MAX_COORDINATE_M) | (trial.positions_m < -MAX_COORDINATE_M)
+    if far.any():
+        frame, col, axis = (int(v) for v in np.argwhere(far)[0])
+        value = trial.positions_m[frame, col, axis]
+        raise TrialError(
+            f"marker {_quoted(trial.labels[col])} has {'XYZ'[axis]} = {value:.3g} m at frame "
+            f"index {frame} (0-based), farther than {MAX_COORDINATE_M:g} m from the origin; the "
+            "cell is corrupt or the units are wrong",
+            path,
+        )
     fractions = trial.missing_fraction()
     too_sparse = sorted(
         ((fractions[r], r) for r in required if fractions[r] > max_missing_fraction),
@@ -447,7 +700,7 @@ def validate_trial(
             f"frames",
             path,
         )
-    size_m, what = _hand_size_m(trial)
+    size_m, what = _hand_size_m(trial, required)
     lo, hi = HAND_SIZE_RANGE_M
     if not math.isfinite(size_m):
         raise TrialError(f"the size of the hand cannot be measured ({what})", path)
