@@ -688,9 +688,14 @@ def _read_trc_raw(path: Path) -> _Raw:
 
 def _add_trc_row(sink: RowSink, pending: tuple[int, str], n_values: int, path: Path, short: str):
     line_no, line = pending
-    fields = line.split("\t") if "\t" in line else line.split()
-    fields = _fit_fields(fields, n_values, path, line_no, short)
-    sink.add(fields, line_no, plain_line(line))
+    sep = "\t" if "\t" in line else None
+    fields = line.split(sep)
+    fitted = _fit_fields(fields, n_values, path, line_no, short)
+    if plain_line(line) and all(fitted):
+        sink.add_line(line if fitted is fields else sep.join(fitted) if sep else " ".join(fitted),
+                      sep, line_no)
+    else:
+        sink.add(fitted, line_no, plain_line(line))
 
 
 def _header_number(text: str, key: str, path: Path, line_no: int) -> float:

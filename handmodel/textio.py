@@ -33,6 +33,7 @@ _SHOWN_CHARS = 24
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _GAP_WORDS = frozenset({"nan", "+nan", "-nan"})
 _CHUNK_ROWS = 4096
+_BLOCK_ROWS = 1024
 
 
 class RawTrial(NamedTuple):
@@ -235,13 +236,74 @@ class RowSink:
         self._chunks: list[np.ndarray] = [np.empty((first, n_values))]
         self._lines: list[np.ndarray] = [np.empty(first, dtype=np.int64)]
         self._fill = 0
-        self.n_rows = 0
+        self._rows = 0
+        self._block: list[str] = []
+        self._block_lines: list[int] = []
+        self._block_sep: str | None = None
+
+    @property
+    def n_rows(self) -> int:
+        """Rows added so far (parsed or queued)."""
+        return self._rows + len(self._block)
+
+    def add_line(self, line: str, sep: str | None, line_no: int) -> None:
+        """Queue a plain line of exactly ``n_values`` non-empty cells, parsed in blocks.
+
+        Args:
+            line: the line; :func:`plain_line` must hold for it.
+            sep: its separator (None: runs of whitespace).
+            line_no: its line number.
+        """
+        if self._block and sep != self._block_sep:
+            self._flush()
+        self._block.append(line)
+        self._block_lines.append(line_no)
+        self._block_sep = sep
+        if len(self._block) >= _BLOCK_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        block, numbers, sep = self._block, self._block_lines, self._block_sep
+        if not block:
+            return
+        self._block, self._block_lines = [], []
+        try:
+            values = np.loadtxt(block, delimiter=sep, ndmin=2, comments=None, dtype=np.float64)
+            ok = values.shape == (len(block), self.n_values) and not np.isinf(values).any()
+        except ValueError:
+            ok = False
+        if not ok:  # one line at a time, for the exact error
+            for line, line_no in zip(block, numbers):
+                self._add(line.split(sep), line_no, False)
+            return
+        start = 0
+        while start < len(values):
+            chunk = self._room()
+            take = min(len(values) - start, len(chunk) - self._fill)
+            chunk[self._fill : self._fill + take] = values[start : start + take]
+            self._lines[-1][self._fill : self._fill + take] = numbers[start : start + take]
+            self._fill += take
+            self._rows += take
+            start += take
+
+    def _room(self) -> np.ndarray:
+        chunk = self._chunks[-1]
+        if self._fill == len(chunk):
+            chunk = np.empty((max(_CHUNK_ROWS, len(chunk)), self.n_values))
+            self._chunks.append(chunk)
+            self._lines.append(np.empty(len(chunk), dtype=np.int64))
+            self._fill = 0
+        return chunk
 
     def add(self, fields: list[str], line_no: int, plain: bool) -> None:
         """Parse one row's cells (exactly ``n_values`` of them) and store it."""
+        self._flush()
+        self._add(fields, line_no, plain)
+
+    def _add(self, fields: list[str], line_no: int, plain: bool) -> None:
         values = _fast_floats(fields) if plain and all(fields) else None
         if values is None:
-            row = self.n_rows
+            row = self._rows
             values = [
                 parse_cell(
                     text,
@@ -250,25 +312,21 @@ class RowSink:
                 )
                 for col, text in enumerate(fields)
             ]
-        chunk = self._chunks[-1]
-        if self._fill == len(chunk):
-            chunk = np.empty((max(_CHUNK_ROWS, len(chunk)), self.n_values))
-            self._chunks.append(chunk)
-            self._lines.append(np.empty(len(chunk), dtype=np.int64))
-            self._fill = 0
+        chunk = self._room()
         chunk[self._fill] = values
         if np.isinf(chunk[self._fill]).any():  # 1e999 or 400 digits parse to inf
             col = int(np.flatnonzero(np.isinf(chunk[self._fill]))[0])
-            where = self.describe(col, line_no, self.n_rows)
+            where = self.describe(col, line_no, self._rows)
             raise TrialError(
                 f"{where}: {shown(fields[col])} is out of the range of a number", self.path
             )
         self._lines[-1][self._fill] = line_no
         self._fill += 1
-        self.n_rows += 1
+        self._rows += 1
 
     def array(self) -> tuple[np.ndarray, np.ndarray]:
         """All rows (rows x n_values) and the line number of each row; frees the chunks."""
+        self._flush()
         self._chunks[-1] = self._chunks[-1][: self._fill]
         self._lines[-1] = self._lines[-1][: self._fill]
         if len(self._chunks) == 1:
