@@ -766,7 +766,7 @@ _AXES = ("_X", "_Y", "_Z")
 
 def _csv_records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
     """Non-blank CSV records with the number of the line each ends on."""
-    reader = csv.reader(iter(lines))
+    reader = csv.reader(line + "\n" for line in lines)
     while True:
         try:
             row = next(reader)

@@ -67,7 +67,7 @@ def looks_like_keypoint_csv(first_line: str) -> bool:
 
 
 def _records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
-    reader = csv.reader(iter(lines))
+    reader = csv.reader(line + "\n" for line in lines)
     while True:
         try:
             row = next(reader)
