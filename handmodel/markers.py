@@ -655,7 +655,8 @@ def validate_trial(
     Raises:
         MissingMarkerError: required markers are absent (lists them and the trial's labels).
         TrialError: too few frames, a required marker missing in too many frames, an
-            infinite coordinate or one farther than 1 km from the origin.
+            infinite coordinate or one farther than 1 km from the origin, a required marker
+            that never moves (a constant or all-zero column).
         UnitsError: the hand's size is implausible (0.05 to 0.5 m), e.g. mm declared as m.
     """
     path = trial.source
@@ -675,17 +676,6 @@ def validate_trial(
         raise TrialError(
             f"marker {trial.labels[col]} has an infinite coordinate at frame index {frame} "
             f"(0-based)",
-            path,
-        )
-    with np.errstate(invalid="ignore"):
-        far = (trial.positions_m > MAX_COORDINATE_M) | (trial.positions_m < -MAX_COORDINATE_M)
-    if far.any():
-        frame, col, axis = (int(v) for v in np.argwhere(far)[0])
-        value = trial.positions_m[frame, col, axis]
-        raise TrialError(
-            f"marker {_quoted(trial.labels[col])} has {'XYZ'[axis]} = {value:.3g} m at frame "
-            f"index {frame} (0-based), farther than {MAX_COORDINATE_M:g} m from the origin; the "
-            "cell is corrupt or the units are wrong",
             path,
         )
     fractions = trial.missing_fraction()
@@ -709,4 +699,31 @@ def validate_trial(
             f"the hand is {_format_length(size_m)} long ({what}); {_units_hint(size_m, units)}",
             path,
         )
+    with np.errstate(invalid="ignore"):
+        far = (trial.positions_m > MAX_COORDINATE_M) | (trial.positions_m < -MAX_COORDINATE_M)
+    if far.any():
+        frame, col, axis = (int(v) for v in np.argwhere(far)[0])
+        value = trial.positions_m[frame, col, axis]
+        raise TrialError(
+            f"marker {_quoted(trial.labels[col])} has {'XYZ'[axis]} = {value:.3g} m at frame "
+            f"index {frame} (0-based), farther than {MAX_COORDINATE_M:g} m from the origin; the "
+            "cell is corrupt or the units are wrong",
+            path,
+        )
+    still = {}
+    for label in required:  # a column that never moves while the others do is not a marker
+        track = trial.marker(label)
+        track = track[np.all(np.isfinite(track), axis=1)]
+        if len(track) >= min_frames:
+            still[label] = (not np.ptp(track, axis=0).any(), track[0], len(track))
+    if not all(s for s, _, _ in still.values()):
+        for label, (constant, first, n_seen) in still.items():
+            if not constant:
+                continue
+            where = ", ".join(f"{v:.6g}" for v in first)
+            raise TrialError(
+                f"marker {_quoted(label)} stays at exactly ({where}) m in all its {n_seen} "
+                "frames while the others move: a constant column, not a tracked marker",
+                path,
+            )
     return trial

@@ -284,3 +284,65 @@ def test_missing_markerset_file(tmp_path):
     with pytest.raises(TrialError) as exc:
         MarkerSet.from_file(tmp_path / "nowhere.toml")
     assert_one_line(exc, "nowhere.toml", "no such")
+
+
+# Point kinds, marker sets on trials, validation by marker set --------------------------------
+
+
+def test_trial_carries_its_marker_set_and_point_kinds(positions):
+    mset = MarkerSet(
+        {},
+        name="half",
+        kinds={"INDEX_TIP": "segment", "WRIST": "centre"},
+        segments={"INDEX_TIP": "index_distal"},
+    )
+    trial = MarkerTrial(positions, REQUIRED_MARKERS, RATE_HZ, markerset=mset)
+    kinds = trial.point_kinds
+    assert kinds["INDEX_TIP"] == "segment" and kinds["WRIST"] == "centre"
+    assert kinds["RING_PIP"] == "skin"  # not listed: the marker set's default kind
+    assert trial.kind("index_tip") == "segment" and trial.segment("INDEX_TIP") == "index_distal"
+    assert trial.segment("WRIST") is None
+    assert trial.select(["WRIST", "INDEX_TIP"]).markerset is mset
+    plain = MarkerTrial(positions, REQUIRED_MARKERS, RATE_HZ)
+    assert set(plain.point_kinds.values()) == {"skin"} and plain.markerset is None
+    with pytest.raises(TrialError) as exc:
+        MarkerTrial(positions, REQUIRED_MARKERS, RATE_HZ, markerset="mediapipe")
+    assert_one_line(exc, "MarkerSet")
+
+
+def test_validation_requires_what_the_marker_set_requires(positions):
+    labels = ["WRIST", "INDEX_TIP", "MIDDLE_TIP", "THUMB_TIP"]
+    idx = [REQUIRED_MARKERS.index(lb) for lb in labels]
+    sparse = MarkerSet({}, name="tips", required=labels)
+    trial = MarkerTrial(positions[:, idx], labels, RATE_HZ, markerset=sparse)
+    assert validate_trial(trial) is trial
+    with pytest.raises(MissingMarkerError) as exc:  # without the marker set: all 21
+        validate_trial(MarkerTrial(positions[:, idx], labels, RATE_HZ))
+    assert "INDEX_MCP" in exc.value.missing
+
+
+def test_side_specific_labels():
+    mset = MarkerSet(
+        {"HANDROOT": "WRIST"},
+        side_mappings={"right": {"RTHUMB4": "THUMB_TIP"}, "left": {"LTHUMB4": "THUMB_TIP"}},
+    )
+    assert mset.apply(["RThumb4", "LThumb4"], side="left") == ("RTHUMB4", "THUMB_TIP")
+    assert mset.apply(["handroot", "RThumb4"]) == ("WRIST", "THUMB_TIP")
+    assert mset.side_of(["RThumb4"]) == "right" and mset.side_of(["x"]) is None
+    with pytest.raises(TrialError) as exc:
+        mset.apply(["RThumb4", "LThumb4"], path="wb.trc")
+    assert_one_line(exc, "wb.trc", "both hands", "--side")
+
+
+def test_constant_column_is_named(positions):
+    positions[:, REQUIRED_MARKERS.index("RING_DIP")] = 0.0
+    with pytest.raises(TrialError) as exc:
+        validate_trial(_with_source(positions))
+    assert_one_line(exc, "s07_grasp.trc", "RING_DIP", "constant")
+
+
+def test_far_coordinate_names_marker_and_frame(positions):
+    positions[9, REQUIRED_MARKERS.index("MIDDLE_DIP"), 2] = 1e27
+    with pytest.raises(TrialError) as exc:
+        validate_trial(_with_source(positions))
+    assert_one_line(exc, "s07_grasp.trc", "MIDDLE_DIP", "frame index 9", "1e+27")

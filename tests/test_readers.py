@@ -523,7 +523,7 @@ def test_fifo_is_refused_at_once(tmp_path):
     assert "FIFO" in str(result["error"]) and "\n" not in str(result["error"])
 
 
-@pytest.mark.parametrize("target", ["/dev/zero", "/dev/null"])
+@pytest.mark.parametrize("target", ["/dev/zero", "/dev/urandom"])
 def test_devices_and_links_to_them_are_refused(tmp_path, target):
     link = tmp_path / "zero.trc"
     link.symlink_to(target)
