@@ -279,14 +279,24 @@ class MarkerTrial:
         return dataclasses.replace(self, positions_m=positions_m)
 
 
+_MAX_MARKERSET_BYTES = 1 << 20
+
+
 def _load_mapping_file(path: Path) -> object:
+    from .textio import check_regular_file, open_binary
+
     suffix = path.suffix.lower()
+    if not path.exists():
+        raise TrialError("no such marker-set file", path)
+    check_regular_file(path)
+    with open_binary(path) as handle:
+        raw = handle.read(_MAX_MARKERSET_BYTES + 1)
+    if len(raw) > _MAX_MARKERSET_BYTES:
+        raise TrialError("is larger than 1 MB; not a marker-set file", path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TrialError("no such marker-set file", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrialError(f"cannot read the marker-set file ({exc})", path) from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise TrialError("cannot read the marker-set file (it is not UTF-8 text)", path) from None
     if suffix == ".toml":
         if sys.version_info >= (3, 11):
             import tomllib

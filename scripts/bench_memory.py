@@ -62,12 +62,78 @@ def _make_trial(work: Path, frames: int) -> Path:
     return trials[0]
 
 
+def _profile(step: str, trc: Path, model: Path | None) -> str:
+    """Where the memory of ``step`` (fit or evaluate) is at its peak: tracemalloc's largest
+    allocation sites (handmodel's own lines) when traced memory was highest. Run in a child."""
+    import threading
+    import tracemalloc
+
+    tracemalloc.start(8)
+    best: dict = {"mb": 0.0, "snap": None}
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.is_set():
+            current = tracemalloc.get_traced_memory()[0] / 1e6
+            if current > best["mb"] + 25:
+                best["mb"], best["snap"] = current, tracemalloc.take_snapshot()
+            time.sleep(0.05)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    from handmodel.formats import load_trial
+
+    trial = load_trial(trc)
+    if step == "fit":
+        from handmodel.fit import fit_trial
+
+        fit_trial([trial], subject="S01")
+    else:
+        from handmodel import synth
+        from handmodel.cli import _load_params
+        from handmodel.evaluation import evaluate
+
+        truth = synth.load_truth(trc)
+        evaluate(trial, _load_params(model), truth=None if truth is None else truth[0],
+                 trial_name=trc.name)
+    done.set()
+    watcher.join()
+    peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
+    lines = [f"{step}: tracemalloc peak {peak_mb:.0f} MB; at the largest snapshot "
+             f"({best['mb']:.0f} MB) the biggest live allocations were made at:"]
+    if best["snap"] is None:
+        return "\n".join(lines)
+    sites: dict[str, int] = {}
+    total = 0
+    for stat in best["snap"].statistics("traceback"):
+        total += stat.size
+        frames = [f for f in stat.traceback if "handmodel" in f.filename]
+        key = (
+            " <- ".join(f"{Path(f.filename).name}:{f.lineno}" for f in list(reversed(frames))[:2])
+            if frames
+            else "outside handmodel"
+        )
+        sites[key] = sites.get(key, 0) + stat.size
+    for key, size in sorted(sites.items(), key=lambda kv: -kv[1])[:8]:
+        lines.append(f"- {size / 1e6:.0f} MB ({100 * size / max(total, 1):.0f} %): {key}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200_000)
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results" / "memory.md")
     ap.add_argument("--skip-fit", action="store_true", help="measure the reader only")
+    ap.add_argument(
+        "--where", action="store_true",
+        help="for a step over the limit, also report where its memory goes (tracemalloc)",
+    )
+    ap.add_argument("--profile", nargs=3, metavar=("STEP", "TRC", "MODEL"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.profile:
+        step, trc, model = args.profile
+        print(_profile(step, Path(trc), Path(model) if model != "-" else None))
+        return 0
 
     with tempfile.TemporaryDirectory(prefix="hm_bench_memory_") as tmp:
         work = Path(tmp)
@@ -77,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"trial {trc.name}: {size_mb:.0f} MB, made in {time.perf_counter() - t0:.0f} s")
         py = sys.executable
         rows = []
+        where: list[str] = []
         base = _child_peak_mb([py, "-c", "import handmodel.formats"], work)
         rows.append(("import handmodel.formats (baseline)", *base))
         load = _child_peak_mb(
@@ -104,6 +171,17 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 rows.append(("handmodel evaluate", *ev))
                 print(rows[-1])
+            if args.where:
+                for name, mb, *_ in rows:
+                    step = name.replace("handmodel ", "")
+                    if step in ("fit", "evaluate") and mb >= LIMIT_MB:
+                        report = subprocess.run(
+                            [py, str(Path(__file__).resolve()), "--profile", step, str(trc),
+                             str(urdf) if step == "evaluate" else "-"],
+                            capture_output=True, text=True, cwd=work,
+                        )
+                        where.append(report.stdout.strip() or report.stderr.strip()[-500:])
+                        print(where[-1])
 
     lines = [
         "# Peak memory on a long trial",
@@ -124,6 +202,12 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {name} | {mb:.0f} | {dt:.1f} | {rc} | {ok} |")
         if rc != 0:
             lines.append(f"|  | error: {err[:120]} | | | |")
+    if where:
+        lines += ["", "## Where the memory goes", "", "tracemalloc (numpy arrays and Python "
+                  "objects, not the whole RSS) in a separate run of the same step, at the moment "
+                  "its traced memory was highest; sites in handmodel, innermost first:", ""]
+        for report in where:
+            lines += [report, ""]
     lines += ["", *NOTES, ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))

@@ -346,3 +346,13 @@ def test_far_coordinate_names_marker_and_frame(positions):
     with pytest.raises(TrialError) as exc:
         validate_trial(_with_source(positions))
     assert_one_line(exc, "s07_grasp.trc", "MIDDLE_DIP", "frame index 9", "1e+27")
+
+
+def test_markerset_file_must_be_a_regular_file(tmp_path):
+    import os
+
+    fifo = tmp_path / "lab.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(TrialError) as exc:  # refused at once, never opened for reading
+        MarkerSet.from_file(fifo)
+    assert_one_line(exc, "lab.toml", "FIFO")
