@@ -561,3 +561,26 @@ def test_a_120_mb_single_line_trc_is_refused_without_reading_it(tmp_path):
     with pytest.raises(TrialError) as exc:
         load_trial(path)
     assert_one_line(exc, "one_line.trc", "line 2", "longer than")
+
+
+# Command line --------------------------------------------------------------------------------
+
+
+def test_cli_takes_builtin_marker_sets_and_a_rate(tmp_path, capsys):
+    from handmodel.cli import main
+
+    _, _, ids = _both_hands()
+    path = _long_csv(tmp_path / "xyz.csv", ids)
+    out = tmp_path / "fit"
+    rc = main(["fit", str(path), "--markerset", "mediapipe", "--rate-hz", "15", "--out",
+               str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "both hands" in err and "--side" in err
+    trc = write_trc(_trial(), tmp_path / "t.trc")
+    rc = main(["fit", str(trc), "--rate-hz", "15", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "--rate-hz" in err
+    rc = main(["fit", str(trc), "--markerset", "vicon-plug-in-gait", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "mediapipe" in err
+    assert not out.exists()
