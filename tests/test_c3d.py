@@ -142,7 +142,11 @@ def test_hang_becomes_a_timeout(tmp_path, monkeypatch):
     monkeypatch.setattr(c3d, "TIMEOUT_S_PER_MB", 0.0)
     with pytest.raises(TrialError) as exc:
         load_trial(path)
-    assert_one_line(exc, "hang.c3d", "did not finish reading it in 1 s")
+    # ezc3d's endless loop also allocates: on a fast machine it reaches the worker's memory
+    # cap before the alarm; either way the read is stopped and said in one line
+    text = str(exc.value)
+    assert "\n" not in text and "hang.c3d" in text
+    assert "did not finish reading it in 1 s" in text or "std::bad_alloc" in text, text
     assert c3d._worker is not None and c3d._worker.alive()
 
 
