@@ -18,6 +18,7 @@ import numpy as np
 from . import anthropometry as anth
 from .markers import MarkerTrial
 from .model import HandModel
+from .outliers import screened_evaluation
 from .parameters import HandParameters
 from .posture import Posture, estimate_posture
 
@@ -149,6 +150,7 @@ def _summary(name: str, source: str, predicted: np.ndarray, posture: Posture) ->
     )
 
 
+@screened_evaluation  # outlier frames dropped and reported (handmodel.outliers)
 def evaluate(
     trial: MarkerTrial,
     params: HandParameters,

@@ -34,6 +34,7 @@ from .landmarks import (
     unit,
 )
 from .markers import MarkerTrial
+from .outliers import screened_fit
 from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
 
 METHODS = ("refined", "esm")
@@ -407,6 +408,7 @@ def combine_trials(trials: list[MarkerTrial]) -> MarkerTrial:
                        first.subject)  # fmt: skip
 
 
+@screened_fit  # outlier frames dropped and reported (handmodel.outliers)
 def fit_trial(
     trial: MarkerTrial | list[MarkerTrial],
     subject: str | None = None,

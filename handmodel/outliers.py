@@ -1,0 +1,281 @@
+"""Outlier frames of a marker trial: positions no hand can take, found per marker and dropped.
+
+Three tests, each one a hand cannot fail:
+
+- a length no hand has: the distance between two markers that sit on one rigid stretch of the
+  hand (consecutive markers of a digit, the wrist marker and a digit's base, neighbouring MCPs)
+  departs from its median over the trial by more than :attr:`OutlierLimits.length_m` plus
+  :attr:`OutlierLimits.length_fraction` of that median. The marker to blame is the one whose
+  every such distance is off (a marker at the end of a chain when its partner is fine);
+- a spike: one frame away from both of its neighbours in time, which are close to each other
+  (the marker leaves and comes back) by more than a hand accelerates;
+- a place no hand reaches: farther than :attr:`OutlierLimits.reach_m` from the median of the
+  hand's markers in that frame.
+
+Dropped positions become NaN (a gap), which the fit, the posture estimate and the evaluation
+already handle. Frames are reported 1-based, as the trial files number them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import anthropometry as anth
+from .markers import MarkerTrial
+
+
+@dataclass(frozen=True)
+class OutlierLimits:
+    """What no hand does (metres, seconds).
+
+    Attributes:
+        length_m: a rigid marker distance departing from its median by more than this (plus
+            ``length_fraction`` of the median) is no hand's.
+        length_fraction: see ``length_m``.
+        spike_m: a one-frame excursion larger than this (or than ``accel_m_s2 * dt**2``).
+        accel_m_s2: acceleration no hand marker reaches.
+        reach_m: distance from the hand's median marker no marker of the hand reaches.
+        absurd_sd_m: a fitted link whose length SD over the frames exceeds this is absurd.
+    """
+
+    length_m: float = 0.012
+    length_fraction: float = 0.35
+    spike_m: float = 0.02
+    accel_m_s2: float = 150.0
+    reach_m: float = 0.35
+    absurd_sd_m: float = 0.008
+
+    def __post_init__(self) -> None:
+        for name in ("length_m", "spike_m", "accel_m_s2", "reach_m", "absurd_sd_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"OutlierLimits.{name} must be positive")
+
+
+def rigid_pairs() -> tuple[tuple[str, str], ...]:
+    """The marker pairs whose distance a hand keeps nearly constant."""
+    pairs = []
+    for d in anth.DIGITS:
+        chain = (anth.WRIST_MARKER, *anth.digit_markers(d))
+        pairs += list(itertools.pairwise(chain))
+    mcps = [anth.digit_markers(f)[0] for f in anth.FINGERS]
+    pairs += list(itertools.pairwise(mcps))
+    return tuple(pairs)
+
+
+@dataclass(frozen=True)
+class OutlierReport:
+    """The outlier frames of one trial.
+
+    Attributes:
+        source: the trial's file (or a name), for messages.
+        frames: per marker label, the 0-based frame indices dropped.
+        n_frames: frames in the trial.
+    """
+
+    source: str
+    frames: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    n_frames: int = 0
+
+    @property
+    def count(self) -> int:
+        """Dropped positions (marker-frames) in total."""
+        return sum(len(v) for v in self.frames.values())
+
+    def warnings(self) -> tuple[str, ...]:
+        """One line per marker with outliers: count and (1-based) frames."""
+        out = []
+        for label, frames in self.frames.items():
+            shown = ", ".join(str(i + 1) for i in frames[:10])
+            shown += " ..." if len(frames) > 10 else ""
+            out.append(
+                f"{self.source}: marker {label}: {len(frames)} outlier frame(s) dropped "
+                f"(frame {shown})"
+            )
+        return tuple(out)
+
+
+def _bad_lengths(x: np.ndarray, index: dict[str, int], limits: OutlierLimits) -> np.ndarray:
+    """(T, M) True where a marker's rigid distances are off."""
+    n_frames, n_markers = x.shape[:2]
+    pairs = [(index[a], index[b]) for a, b in rigid_pairs() if a in index and b in index]
+    bad_pair = {}
+    for a, b in pairs:
+        d = np.linalg.norm(x[:, a] - x[:, b], axis=1)
+        if np.isfinite(d).sum() < 3:
+            continue
+        med = float(np.nanmedian(d))
+        with np.errstate(invalid="ignore"):
+            bad_pair[(a, b)] = np.abs(d - med) > limits.length_m + limits.length_fraction * med
+    n_pairs = np.zeros((n_frames, n_markers), int)
+    n_bad = np.zeros((n_frames, n_markers), int)
+    for (a, b), bad in bad_pair.items():
+        valid = np.isfinite(x[:, a, 0]) & np.isfinite(x[:, b, 0])
+        for m in (a, b):
+            n_pairs[:, m] += valid
+            n_bad[:, m] += bad
+    flagged = (n_pairs >= 2) & (n_bad == n_pairs)
+    for (a, b), bad in bad_pair.items():  # a bad pair neither end explains: blame a chain end
+        left = bad & ~flagged[:, a] & ~flagged[:, b]
+        for m, other in ((a, b), (b, a)):
+            flagged[:, m] |= left & (n_pairs[:, m] == 1) & (n_bad[:, other] < n_pairs[:, other])
+    return flagged
+
+
+def _spikes(x: np.ndarray, rate_hz: float, limits: OutlierLimits) -> np.ndarray:
+    """(T, M) True at one-frame excursions."""
+    out = np.zeros(x.shape[:2], bool)
+    if x.shape[0] < 3:
+        return out
+    prev, here, nxt = x[:-2], x[1:-1], x[2:]
+    limit = max(limits.spike_m, limits.accel_m_s2 / rate_hz**2)
+    with np.errstate(invalid="ignore"):
+        away = np.linalg.norm(here - 0.5 * (prev + nxt), axis=-1)
+        gap = np.linalg.norm(nxt - prev, axis=-1)
+        near = np.minimum(
+            np.linalg.norm(here - prev, axis=-1), np.linalg.norm(here - nxt, axis=-1)
+        )
+        out[1:-1] = (away > limit) & (gap < 0.5 * near)
+    return out
+
+
+def _far(x: np.ndarray, hand: list[int], limits: OutlierLimits) -> np.ndarray:
+    out = np.zeros(x.shape[:2], bool)
+    if not hand:
+        return out
+    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
+        sup.filter(RuntimeWarning)
+        centre = np.nanmedian(x[:, hand], axis=1)  # (T, 3)
+        out[:, hand] = np.linalg.norm(x[:, hand] - centre[:, None], axis=-1) > limits.reach_m
+    return out
+
+
+def find_outliers(
+    trial: MarkerTrial, limits: OutlierLimits | None = None, name: str | None = None
+) -> OutlierReport:
+    """The outlier frames of every marker of a trial (see the module's docstring)."""
+    limits = limits or OutlierLimits()
+    x = np.asarray(trial.positions_m, float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        x = np.where(np.isfinite(x).all(axis=-1, keepdims=True), x, np.nan)
+    index = {label: i for i, label in enumerate(trial.labels)}
+    hand = [index[m] for m in anth.REQUIRED_MARKERS if m in index]
+    far = _far(x, hand, limits)
+    x_far = np.where(far[..., None], np.nan, x)  # wild values would spoil the other tests
+    bad = far | _bad_lengths(x_far, index, limits) | _spikes(x_far, trial.rate_hz, limits)
+    frames = {
+        label: tuple(int(i) for i in np.flatnonzero(bad[:, k]))
+        for k, label in enumerate(trial.labels)
+        if bad[:, k].any()
+    }
+    source = name or (str(trial.source) if trial.source is not None else "the trial")
+    return OutlierReport(source, frames, x.shape[0])
+
+
+def drop_outliers(
+    trial: MarkerTrial | Sequence[MarkerTrial], limits: OutlierLimits | None = None
+) -> tuple[MarkerTrial | list[MarkerTrial], tuple[str, ...]]:
+    """The trial(s) with outlier positions set to NaN, and one warning line per marker.
+
+    Args:
+        trial: one trial, or several (each checked on its own).
+        limits: what no hand does.
+
+    Returns:
+        The cleaned trial (a list for a list) and the warnings.
+    """
+    if not isinstance(trial, MarkerTrial):
+        pairs = [drop_outliers(t, limits) for t in trial]
+        return [t for t, _ in pairs], tuple(w for _, ws in pairs for w in ws)
+    report = find_outliers(trial, limits)
+    if not report.frames:
+        return trial, ()
+    x = np.array(trial.positions_m, float)
+    for label, frames in report.frames.items():
+        x[list(frames), trial.labels.index(label)] = np.nan
+    return trial.with_positions(x), report.warnings()
+
+
+def absurd_links(
+    fit, trials: Sequence[MarkerTrial], limits: OutlierLimits | None = None
+) -> tuple[str, ...]:
+    """Warnings for fitted links whose length SD over the frames is absurd for a hand.
+
+    Each names the frames (1-based, per trial) where the link's two markers are farthest
+    from their usual distance.
+
+    Args:
+        fit: a :class:`handmodel.fit.FitResult`.
+        trials: the trials it was fitted on.
+    """
+    limits = limits or OutlierLimits()
+    out = []
+    for d, digit in fit.digits.items():
+        chain = (anth.WRIST_MARKER, *anth.digit_markers(d))
+        for k, link in enumerate(digit.links):
+            if not link.sd_m > limits.absurd_sd_m:
+                continue
+            where = []
+            for t in trials:
+                if not (t.has(chain[k]) and t.has(chain[k + 1])):
+                    continue
+                dist = np.linalg.norm(t.marker(chain[k + 1]) - t.marker(chain[k]), axis=1)
+                if np.isfinite(dist).sum() < 3:
+                    continue
+                dev = np.abs(dist - np.nanmedian(dist))
+                mad = float(np.nanmedian(dev))
+                with np.errstate(invalid="ignore"):
+                    odd = np.flatnonzero(dev > max(6 * 1.4826 * mad, 0.003))
+                if odd.size:
+                    odd = odd[np.argsort(-dev[odd], kind="stable")][:5]
+                    name = t.source.name if t.source is not None else "the trial"
+                    where.append(f"{name} frame " + ", ".join(str(i + 1) for i in sorted(odd)))
+            out.append(
+                f"{d} {link.name}: its length varies by {link.sd_m * 1e3:.1f} mm (SD) over "
+                f"the frames, more than a hand's {limits.absurd_sd_m * 1e3:.0f} mm; look at "
+                + ("; ".join(where) if where else "the trial's markers")
+            )
+    return tuple(out)
+
+
+def screened_fit(fit_trial):
+    """Decorate ``fit_trial``: outliers dropped first, reported with absurd links in warnings."""
+
+    @functools.wraps(fit_trial)
+    def wrapper(trial, *args, **kwargs):
+        trials = [trial] if isinstance(trial, MarkerTrial) else list(trial)
+        cleaned, warns = drop_outliers(trials)
+        result = fit_trial(cleaned if not isinstance(trial, MarkerTrial) else cleaned[0],
+                           *args, **kwargs)  # fmt: skip
+
+        def amend(res):
+            extra = warns + absurd_links(res, cleaned)
+            return dataclasses.replace(res, warnings=tuple(extra) + tuple(res.warnings))
+
+        esm = None if result.esm is None else amend(result.esm)
+        return dataclasses.replace(amend(result), esm=esm)
+
+    return wrapper
+
+
+class OutlierWarning(UserWarning):
+    """Outlier positions were dropped from a trial."""
+
+
+def screened_evaluation(evaluate):
+    """Decorate ``evaluate``: outliers dropped first, each marker's reported as a warning."""
+
+    @functools.wraps(evaluate)
+    def wrapper(trial, *args, **kwargs):
+        cleaned, warns = drop_outliers(trial)
+        for w in warns:
+            warnings.warn(w, OutlierWarning, stacklevel=2)
+        return evaluate(cleaned, *args, **kwargs)
+
+    return wrapper
