@@ -7,14 +7,22 @@ status (2 for bad input, 130 when interrupted).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import math
 import os
+import re
+import signal
 import sys
+import threading
 import time
+import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from . import __version__
-from .errors import HandModelError, ModelError, OutputExistsError
+from .errors import HandModelError, ModelError
 
 
 def _add_trial_options(p: argparse.ArgumentParser) -> None:
@@ -35,26 +43,96 @@ def _load(args, path=None):
 
 
 def _load_params(path: Path):
-    """HandParameters from a .params.json file or from a URDF written by handmodel."""
+    """HandParameters from a .params.json file, or from a URDF written by handmodel.
+
+    Returns:
+        The parameters and, for a URDF, its text (checked to agree with them).
+    """
     from .parameters import HandParameters
-    from .template import parameters_from_urdf
+    from .template import load_model_urdf
 
     if not path.exists():
         raise ModelError(f"{path}: no such file")
     if path.suffix.lower() == ".json":
-        return HandParameters.load(path)
+        return HandParameters.load(path), None
     if path.suffix.lower() == ".urdf":
-        return parameters_from_urdf(path)
+        return load_model_urdf(path)
     raise ModelError(f"{path}: expected a .urdf or .params.json model, not '{path.suffix}'")
+
+
+def _warn(args, message: str) -> None:
+    print(f"handmodel {args.command}: warning: {_one_line(message)}", file=sys.stderr)
+
+
+def _subject_id(args, trial, path: Path) -> str:
+    """The subject id: --subject (refused if invalid), else the file's (sanitized, told)."""
+    from . import ids
+
+    if args.subject is not None:
+        return ids.check(args.subject)
+    raw, where = (trial.subject, "read from") if trial.subject else (path.stem, "the name of")
+    sid = ids.sanitize(raw)
+    if sid != raw:
+        _warn(args, f"the subject id {ids.shown(raw)} ({where} {path}) is not a valid id; "
+                    f"using {sid!r} (give --subject to choose)")  # fmt: skip
+    return sid
+
+
+def _marker_side(trial) -> str | None:
+    from .errors import HandModelError as _E
+    from .fit import infer_side
+
+    try:
+        return infer_side(trial)
+    except _E:
+        return None
+
+
+def _check_side(args, trial, params, path: Path) -> None:
+    """A trial meets a model: the sides must agree (refused when they do not)."""
+    if args.side is not None and args.side != params.side:
+        raise HandModelError(
+            f"--side {args.side} but the model {args.model} is a {params.side} hand"
+        )
+    if trial.side is not None and trial.side != params.side:
+        raise HandModelError(
+            f"{path} is a {trial.side} hand but the model {args.model} is a {params.side} hand"
+        )
+    looks = _marker_side(trial)
+    if looks is not None and looks != params.side:
+        message = (f"the markers of {path} look like a {looks} hand but the model {args.model} "
+                   f"is a {params.side} hand")  # fmt: skip
+        if args.side is None and trial.side is None:
+            raise HandModelError(message + " (give --side to insist)")
+        _warn(args, message)
+
+
+def _check_sides_agree(args, trials, paths) -> None:
+    sides = {}
+    for t, p in zip(trials, paths):
+        sides.setdefault(args.side or t.side or _marker_side(t), []).append(str(p))
+    sides.pop(None, None)
+    if len(sides) > 1:
+        shown = "; ".join(f"{s}: {', '.join(ps)}" for s, ps in sorted(sides.items()))
+        raise HandModelError(f"the trials are not all of one hand ({shown}); fit each side alone")
+    if args.side is not None:  # --side overrides the files, not the markers
+        for t, p in zip(trials, paths):
+            looks = _marker_side(t)
+            if looks is not None and looks != args.side:
+                _warn(args, f"the markers of {p} look like a {looks} hand, not {args.side}")
 
 
 # ---------------------------------------------------------------------------- commands
 def cmd_synth(args) -> int:
     from . import synth
+    from .output import check_outputs, output_set
     from .synth import GraspSpec, SkinArtefacts
 
-    if args.subjects < 1:
-        raise HandModelError("--subjects must be at least 1")
+    out = Path(args.out)
+    ids = [f"S{i + 1:02d}" for i in range(args.subjects)]
+    stems = [sid for sid in ids] + ([f"{sid}_cal" for sid in ids] if args.calibration else [])
+    planned = [out / f"{stem}.{args.format}" for stem in stems]
+    check_outputs([q for p in planned for q in (p, *synth.truth_paths(p))], out, args.force)
     skin = SkinArtefacts(
         noise_m=args.noise_mm / 1000.0,
         sliding_m_per_rad=0.0 if args.no_sliding else SkinArtefacts.sliding_m_per_rad,
@@ -65,7 +143,6 @@ def cmd_synth(args) -> int:
     spec = GraspSpec(duration_s=args.duration_s, rate_hz=args.rate_hz)
     t0 = time.perf_counter()
     study = synth.simulate_study(args.subjects, args.seed, args.side, spec, skin, args.calibration)
-    out = Path(args.out)
     sims, paths = [], []
     for grasp, cal in study:
         sims.append(grasp)
@@ -73,14 +150,12 @@ def cmd_synth(args) -> int:
         if cal is not None:
             sims.append(cal)
             paths.append(out / f"{grasp.truth.subject}_cal.{args.format}")
-    if not args.force:  # refuse before writing anything
-        for p in paths:
-            for q in (p, *synth.truth_paths(p)):
-                if q.exists():
-                    raise OutputExistsError(q)
-    for sim, path in zip(sims, paths):
-        for written in synth.write_simulated(sim, path, force=args.force):
-            print(written)
+    written = []
+    with output_set(args.force):
+        for sim, path in zip(sims, paths):
+            written += synth.write_simulated(sim, path, force=args.force)
+    for path in written:
+        print(path)
     print(f"{len(study)} subject(s) in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 
@@ -89,16 +164,20 @@ def cmd_fit(args) -> int:
     from tqdm import tqdm
 
     from .fit import FitOptions, fit_trial
-    from .output import check_writable, write_atomic
+    from .output import check_outputs, output_set, write_atomic
     from .template import render_urdf
 
-    trials = [_load(args, path) for path in args.trial]
-    trial = trials[0]
-    subject = args.subject or trial.subject or Path(args.trial[0]).stem
     out = Path(args.out)
+    if args.subject is not None:  # refused before any file is read
+        from . import ids
+
+        ids.check(args.subject)
+    trials = [_load(args, path) for path in args.trial]
+    _check_sides_agree(args, trials, args.trial)
+    trial = trials[0]
+    subject = _subject_id(args, trial, Path(args.trial[0]))
     params_path, urdf_path = out / f"{subject}.params.json", out / f"{subject}.urdf"
-    for p in (params_path, urdf_path):
-        check_writable(p, args.force)
+    check_outputs((params_path, urdf_path), out, args.force)
     options = FitOptions(method=args.method, seed=args.seed)
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
@@ -110,8 +189,9 @@ def cmd_fit(args) -> int:
         result = fit_trial(trials, subject=subject, side=args.side, options=options,
                            progress=advance)  # fmt: skip
     urdf = render_urdf(result.params)
-    result.params.save(params_path, force=args.force)
-    write_atomic(urdf_path, urdf, force=args.force)
+    with output_set(args.force):
+        result.params.save(params_path, force=args.force)
+        write_atomic(urdf_path, urdf, force=args.force)
     print(f"subject {subject} ({result.params.side} hand), method {result.method}, "
           f"{result.seconds:.1f} s")  # fmt: skip
     print(result.table())
@@ -123,7 +203,7 @@ def cmd_fit(args) -> int:
                 + "  ".join(f"{lk.name} {lk.length_m * 1e3:.2f}" for lk in fit.links[1:])
             )
     for w in result.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        _warn(args, w)
     print(params_path)
     print(urdf_path)
     return 0
@@ -132,12 +212,13 @@ def cmd_fit(args) -> int:
 def cmd_evaluate(args) -> int:
     from . import synth
     from .evaluation import evaluate
-    from .output import check_writable, write_atomic
+    from .output import check_outputs, output_set, write_atomic
 
-    params = _load_params(Path(args.model))
-    trial = _load(args)
     if args.json:
-        check_writable(args.json, args.force)
+        check_outputs([args.json], force=args.force)
+    params, _ = _load_params(Path(args.model))
+    trial = _load(args)
+    _check_side(args, trial, params, args.trial)
     truth = synth.load_truth(args.trial)
     ev = evaluate(
         trial,
@@ -158,57 +239,87 @@ def cmd_evaluate(args) -> int:
         clipped = ", ".join(f"{k} {v}" for k, v in ev.clipped_frames.items())
         print(f"frames clipped to joint limits: {clipped}", file=sys.stderr)
     if args.json:
-        print(write_atomic(args.json, ev.to_json(), force=args.force))
+        with output_set(args.force):
+            write_atomic(args.json, ev.to_json(), force=args.force)
+        print(args.json)
     return 0
 
 
 def cmd_view(args) -> int:
     from . import viewer
     from .evaluation import evaluate
+    from .meshcat_server import LOOPBACK
     from .model import HandModel
     from .study import viewer_data
 
     if args.html:
-        from .output import check_writable
+        from .output import check_outputs
 
-        check_writable(args.html, args.force)
-    params = _load_params(Path(args.model))
+        check_outputs([args.html], force=args.force)
+        if args.host != LOOPBACK or args.port is not None:
+            raise HandModelError("--host and --port are for the live viewer, not --html")
+    params, urdf = _load_params(Path(args.model))
     trial = _load(args)
+    _check_side(args, trial, params, args.trial)
     ev = evaluate(trial, params, trial_name=Path(args.trial).name)
     data = viewer_data(trial, ev)
     if not args.baseline:  # no ghost hand, no ghost posture
         data = dataclasses.replace(data, baseline_q=None)
-    model = HandModel.from_parameters(params)
+    model = HandModel(urdf, params) if urdf is not None else HandModel.from_parameters(params)
     baseline = HandModel.from_parameters(ev.baseline_params) if args.baseline else None
     if args.html:
-        print(viewer.write_html(model, data, args.html, baseline_model=baseline, force=args.force))
+        from .output import output_set
+
+        with output_set(args.force):
+            viewer.write_html(model, data, args.html, baseline_model=baseline, force=args.force)
+        print(args.html)
         return 0
-    vis = viewer.serve(model, data, open_browser=not args.no_browser, baseline_model=baseline)
+    if args.host != LOOPBACK:
+        _warn(args, f"serving on {args.host}, not {LOOPBACK}: anyone who can reach this "
+                    "address can see the trial")  # fmt: skip
+    port = _DEFAULT_VIEW_PORT if args.port is None else args.port
+    vis = viewer.serve(model, data, open_browser=not args.no_browser, baseline_model=baseline,
+                       host=args.host, port=port)  # fmt: skip
     sys.stdout.flush()
     try:
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
-        return 0
+        return 0  # Ctrl-C, SIGTERM and SIGHUP are the ways to stop a live viewer
     finally:
         viewer.close(vis)
 
 
 def cmd_export(args) -> int:
     from .export import export_mjcf, export_urdf
+    from .output import check_outputs, output_set
     from .parameters import HandParameters
 
     if args.params:
-        params = _load_params(Path(args.params))
+        given = [f"--{n.replace('_', '-')}" for n in ("side", "subject", "hand_length",
+                 "hand_breadth") if getattr(args, n) is not None]  # fmt: skip
+        if given:
+            raise HandModelError(f"{', '.join(given)} cannot be combined with --params (the "
+                                 "parameters file says the hand)")  # fmt: skip
+    check_outputs([args.output], force=args.force)
+    if args.params:
+        params, _ = _load_params(Path(args.params))
     elif args.hand_length is not None and args.hand_breadth is not None:
+        subject = "buchholz" if args.subject is None else args.subject
+        if args.subject is not None:
+            from . import ids
+
+            ids.check(subject)
         params = HandParameters.from_buchholz(
-            args.hand_length, args.hand_breadth, side=args.side or "right", subject=args.subject
+            args.hand_length, args.hand_breadth, side=args.side or "right", subject=subject
         )
     else:
         raise HandModelError("give --params FILE, or --hand-length and --hand-breadth (metres)")
     fmt = args.format or ("mjcf" if str(args.output).endswith(".xml") else "urdf")
     writer = export_mjcf if fmt == "mjcf" else export_urdf
-    print(writer(params, args.output, force=args.force))
+    with output_set(args.force):
+        writer(params, args.output, force=args.force)
+    print(args.output)
     return 0
 
 
@@ -235,6 +346,50 @@ def cmd_demo(args) -> int:
     for path in result.files.values():
         print(f"  {path}")
     return 0
+
+
+# ---------------------------------------------------------------------------- argument ranges
+_DEFAULT_VIEW_PORT = 7000
+_MAX_FRAMES = 1_000_000  # a simulated trial longer than this is a typo, not a study
+_SEED_MAX = 2**32 - 1
+
+
+def _finite(name: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise HandModelError(f"{name} must be a finite number, not {value}")
+
+
+def _within(name: str, value: float, low: float, high: float, unit: str = "") -> None:
+    _finite(name, value)
+    if not low <= value <= high:
+        raise HandModelError(f"{name} must be between {low:g} and {high:g}{unit}, not {value:g}")
+
+
+RANGES: dict[str, Callable[[Any], None]] = {
+    "seed": lambda v: _within("--seed", v, 0, _SEED_MAX),
+    "subjects": lambda v: _within("--subjects", v, 1, 1000),
+    "rate_hz": lambda v: _within("--rate-hz", v, 10.0, 10_000.0, " Hz"),
+    "duration_s": lambda v: _within("--duration-s", v, 0.5, 3600.0, " s"),
+    "noise_mm": lambda v: _within("--noise-mm", v, 0.0, 20.0, " mm"),
+    "hand_length": lambda v: _finite("--hand-length", v),
+    "hand_breadth": lambda v: _finite("--hand-breadth", v),
+    "port": lambda v: _within("--port", v, 0, 65535),
+}
+"""Checks of the options every subcommand may have, by argparse destination (None skips)."""
+
+
+def check_ranges(args) -> None:
+    """Refuse an option outside its range (one line, before any work)."""
+    for name, check in RANGES.items():
+        value = getattr(args, name, None)
+        if value is not None:
+            check(value)
+    rate, duration = getattr(args, "rate_hz", None), getattr(args, "duration_s", None)
+    if rate is not None and duration is not None and rate * duration > _MAX_FRAMES:
+        raise HandModelError(
+            f"--duration-s {duration:g} at --rate-hz {rate:g} is {rate * duration:.0f} frames; "
+            f"at most {_MAX_FRAMES} are simulated"
+        )
 
 
 # ---------------------------------------------------------------------------- parser
@@ -274,7 +429,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "prints a per-link table.")  # fmt: skip
     p.add_argument("trial", type=Path, nargs="+", help="trial file(s) of one subject")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--subject", help="subject id (default: the file name)")
+    p.add_argument("--subject", help="subject id: letters, digits, '-', '_', '.' (default: the "
+                   "file's, else the file name)")  # fmt: skip
     p.add_argument("--method", choices=("refined", "esm"), default="refined")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -306,6 +462,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--html", type=Path, help="write a standalone HTML page instead of serving")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
     p.add_argument("--baseline", action="store_true", help="also draw the Buchholz hand")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1, this machine only)")
+    p.add_argument("--port", type=int,
+                   help=f"TCP port (default {_DEFAULT_VIEW_PORT}; 0: any free port). A busy "
+                   "port is an error")  # fmt: skip
     p.add_argument("--force", action="store_true", help="overwrite the HTML file")
     _add_trial_options(p)
     p.set_defaults(func=cmd_view)
@@ -319,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand-length", type=float, help="metres, e.g. 0.19")
     p.add_argument("--hand-breadth", type=float, help="metres, e.g. 0.085")
     p.add_argument("--side", choices=("right", "left"))
-    p.add_argument("--subject", default="buchholz")
+    p.add_argument("--subject", help="subject id stored in the model (default: buchholz)")
     p.add_argument("--format", choices=("urdf", "mjcf"), help="default: from the file suffix")
     p.add_argument("--force", action="store_true", help="overwrite the output")
     p.set_defaults(func=cmd_export)
@@ -338,25 +499,98 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Signal(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised like Ctrl-C so that every cleanup runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]+")
+
+
+def _one_line(message: object, limit: int = 600) -> str:
+    """A message on one line: control characters and line breaks become spaces, cut."""
+    text = " ".join(_CONTROL.sub(" ", str(message)).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+@contextlib.contextmanager
+def _signals(state: dict):
+    """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (SIGTERM/SIGHUP as _Signal)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_signal(signum, frame):
+        state.setdefault("signal", signum)
+        raise KeyboardInterrupt if signum == signal.SIGINT else _Signal(signum)
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        old[sig] = signal.signal(sig, on_signal)
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _show_warning(command: str):
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"handmodel {command}: warning: {_one_line(message)}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    0 on success, 2 for bad input or an impossible output, 130 when interrupted by Ctrl-C
+    (128 + the signal for SIGTERM and SIGHUP); every error is one line on stderr.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    state: dict = {}
+    name = args.command
+
+    def interrupted() -> int:
+        signum = state.get("signal", signal.SIGINT)
+        print(f"handmodel {name}: interrupted", file=sys.stderr)
+        return 128 + int(signum)
+
     try:
-        return int(args.func(args) or 0)
-    except HandModelError as exc:
-        print(f"handmodel {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        with _signals(state), warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = _show_warning(name)
+            check_ranges(args)
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
-        print(f"handmodel {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return interrupted()
+    except HandModelError as exc:
+        if state.get("signal"):  # a library turned the interruption into an error
+            return interrupted()
+        print(f"handmodel {name}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
     except BrokenPipeError:  # the reader went away (`handmodel ... | head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except OSError as exc:  # a folder we cannot write, a full disk
-        print(f"handmodel {args.command}: error: {exc.strerror or exc}: {exc.filename or ''}",
-              file=sys.stderr)  # fmt: skip
+        if state.get("signal"):
+            return interrupted()
+        what = exc.strerror or type(exc).__name__
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"handmodel {name}: error: {_one_line(what + where)}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a bug or a library's surprise: still one line, no traceback
+        if state.get("signal"):
+            return interrupted()
+        if os.environ.get("HANDMODEL_DEBUG"):
+            raise
+        print(f"handmodel {name}: error: unexpected {type(exc).__name__}: {_one_line(exc)} "
+              "(set HANDMODEL_DEBUG=1 for a traceback)", file=sys.stderr)  # fmt: skip
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

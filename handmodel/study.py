@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from . import report, synth
-from .errors import DependencyError, OutputExistsError
+from .errors import DependencyError
 from .evaluation import Evaluation, evaluate
 from .export import urdf_to_mjcf
 from .fit import FitOptions, FitResult, fit_trial
 from .markers import MarkerTrial
 from .model import HandModel
-from .output import write_atomic
+from .output import check_outputs, output_set, write_atomic
 from .template import render_urdf
 
 
@@ -142,18 +142,25 @@ def run_demo(
     writes its parameters, URDF, MJCF and viewer page, evaluates it on the grasp against the
     SANTOS baseline and the oracle, and writes the Table 2 reproduction (Markdown, figures).
 
+    All files are written together at the end (an interruption leaves the previous set).
+
     Raises:
         OutputExistsError: an output exists and ``force`` is false (checked before any work).
+        OutputError: an output cannot be written (a folder or special file in the way).
     """
-    from tqdm import tqdm
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     ids = [f"S{i + 1:02d}" for i in range(n_subjects)]
-    if not force:
-        for p in _planned(out_dir, ids, viewer, calibration):
-            if p.exists():
-                raise OutputExistsError(p)
+    check_outputs(_planned(out_dir, ids, viewer, calibration), out_dir, force)
+    with output_set(force):  # every file appears at the end, or none does
+        return _run_demo(out_dir, n_subjects, seed, force, viewer, options, progress,
+                         calibration, t0)  # fmt: skip
+
+
+def _run_demo(out_dir, n_subjects, seed, force, viewer, options, progress, calibration, t0):
+    from tqdm import tqdm
+
     options = options or FitOptions(seed=seed)
     study = synth.simulate_study(n_subjects, seed, calibration=calibration)
     sims = [grasp for grasp, _ in study]

@@ -11,7 +11,7 @@ from pathlib import Path
 from xml.dom import minidom
 
 from . import anthropometry as anth
-from .errors import ModelError
+from .errors import HandModelError, ModelError
 from .parameters import HandParameters
 
 TEMPLATE_PACKAGE = "handmodel.urdf_templates"
@@ -115,15 +115,23 @@ def parameters_from_urdf(urdf: str | Path) -> HandParameters:
     Raises:
         ModelError: the file is not a handmodel URDF.
     """
-    text, where = _read_urdf(urdf)
+    return _embedded_parameters(*_read_urdf(urdf))
+
+
+def _embedded_parameters(text: str, where: str) -> HandParameters:
     m = re.search(re.escape(PARAMETERS_COMMENT) + r"\s*(\{.*?\})\s*-->", text, re.S)
     if m is None:
-        raise ModelError(f"{where} carries no handmodel parameters (was it written by handmodel?)")
+        raise ModelError(f"{where}: carries no handmodel parameters (was it written by handmodel?)")
     try:
         data = json.loads(m.group(1))
     except json.JSONDecodeError:
-        raise ModelError(f"{where} carries corrupt handmodel parameters") from None
-    return HandParameters.from_dict(data)
+        raise ModelError(f"{where}: carries corrupt handmodel parameters") from None
+    try:
+        return HandParameters.from_dict(data)
+    except HandModelError as exc:
+        raise ModelError(f"{where}: its embedded parameters are invalid ({exc})") from None
+    except (KeyError, TypeError, ValueError):
+        raise ModelError(f"{where}: carries corrupt handmodel parameters") from None
 
 
 def _read_urdf(urdf: str | Path) -> tuple[str, str]:
@@ -136,3 +144,99 @@ def _read_urdf(urdf: str | Path) -> tuple[str, str]:
         except (OSError, UnicodeDecodeError) as exc:
             raise ModelError(f"{path}: cannot read the URDF ({exc})") from None
     return str(urdf), "the URDF text"
+
+
+# ---------------------------------------------------------------------------- reading a model
+_LENGTH_TOL_M = 1e-6
+_ANGLE_TOL_RAD = 1e-6
+
+
+def _joints(text: str, where: str) -> dict[str, dict]:
+    """The joints of a URDF: name -> type, parent, child, origin, axis, limits."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        line = getattr(exc, "position", (None,))[0]
+        at = f" (line {line})" if line else ""
+        raise ModelError(f"{where}: is not a well-formed URDF{at}") from None
+    if root.tag != "robot":
+        raise ModelError(f"{where}: is not a URDF (its root element is <{root.tag[:40]}>)")
+    joints = {}
+    for el in root.iter("joint"):
+        name = el.get("name", "")
+
+        def numbers(tag: str, attr: str, default: str, el=el, name=name) -> tuple[float, ...]:
+            child = el.find(tag)
+            raw = default if child is None else child.get(attr, default)
+            try:
+                return tuple(float(v) for v in raw.split())
+            except ValueError:
+                raise ModelError(f"{where}: joint {name[:64]!r}: <{tag} {attr}> is not numeric"
+                                 ) from None  # fmt: skip
+
+        parent, child = el.find("parent"), el.find("child")
+        joints[name] = {
+            "type": el.get("type"),
+            "parent": None if parent is None else parent.get("link"),
+            "child": None if child is None else child.get("link"),
+            "xyz": numbers("origin", "xyz", "0 0 0"),
+            "rpy": numbers("origin", "rpy", "0 0 0"),
+            "axis": numbers("axis", "xyz", "1 0 0"),
+            "lower": numbers("limit", "lower", "0"),
+            "upper": numbers("limit", "upper", "0"),
+        }
+    return joints
+
+
+def check_urdf(text: str, params: HandParameters, where: str = "the URDF") -> None:
+    """Check that a URDF's joints are the ones its parameters render.
+
+    Raises:
+        ModelError: the URDF does not parse, misses a joint of the hand, or a joint (its
+            type, links, origin, axis or limits) disagrees with the parameters, naming it.
+    """
+    have = _joints(text, where)
+    want = _joints(render_urdf(params), "the rendered URDF")
+    missing = [n for n in want if n not in have]
+    if missing:
+        shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
+        raise ModelError(f"{where}: misses joint(s) {shown} of the hand")
+    for name, w in want.items():
+        h = have[name]
+        for key in ("type", "parent", "child"):
+            if h[key] != w[key]:
+                raise ModelError(
+                    f"{where}: joint {name}: its {key} is {str(h[key])[:40]!r}, the embedded "
+                    f"parameters say {w[key]!r}"
+                )
+        for key, tol, unit, scale in (
+            ("xyz", _LENGTH_TOL_M, "mm", 1e3),
+            ("rpy", _ANGLE_TOL_RAD, "rad", 1.0),
+            ("axis", 1e-9, "", 1.0),
+            ("lower", _ANGLE_TOL_RAD, "rad", 1.0),
+            ("upper", _ANGLE_TOL_RAD, "rad", 1.0),
+        ):
+            a, b = h[key], w[key]
+            if len(a) != len(b) or max((abs(x - y) for x, y in zip(a, b)), default=0.0) > tol:
+                fmt = ", ".join(f"{v * scale:.3f}" for v in a[:3])
+                exp = ", ".join(f"{v * scale:.3f}" for v in b)
+                raise ModelError(
+                    f"{where}: joint {name} disagrees with the URDF's embedded parameters "
+                    f"({key} {fmt} {unit}, the parameters give {exp} {unit})".replace(" )", ")")
+                )
+
+
+def load_model_urdf(path: str | Path) -> tuple[HandParameters, str]:
+    """The parameters and text of a handmodel URDF file, checked against each other.
+
+    Raises:
+        ModelError: unreadable, not well-formed, without parameters, or inconsistent (see
+            :func:`check_urdf`).
+    """
+    text, where = _read_urdf(Path(path))
+    _joints(text, where)  # a broken file says so before its comment is looked at
+    params = _embedded_parameters(text, where)
+    check_urdf(text, params, where)
+    return params, text

@@ -465,11 +465,20 @@ def build_scene(
 
 
 # ---------------------------------------------------------------------------------- server
-def _new_visualizer() -> meshcat.Visualizer:
+def _new_visualizer(host: str = "127.0.0.1", port: int = 0) -> meshcat.Visualizer:
+    """A visualizer with its own server (:mod:`handmodel.meshcat_server`) on ``host:port``."""
+    from . import meshcat_server
+
     mc = _meshcat()
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):  # meshcat prints its URL; we print our own
-        return mc.Visualizer()
+    proc, zmq_url, _ = meshcat_server.start(host, port)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; we print ours
+            window = mc.visualizer.ViewerWindow(zmq_url, start_server=False, server_args=[])
+    except BaseException:
+        meshcat_server.stop(proc)
+        raise
+    window.server_proc = proc
+    return mc.Visualizer(window=window)
 
 
 def close(vis: meshcat.Visualizer) -> None:
@@ -477,18 +486,18 @@ def close(vis: meshcat.Visualizer) -> None:
 
     meshcat 0.3.2's ``Visualizer.close`` is broken (its window has no ``close``); use this.
     """
+    from . import meshcat_server
+
     window = vis.window
-    proc = getattr(window, "server_proc", None)
-    if proc is not None and proc.poll() is None:
-        proc.kill()
-    if proc is not None:
-        proc.wait(timeout=10)
-        for stream in (proc.stdout, proc.stderr):
-            if stream is not None:
-                stream.close()
     socket = getattr(window, "zmq_socket", None)
     if socket is not None:
         socket.close(linger=0)
+    proc = getattr(window, "server_proc", None)
+    if proc is not None:
+        meshcat_server.stop(proc)
+        for stream in (proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
 
 
 def serve(
@@ -496,22 +505,30 @@ def serve(
     data: ViewerData,
     open_browser: bool = True,
     baseline_model: HandModel | None = None,
+    host: str = "127.0.0.1",
+    port: int = 0,
 ) -> meshcat.Visualizer:
-    """Start a live meshcat server on 127.0.0.1 showing the trial, and print its URL.
+    """Start a live meshcat server showing the trial, and print its URL.
 
-    The server runs in a child process; the caller keeps this process alive and calls
-    :func:`close` at the end.
+    The server runs in a child process that listens on ``host:port`` only (its control
+    socket on 127.0.0.1); the caller keeps this process alive and calls :func:`close` at the
+    end (the server also stops by itself when this process ends).
 
     Args:
         model: the subject's hand.
         data: the trial.
         open_browser: open the page in the default browser.
         baseline_model: optional baseline hand, drawn as a translucent ghost.
+        host: the address to serve the page on (127.0.0.1: this machine only).
+        port: the TCP port; 0 for any free port. A busy port is an error.
 
     Returns:
         The visualizer (``vis.url()`` is the page).
+
+    Raises:
+        HandModelError: the port is busy or the address cannot be used.
     """
-    vis = _new_visualizer()
+    vis = _new_visualizer(host, port)
     try:
         build_scene(model, data, vis, baseline_model)
     except BaseException:
