@@ -562,7 +562,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         with _signals(state), warnings.catch_warnings():
-            warnings.simplefilter("default")
+            for category in (DeprecationWarning, PendingDeprecationWarning, FutureWarning):
+                warnings.simplefilter("ignore", category)  # libraries' notes to developers
             warnings.showwarning = _show_warning(name)
             check_ranges(args)
             return int(args.func(args) or 0)

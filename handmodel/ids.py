@@ -49,13 +49,12 @@ def check(subject: str, what: str = "--subject") -> str:
 
 
 def sanitize(subject: str) -> str:
-    """The nearest valid id: runs of other characters become ``_``, leading dots are dropped.
+    """The nearest valid id: runs of other characters become ``_``; leading dots and ``_`` go.
 
     Returns ``"subject"`` when nothing usable is left. A valid id is returned unchanged.
     """
     if is_valid(subject):
         return subject
-    text = _BAD_RUN.sub("_", str(subject)).lstrip(".")
-    text = text.strip("_") or text
-    text = text[:MAX_LENGTH].rstrip(".") if len(text) > MAX_LENGTH else text
+    text = _BAD_RUN.sub("_", str(subject)).lstrip("._").rstrip("_")
+    text = text[:MAX_LENGTH]
     return text if is_valid(text) else "subject"

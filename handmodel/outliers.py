@@ -149,8 +149,8 @@ def _far(x: np.ndarray, hand: list[int], limits: OutlierLimits) -> np.ndarray:
     out = np.zeros(x.shape[:2], bool)
     if not hand:
         return out
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames
         centre = np.nanmedian(x[:, hand], axis=1)  # (T, 3)
         out[:, hand] = np.linalg.norm(x[:, hand] - centre[:, None], axis=-1) > limits.reach_m
     return out
