@@ -427,21 +427,32 @@ def test_a_newline_in_a_message_stays_on_one_line(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ 8. special files
-@pytest.mark.parametrize("kind", ["fifo", "device", "link-to-device"])
+@pytest.mark.parametrize("kind", ["fifo", "socket", "link-to-dev-null", "device-node"])
 def test_special_files_are_never_replaced(kind, tmp_path, capsys):
+    # Never aim this at /dev/null itself: the code before the fix, run as root, replaced it.
     target = tmp_path / "hand.urdf"
     if kind == "fifo":
         os.mkfifo(target)
-    elif kind == "device":
-        target = Path("/dev/null")
-    else:
+    elif kind == "socket":
+        import socket
+
+        sock = socket.socket(socket.AF_UNIX)
+        sock.bind(str(target))
+        sock.close()
+    elif kind == "link-to-dev-null":
         target.symlink_to("/dev/null")
+    else:
+        try:
+            os.mknod(target, 0o600 | stat.S_IFCHR, os.makedev(1, 3))  # a second /dev/null
+        except PermissionError:
+            pytest.skip("creating a device node needs root")
+    before = os.lstat(target)
     rc, _, err = run(capsys, "export", "--hand-length", "0.19", "--hand-breadth", "0.085", "-o",
                      target, "--force")  # fmt: skip
     one_line_error(rc, err, "export", "special file")
-    mode = os.stat(target).st_mode
-    assert stat.S_ISFIFO(mode) if kind == "fifo" else stat.S_ISCHR(mode)
-    assert [p.name for p in tmp_path.iterdir()] == ([] if kind == "device" else ["hand.urdf"])
+    after = os.lstat(target)
+    assert (after.st_mode, after.st_ino) == (before.st_mode, before.st_ino)
+    assert [p.name for p in tmp_path.iterdir()] == ["hand.urdf"]
 
 
 # ------------------------------------------------------------------ 9. argument ranges
