@@ -7,8 +7,8 @@ Three tests, each one a hand cannot fail:
   departs from its median over the trial by more than :attr:`OutlierLimits.length_m` plus
   :attr:`OutlierLimits.length_fraction` of that median. The marker to blame is the one whose
   every such distance is off (a marker at the end of a chain when its partner is fine);
-- a spike: one frame away from both of its neighbours in time, which are close to each other
-  (the marker leaves and comes back) by more than a hand accelerates;
+- a spike: up to 3 frames away from the marker's running median over 7 frames (which follows
+  any smooth motion) by more than a hand accelerates;
 - a place no hand reaches: farther than :attr:`OutlierLimits.reach_m` from the median of the
   hand's markers in that frame.
 
@@ -30,6 +30,9 @@ import numpy as np
 from . import anthropometry as anth
 from .markers import MarkerTrial
 
+_WINDOW = 7  # frames of the running median
+_MOVED_M = 0.005  # a departure from the running median this small is noise
+
 
 @dataclass(frozen=True)
 class OutlierLimits:
@@ -39,16 +42,17 @@ class OutlierLimits:
         length_m: a rigid marker distance departing from its median by more than this (plus
             ``length_fraction`` of the median) is no hand's.
         length_fraction: see ``length_m``.
-        spike_m: a one-frame excursion larger than this (or than ``accel_m_s2 * dt**2``).
-        accel_m_s2: acceleration no hand marker reaches.
+        spike_m: a departure from the marker's running median (7 frames) larger than this
+            (or than ``accel_m_s2 * (2 dt)**2 / 2``) is no hand's.
+        accel_m_s2: acceleration no hand marker keeps up over 2 frames.
         reach_m: distance from the hand's median marker no marker of the hand reaches.
         absurd_sd_m: a fitted link whose length SD over the frames exceeds this is absurd.
     """
 
     length_m: float = 0.012
     length_fraction: float = 0.35
-    spike_m: float = 0.02
-    accel_m_s2: float = 150.0
+    spike_m: float = 0.015
+    accel_m_s2: float = 40.0
     reach_m: float = 0.35
     absurd_sd_m: float = 0.008
 
@@ -101,8 +105,10 @@ class OutlierReport:
         return tuple(out)
 
 
-def _bad_lengths(x: np.ndarray, index: dict[str, int], limits: OutlierLimits) -> np.ndarray:
-    """(T, M) True where a marker's rigid distances are off."""
+def _bad_lengths(
+    x: np.ndarray, index: dict[str, int], limits: OutlierLimits, dep: np.ndarray
+) -> np.ndarray:
+    """(T, M) True where a marker's rigid distances are off (``dep``: see _departures)."""
     n_frames, n_markers = x.shape[:2]
     pairs = [(index[a], index[b]) for a, b in rigid_pairs() if a in index and b in index]
     bad_pair = {}
@@ -121,28 +127,38 @@ def _bad_lengths(x: np.ndarray, index: dict[str, int], limits: OutlierLimits) ->
             n_pairs[:, m] += valid
             n_bad[:, m] += bad
     flagged = (n_pairs >= 2) & (n_bad == n_pairs)
-    for (a, b), bad in bad_pair.items():  # a bad pair neither end explains: blame a chain end
-        left = bad & ~flagged[:, a] & ~flagged[:, b]
+    for (a, b), bad in bad_pair.items():  # a bad pair neither end explains: blame the end
+        left = bad & ~flagged[:, a] & ~flagged[:, b]  # that left its path, else a chain end
         for m, other in ((a, b), (b, a)):
-            flagged[:, m] |= left & (n_pairs[:, m] == 1) & (n_bad[:, other] < n_pairs[:, other])
+            moved = dep[:, m] > np.maximum(2.0 * dep[:, other], _MOVED_M)
+            still = dep[:, other] <= np.maximum(2.0 * dep[:, m], _MOVED_M)
+            end = (n_pairs[:, m] == 1) & (n_bad[:, other] < n_pairs[:, other]) & still
+            flagged[:, m] |= left & (moved | end)
     return flagged
 
 
-def _spikes(x: np.ndarray, rate_hz: float, limits: OutlierLimits) -> np.ndarray:
-    """(T, M) True at one-frame excursions."""
-    out = np.zeros(x.shape[:2], bool)
-    if x.shape[0] < 3:
-        return out
-    prev, here, nxt = x[:-2], x[1:-1], x[2:]
-    limit = max(limits.spike_m, limits.accel_m_s2 / rate_hz**2)
+def _departures(x: np.ndarray) -> np.ndarray:
+    """(T, M) distance of each position from its marker's running median over 7 frames.
+
+    The median follows any smooth motion and ignores runs of up to 3 wild frames.
+    """
+    n = x.shape[0]
+    half = _WINDOW // 2
+    if n < _WINDOW:
+        return np.zeros(x.shape[:2])
+    padded = np.concatenate([x[:1].repeat(half, 0), x, x[-1:].repeat(half, 0)], axis=0)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, _WINDOW, axis=0)  # T, M, 3, W
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
+        median = np.nanmedian(windows, axis=-1)
     with np.errstate(invalid="ignore"):
-        away = np.linalg.norm(here - 0.5 * (prev + nxt), axis=-1)
-        gap = np.linalg.norm(nxt - prev, axis=-1)
-        near = np.minimum(
-            np.linalg.norm(here - prev, axis=-1), np.linalg.norm(here - nxt, axis=-1)
-        )
-        out[1:-1] = (away > limit) & (gap < 0.5 * near)
-    return out
+        return np.nan_to_num(np.linalg.norm(x - median, axis=-1), nan=0.0)
+
+
+def _spikes(dep: np.ndarray, rate_hz: float, limits: OutlierLimits) -> np.ndarray:
+    """(T, M) True where a marker leaves its smooth path by more than a hand can."""
+    limit = max(limits.spike_m, 0.5 * limits.accel_m_s2 * (2.0 / rate_hz) ** 2)
+    return dep > limit
 
 
 def _far(x: np.ndarray, hand: list[int], limits: OutlierLimits) -> np.ndarray:
@@ -168,7 +184,8 @@ def find_outliers(
     hand = [index[m] for m in anth.REQUIRED_MARKERS if m in index]
     far = _far(x, hand, limits)
     x_far = np.where(far[..., None], np.nan, x)  # wild values would spoil the other tests
-    bad = far | _bad_lengths(x_far, index, limits) | _spikes(x_far, trial.rate_hz, limits)
+    dep = _departures(x_far)
+    bad = far | _bad_lengths(x_far, index, limits, dep) | _spikes(dep, trial.rate_hz, limits)
     frames = {
         label: tuple(int(i) for i in np.flatnonzero(bad[:, k]))
         for k, label in enumerate(trial.labels)

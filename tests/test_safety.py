@@ -336,7 +336,8 @@ def test_ctrl_c_during_xacro_is_130(tmp_path, capsys, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_sigint_during_fit_exits_130_and_writes_nothing(w, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_fit_is_128_plus_it_and_writes_nothing(sig, w, tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "handmodel", "fit", str(w["trial"]), "--out", str(out)],
@@ -347,7 +348,7 @@ def test_sigint_during_fit_exits_130_and_writes_nothing(w, tmp_path):
         seen = ""
         while "fitting" not in seen and time.monotonic() < deadline:  # the progress bar
             seen += proc.stderr.read(1)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         rc = proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
@@ -355,7 +356,7 @@ def test_sigint_during_fit_exits_130_and_writes_nothing(w, tmp_path):
         rest = proc.stderr.read()
         proc.stderr.close()
         proc.stdout.close()
-    assert rc == 130, seen + rest
+    assert rc == 128 + sig, seen + rest
     assert "Traceback" not in rest and "interrupted" in rest
     assert not out.exists() or list(out.rglob("*")) == []
 
@@ -522,3 +523,98 @@ def test_outliers_are_dropped_by_evaluate_too(w, tmp_path, capsys):
     clean = next(ln for ln in clean_out.splitlines() if re.match(r"model\s+\d", ln))
     index_mean = float(row.split()[3])  # model, thumb mean, (SD), index mean, ...
     assert abs(index_mean - float(clean.split()[3])) < 0.3
+
+
+# ------------------------------------------------------------------ 2. the live viewer
+def _tree_pids(pid: int) -> list[int]:
+    import psutil
+
+    p = psutil.Process(pid)
+    return [p.pid] + [c.pid for c in p.children(recursive=True)]
+
+
+def _start_view(w, *options) -> tuple[subprocess.Popen, str, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "handmodel", "view", str(w["trial"]), "--model", str(w["model"]),
+         "--no-browser", *options],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    seen = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line)
+        m = re.search(r"viewer: (http://\S+)", line)
+        if m:
+            return proc, m.group(1), "".join(seen)
+    proc.kill()
+    raise AssertionError(f"no URL: {''.join(seen)} {proc.stderr.read()}")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP],
+                         ids=["SIGINT", "SIGTERM", "SIGHUP"])  # fmt: skip
+def test_live_viewer_is_on_loopback_and_stops_on_signals(sig, w):
+    import psutil
+    from test_viewer import _listening, _ss_listening
+
+    proc, url, _ = _start_view(w, "--port", "0")
+    try:
+        pids = _tree_pids(proc.pid)
+        assert len(pids) >= 2, "the meshcat server should be a child process"
+        listening = _listening(pids)
+        assert listening and {a for a, _ in listening} == {"127.0.0.1"}, listening
+        port = int(url.rsplit(":", 1)[1].split("/")[0])
+        assert port != 0 and _ss_listening(port) == ["127.0.0.1"]
+        proc.send_signal(sig)
+        rc = proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        err = proc.stderr.read()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert "Traceback" not in err
+    assert rc == 0, (rc, err)  # a signal is the normal way to stop a live viewer
+    deadline = time.monotonic() + 10
+    while any(psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE
+              for p in pids) and time.monotonic() < deadline:  # fmt: skip
+        time.sleep(0.1)
+    left = [p for p in pids if psutil.pid_exists(p)
+            and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]  # fmt: skip
+    assert not left, "a process of the viewer outlived the signal"
+    assert _ss_listening(port) == []
+
+
+def test_a_second_viewer_on_a_busy_port_is_an_error(w):
+    first, url, _ = _start_view(w, "--port", "0")
+    try:
+        port = url.rsplit(":", 1)[1].split("/")[0]
+        second = subprocess.run(
+            [sys.executable, "-m", "handmodel", "view", str(w["trial"]), "--model",
+             str(w["model"]), "--no-browser", "--port", port],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=20)
+        first.stdout.close()
+        first.stderr.close()
+    one_line_error(second.returncode, second.stderr, "view", f"port {port}", "in use")
+
+
+def test_another_host_is_served_with_a_warning(w):
+    proc, url, _ = _start_view(w, "--port", "0", "--host", "127.0.0.2")
+    try:
+        from test_viewer import _listening
+
+        assert url.startswith("http://127.0.0.2:")
+        assert "0.0.0.0" not in {a for a, _ in _listening(_tree_pids(proc.pid))}
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+        err = proc.stderr.read()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert "warning: serving on 127.0.0.2" in err

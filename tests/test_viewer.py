@@ -14,6 +14,8 @@ import os
 import re
 import shutil
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -402,3 +404,86 @@ def test_live_server_renders_and_stops(hand, capsys):
     while _port_open(url) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _port_open(url), "the meshcat server still listens"
+
+
+# ---------------------------------------------------------------------------------- binding
+def _listening(pids: list[int]) -> list[tuple[str, int]]:
+    """(address, port) of every TCP socket the processes listen on (psutil)."""
+    import psutil
+
+    out = []
+    for pid in pids:
+        for conn in psutil.Process(pid).net_connections(kind="tcp"):
+            if conn.status == psutil.CONN_LISTEN:
+                out.append((conn.laddr.ip, conn.laddr.port))
+    return out
+
+
+def _ss_listening(port: int) -> list[str]:
+    """Local addresses `ss -ltn` shows listening on ``port`` (an independent look)."""
+    text = subprocess.run(["ss", "-Hltn", f"sport = :{port}"], capture_output=True, text=True,
+                          check=True).stdout  # fmt: skip
+    return [line.split()[3].rsplit(":", 1)[0] for line in text.splitlines() if line.strip()]
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.2"])
+def test_live_server_listens_only_where_told(hand, host, capsys):
+    vis = viewer.serve(hand, make_data(hand), open_browser=False, host=host, port=0)
+    proc = vis.window.server_proc
+    url = vis.url()
+    try:
+        assert urlparse(url).hostname == host and urlparse(url).port > 0  # port 0: a free one
+        listening = _listening([proc.pid])
+        assert listening, "the server listens on nothing"
+        web_port = urlparse(url).port
+        for address, port in listening:  # the page on host, the control socket on loopback
+            assert address == (host if port == web_port else "127.0.0.1"), listening
+        assert _ss_listening(web_port) == [host]
+        assert f"http://{host}:{web_port}/" in capsys.readouterr().out
+    finally:
+        viewer.close(vis)
+    assert proc.poll() is not None
+
+
+def test_a_busy_port_is_an_error_not_a_move(hand):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with pytest.raises(HandModelError, match=f"port {port} .*in use") as exc:
+            viewer.serve(hand, make_data(hand), open_browser=False, port=port)
+    assert "\n" not in str(exc.value)
+
+
+def test_the_server_stops_when_its_parent_dies(tmp_path):
+    """A SIGKILLed parent cannot clean up; its server must notice and stop by itself."""
+    import psutil
+
+    script = (
+        "from handmodel import meshcat_server as m\n"
+        "proc, _, url = m.start(port=0)\n"
+        "print(proc.pid, url, flush=True)\n"
+        "import time; time.sleep(600)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        pid, url = parent.stdout.readline().split()
+        assert psutil.pid_exists(int(pid)) and _port_open(url)
+    finally:
+        parent.kill()
+        parent.wait()
+        parent.stdout.close()
+    deadline = time.monotonic() + 10
+    while _pid_alive_not_zombie(int(pid)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _pid_alive_not_zombie(int(pid)), "the server outlived its killed parent"
+    assert not _port_open(url)
+
+
+def _pid_alive_not_zombie(pid: int) -> bool:
+    import psutil
+
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
