@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .errors import HandModelError, ModelError
+from .errors import HandModelError, ModelError, ParameterError
 
 
 def _add_trial_options(p: argparse.ArgumentParser) -> None:
@@ -186,8 +186,13 @@ def cmd_fit(args) -> int:
             bar.total = total
             bar.update(step - bar.n)
 
-        result = fit_trial(trials, subject=subject, side=args.side, options=options,
-                           progress=advance)  # fmt: skip
+        try:
+            result = fit_trial(trials, subject=subject, side=args.side, options=options,
+                               progress=advance)  # fmt: skip
+        except ParameterError as exc:  # say which files gave an impossible hand
+            names = ", ".join(str(p) for p in args.trial)
+            raise HandModelError(f"{names}: the fitted hand is impossible ({exc}); check the "
+                                 "marker labels, the units and the side") from None  # fmt: skip
     urdf = render_urdf(result.params)
     with output_set(args.force):
         result.params.save(params_path, force=args.force)
@@ -462,8 +467,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--html", type=Path, help="write a standalone HTML page instead of serving")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
     p.add_argument("--baseline", action="store_true", help="also draw the Buchholz hand")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to serve on (default 127.0.0.1, this machine only)")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to serve on (default 127.0.0.1, this machine only)",
+    )
     p.add_argument("--port", type=int,
                    help=f"TCP port (default {_DEFAULT_VIEW_PORT}; 0: any free port). A busy "
                    "port is an error")  # fmt: skip

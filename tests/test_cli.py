@@ -457,6 +457,8 @@ def test_live_viewer_serves_and_stops(options, pipeline, files):
             "--model",
             str(urdf),
             "--no-browser",
+            "--port",
+            "0",  # any free port: a busy 7000 would be an error, not a move
             *options,
         ],
         stdout=subprocess.PIPE,

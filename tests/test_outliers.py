@@ -106,4 +106,3 @@ def test_several_trials_are_screened_each(sims, clean):
     np.testing.assert_allclose(_lengths(result, "ring"), _lengths(good, "ring"), atol=3e-4)
     assert any("marker RING_PIP: 1 outlier frame(s) dropped (frame 6)" in w
                for w in result.warnings)  # fmt: skip
-

@@ -618,3 +618,16 @@ def test_another_host_is_served_with_a_warning(w):
         proc.stdout.close()
         proc.stderr.close()
     assert "warning: serving on 127.0.0.2" in err
+
+
+def test_an_impossible_fitted_hand_names_the_trial(w, tmp_path, capsys, monkeypatch):
+    import handmodel.fit
+    from handmodel.errors import ParameterError
+
+    def impossible(*args, **kwargs):
+        raise ParameterError("index.lengths_m", "2777.0 mm is outside the plausible range")
+
+    monkeypatch.setattr(handmodel.fit, "fit_trial", impossible)
+    rc, _, err = run(capsys, "fit", w["trial"], "--out", tmp_path, "--quiet")
+    one_line_error(rc, err, "fit", str(w["trial"]), "index.lengths_m", "labels")
+    assert list(tmp_path.iterdir()) == []
