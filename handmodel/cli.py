@@ -263,6 +263,8 @@ def cmd_view(args) -> int:
         check_outputs([args.html], force=args.force)
         if args.host != LOOPBACK or args.port is not None:
             raise HandModelError("--host and --port are for the live viewer, not --html")
+    elif args.port not in (None, 0):  # a busy port is found before any work (and again later)
+        _check_port(args.host, args.port)
     params, urdf = _load_params(Path(args.model))
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
@@ -293,6 +295,24 @@ def cmd_view(args) -> int:
         return 0  # Ctrl-C, SIGTERM and SIGHUP are the ways to stop a live viewer
     finally:
         viewer.close(vis)
+
+
+def _check_port(host: str, port: int) -> None:
+    import errno
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError):
+        raise HandModelError(f"--host {host!r} is not an address of this machine") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            why = "is in use" if exc.errno == errno.EADDRINUSE else "cannot be used"
+            raise HandModelError(f"viewer: port {port} on {host} {why}") from None
 
 
 def cmd_export(args) -> int:

@@ -5,10 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handmodel.fit import fit_trial
+from handmodel.fit import FitOptions, fit_trial
 from handmodel.synth import GraspSpec, SkinArtefacts, simulate_study
 
 SPEC = GraspSpec(duration_s=3.0)
+FAST = FitOptions(method="esm", restarts=0)  # the screen is the same for every method
+
+
+def fit(trial):
+    return fit_trial(trial, options=FAST)
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +24,7 @@ def sims():
 
 @pytest.fixture(scope="module")
 def clean(sims):
-    return fit_trial(sims[0].trial)
+    return fit(sims[0].trial)
 
 
 def _lengths(result, digit="index"):
@@ -54,11 +59,11 @@ ISSUE_EXAMPLES = ("cell-10000mm-frame-107", "shift-100mm-3-frames")
 def test_a_wild_frame_is_dropped_and_reported(case, sims, clean):
     label, frames, how = CASES[case]
     trial = sims[0].trial
-    result = fit_trial(_corrupt(trial, label, frames, **how))
+    result = fit(_corrupt(trial, label, frames, **how))
     digit = label.split("_")[0].lower()
     # an ideal detector: exactly the corrupted cells as gaps, and nothing else
     gaps = _corrupt(trial, label, frames, axis=slice(None), value=np.nan)
-    np.testing.assert_allclose(_lengths(result, digit), _lengths(fit_trial(gaps), digit),
+    np.testing.assert_allclose(_lengths(result, digit), _lengths(fit(gaps), digit),
                                atol=1e-9)  # fmt: skip
     if case in ISSUE_EXAMPLES:  # the issue's bar: within 0.3 mm of the clean trial's fit
         np.testing.assert_allclose(_lengths(result, digit), _lengths(clean, digit), atol=3e-4)
@@ -66,7 +71,14 @@ def test_a_wild_frame_is_dropped_and_reported(case, sims, clean):
     assert len(reported) == 1, result.warnings
     assert f"{len(frames)} outlier frame(s)" in reported[0]
     assert "frame " + ", ".join(str(f + 1) for f in frames) in reported[0]
-    assert result.esm is not None and reported[0] in result.esm.warnings
+
+
+def test_the_refined_fit_and_its_esm_carry_the_report(sims):
+    wild = _corrupt(sims[0].trial, "INDEX_DIP", [106], axis=0, value=10.0)
+    result = fit_trial(wild)  # default options: the refined method, with its ESM inside
+    line = "marker INDEX_DIP: 1 outlier frame(s) dropped (frame 107)"
+    assert any(line in w for w in result.warnings)
+    assert result.esm is not None and any(line in w for w in result.esm.warnings)
 
 
 @pytest.mark.parametrize("which", ["grasp", "calibration", "left", "noisy"])
@@ -91,18 +103,18 @@ def test_an_absurd_link_sd_warns_and_names_the_frames(sims):
     from handmodel.outliers import absurd_links
 
     wild = _corrupt(sims[0].trial, "INDEX_DIP", [106], axis=0, value=10.0)
-    raw = fit_trial.__wrapped__(wild)  # the fit alone, no screen
+    raw = fit_trial.__wrapped__(wild, options=FAST)  # the fit alone, no screen
     warns = absurd_links(raw, [wild])
     index = [w for w in warns if w.startswith("index ")]
     assert index and all("frame 107" in w for w in index), warns
-    assert not absurd_links(fit_trial.__wrapped__(sims[0].trial), [sims[0].trial])
+    assert not absurd_links(fit_trial.__wrapped__(sims[0].trial, options=FAST), [sims[0].trial])
 
 
 def test_several_trials_are_screened_each(sims, clean):
     grasp, cal = sims
     wild_cal = _corrupt(cal.trial, "RING_PIP", [5], axis=0, value=-3.0)
-    result = fit_trial([grasp.trial, wild_cal])
-    good = fit_trial([grasp.trial, cal.trial])
+    result = fit([grasp.trial, wild_cal])
+    good = fit([grasp.trial, cal.trial])
     np.testing.assert_allclose(_lengths(result, "ring"), _lengths(good, "ring"), atol=3e-4)
     assert any("marker RING_PIP: 1 outlier frame(s) dropped (frame 6)" in w
                for w in result.warnings)  # fmt: skip

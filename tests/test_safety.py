@@ -60,7 +60,11 @@ def w(tmp_path_factory) -> dict[str, Path]:
     assert main(["synth", "--out", str(root / "left"), *common, *left]) == 0
     trial = root / "right" / "S01.trc"
     assert main(["fit", str(trial), "--out", str(root / "models"), "--quiet"]) == 0
+    from handmodel.fit import FitOptions, fit_trial
+
+    cached = fit_trial(load_trial(trial), options=FitOptions(method="esm", restarts=0))
     return {
+        "fit_result": cached,
         "root": root,
         "trial": trial,
         "left": root / "left" / "S01.trc",
@@ -122,6 +126,13 @@ def test_ids_from_files_are_sanitized(raw, expected):
     assert re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}", got)  # the rule, restated
 
 
+def _no_fit(w, monkeypatch) -> None:
+    """Tests of what happens around a fit reuse one (a real one, fitted once)."""
+    import handmodel.fit
+
+    monkeypatch.setattr(handmodel.fit, "fit_trial", lambda *a, **k: w["fit_result"])
+
+
 def _relabel_trc(src: Path, dst: Path, prefix: str) -> None:
     lines = src.read_text().splitlines(keepends=True)
     head = lines[3].split("\t")
@@ -138,7 +149,8 @@ def _relabel_trc(src: Path, dst: Path, prefix: str) -> None:
         pytest.param("c3d", "../../../pwned", "pwned", id="c3d-parent"),
     ],
 )
-def test_subject_from_a_file_stays_inside_out(kind, raw, sid, w, tmp_path, capsys):
+def test_subject_from_a_file_stays_inside_out(kind, raw, sid, w, tmp_path, capsys, monkeypatch):
+    _no_fit(w, monkeypatch)
     work = tmp_path / "work"
     work.mkdir()
     src = work / f"trial.{kind}"
@@ -274,6 +286,7 @@ def test_an_interrupted_refit_leaves_the_previous_set(failure, code, w, refit, c
                                                       monkeypatch):  # fmt: skip
     import handmodel.output as output
 
+    _no_fit(w, monkeypatch)
     before = tree(refit)
     real = output._place  # every output file passes here, after it is written
 
