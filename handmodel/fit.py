@@ -37,6 +37,7 @@ from .markers import MarkerTrial
 from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
 
 METHODS = ("refined", "esm")
+POINTS = ("markers", "centres")  # skin markers over the joints, or joint centres (keypoints)
 # Stated priors of the refined method's skin model (see docs/method.md).
 PRIOR_DEPTH_SD_M = 0.0015  # marker depth around the nominal anthropometric depth
 PRIOR_COMPRESSION_SD = 0.002  # change of depth per radian of bend (m/rad)
@@ -78,6 +79,10 @@ class FitOptions:
         slide_penalty: weight of the D term in the refined method (per m^2 of depth change).
         max_frames: complete frames (evenly spread) the optimizer uses per digit; the lengths
             are then averaged over all complete frames.
+        points: "markers" (skin markers) or "centres" (joint-centre keypoints: the fit of
+            :mod:`handmodel.keypointfit`, no depths, no skin model).
+        bootstrap: block-bootstrap replicates for the 95 % interval of every length
+            (:mod:`handmodel.bootstrap`); 0 for none.
     """
 
     method: str = "refined"
@@ -94,8 +99,12 @@ class FitOptions:
     skin_bound_m_per_rad: float = 0.008
     min_length_noise_m: float = 3e-4
     min_skin_model_gain: float = 0.05
+    points: str = "markers"
+    bootstrap: int = 0
 
     def __post_init__(self) -> None:
+        if self.points not in POINTS or self.bootstrap < 0:
+            raise FitError(f"points must be one of {', '.join(POINTS)} and bootstrap >= 0")
         if self.method not in METHODS:
             raise FitError(
                 f"unknown fit method {self.method!r}; choose one of {', '.join(METHODS)}"
@@ -167,16 +176,20 @@ class FitResult:
     esm: FitResult | None = field(default=None, repr=False)
 
     def table(self) -> str:
-        """A per-link text table of fitted lengths and their variation over frames."""
+        """A per-link text table of fitted lengths, their 95 % intervals (when bootstrapped)
+        and their variation over frames."""
         lines = [
-            f"{'digit':<7} {'link':<11} {'length mm':>9} {'SD mm':>6} {'frames':>6}  note",
+            f"{'digit':<7} {'link':<11} {'length mm':>9} {'95% CI mm':>13} {'SD mm':>6} "
+            f"{'frames':>6}  note",
         ]
         for d, fit in self.digits.items():
-            for link in fit.links:
+            ci = self.params.digit(d).links_ci95_m or ((math.nan, math.nan),) * 4
+            for link, (lo, hi) in zip(fit.links, ci):
                 flag = "" if link.constrained else f"weak: {link.note}"
+                cell = f"{lo * 1e3:6.2f}-{hi * 1e3:6.2f}" if math.isfinite(lo) else "-"
                 lines.append(
-                    f"{d:<7} {link.name:<11} {link.length_m * 1e3:9.2f} {link.sd_m * 1e3:6.2f} "
-                    f"{link.n_frames:6d}  {flag}"
+                    f"{d:<7} {link.name:<11} {link.length_m * 1e3:9.2f} {cell:>13} "
+                    f"{link.sd_m * 1e3:6.2f} {link.n_frames:6d}  {flag}"
                 )
             depths = ", ".join(f"{v * 1e3:.1f}" for v in fit.depths_m)
             skin = "  (skin model)" if fit.skin_model else ""
@@ -433,10 +446,18 @@ def fit_trial(
     """
     options = options or FitOptions()
     t0 = time.perf_counter()
+    if options.bootstrap:  # fit, then intervals on every length
+        from .bootstrap import with_intervals
+
+        return with_intervals(trial, subject, side, options, progress)
     if isinstance(trial, (list, tuple)):
         if not trial:
             raise FitError("no trial to fit")
         trial = combine_trials(list(trial))
+    if options.points == "centres":  # joint-centre keypoints: no depths, no skin model
+        from .keypointfit import fit_keypoints
+
+        return fit_keypoints(trial, subject, side)
     warns: list[str] = []
     inferred = infer_side(trial)
     side = side or trial.side or inferred

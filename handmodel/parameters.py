@@ -64,6 +64,8 @@ class DigitParameters:
             (thumb: CMC, MCP, IP), along the joint's bisector, toward the palm.
         rest_rpy_rad: orientation (roll, pitch, yaw) of the digit's base frame at q = 0 in the
             palm frame; x of that frame runs along the first segment.
+        links_ci95_m: optional 95 % interval (low, high) of each of the four links (palm origin
+            to base joint, then the three segments), from a block bootstrap over frames.
     """
 
     base_in_palm_m: tuple[float, float, float]
@@ -71,6 +73,7 @@ class DigitParameters:
     marker_depths_m: tuple[float, float, float]
     rest_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = field(default="digit", compare=False)
+    links_ci95_m: tuple[tuple[float, float], ...] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         n = self.name
@@ -82,6 +85,14 @@ class DigitParameters:
             self, "marker_depths_m", _vec(self.marker_depths_m, 3, f"{n}.marker_depths_m")
         )
         object.__setattr__(self, "rest_rpy_rad", _vec(self.rest_rpy_rad, 3, f"{n}.rest_rpy_rad"))
+        if self.links_ci95_m is not None:
+            ci = self.links_ci95_m
+            if len(ci) != 4:
+                raise ParameterError(f"{n}.links_ci95_m", f"expected 4 intervals, got {len(ci)}")
+            ci = tuple(_vec(pair, 2, f"{n}.links_ci95_m") for pair in ci)
+            if any(lo > hi for lo, hi in ci):
+                raise ParameterError(f"{n}.links_ci95_m", "an interval has low > high")
+            object.__setattr__(self, "links_ci95_m", ci)
         _in_range(f"{n}.lengths_m", self.lengths_m, *_SEGMENT_RANGE_M)
         _in_range(
             f"{n}.base_in_palm_m (distance from the wrist)", (self.base_length_m,), *_BASE_RANGE_M
@@ -107,12 +118,15 @@ class DigitParameters:
         return (self.lengths_m[2], 0.0, 0.0)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "base_in_palm_m": list(self.base_in_palm_m),
             "lengths_m": list(self.lengths_m),
             "marker_depths_m": list(self.marker_depths_m),
             "rest_rpy_rad": list(self.rest_rpy_rad),
         }
+        if self.links_ci95_m is not None:
+            out["links_ci95_m"] = [list(pair) for pair in self.links_ci95_m]
+        return out
 
 
 @dataclass(frozen=True)
@@ -306,6 +320,7 @@ class HandParameters:
                     marker_depths_m=data["digits"][d]["marker_depths_m"],
                     rest_rpy_rad=data["digits"][d].get("rest_rpy_rad", (0.0, 0.0, 0.0)),
                     name=d,
+                    links_ci95_m=data["digits"][d].get("links_ci95_m"),
                 )
                 for d in anth.DIGITS
             }
