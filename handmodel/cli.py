@@ -25,11 +25,15 @@ def _add_trial_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+KEYPOINT_MARKERSETS = ("keypoints",)  # built-in marker sets of joint-centre points
+
+
 def _load(args, path=None):
     from .formats import load_trial
     from .markers import MarkerSet
 
-    markerset = MarkerSet.from_file(args.markerset) if args.markerset else None
+    named = str(args.markerset) in KEYPOINT_MARKERSETS  # our default labels, as centres
+    markerset = MarkerSet.from_file(args.markerset) if args.markerset and not named else None
     path = args.trial if path is None else path
     return load_trial(path, markerset=markerset, units=args.units, side=args.side)
 
@@ -99,7 +103,9 @@ def cmd_fit(args) -> int:
     params_path, urdf_path = out / f"{subject}.params.json", out / f"{subject}.urdf"
     for p in (params_path, urdf_path):
         check_writable(p, args.force)
-    options = FitOptions(method=args.method, seed=args.seed)
+    points = "centres" if str(args.markerset) in KEYPOINT_MARKERSETS else "markers"
+    options = FitOptions(method=args.method, seed=args.seed, points=points,
+                         bootstrap=args.bootstrap)  # fmt: skip
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
 
@@ -277,6 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subject", help="subject id (default: the file name)")
     p.add_argument("--method", choices=("refined", "esm"), default="refined")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bootstrap", type=int, default=200, metavar="N",
+                   help="block-bootstrap replicates for the 95%% interval of every length "
+                   "(0: none)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     _add_trial_options(p)

@@ -6,7 +6,8 @@ are no marker depths to fit, but far more noise and outlier frames than with mar
 
 * every link's length is a Huber M-estimate of its distance over the frames (iteratively
   reweighted mean, scale from the median absolute deviation): frames that agree get full
-  weight, outlier frames are down-weighted;
+  weight, outlier frames are down-weighted; the upward bias that point noise gives a
+  distance is removed (:func:`robust_lengths`);
 * a digit's frame is dropped when one of its points is missing or one of its links is
   implausible (outside :data:`PLAUSIBLE_RATIO` of that link's median over the trial);
 * the segment geometry comes from the same points: the palm frame per frame from WRIST and
@@ -103,10 +104,26 @@ def keypoint_distances(trial: MarkerTrial) -> tuple[np.ndarray, np.ndarray]:
 
 
 def robust_lengths(distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Huber estimate of every link over frames: (..., T, 5, 4) -> (..., 5, 4) and scales."""
+    """Every link's length from its distances over frames: (..., T, 5, 4) -> (..., 5, 4).
+
+    The Huber mean of the distances, less the upward bias that point noise gives a distance
+    (noise across the link lengthens it on average: about ``sigma_d**2 / L`` for isotropic
+    noise, with ``sigma_d`` the noise of the distance itself). ``sigma_d`` is taken from the
+    frame-to-frame differences (robustly), so that slow, real changes of the measured
+    distance do not count as noise.
+
+    Returns:
+        lengths (..., 5, 4) and the robust scale (SD) of each link's distance over frames.
+    """
     d = np.asarray(distances, dtype=float)
     flat = d.reshape(*d.shape[:-2], 20)
     loc, scale = huber_location(flat)
+    step = np.diff(flat, axis=-2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(step, axis=-2, keepdims=True)
+        white = _MAD_TO_SD * np.nanmedian(np.abs(step - med), axis=-2) / math.sqrt(2.0)
+    loc = loc - np.nan_to_num(white) ** 2 / loc
     return loc.reshape(*loc.shape[:-1], 5, 4), scale.reshape(*scale.shape[:-1], 5, 4)
 
 

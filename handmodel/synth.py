@@ -530,3 +530,21 @@ def load_truth(trial_path: str | Path) -> tuple[HandParameters, dict[str, np.nda
         with np.load(npz_path) as z:
             arrays = {k: z[k] for k in z.files}
     return truth, arrays
+
+
+def keypoint_trial(sim: SimulatedTrial, noise_m: float = 0.0, seed: int = 0) -> MarkerTrial:
+    """The true joint centres of a simulated trial as a keypoint trial (default labels).
+
+    WRIST is the palm origin (the wrist joint centre), each digit's four points its true base,
+    second and third joint centres and tip, in the lab frame of ``sim``, with isotropic
+    Gaussian noise of SD ``noise_m`` per coordinate (seeded), as markerless capture gives.
+    """
+    c = np.concatenate(
+        [np.zeros((sim.q.shape[0], 1, 3)), sim.centres_in_palm_m.reshape(-1, 20, 3)], axis=1
+    )
+    lab = np.einsum("tij,tmj->tmi", sim.palm_rotation, c) + sim.palm_origin_m[:, None, :]
+    if noise_m > 0:
+        lab = lab + np.random.default_rng(seed).normal(0.0, noise_m, lab.shape)
+    labels = (anth.WRIST_MARKER, *(m for d in anth.DIGITS for m in anth.digit_markers(d)))
+    t = sim.trial
+    return MarkerTrial(lab, labels, t.rate_hz, t.side, None, t.subject)

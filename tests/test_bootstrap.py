@@ -1,0 +1,70 @@
+"""Tests of the block bootstrap behind the 95 % intervals of the fitted lengths.
+
+The coverage of the intervals on simulated cohorts is measured by scripts/bench_coverage.py
+(docs/results/coverage.md); here only the mechanism, on series whose mean is known.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handmodel import anthropometry as anth
+from handmodel import synth
+from handmodel.bootstrap import block_rows, percentile_interval
+from handmodel.fit import FitOptions, fit_trial
+from handmodel.parameters import HandParameters
+
+
+def test_block_rows_are_seeded_blocks_of_about_a_second():
+    rows = block_rows(100, rate_hz=15.0, replicates=7, seed=3)
+    assert rows.shape == (7, 100) and rows.min() >= 0 and rows.max() < 100
+    np.testing.assert_array_equal(rows, block_rows(100, 15.0, 7, 3))
+    assert not np.array_equal(rows, block_rows(100, 15.0, 7, 4))
+    steps = np.diff(rows, axis=1)
+    # consecutive frames inside each block of 15, a jump (new block) only at multiples of 15
+    jumps = np.nonzero(steps != 1)
+    assert set((jumps[1] + 1) % 15) <= {0}
+    assert block_rows(5, 100.0, 2, 0).shape == (2, 5)  # a block longer than the trial
+
+
+def _ar1(rng, n, phi):
+    e = rng.normal(size=n)
+    x = np.empty(n)
+    x[0] = e[0] / np.sqrt(1 - phi**2)
+    for i in range(1, n):
+        x[i] = phi * x[i - 1] + e[i]
+    return x
+
+
+def test_blocks_keep_correlated_frames_honest():
+    """Correlated frames (AR(1), phi 0.9, mean 0): blocks of a second cover the true mean
+    about 95 % of the time; resampling single frames covers it far less often."""
+    rng = np.random.default_rng(0)
+    rate, n, series = 30.0, 900, 120
+    hit = {"block": 0, "frame": 0}
+    for k in range(series):
+        x = _ar1(rng, n, 0.9)
+        for name, block_s in (("block", 1.0), ("frame", 1.0 / rate)):
+            rows = block_rows(n, rate, 300, seed=k, block_s=block_s)
+            lo, hi = percentile_interval(x[rows].mean(axis=1))
+            hit[name] += lo <= 0.0 <= hi
+    assert 0.85 <= hit["block"] / series <= 1.0
+    assert hit["frame"] / series < 0.7
+
+
+def test_marker_fit_intervals_in_the_parameters_json():
+    rng = np.random.default_rng(11)
+    truth = synth.sample_subject(rng, "B01")
+    spec = synth.GraspSpec(duration_s=3.0, rate_hz=30.0)
+    sim = synth.simulate_grasp(truth, rng, spec=spec, skin=synth.SkinArtefacts(gaps=False))
+    result = fit_trial(sim.trial, options=FitOptions(method="esm", bootstrap=6, restarts=0))
+    p = result.params
+    for d in anth.DIGITS:
+        ci = np.array(p.digit(d).links_ci95_m)
+        assert ci.shape == (4, 2) and np.all(ci[:, 0] <= ci[:, 1])
+        assert np.all(ci[1:, 1] - ci[1:, 0] < 3e-3)  # millimetres, not centimetres
+    back = HandParameters.from_json(p.to_json())
+    assert back.index.links_ci95_m == p.index.links_ci95_m
+    assert "95% CI mm" in result.table()
+    plain = HandParameters.from_buchholz(0.19, 0.085)
+    assert "links_ci95_m" not in plain.to_json()  # optional: absent unless bootstrapped
