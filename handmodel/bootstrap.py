@@ -1,11 +1,12 @@
-"""Intervals on every fitted length: a moving-block bootstrap over the frames of a trial.
+"""Intervals on every fitted length: a circular block bootstrap over the frames of a trial.
 
 Neighbouring frames are strongly correlated (a hand moves smoothly; keypoint errors persist
 for several frames), so resampling single frames would treat them as independent and give
 intervals that are too narrow. Instead blocks of consecutive frames (about a second,
 :data:`BLOCK_S`) are drawn with replacement until a replicate has as many frames as the trial
-(Kuensch's moving-block bootstrap); the 95 % interval of a length is the 2.5-97.5 percentile
-range of its replicates.
+(the circular block bootstrap of Politis and Romano: blocks may wrap from the last frame
+to the first, so that every frame is drawn equally often); the 95 % interval of a length is
+the 2.5-97.5 percentile range of its replicates.
 
 * Keypoint fit: each replicate re-runs the whole estimator (a Huber mean per link), exact.
 * Marker fit (refined or ESM): a full refit per replicate (CMA-ES, ~1.4 s) is too slow, so
@@ -35,7 +36,7 @@ LEVEL = 0.95
 def block_rows(
     n_frames: int, rate_hz: float, replicates: int, seed: int, block_s: float = BLOCK_S
 ) -> np.ndarray:
-    """Frame indices (replicates, n_frames) of a moving-block bootstrap.
+    """Frame indices (replicates, n_frames) of a circular block bootstrap.
 
     Args:
         n_frames: frames of the trial.
@@ -47,8 +48,8 @@ def block_rows(
     b = int(min(max(1, round(block_s * rate_hz)), n_frames))
     n_blocks = math.ceil(n_frames / b)
     rng = np.random.default_rng(seed)
-    starts = rng.integers(0, n_frames - b + 1, size=(replicates, n_blocks))
-    rows = (starts[..., None] + np.arange(b)).reshape(replicates, -1)
+    starts = rng.integers(0, n_frames, size=(replicates, n_blocks))
+    rows = (starts[..., None] + np.arange(b)).reshape(replicates, -1) % n_frames
     return rows[:, :n_frames]
 
 

@@ -21,6 +21,7 @@ Marker depths and the wrist depth are zero: the points are the centres.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -37,7 +38,7 @@ from .parameters import DigitParameters, HandParameters
 METHOD = "keypoints"
 HUBER_K = 1.345
 """Huber tuning constant (95 % efficiency under Gaussian noise)."""
-PLAUSIBLE_RATIO = (0.6, 1.6)
+PLAUSIBLE_RATIO = (0.35, 2.5)
 """A link's distance in a frame, relative to its median over the trial, outside which the
 digit's points in that frame are taken as a detection failure and the frame is dropped."""
 MIN_FRAMES = 10
@@ -103,14 +104,29 @@ def keypoint_distances(trial: MarkerTrial) -> tuple[np.ndarray, np.ndarray]:
     return np.where(ok[..., None], dist, np.nan), ok
 
 
+@functools.lru_cache(maxsize=1)
+def _noise_bias_table() -> tuple[np.ndarray, np.ndarray]:
+    """Relative bias of the estimator (plausibility check + Huber mean) of a distance whose
+    end points carry isotropic Gaussian noise, against noise SD / length (a fixed-seed
+    Monte Carlo table: the estimator is scale-equivariant, so the ratio is all it depends on).
+    """
+    ratios = np.linspace(0.0, 0.6, 61)
+    z = np.random.default_rng(0).normal(size=(20000, 3))
+    d = np.linalg.norm(np.array([1.0, 0.0, 0.0]) + ratios[:, None, None] * z, axis=-1).T
+    lo, hi = PLAUSIBLE_RATIO
+    med = np.median(d, axis=0)
+    d = np.where((d >= lo * med) & (d <= hi * med), d, np.nan)
+    loc, _ = huber_location(d)
+    return ratios, loc - 1.0
+
+
 def robust_lengths(distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Every link's length from its distances over frames: (..., T, 5, 4) -> (..., 5, 4).
 
     The Huber mean of the distances, less the upward bias that point noise gives a distance
-    (noise across the link lengthens it on average: about ``sigma_d**2 / L`` for isotropic
-    noise, with ``sigma_d`` the noise of the distance itself). ``sigma_d`` is taken from the
-    frame-to-frame differences (robustly), so that slow, real changes of the measured
-    distance do not count as noise.
+    (noise across the link lengthens it on average; :func:`_noise_bias_table`). The noise is
+    taken from the frame-to-frame differences of the distance (robustly), so that slow, real
+    changes of the measured distance do not count as noise.
 
     Returns:
         lengths (..., 5, 4) and the robust scale (SD) of each link's distance over frames.
@@ -123,8 +139,12 @@ def robust_lengths(distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(step, axis=-2, keepdims=True)
         white = _MAD_TO_SD * np.nanmedian(np.abs(step - med), axis=-2) / math.sqrt(2.0)
-    loc = loc - np.nan_to_num(white) ** 2 / loc
-    return loc.reshape(*loc.shape[:-1], 5, 4), scale.reshape(*scale.shape[:-1], 5, 4)
+    white = np.nan_to_num(white)
+    ratios, bias = _noise_bias_table()
+    length = loc
+    for _ in range(6):  # loc = length * (1 + bias(white / length))
+        length = loc / (1.0 + np.interp(white / length, ratios, bias))
+    return length.reshape(*loc.shape[:-1], 5, 4), scale.reshape(*scale.shape[:-1], 5, 4)
 
 
 def _mean_rotation(rotations: np.ndarray) -> np.ndarray:

@@ -80,9 +80,12 @@ def test_noise_and_outlier_frames_are_down_weighted():
     trial = trial.with_positions(pos)
     result = fit_trial(trial, options=FitOptions(points="centres"))
     err = _fitted_links(result.params)[:, 1:] - _true_links(sim.truth)[:, 1:]
-    plain = np.nanmean(
-        np.linalg.norm(np.diff(pos[:, 1:].reshape(-1, 5, 4, 3), axis=2), axis=-1), axis=0
-    ) - _true_links(sim.truth)[:, 1:]
+    plain = (
+        np.nanmean(
+            np.linalg.norm(np.diff(pos[:, 1:].reshape(-1, 5, 4, 3), axis=2), axis=-1), axis=0
+        )
+        - _true_links(sim.truth)[:, 1:]
+    )
     # robust: well under the 1 mm point noise; on the distal links (the thrown tips) better
     # than the plain mean of the distances
     assert np.sqrt(np.mean(err**2)) < 0.25e-3
