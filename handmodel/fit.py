@@ -80,7 +80,8 @@ class FitOptions:
         max_frames: complete frames (evenly spread) the optimizer uses per digit; the lengths
             are then averaged over all complete frames.
         points: "markers" (skin markers) or "centres" (joint-centre keypoints: the fit of
-            :mod:`handmodel.keypointfit`, no depths, no skin model).
+            :mod:`handmodel.keypointfit`, no depths, no skin model); a trial whose marker set
+            says its points are joint centres is fitted as "centres" in any case.
         bootstrap: block-bootstrap replicates for the 95 % interval of every length
             (:mod:`handmodel.bootstrap`); 0 for none.
     """
@@ -454,7 +455,7 @@ def fit_trial(
         if not trial:
             raise FitError("no trial to fit")
         trial = combine_trials(list(trial))
-    if options.points == "centres":  # joint-centre keypoints: no depths, no skin model
+    if options.points == "centres" or trial.kind(anth.WRIST_MARKER) == "centre":  # keypoints
         from .keypointfit import fit_keypoints
 
         return fit_keypoints(trial, subject, side)
