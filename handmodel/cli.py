@@ -28,7 +28,9 @@ def _add_trial_options(p: argparse.ArgumentParser) -> None:
         "--side", choices=("right", "left"), help="default: from the file or the markers"
     )
     p.add_argument(
-        "--rate-hz", type=float, dest="trial_rate_hz",
+        "--rate-hz",
+        type=float,
+        dest="trial_rate_hz",
         help="sampling rate of a file that states none (keypoint CSV without frame times)",
     )
 
@@ -38,7 +40,10 @@ def _load(args, path=None):
 
     path = args.trial if path is None else path
     return load_trial(
-        path, markerset=args.markerset, units=args.units, side=args.side,
+        path,
+        markerset=args.markerset,
+        units=args.units,
+        side=args.side,
         rate_hz=getattr(args, "trial_rate_hz", None),
     )
 

@@ -418,7 +418,7 @@ def combine_trials(trials: list[MarkerTrial]) -> MarkerTrial:
         parts.append(t.select(labels).positions_m)
     side = next((t.side for t in trials if t.side), None)
     return MarkerTrial(np.concatenate(parts, axis=0), labels, first.rate_hz, side, first.source,
-                       first.subject)  # fmt: skip
+                       first.subject, first.markerset)  # fmt: skip
 
 
 def fit_trial(

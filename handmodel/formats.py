@@ -625,9 +625,7 @@ def _read_trc_raw(path: Path) -> _Raw:
         for _ in range(4):
             line = lines.readline()
             if line is None:
-                raise TrialError(
-                    "is a truncated TRC file (the TRC header needs five lines)", path
-                )
+                raise TrialError("is a truncated TRC file (the TRC header needs five lines)", path)
             head.append(line)
         keys = [k.strip() for k in head[1].split("\t")]
         values = [v.strip() for v in head[2].split("\t")]
@@ -645,9 +643,7 @@ def _read_trc_raw(path: Path) -> _Raw:
             unit = decode_label(unit)
         axes = head[4].split()
         if not axes or not axes[0].upper().startswith("X"):
-            raise TrialError(
-                "is not a TRC file (line 5 does not name the axes X1 Y1 Z1 ...)", path
-            )
+            raise TrialError("is not a TRC file (line 5 does not name the axes X1 Y1 Z1 ...)", path)
         label_fields = head[3].split("\t")
         if not label_fields[0].strip().lower().startswith("frame"):
             raise TrialError("is not a TRC file (line 4 does not start with Frame#)", path)
@@ -692,8 +688,11 @@ def _add_trc_row(sink: RowSink, pending: tuple[int, str], n_values: int, path: P
     fields = line.split(sep)
     fitted = _fit_fields(fields, n_values, path, line_no, short)
     if plain_line(line) and all(fitted):
-        sink.add_line(line if fitted is fields else sep.join(fitted) if sep else " ".join(fitted),
-                      sep, line_no)
+        sink.add_line(
+            line if fitted is fields else sep.join(fitted) if sep else " ".join(fitted),
+            sep,
+            line_no,
+        )
     else:
         sink.add(fitted, line_no, plain_line(line))
 
@@ -797,8 +796,7 @@ def _read_csv_raw(path: Path) -> _Raw:
         columns = header[2:]
         if len(columns) % 3:
             raise TrialError(
-                f"has {len(columns)} coordinate columns, not a multiple of three "
-                "(LABEL_X,_Y,_Z)",
+                f"has {len(columns)} coordinate columns, not a multiple of three (LABEL_X,_Y,_Z)",
                 path,
             )
         labels = []

@@ -84,8 +84,9 @@ def _records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
 def _integer(text: str, what: str, line_no: int, path: Path) -> int:
     value = parse_cell(text, lambda: f"line {line_no}, the {what} column", path)
     if math.isnan(value) or value != int(value) or abs(value) > 1e12:
-        raise TrialError(f"line {line_no}, the {what} column: {shown(text)} is not a whole number",
-                         path)
+        raise TrialError(
+            f"line {line_no}, the {what} column: {shown(text)} is not a whole number", path
+        )
     return int(value)
 
 
@@ -267,8 +268,7 @@ def _rate_from_history(path: Path) -> float:
     ok = np.isfinite(data).all(axis=1)
     data = data[ok]
     if len(data) < 2:
-        raise TrialError(f"has fewer than two frame times; pass --rate-hz for {path.name}",
-                         history)
+        raise TrialError(f"has fewer than two frame times; pass --rate-hz for {path.name}", history)
     sync = data[:, 0].astype(np.int64)
     frames = sync - sync.min()
     n = int(frames.max()) + 1
@@ -276,7 +276,8 @@ def _rate_from_history(path: Path) -> float:
     count = np.bincount(frames, minlength=n)
     have = np.flatnonzero(count)
     if have.size < 2:
-        raise TrialError(f"has frame times of one sync index only; pass --rate-hz for "
-                         f"{path.name}", history)
+        raise TrialError(
+            f"has frame times of one sync index only; pass --rate-hz for {path.name}", history
+        )
     mean = total[have] / count[have]
     return _rate_from_step(np.diff(mean) / np.diff(have), history, "the frame times")

@@ -502,9 +502,7 @@ class MarkerSet:
         if not isinstance(default_kind, str):
             raise TrialError("the marker set's kind must be a string", path)
         required = data.get("required", REQUIRED_MARKERS)
-        if not isinstance(required, (list, tuple)) or not all(
-            isinstance(r, str) for r in required
-        ):
+        if not isinstance(required, (list, tuple)) or not all(isinstance(r, str) for r in required):
             raise TrialError("required must be a list of labels", path)
         return cls(
             mapping,

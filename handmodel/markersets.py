@@ -111,8 +111,10 @@ def _dfki_glove() -> MarkerSet:
         # The thumb has no middle phalanx: its marker sits on the proximal phalanx (its
         # distance to thumb_tip changes with the IP joint, 30-36 mm over the recording).
         segments[f"{upper}_PHALANX"] = f"{digit}_middle" if digit in FINGERS else "thumb_proximal"
-    required = (*SEGMENT_MARKER_LABELS[:3], *(f"{d.upper()}_{j}" for d in DIGITS
-                                             for j in ("PHALANX", "TIP")))
+    required = (
+        *SEGMENT_MARKER_LABELS[:3],
+        *(f"{d.upper()}_{j}" for d in DIGITS for j in ("PHALANX", "TIP")),
+    )
     return MarkerSet(
         mapping,
         name="dfki-glove",

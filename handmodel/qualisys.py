@@ -82,9 +82,7 @@ def read_qualisys_raw(path: Path, rate_hz: float | None = None) -> RawTrial:
             line = lines.readline()
         missing = [k for k in _REQUIRED if k not in header]
         if missing:
-            raise TrialError(
-                f"has a Qualisys TSV header without {', '.join(missing)}", path
-            )
+            raise TrialError(f"has a Qualisys TSV header without {', '.join(missing)}", path)
         included = " ".join(header.get("DATA_INCLUDED", ["3D"])).upper()
         if included and "3D" not in included:
             raise TrialError(
@@ -107,9 +105,7 @@ def read_qualisys_raw(path: Path, rate_hz: float | None = None) -> RawTrial:
             columns = [c.strip() for c in line.split("\t")]
             first_x = next((i for i, c in enumerate(columns) if c.upper().endswith(" X")), None)
             if first_x is None:
-                raise TrialError(
-                    f"line {lines.line_no} names no marker X column after Frame", path
-                )
+                raise TrialError(f"line {lines.line_no} names no marker X column after Frame", path)
             leading = tuple(columns[:first_x])
             line = lines.readline()
         n_xyz = 3 * n_markers

@@ -23,7 +23,7 @@ from . import anthropometry as anth
 from .errors import HandModelError
 from .kinematics import digit_fk, rot_x, rot_y, rot_z
 from .landmarks import back_normal, joint_bends, joint_normals, joint_tangents, unit
-from .markers import MarkerTrial
+from .markers import MarkerSet, MarkerTrial
 from .output import write_atomic
 from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
 
@@ -537,7 +537,8 @@ def keypoint_trial(sim: SimulatedTrial, noise_m: float = 0.0, seed: int = 0) -> 
 
     WRIST is the palm origin (the wrist joint centre), each digit's four points its true base,
     second and third joint centres and tip, in the lab frame of ``sim``, with isotropic
-    Gaussian noise of SD ``noise_m`` per coordinate (seeded), as markerless capture gives.
+    Gaussian noise of SD ``noise_m`` per coordinate (seeded), as markerless capture gives;
+    its marker set is the built-in ``keypoints`` (joint centres).
     """
     c = np.concatenate(
         [np.zeros((sim.q.shape[0], 1, 3)), sim.centres_in_palm_m.reshape(-1, 20, 3)], axis=1
@@ -547,4 +548,6 @@ def keypoint_trial(sim: SimulatedTrial, noise_m: float = 0.0, seed: int = 0) -> 
         lab = lab + np.random.default_rng(seed).normal(0.0, noise_m, lab.shape)
     labels = (anth.WRIST_MARKER, *(m for d in anth.DIGITS for m in anth.digit_markers(d)))
     t = sim.trial
-    return MarkerTrial(lab, labels, t.rate_hz, t.side, None, t.subject)
+    return MarkerTrial(
+        lab, labels, t.rate_hz, t.side, None, t.subject, MarkerSet.resolve("keypoints")
+    )
