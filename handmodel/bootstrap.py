@@ -6,7 +6,7 @@ intervals that are too narrow. Instead blocks of consecutive frames (about a sec
 :data:`BLOCK_S`) are drawn with replacement until a replicate has as many frames as the trial
 (the circular block bootstrap of Politis and Romano: blocks may wrap from the last frame
 to the first, so that every frame is drawn equally often); the 95 % interval of a length is
-the 2.5-97.5 percentile range of its replicates.
+its estimate -/+ a Student quantile times the SD of its replicates (:func:`interval`).
 
 * Keypoint fit: each replicate re-runs the whole estimator (a Huber mean per link), exact.
 * Marker fit (refined or ESM): a full refit per replicate (CMA-ES, ~1.4 s) is too slow, so
@@ -53,21 +53,42 @@ def block_rows(
     return rows[:, :n_frames]
 
 
-def percentile_interval(samples: np.ndarray, level: float = LEVEL) -> np.ndarray:
-    """Percentile interval along axis 0: (..., 2) low and high."""
-    a = (1.0 - level) / 2.0
-    lo, hi = np.nanpercentile(samples, [100 * a, 100 * (1 - a)], axis=0)
-    return np.stack([lo, hi], axis=-1)
+def block_count(n_frames: int, rate_hz: float, block_s: float = BLOCK_S) -> float:
+    """How many blocks of :func:`block_rows` a trial holds (frames / block length)."""
+    return n_frames / int(min(max(1, round(block_s * rate_hz)), n_frames))
+
+
+def interval(
+    estimate: np.ndarray, samples: np.ndarray, n_blocks: float, level: float = LEVEL
+) -> np.ndarray:
+    """The interval ``estimate -/+ t * sd``: (..., 2) low and high.
+
+    ``sd`` is the SD of the replicates (axis 0), times ``sqrt(k / (k - 1))`` for a trial of
+    k blocks (a replicate of k blocks drawn from the trial's own k blocks varies less than a
+    new trial would, by ``(k - 1) / k`` in variance, the bootstrap's analogue of the
+    ``n - 1`` of a sample variance); ``t`` is Student's quantile with ``k - 1`` degrees of
+    freedom, because only about k blocks of the trial are independent, so the SD itself is
+    uncertain (with 46 blocks, as caliscope's 46 s, t = 2.01; with 6 blocks t = 2.57).
+    """
+    from scipy.stats import t as student
+
+    k = max(float(n_blocks), 2.0)
+    sd = np.nanstd(np.asarray(samples, dtype=float), axis=0) * math.sqrt(k / (k - 1.0))
+    half = float(student.ppf(0.5 + level / 2.0, k - 1.0)) * sd
+    est = np.asarray(estimate, dtype=float)
+    return np.stack([est - half, est + half], axis=-1)
 
 
 def keypoint_replicates(trial: MarkerTrial, rows: np.ndarray) -> np.ndarray:
     """Link lengths (B, 5, 4) of the keypoint fit on each replicate's frames."""
-    from .keypointfit import keypoint_distances, robust_lengths
+    from .keypointfit import frame_steps, keypoint_distances, robust_lengths
 
     dist, _ = keypoint_distances(trial)
+    steps = frame_steps(dist)
     out = np.empty((rows.shape[0], 5, 4))
     for i in range(0, rows.shape[0], 50):  # bounded memory on long trials
-        out[i : i + 50] = robust_lengths(dist[rows[i : i + 50]])[0]
+        r = rows[i : i + 50]
+        out[i : i + 50] = robust_lengths(dist[r], steps[r])[0]
     return out
 
 
@@ -138,7 +159,8 @@ def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, option
         reps = keypoint_replicates(trial, rows)
     else:
         reps = marker_replicates(trial, result, options, rows)
-    ci = percentile_interval(reps)  # (5, 4, 2)
+    est = np.array([result.params.digit(d).links_m for d in anth.DIGITS])
+    ci = interval(est, reps, block_count(trial.n_frames, trial.rate_hz))  # (5, 4, 2)
     digits = {
         d: dataclasses.replace(
             result.params.digit(d), links_ci95_m=tuple(map(tuple, ci[k].tolist()))

@@ -120,7 +120,16 @@ def _noise_bias_table() -> tuple[np.ndarray, np.ndarray]:
     return ratios, loc - 1.0
 
 
-def robust_lengths(distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def frame_steps(distances: np.ndarray) -> np.ndarray:
+    """Change of every distance from the previous frame (..., T, 5, 4); NaN at the first."""
+    d = np.asarray(distances, dtype=float)
+    first = np.full_like(d[..., :1, :, :], np.nan)
+    return np.concatenate([first, np.diff(d, axis=-3)], axis=-3)
+
+
+def robust_lengths(
+    distances: np.ndarray, steps: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Every link's length from its distances over frames: (..., T, 5, 4) -> (..., 5, 4).
 
     The Huber mean of the distances, less the upward bias that point noise gives a distance
@@ -128,13 +137,19 @@ def robust_lengths(distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     taken from the frame-to-frame differences of the distance (robustly), so that slow, real
     changes of the measured distance do not count as noise.
 
+    Args:
+        distances: (..., T, 5, 4) distances, NaN where dropped.
+        steps: their :func:`frame_steps` (default: from ``distances``; a bootstrap passes the
+            steps of the frames it drew, so that the noise estimate varies with the draw).
+
     Returns:
         lengths (..., 5, 4) and the robust scale (SD) of each link's distance over frames.
     """
     d = np.asarray(distances, dtype=float)
     flat = d.reshape(*d.shape[:-2], 20)
     loc, scale = huber_location(flat)
-    step = np.diff(flat, axis=-2)
+    steps = frame_steps(d) if steps is None else np.asarray(steps, dtype=float)
+    step = steps.reshape(*steps.shape[:-2], 20)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(step, axis=-2, keepdims=True)

@@ -53,7 +53,7 @@ PREDICTED_TIP_RADIUS_M = 0.0035
 ERROR_LINE_RADIUS_M = 0.0006
 
 _VIEW_DIRECTION = (-0.2, 0.6, 0.8)  # camera seen from the hand: proximal, radial, dorsal
-_VIEW_DISTANCE = 0.9  # camera distance / size of the scene's bounding box
+_VIEW_DISTANCE = 1.1  # camera distance / diagonal of the hand's box at the first frame
 _TINY = 1e-6
 _ROOT = "handmodel"
 _TABLE_ROWS = ("model", "baseline", "oracle")
@@ -368,17 +368,42 @@ def _first_valid(points: np.ndarray) -> np.ndarray:
     return filled[0]
 
 
-def _set_camera(vis: meshcat.Visualizer, data: ViewerData) -> None:
-    """Orbit about the hand, seen from dorsal, radial and a little proximal."""
+def hand_box(model: HandModel, data: ViewerData) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box (low, high corners, palm frame) of the hand as the page opens.
+
+    The drawn hand at the first frame (its joint origins and predicted fingertips) and the
+    wrist: the markers are left out, because one outlier frame of a noisy recording
+    (markerless keypoints) would make the box, and so the view, many times the hand.
+    """
+    origins = model.joint_origins_in_palm(data.q[0])
     pts = np.concatenate(
-        [data.predicted_tips_m.reshape(-1, 3), data.markers_m.reshape(-1, 3), np.zeros((1, 3))]
-    )
+        [np.array(list(origins.values()), dtype=float).reshape(-1, 3),
+         data.predicted_tips_m[0], np.zeros((1, 3))]
+    )  # fmt: skip
     pts = pts[np.isfinite(pts).all(axis=1)]
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def camera_placement(model: HandModel, data: ViewerData) -> tuple[np.ndarray, np.ndarray]:
+    """Target and camera offset (palm frame) that frame the hand at the first frame.
+
+    The scene is drawn in the palm frame (z dorsal up), so the view does not depend on the
+    capture system's axes (a lab with y up, caliscope's calibration-board frame, ...).
+    """
+    lo, hi = hand_box(model, data)
     centre = (lo + hi) / 2.0
-    size = float(np.clip(np.linalg.norm(hi - lo), 0.12, 1.0))
+    size = float(np.clip(np.linalg.norm(hi - lo), 0.08, 0.6))
     offset = np.asarray(_VIEW_DIRECTION, dtype=float)
-    offset *= _VIEW_DISTANCE * size / np.linalg.norm(offset)
+    offset = offset * (_VIEW_DISTANCE * size / np.linalg.norm(offset))
+    if getattr(model.params, "side", "right") == "left":  # the radial side of either hand
+        offset[1] = -offset[1]
+    return centre, offset
+
+
+def _set_camera(vis: meshcat.Visualizer, model: HandModel, data: ViewerData) -> None:
+    """Orbit about the hand, seen from dorsal, radial and a little proximal, framing it."""
+    centre, offset = camera_placement(model, data)
+    lo, _ = hand_box(model, data)
     vis["/Cameras/default"].set_transform(_translation(centre))
     # the camera's "rotated" frame is y-up: world (x, y, z) -> (x, z, -y)
     vis["/Cameras/default/rotated/<object>"].set_property(
@@ -459,7 +484,7 @@ def build_scene(
         rod.set_object(g.Cylinder(1.0, ERROR_LINE_RADIUS_M), xray(ERROR_LINE_COLOR))
         t, length = _rod(data.predicted_tips_m[0, k], _first_valid(measured))
         rod.set_transform(t @ np.diag([1.0, max(length, _TINY), 1.0, 1.0]))
-    _set_camera(vis, data)
+    _set_camera(vis, model, data)
     vis.set_animation(anim, play=play, repetitions=1_000_000)
     return vis
 

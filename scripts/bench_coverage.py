@@ -2,7 +2,8 @@
 """Coverage of the 95 % bootstrap intervals on simulated cohorts (keypoints and markers).
 
 Usage: python scripts/bench_coverage.py [--subjects 8] [--replicates 200]
-       [--marker-replicates 100] [--out docs/results/coverage.md] [--force]
+       [--marker-subjects 7] [--marker-replicates 30] [--out docs/results/coverage.md]
+       [--force]
 
 For every (subject, link) pair: does the interval the fit reports contain the true length?
 Nominal 95 %; the target is 90-98 % over at least 100 pairs.
@@ -40,6 +41,8 @@ from handmodel.fit import FitOptions, fit_trial  # noqa: E402
 from handmodel.output import check_writable, write_atomic  # noqa: E402
 
 NOISE_LEVELS_M = (0.001, 0.003)
+KEYPOINT_SPEC = synth.GraspSpec(duration_s=20.0, rate_hz=30.0, cycles=6)  # 20 blocks of 1 s
+MARKER_SPEC = synth.GraspSpec(duration_s=10.0, rate_hz=60.0, cycles=3)  # as bench_fit.py
 
 
 def _truth_links(truth) -> np.ndarray:
@@ -61,7 +64,9 @@ def _summary(true: np.ndarray, est: np.ndarray, ci: np.ndarray) -> dict:
 
 
 def keypoint_coverage(n_subjects: int, replicates: int, noise_m: float, seed: int) -> dict:
-    sims = synth.simulate_cohort(n_subjects, seed=seed, skin=synth.SkinArtefacts.none())
+    sims = synth.simulate_cohort(
+        n_subjects, seed=seed, spec=KEYPOINT_SPEC, skin=synth.SkinArtefacts.none()
+    )
     true, est, ci = [], [], []
     t0 = time.perf_counter()
     for k, sim in enumerate(sims):
@@ -79,7 +84,7 @@ def keypoint_coverage(n_subjects: int, replicates: int, noise_m: float, seed: in
 
 
 def marker_coverage(n_subjects: int, replicates: int, seed: int) -> dict:
-    sims = synth.simulate_cohort(n_subjects, seed=seed)
+    sims = synth.simulate_cohort(n_subjects, seed=seed, spec=MARKER_SPEC)
     true, est, ci = [], [], []
     fit_s, boot_s = [], []
     for k, sim in enumerate(sims):
@@ -115,7 +120,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=8)
     ap.add_argument("--replicates", type=int, default=200, help="keypoint fit replicates")
-    ap.add_argument("--marker-replicates", type=int, default=100)
+    ap.add_argument("--marker-subjects", type=int, default=7, help="7 x 15 phalanges = 105")
+    ap.add_argument("--marker-replicates", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("docs/results/coverage.md"))
     ap.add_argument("--force", action="store_true")
@@ -131,7 +137,7 @@ def main(argv=None) -> int:
         results["keypoints"].append(r)
         print(f"keypoints {noise * 1e3:.0f} mm: coverage {100 * r['coverage']:.1f} % "
               f"of {r['pairs']}", file=sys.stderr)  # fmt: skip
-    m = marker_coverage(args.subjects, args.marker_replicates, args.seed)
+    m = marker_coverage(args.marker_subjects, args.marker_replicates, args.seed)
     results["markers"] = m
     print(f"markers: coverage {100 * m['coverage']:.1f} % of {m['pairs']}", file=sys.stderr)
     machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
@@ -141,10 +147,14 @@ def main(argv=None) -> int:
         "# Coverage of the 95 % length intervals on simulated cohorts",
         "",
         f"`python scripts/bench_coverage.py --subjects {args.subjects} --replicates "
-        f"{args.replicates} --marker-replicates {args.marker_replicates} --seed {args.seed}` "
-        f"({machine}, one core). Moving-block bootstrap over frames, blocks of 1 s "
-        "(`handmodel/bootstrap.py`); percentile intervals. Target: the nominal 95 % interval "
-        "covers the true length in 90-98 % of (subject, link) pairs, over at least 100 pairs.",
+        f"{args.replicates} --marker-subjects {args.marker_subjects} --marker-replicates "
+        f"{args.marker_replicates} --seed {args.seed}` ({machine}, one core). Circular block "
+        "bootstrap over frames, blocks of 1 s, interval = estimate -/+ Student t (k - 1 "
+        "degrees of freedom, k blocks) x replicate SD (`handmodel/bootstrap.py`). Keypoint "
+        "trials: simulated grasps of 20 s at 30 Hz (6 grasps), the true joint centres plus "
+        "white noise; marker trials: 10 s at 60 Hz, default skin artefacts (0.3 mm noise, "
+        "sliding, compression, gaps). Target: the nominal 95 % interval covers the true "
+        "length in 90-98 % of (subject, link) pairs, over at least 100 pairs.",
         "",
         "| fit, data | pairs | coverage | mean error mm | RMS error mm | median half-width mm |",
         "|---|---:|---:|---:|---:|---:|",

@@ -10,7 +10,7 @@ import numpy as np
 
 from handmodel import anthropometry as anth
 from handmodel import synth
-from handmodel.bootstrap import block_rows, percentile_interval
+from handmodel.bootstrap import block_count, block_rows, interval
 from handmodel.fit import FitOptions, fit_trial
 from handmodel.parameters import HandParameters
 
@@ -48,7 +48,7 @@ def test_blocks_keep_correlated_frames_honest():
         x = _ar1(rng, n, 0.8)
         for name, block_s in (("block", 1.0), ("frame", 1.0 / rate)):
             rows = block_rows(n, rate, 300, seed=k, block_s=block_s)
-            lo, hi = percentile_interval(x[rows].mean(axis=1))
+            lo, hi = interval(x.mean(), x[rows].mean(axis=1), block_count(n, rate, block_s))
             hit[name] += lo <= 0.0 <= hi
     assert 0.85 <= hit["block"] / series <= 1.0
     assert hit["frame"] / series < 0.7
@@ -57,7 +57,7 @@ def test_blocks_keep_correlated_frames_honest():
 def test_marker_fit_intervals_in_the_parameters_json():
     rng = np.random.default_rng(11)
     truth = synth.sample_subject(rng, "B01")
-    spec = synth.GraspSpec(duration_s=3.0, rate_hz=30.0)
+    spec = synth.GraspSpec(duration_s=6.0, rate_hz=20.0)
     sim = synth.simulate_grasp(truth, rng, spec=spec, skin=synth.SkinArtefacts(gaps=False))
     result = fit_trial(sim.trial, options=FitOptions(method="esm", bootstrap=6, restarts=0))
     p = result.params

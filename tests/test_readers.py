@@ -124,8 +124,9 @@ def test_qualisys_external_timebase_needs_a_rate(tmp_path):
 )
 def test_qualisys_bad_header_or_body(tmp_path, edit, words):
     path = tmp_path / "bad.tsv"
-    path.write_text(edit(_qualisys_text(np.round(_hand_m(12) * 1000, 3), MEDIAPIPE_ORDER)),
-                    newline="")
+    path.write_text(
+        edit(_qualisys_text(np.round(_hand_m(12) * 1000, 3), MEDIAPIPE_ORDER)), newline=""
+    )
     with pytest.raises(TrialError) as exc:
         load_trial(path)
     assert_one_line(exc, "bad.tsv", *words)
@@ -138,8 +139,7 @@ def test_real_qualisys_glove_recording():
     assert trial.markerset.name == "dfki-glove"
     # The README's gap counts: thumb_tip 493 frames, middle_tip 78, ring_tip 42.
     gaps = trial.missing_fraction()
-    assert [round(gaps[k] * 6000) for k in ("THUMB_TIP", "MIDDLE_TIP", "RING_TIP")] == [493, 78,
-                                                                                         42]
+    assert [round(gaps[k] * 6000) for k in ("THUMB_TIP", "MIDDLE_TIP", "RING_TIP")] == [493, 78, 42]
     # First frame of hand_top, read from the text independently: columns 3-5 of line 13, mm.
     with open(DFKI, encoding="latin-1") as handle:
         lines = handle.read().splitlines()
@@ -282,8 +282,9 @@ def test_real_caliscope_recording():
     assert trial.rate_hz == pytest.approx(690 / (last - first), rel=0.01)
     # One row checked against the text: sync_index 15, point 108 (right index tip).
     with open(CALISCOPE) as handle:
-        row = next(r for r in csv.DictReader(handle) if r["sync_index"] == "15"
-                   and r["point_id"] == "108")
+        row = next(
+            r for r in csv.DictReader(handle) if r["sync_index"] == "15" and r["point_id"] == "108"
+        )
     right = load_trial(CALISCOPE, side="right")
     expected = [float(row[k]) for k in ("x_coord", "y_coord", "z_coord")]
     np.testing.assert_array_equal(right.marker("INDEX_TIP")[15], expected)
@@ -318,8 +319,7 @@ def test_pose2sim_whole_body_trc(tmp_path):
         loaded = load_trial(path, markerset="mediapipe", side=side)
         hand = loaded.select(MEDIAPIPE_ORDER)
         np.testing.assert_allclose(hand.positions_m, truth, atol=1e-9)
-        assert loaded.side == side and hand.point_kinds == dict.fromkeys(MEDIAPIPE_ORDER,
-                                                                        "centre")
+        assert loaded.side == side and hand.point_kinds == dict.fromkeys(MEDIAPIPE_ORDER, "centre")
     only_right = write_trc(trial.select((*BODY, *POSE2SIM_RIGHT)), tmp_path / "r.trc")
     assert load_trial(only_right, markerset="mediapipe").side == "right"
 
@@ -375,7 +375,8 @@ def test_glove_segments_are_links_of_the_model(right_params):
     links = {link.get("name") for link in ET.fromstring(render_urdf(right_params)).iter("link")}
     glove = MarkerSet.resolve("dfki-glove")
     assert set(glove.required) == {"HAND_TOP", "HAND_LEFT", "HAND_RIGHT"} | {
-        f"{d}_{j}" for d in ("THUMB", "INDEX", "MIDDLE", "RING", "LITTLE")
+        f"{d}_{j}"
+        for d in ("THUMB", "INDEX", "MIDDLE", "RING", "LITTLE")
         for j in ("PHALANX", "TIP")
     }
     for label in glove.required:
@@ -540,8 +541,14 @@ def _peak_rss_mb(code: str, *args: str) -> float:
         "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
     )
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    out = subprocess.run([sys.executable, "-c", probe, code, *args], capture_output=True,
-                         text=True, check=True, env=env, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", probe, code, *args],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+        timeout=120,
+    )
     return int(out.stdout.split()[-1]) / 1024.0
 
 
