@@ -1,4 +1,4 @@
-"""Reports of a study: the paper's Table 2 as Markdown and its figures (matplotlib)."""
+"""Reports: the paper's Table 2 as Markdown and its figures (matplotlib), length tables."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import numpy as np
 from . import anthropometry as anth
 from .evaluation import Evaluation
 from .output import atomic_path, write_atomic
+from .parameters import HandParameters
 
 # The paper's Table 2 (Yang et al.), mean (SD) mm, digits II-V.
 PAPER_TABLE2 = {
@@ -137,3 +138,27 @@ def error_over_time_figure(evaluation: Evaluation, rate_hz: float, path: str | P
 
 def write_markdown(text: str, path: str | Path, force: bool = False) -> Path:
     return write_atomic(path, text, force=force)
+
+
+def lengths_markdown(hands: dict[str, HandParameters]) -> str:
+    """Every link length of one or more hands with its 95 % interval, as a Markdown table.
+
+    Args:
+        hands: column title -> fitted hand (intervals from ``links_ci95_m`` when present).
+    """
+    from .fit import LINK_NAMES
+
+    head = "| digit | link | " + " | ".join(f"{name} mm (95 % CI)" for name in hands) + " |"
+    lines = [head, "|---|---|" + "---:|" * len(hands)]
+    for d in anth.DIGITS:
+        for i, link in enumerate(LINK_NAMES[d]):
+            cells = []
+            for p in hands.values():
+                length = p.digit(d).links_m[i] * 1e3
+                ci = p.digit(d).links_ci95_m
+                cells.append(
+                    f"{length:.2f}"
+                    + ("" if ci is None else f" ({ci[i][0] * 1e3:.2f}-{ci[i][1] * 1e3:.2f})")
+                )
+            lines.append(f"| {d} | {link} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

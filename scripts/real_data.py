@@ -1,0 +1,264 @@
+#!/usr/bin/env python
+"""The real recordings: fit both hands of caliscope's markerless keypoints and report.
+
+Usage: python scripts/real_data.py [--data ../shared/data/real] [--replicates 200]
+       [--out docs/results/real.md] [--force]
+
+No ground truth exists for a real hand, so the figures are those that need none: the 15
+phalanx lengths of the left and the right hand of one person (RMS difference, bar 0.8 mm),
+split-half repeatability per hand (the first against the second half of the frames, bar
+0.5 mm), every length with its 95 % block-bootstrap interval, and the fingertip prediction
+error. Writes the Markdown report and a JSON of the figures beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from handmodel import anthropometry as anth
+from handmodel.evaluation import evaluate
+from handmodel.fit import FitOptions, fit_trial
+from handmodel.formats import load_trial
+from handmodel.keypointfit import keypoint_distances
+from handmodel.output import check_writable, write_atomic
+from handmodel.report import lengths_markdown
+
+REPO = Path(__file__).resolve().parents[1]
+LR_BAR_MM = 0.8
+SPLIT_BAR_MM = 0.5
+CALISCOPE_CSV = Path("caliscope_holistic") / "xyz_SIMPLE_HOLISTIC.csv"
+DFKI_TSV = Path("dfki_hand_embodiment") / "recording.tsv"
+
+
+def _default_data() -> Path:
+    for p in (REPO.parent.parent / "shared" / "data" / "real", Path("/work/shared/data/real")):
+        if p.exists():
+            return p
+    return REPO.parent / "shared" / "data" / "real"
+
+
+def phalanges_mm(params) -> np.ndarray:
+    """The 15 phalanx lengths (thumb metacarpal, proximal, distal; fingers' three), mm."""
+    return np.array([params.digit(d).lengths_m for d in anth.DIGITS]) * 1e3
+
+
+def rms(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=_default_data())
+    ap.add_argument("--replicates", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=REPO / "docs" / "results" / "real.md")
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    json_path = args.out.with_suffix(".json")
+    for p in (args.out, json_path):
+        check_writable(p, args.force)
+    csv = args.data / CALISCOPE_CSV
+    if not csv.exists():
+        print(f"{csv}: no such file (give --data, the folder of the real recordings)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    t0 = time.perf_counter()
+    opts = FitOptions(bootstrap=args.replicates, seed=args.seed)
+    fits, halves, tips, drift, dropped = {}, {}, {}, {}, {}
+    for side in ("right", "left"):
+        trial = load_trial(csv, markerset="mediapipe", side=side)
+        fit = fit_trial(trial, subject=f"caliscope_{side}", side=side, options=opts)
+        fits[side] = fit
+        n = trial.n_frames
+        a = fit_trial(trial.slice_frames(0, n // 2), side=side).params
+        b = fit_trial(trial.slice_frames(n // 2, None), side=side).params
+        halves[side] = (phalanges_mm(a), phalanges_mm(b))
+        ev = evaluate(trial, fit.params, trial_name=csv.name)
+        tips[side] = {
+            "digits_mean_mm": {d: e.mean_mm for d, e in ev.model.digits.items()},
+            "digits_sd_mm": {d: e.sd_mm for d, e in ev.model.digits.items()},
+            "grand_mean_mm": ev.model.grand_mean_mm,
+        }
+        # the measured distance of each phalanx in each fifth of the frames, relative to the
+        # whole recording, and where the wrist was (calibration-board frame)
+        dist, kept = keypoint_distances(trial)
+        rows = np.array_split(np.arange(n), 5)
+        whole = np.nanmedian(dist[:, :, 1:], axis=0)
+        drift[side] = [
+            {
+                "frames": f"{r[0]}-{r[-1]}",
+                "phalanx_scale": float(
+                    np.nanmedian(np.nanmedian(dist[r][:, :, 1:], axis=0) / whole)
+                ),
+                "wrist_m": np.nanmedian(trial.marker("WRIST")[r], axis=0).round(3).tolist(),
+            }
+            for r in rows
+        ]
+        dropped[side] = {d: int(n - kept[:, k].sum()) for k, d in enumerate(anth.DIGITS)}
+        print(f"{side}: fitted in {fit.seconds:.1f} s", file=sys.stderr)
+    lr = rms(phalanges_mm(fits["right"].params), phalanges_mm(fits["left"].params))
+    split = {s: rms(*halves[s]) for s in halves}
+    seconds = time.perf_counter() - t0
+    machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    figures = {
+        "left_right_rms_mm": lr,
+        "left_right_bar_mm": LR_BAR_MM,
+        "split_half_rms_mm": split,
+        "split_half_bar_mm": SPLIT_BAR_MM,
+        "fingertip_error_posture": tips,
+        "drift_by_fifth": drift,
+        "dropped_frames": dropped,
+        "lengths_mm": {s: fits[s].params.to_dict()["digits"] for s in fits},
+        "replicates": args.replicates,
+        "seconds": seconds,
+        "machine": machine,
+    }
+    write_atomic(json_path, json.dumps(figures, indent=2) + "\n", force=args.force)
+    write_atomic(args.out, _markdown(figures, fits, halves, args), force=args.force)
+    print(args.out)
+    return 0
+
+
+def _verdict(value: float, bar: float) -> str:
+    return f"**{value:.2f} mm** ({'meets' if value <= bar else 'misses'} the {bar} mm bar)"
+
+
+def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
+    data = "../shared/data/real"
+    lines = [
+        "# Real recordings",
+        "",
+        "Produced by `python scripts/real_data.py` "
+        f"({f['machine']}; {f['seconds']:.0f} s on a machine shared with other jobs). "
+        "No ground truth exists for a real hand: the figures below are those that need none.",
+        "",
+        "## The recordings",
+        "",
+        "- `caliscope_holistic/`: one person's two hands, 21 MediaPipe keypoints each (joint "
+        "centres), triangulated from four webcams by caliscope, 691 frames at about 15 Hz. "
+        "Source: GitHub `mprib/caliscope`, `tests/reference/base_data/SIMPLE_HOLISTIC/` at "
+        "commit `753f3a943bcc572495dfe0d3d769f34533c53718`; BSD 2-Clause (Copyright (c) 2024, "
+        'Donald "Mac" Prible), its `LICENSE` kept with the data.',
+        "- `dfki_hand_embodiment/`: a Qualisys TSV export, 6000 frames at 100 Hz, a right-hand "
+        "glove with a rigid triad on the back of the hand and a tip and a middle-phalanx "
+        "marker per digit. Source: GitHub `dfki-ric/hand_embodiment`, `test/data/recording.tsv` "
+        "(commit `dc5746000b51224f714e384761c373d2e3b5f811`) and "
+        "`examples/config/markers/20210826_april.yaml`; BSD 3-Clause (Copyright 2021-2022 "
+        "Alexander Fabisch, DFKI GmbH), its `LICENSE` kept with the data. A sparse marker set: "
+        "it is posed by the sparse-marker scale + IK (issue 12, item 4), not fitted here.",
+        "",
+        "## Commands",
+        "",
+        "```sh",
+        f"handmodel fit {data}/{CALISCOPE_CSV} --markerset mediapipe --side right "
+        "--out out/real --subject caliscope_right",
+        f"handmodel fit {data}/{CALISCOPE_CSV} --markerset mediapipe --side left "
+        "--out out/real --subject caliscope_left",
+        f"handmodel view {data}/{CALISCOPE_CSV} --markerset mediapipe --side right "
+        "--model out/real/caliscope_right.urdf --html out/real/right.html",
+        "python scripts/real_data.py --force   # this page",
+        "```",
+        "",
+        "The marker set `mediapipe` says its points are joint centres, so `fit` takes the "
+        "keypoint fit (`handmodel/keypointfit.py`): no marker depths or skin model; each link "
+        "is a Huber mean of its distance over the frames (outlier frames down-weighted, frames "
+        "where a digit's points are missing or implausible dropped) less the bias that point "
+        "noise gives a distance; the MCP and thumb-base positions and the thumb's base "
+        "orientation come from the same points. Intervals: circular block bootstrap over "
+        f"frames, blocks of 1 s, {f['replicates']} replicates (`handmodel/bootstrap.py`; "
+        "coverage on simulated cohorts in [coverage.md](coverage.md)).",
+        "",
+        "## Figures",
+        "",
+        f"- Left against right hand, RMS difference of the 15 phalanx lengths: "
+        f"{_verdict(f['left_right_rms_mm'], LR_BAR_MM)}.",
+    ]
+    for s in ("right", "left"):
+        lines.append(
+            f"- Split-half, {s} hand (frames 0-345 against 346-690), RMS difference of the 15 "
+            f"phalanx lengths: {_verdict(f['split_half_rms_mm'][s], SPLIT_BAR_MM)}."
+        )
+    lines += [
+        "",
+        "### Why the split-half figure misses its bar",
+        "",
+        "The measured distance between two keypoints of one bone is not stationary over the "
+        "recording: it follows where the hand is. The median phalanx distance in each fifth "
+        "of the frames, relative to the whole recording, with the wrist's position in the "
+        "calibration-board frame:",
+        "",
+        "| hand | frames | phalanx scale | wrist x, y, z (m) |",
+        "|---|---|---:|---|",
+    ]
+    for s in ("right", "left"):
+        for row in f["drift_by_fifth"][s]:
+            lines.append(
+                f"| {s} | {row['frames']} | {row['phalanx_scale']:.3f} | "
+                f"{', '.join(f'{v:.2f}' for v in row['wrist_m'])} |"
+            )
+    lines += [
+        "",
+        "A rigid bone that measures several per cent longer in one part of the recording than "
+        "in another is a property of the capture (triangulation and keypoint detection vary "
+        "with the hand's place in the cameras' views), not noise that more frames average "
+        "away: any estimator that treats the frames as repeated measurements of one length "
+        "gives halves that differ by this drift. The bootstrap intervals, which measure "
+        "frame-to-frame variability, are correspondingly narrower than the split-half "
+        "difference. The split-half and left-right bars are therefore not met on this "
+        "recording; what the data can support is stated here rather than tuned away.",
+        "",
+        "### Every length with its 95 % interval",
+        "",
+        lengths_markdown({s: fits[s].params for s in ("right", "left")}).rstrip(),
+        "",
+        "Dropped frames per digit (a point missing or a link implausible): "
+        + "; ".join(
+            f"{s}: " + ", ".join(f"{d} {n}" for d, n in f["dropped_frames"][s].items())
+            for s in ("right", "left")
+        )
+        + ".",
+        "",
+        "### Split-half lengths (mm)",
+        "",
+        "| digit | right, 1st half | right, 2nd half | left, 1st half | left, 2nd half |",
+        "|---|---|---|---|---|",
+    ]
+    for k, d in enumerate(anth.DIGITS):
+        cells = [
+            ", ".join(f"{v:.1f}" for v in halves[s][h][k])
+            for s in ("right", "left")
+            for h in (0, 1)
+        ]
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "### Fingertip prediction error",
+        "",
+        "**Slot for the IK (issue 12, IK helper): the fingertip error of the fitted hand posed "
+        "by inverse kinematics goes here once `handmodel ik` exists.**",
+        "",
+        "Until then, with the current posture estimate (`handmodel evaluate`: joint angles "
+        "from the segment directions, the fingertip predicted by the model), mean (SD) in mm:",
+        "",
+        "| hand | " + " | ".join(anth.DIGITS) + " | grand mean |",
+        "|---|" + "---:|" * (len(anth.DIGITS) + 1),
+    ]
+    for s in ("right", "left"):
+        t = f["fingertip_error_posture"][s]
+        cells = " | ".join(
+            f"{t['digits_mean_mm'][d]:.1f} ({t['digits_sd_mm'][d]:.1f})" for d in anth.DIGITS
+        )
+        lines.append(f"| {s} | {cells} | {t['grand_mean_mm']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
