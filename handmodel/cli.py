@@ -113,7 +113,10 @@ def cmd_fit(args) -> int:
     params_path, urdf_path = out / f"{subject}.params.json", out / f"{subject}.urdf"
     for p in (params_path, urdf_path):
         check_writable(p, args.force)
-    options = FitOptions(method=args.method, seed=args.seed, bootstrap=args.bootstrap)
+    boot = args.bootstrap
+    if boot is None:  # a keypoint replicate is a Huber mean, a marker one a local refit
+        boot = 200 if set(trial.point_kinds.values()) == {"centre"} else 30
+    options = FitOptions(method=args.method, seed=args.seed, bootstrap=boot)
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
 
@@ -291,9 +294,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subject", help="subject id (default: the file name)")
     p.add_argument("--method", choices=("refined", "esm"), default="refined")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--bootstrap", type=int, default=200, metavar="N",
+    p.add_argument("--bootstrap", type=int, metavar="N",
                    help="block-bootstrap replicates for the 95%% interval of every length "
-                   "(0: none)")  # fmt: skip
+                   "(default 200 for joint-centre keypoints, 30 for skin markers; 0: "
+                   "none)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     _add_trial_options(p)
