@@ -455,7 +455,8 @@ def fit_trial(
         if not trial:
             raise FitError("no trial to fit")
         trial = combine_trials(list(trial))
-    if options.points == "centres" or trial.kind(anth.WRIST_MARKER) == "centre":  # keypoints
+    w = anth.WRIST_MARKER
+    if options.points == "centres" or (trial.has(w) and trial.kind(w) == "centre"):  # keypoints
         from .keypointfit import fit_keypoints
 
         return fit_keypoints(trial, subject, side)

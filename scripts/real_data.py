@@ -82,10 +82,17 @@ def main(argv=None) -> int:
         b = fit_trial(trial.slice_frames(n // 2, None), side=side).params
         halves[side] = (phalanges_mm(a), phalanges_mm(b))
         ev = evaluate(trial, fit.params, trial_name=csv.name)
+        left_out = getattr(ev.model, "tip_left_out", None)  # the IK's evaluation has it
+        rows_by_kind = {("all markers" if left_out else "segment directions"): ev.model.digits}
+        if left_out:
+            rows_by_kind["fingertip left out"] = left_out
         tips[side] = {
-            "digits_mean_mm": {d: e.mean_mm for d, e in ev.model.digits.items()},
-            "digits_sd_mm": {d: e.sd_mm for d, e in ev.model.digits.items()},
-            "grand_mean_mm": ev.model.grand_mean_mm,
+            kind: {
+                "digits_mean_mm": {d: e.mean_mm for d, e in digits.items()},
+                "digits_sd_mm": {d: e.sd_mm for d, e in digits.items()},
+                "grand_mean_mm": float(np.mean([digits[d].mean_mm for d in anth.DIGITS])),
+            }
+            for kind, digits in rows_by_kind.items()
         }
         # the measured distance of each phalanx in each fifth of the frames, relative to the
         # whole recording, and where the wrist was (calibration-board frame)
@@ -113,7 +120,7 @@ def main(argv=None) -> int:
         "left_right_bar_mm": LR_BAR_MM,
         "split_half_rms_mm": split,
         "split_half_bar_mm": SPLIT_BAR_MM,
-        "fingertip_error_posture": tips,
+        "fingertip_error": tips,
         "drift_by_fifth": drift,
         "dropped_frames": dropped,
         "lengths_mm": {s: fits[s].params.to_dict()["digits"] for s in fits},
@@ -238,25 +245,35 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
             for h in (0, 1)
         ]
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    ik = any("fingertip left out" in t for t in f["fingertip_error"].values())
+    lines += ["", "### Fingertip prediction error", ""]
+    if ik:
+        lines.append(
+            "The fitted hand posed by the inverse kinematics (`handmodel evaluate`), fingertip "
+            "error mean (SD) in mm, with every marker in the IK and with each fingertip left "
+            "out of its digit's IK:"
+        )
+    else:
+        lines += [
+            "**Slot for the IK (issue 12, IK helper): the fingertip error of the fitted hand "
+            "posed by inverse kinematics goes here; rerun this script once `handmodel "
+            "evaluate` poses by IK (it then reports both error definitions).**",
+            "",
+            "Until then, with the current posture estimate (`handmodel evaluate`: joint angles "
+            "from the segment directions, the fingertip predicted by the model), mean (SD) in "
+            "mm:",
+        ]
     lines += [
         "",
-        "### Fingertip prediction error",
-        "",
-        "**Slot for the IK (issue 12, IK helper): the fingertip error of the fitted hand posed "
-        "by inverse kinematics goes here once `handmodel ik` exists.**",
-        "",
-        "Until then, with the current posture estimate (`handmodel evaluate`: joint angles "
-        "from the segment directions, the fingertip predicted by the model), mean (SD) in mm:",
-        "",
-        "| hand | " + " | ".join(anth.DIGITS) + " | grand mean |",
-        "|---|" + "---:|" * (len(anth.DIGITS) + 1),
+        "| hand | posed with | " + " | ".join(anth.DIGITS) + " | grand mean |",
+        "|---|---|" + "---:|" * (len(anth.DIGITS) + 1),
     ]
     for s in ("right", "left"):
-        t = f["fingertip_error_posture"][s]
-        cells = " | ".join(
-            f"{t['digits_mean_mm'][d]:.1f} ({t['digits_sd_mm'][d]:.1f})" for d in anth.DIGITS
-        )
-        lines.append(f"| {s} | {cells} | {t['grand_mean_mm']:.1f} |")
+        for kind, t in f["fingertip_error"][s].items():
+            cells = " | ".join(
+                f"{t['digits_mean_mm'][d]:.1f} ({t['digits_sd_mm'][d]:.1f})" for d in anth.DIGITS
+            )
+            lines.append(f"| {s} | {kind} | {cells} | {t['grand_mean_mm']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
