@@ -36,7 +36,9 @@ def _add_trial_options(p: argparse.ArgumentParser) -> None:
         "--side", choices=("right", "left"), help="default: from the file or the markers"
     )
     p.add_argument(
-        "--rate-hz", type=float, dest="trial_rate_hz",
+        "--rate-hz",
+        type=float,
+        dest="trial_rate_hz",
         help="sampling rate of a file that states none (keypoint CSV without frame times)",
     )
 
@@ -46,7 +48,10 @@ def _load(args, path=None):
 
     path = args.trial if path is None else path
     return load_trial(
-        path, markerset=args.markerset, units=args.units, side=args.side,
+        path,
+        markerset=args.markerset,
+        units=args.units,
+        side=args.side,
         rate_hz=getattr(args, "trial_rate_hz", None),
     )
 
@@ -190,7 +195,10 @@ def cmd_fit(args) -> int:
     subject = _subject_id(args, trial, Path(args.trial[0]))
     params_path, urdf_path = out / f"{subject}.params.json", out / f"{subject}.urdf"
     check_outputs((params_path, urdf_path), out, args.force)
-    options = FitOptions(method=args.method, seed=args.seed)
+    boot = args.bootstrap
+    if boot is None:  # a keypoint replicate is a Huber mean, a marker one a local refit
+        boot = 200 if set(trial.point_kinds.values()) == {"centre"} else 30
+    options = FitOptions(method=args.method, seed=args.seed, bootstrap=boot)
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
 
@@ -496,6 +504,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "file's, else the file name)")  # fmt: skip
     p.add_argument("--method", choices=("refined", "esm"), default="refined")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bootstrap", type=int, metavar="N",
+                   help="block-bootstrap replicates for the 95%% interval of every length "
+                   "(default 200 for joint-centre keypoints, 30 for skin markers; 0: "
+                   "none)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     _add_trial_options(p)

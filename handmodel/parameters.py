@@ -67,6 +67,8 @@ class DigitParameters:
         tip_height_m: height of the fingertip marker (on the nail) above the distal
             segment's axis, dorsal; the distal length runs from the DIP (IP) centre to the
             marker, so the marker sits at ``tip_in_distal_m`` in the distal segment's frame.
+        links_ci95_m: optional 95 % interval (low, high) of each of the four links (palm origin
+            to base joint, then the three segments), from a block bootstrap over frames.
     """
 
     base_in_palm_m: tuple[float, float, float]
@@ -75,6 +77,7 @@ class DigitParameters:
     rest_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tip_height_m: float = 0.0
     name: str = field(default="digit", compare=False)
+    links_ci95_m: tuple[tuple[float, float], ...] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         n = self.name
@@ -86,6 +89,14 @@ class DigitParameters:
             self, "marker_depths_m", _vec(self.marker_depths_m, 3, f"{n}.marker_depths_m")
         )
         object.__setattr__(self, "rest_rpy_rad", _vec(self.rest_rpy_rad, 3, f"{n}.rest_rpy_rad"))
+        if self.links_ci95_m is not None:
+            ci = self.links_ci95_m
+            if len(ci) != 4:
+                raise ParameterError(f"{n}.links_ci95_m", f"expected 4 intervals, got {len(ci)}")
+            ci = tuple(_vec(pair, 2, f"{n}.links_ci95_m") for pair in ci)
+            if any(lo > hi for lo, hi in ci):
+                raise ParameterError(f"{n}.links_ci95_m", "an interval has low > high")
+            object.__setattr__(self, "links_ci95_m", ci)
         _in_range(f"{n}.lengths_m", self.lengths_m, *_SEGMENT_RANGE_M)
         _in_range(
             f"{n}.base_in_palm_m (distance from the wrist)", (self.base_length_m,), *_BASE_RANGE_M
@@ -119,13 +130,16 @@ class DigitParameters:
         return (math.sqrt(self.lengths_m[2] ** 2 - h * h), 0.0, h)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "base_in_palm_m": list(self.base_in_palm_m),
             "lengths_m": list(self.lengths_m),
             "marker_depths_m": list(self.marker_depths_m),
             "rest_rpy_rad": list(self.rest_rpy_rad),
             "tip_height_m": self.tip_height_m,
         }
+        if self.links_ci95_m is not None:
+            out["links_ci95_m"] = [list(pair) for pair in self.links_ci95_m]
+        return out
 
 
 @dataclass(frozen=True)
@@ -340,6 +354,7 @@ class HandParameters:
                     rest_rpy_rad=data["digits"][d].get("rest_rpy_rad", (0.0, 0.0, 0.0)),
                     tip_height_m=data["digits"][d].get("tip_height_m", 0.0),
                     name=d,
+                    links_ci95_m=data["digits"][d].get("links_ci95_m"),
                 )
                 for d in anth.DIGITS
             }
