@@ -105,7 +105,7 @@ def _final_prep(trial: MarkerTrial, result, options):
         for f in ("index", "middle", "little"):
             fit = result.digits[f]
             method = "refined" if fit.skin_model else "esm"
-            cost = F._DigitCost(f, prep, method, options.slide_penalty)
+            cost = F._DigitCost(f, prep, method, options.slide_penalty, options.nail_height_ratio)
             cost.iterations = 6
             full = np.full((prep.wrist_centre.shape[0], 4, 3), np.nan)
             full[cost.valid] = cost.centres(fit.x[None])[0]
