@@ -403,7 +403,7 @@ def _cma_minimize(
                 "seed": int(rng.integers(1, 2**31 - 1)),
                 "maxiter": options.max_iterations,
                 "tolfun": 1e-13,
-                "tolx": 2e-6,
+                "tolx": 2e-5,  # 20 um: the basin; the local passes that follow polish
                 "verbose": -9,
                 "CMA_stds": list(span / 4),
             }
