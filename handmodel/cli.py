@@ -237,8 +237,36 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_batch(args) -> int:
+    from .batch import BatchSettings, run_batch
+    from .fit import FitOptions
+
+    options = FitOptions(method=args.method, seed=args.seed, max_iterations=args.max_iterations)
+    result = run_batch(args.source, args.out, BatchSettings(options, viewer=args.viewer),
+                       workers=args.workers, scheduler=args.scheduler, force=args.force,
+                       progress=not args.quiet, side=args.side, markerset=args.markerset,
+                       units=args.units)  # fmt: skip
+    n, failed = len(result.outcomes), result.failed
+    print(f"{n} subject(s): {result.count('done')} fitted, {result.count('skipped')} unchanged "
+          f"(skipped), {len(failed)} failed; {result.seconds:.1f} s ({result.runner})")  # fmt: skip
+    if result.pooled:
+        print("pooled fingertip error, grand mean I-V: "
+              + ", ".join(f"{k} {v:.2f} mm" for k, v in result.pooled.items()))  # fmt: skip
+    for path in result.files.values():
+        print(path)
+    for o in failed:
+        print(f"handmodel batch: {o.subject}: {o.error}", file=sys.stderr)
+    if failed:
+        print(f"handmodel batch: {len(failed)} of {n} subject(s) failed "
+              f"(see {result.files['report']})", file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
+    from .fit import FitOptions
+
     parser = argparse.ArgumentParser(
         prog="handmodel",
         description="Subject-specific 25-DOF hand models (URDF) from motion capture of dorsal "
@@ -335,6 +363,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("batch", help="fit and evaluate a cohort, in parallel, resumable",
+                       description="Fit and evaluate every subject of a cohort: a folder (one "
+                       "subfolder, or one file-name prefix before '_', per subject; ID.truth."
+                       "json beside a simulated trial gives the oracle) or a manifest (.csv or "
+                       ".toml: subject, trials, side, markerset, units, hand_length_m, "
+                       "hand_breadth_m). Writes DIR/subjects/ID/ per subject (what fit and "
+                       "evaluate write) and the cohort's report.md, table2.md, lengths.csv, "
+                       "lengths_vs_buchholz.png and summary.json. A subject whose inputs and "
+                       "settings are unchanged is skipped; a failed subject is reported and "
+                       "the exit status is 1.")  # fmt: skip
+    p.add_argument("source", type=Path, help="cohort folder or manifest (.csv, .toml)")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786 (needs "
+                   "handmodel[cluster]; workers must see the files)")  # fmt: skip
+    p.add_argument("--method", choices=("refined", "esm"), default="refined")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-iterations", type=int, default=FitOptions.max_iterations,
+                   help="CMA-ES generations per run (default %(default)s; fewer is faster "
+                   "and less exact)")  # fmt: skip
+    p.add_argument("--viewer", action="store_true", help="also write a viewer page per subject")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true",
+                   help="redo every subject; write into a folder batch did not make")  # fmt: skip
+    _add_trial_options(p)
+    p.set_defaults(func=cmd_batch)
     return parser
 
 
