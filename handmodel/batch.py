@@ -26,6 +26,7 @@ import re
 import shutil
 import signal
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -445,7 +446,7 @@ def lengths_rows(fit, spec: SubjectSpec) -> list[dict]:
                 "sd_over_frames_m": f"{links[i].sd_m:.9f}",
                 "n_frames": links[i].n_frames,
                 "constrained": "yes" if links[i].constrained else "no",
-                "hand_length_m": f"{hl:.6f}",
+                "hand_length_m": f"{hl:.9f}",
                 "hand_length_source": "given" if given else "fit",
                 "buchholz_m": f"{buchholz.digit(d).links_m[i]:.9f}",
             })  # fmt: skip
@@ -544,8 +545,16 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
     write_atomic(out / RECORD, json.dumps(record, indent=2) + "\n")  # written last
 
 
+# URDF rendering (xacro's module state, redirected stdout) is not thread-safe: the subjects
+# of one process run one at a time; parallelism comes from processes.
+_ONE_SUBJECT_PER_PROCESS = threading.Lock()
+
+
 def run_subject(job: SubjectJob) -> SubjectOutcome:
     """Fit and evaluate one subject into ``job.staging_dir``; never raises for bad input.
+
+    Thread-safe: the subjects of one process (a Dask worker with several threads) run one at
+    a time.
 
     Returns:
         A "done" outcome, or a "failed" one whose ``error`` is one line naming the problem
@@ -553,19 +562,21 @@ def run_subject(job: SubjectJob) -> SubjectOutcome:
     """
     import socket
 
-    t0 = time.perf_counter()
     sid = job.spec.subject
     where = f"{socket.gethostname()}:{os.getpid()}"
-    try:
-        key, inputs = subject_key(job.spec, job.settings)
-        job.staging_dir.mkdir(parents=True, exist_ok=True)
-        _write_subject(job, key, inputs)
-        status, error = "done", ""
-    except HandModelError as exc:
-        status, error = "failed", _one_line(exc)
-    except Exception as exc:  # a bug must not stop the cohort either; it is reported
-        status, error = "failed", _one_line(f"internal error ({type(exc).__name__}: {exc})")
-    return SubjectOutcome(sid, status, error, time.perf_counter() - t0, _peak_rss_mb(), where)
+    with _ONE_SUBJECT_PER_PROCESS:
+        t0 = time.perf_counter()
+        try:
+            key, inputs = subject_key(job.spec, job.settings)
+            job.staging_dir.mkdir(parents=True, exist_ok=True)
+            _write_subject(job, key, inputs)
+            status, error = "done", ""
+        except HandModelError as exc:
+            status, error = "failed", _one_line(exc)
+        except Exception as exc:  # a bug must not stop the cohort either; it is reported
+            status, error = "failed", _one_line(f"internal error ({type(exc).__name__}: {exc})")
+        seconds = time.perf_counter() - t0
+    return SubjectOutcome(sid, status, error, seconds, _peak_rss_mb(), where)
 
 
 # ---------------------------------------------------------------------------- the folder
@@ -668,7 +679,7 @@ class _Runner:
             except ImportError:
                 raise DependencyError("dask[distributed]", "--scheduler") from None
             try:
-                self.client = Client(scheduler, timeout="20s", set_as_default=False)
+                self.client = Client(scheduler, set_as_default=False)  # dask config: timeout
             except (OSError, TimeoutError, ValueError) as exc:
                 raise HandModelError(
                     f"cannot reach the Dask scheduler at {scheduler} ({_one_line(exc)})"
@@ -715,7 +726,10 @@ class _Runner:
             if interrupted and self.client is None:  # a pool's workers stop now
                 for proc in procs:
                     proc.terminate()
-            self.executor.shutdown(wait=not interrupted, cancel_futures=True)
+            if self.client is None:
+                self.executor.shutdown(wait=not interrupted, cancel_futures=True)
+            else:  # a ClientExecutor cancels what is left when it does not wait
+                self.executor.shutdown(wait=not interrupted)
             for proc in procs:
                 proc.join(timeout=5)
         if self.client is not None:
@@ -725,8 +739,6 @@ class _Runner:
 @contextlib.contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
     """SIGTERM stops the run like Ctrl-C (in the main thread only)."""
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return
