@@ -374,6 +374,8 @@ class SubjectOutcome:
         status: "done" (fitted in this run), "skipped" (outputs up to date) or "failed".
         error: one line naming the problem (failed only).
         seconds: wall time of the worker.
+        cpu_seconds: CPU time of the worker's process meanwhile (less than ``seconds`` when
+            other programs share the cores).
         peak_rss_mb: peak resident memory of the worker's process (MiB).
         worker: where it ran (host:pid).
     """
@@ -382,6 +384,7 @@ class SubjectOutcome:
     status: str
     error: str = ""
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
     peak_rss_mb: float = 0.0
     worker: str = ""
 
@@ -565,7 +568,7 @@ def run_subject(job: SubjectJob) -> SubjectOutcome:
     sid = job.spec.subject
     where = f"{socket.gethostname()}:{os.getpid()}"
     with _ONE_SUBJECT_PER_PROCESS:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             key, inputs = subject_key(job.spec, job.settings)
             job.staging_dir.mkdir(parents=True, exist_ok=True)
@@ -575,8 +578,8 @@ def run_subject(job: SubjectJob) -> SubjectOutcome:
             status, error = "failed", _one_line(exc)
         except Exception as exc:  # a bug must not stop the cohort either; it is reported
             status, error = "failed", _one_line(f"internal error ({type(exc).__name__}: {exc})")
-        seconds = time.perf_counter() - t0
-    return SubjectOutcome(sid, status, error, seconds, _peak_rss_mb(), where)
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return SubjectOutcome(sid, status, error, seconds, cpu, _peak_rss_mb(), where)
 
 
 # ---------------------------------------------------------------------------- the folder
@@ -1020,6 +1023,16 @@ def lengths_figure(rows: list[dict], path: Path) -> Path:
     return path
 
 
+def _write_if_changed(path: Path, text: str) -> Path:
+    """Write ``text`` atomically unless the file holds it already (a rerun touches nothing)."""
+    try:
+        if path.read_text(encoding="utf-8") == text:
+            return path
+    except (OSError, UnicodeDecodeError):
+        pass
+    return write_atomic(path, text, force=True)
+
+
 def write_cohort_report(out: Path, outcomes: list[SubjectOutcome]) -> tuple[dict, dict]:
     """Table 2, the lengths CSV, the figure, report.md and summary.json of the cohort.
 
@@ -1042,11 +1055,18 @@ def write_cohort_report(out: Path, outcomes: list[SubjectOutcome]) -> tuple[dict
     pooled = table2_stats(all_evals)
     files: dict[str, Path] = {}
     table = table2_text(pooled, per_subject)
-    files["table2"] = write_atomic(out / COHORT_FILES["table2"], "# Table 2 of the cohort\n\n"
-                                   + table, force=True)  # fmt: skip
-    files["lengths"] = write_atomic(out / COHORT_FILES["lengths"], _csv_text(all_rows), force=True)
-    if all_rows:
-        files["figure"] = lengths_figure(all_rows, out / COHORT_FILES["figure"])
+    files["table2"] = _write_if_changed(out / COHORT_FILES["table2"],
+                                        "# Table 2 of the cohort\n\n" + table)  # fmt: skip
+    lengths_text = _csv_text(all_rows)
+    figure = out / COHORT_FILES["figure"]
+    unchanged = (
+        (out / COHORT_FILES["lengths"]).is_file()
+        and figure.is_file()
+        and ((out / COHORT_FILES["lengths"]).read_text(encoding="utf-8") == lengths_text)
+    )
+    files["lengths"] = _write_if_changed(out / COHORT_FILES["lengths"], lengths_text)
+    if all_rows:  # the figure of the same lengths is the same figure: not drawn again
+        files["figure"] = figure if unchanged else lengths_figure(all_rows, figure)
     n_ok = len(per_subject)
     lines = [
         "# Cohort report",
@@ -1066,7 +1086,7 @@ def write_cohort_report(out: Path, outcomes: list[SubjectOutcome]) -> tuple[dict
         "",
         table,
     ]
-    files["report"] = write_atomic(out / COHORT_FILES["report"], "\n".join(lines), force=True)
+    files["report"] = _write_if_changed(out / COHORT_FILES["report"], "\n".join(lines))
     summary = {
         "subjects": {
             o.subject: ({"status": "failed", "error": dict(failures)[o.subject]}
@@ -1084,7 +1104,7 @@ def write_cohort_report(out: Path, outcomes: list[SubjectOutcome]) -> tuple[dict
         },
         "handmodel": __version__,
     }  # fmt: skip
-    files["summary"] = write_atomic(out / COHORT_FILES["summary"],
-                                    json.dumps(summary, indent=2) + "\n", force=True)  # fmt: skip
+    files["summary"] = _write_if_changed(out / COHORT_FILES["summary"],
+                                         json.dumps(summary, indent=2) + "\n")  # fmt: skip
     grand = {row: _grand(stats)[1] for row, stats in pooled.items()}
     return files, grand

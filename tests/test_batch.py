@@ -197,6 +197,7 @@ def test_second_run_skips_all(first, cohort, capsys):
     params_before = {s: (out / "subjects" / s / f"{s}.params.json").read_bytes()
                      for s in SUBJECTS}  # fmt: skip
     report_before = (out / "report.md").read_bytes()
+    cohort_mtimes = {name: (out / name).stat().st_mtime_ns for name in COHORT_FILES}
     rc, stdout, err = batch(capsys, cohort, "--out", out)
     assert rc == 0, err
     assert counts(stdout) == (0, 3, 0)
@@ -205,6 +206,7 @@ def test_second_run_skips_all(first, cohort, capsys):
     for s in SUBJECTS:
         assert (out / "subjects" / s / f"{s}.params.json").read_bytes() == params_before[s]
     assert (out / "report.md").read_bytes() == report_before  # no timings in the report
+    assert {name: (out / name).stat().st_mtime_ns for name in COHORT_FILES} == cohort_mtimes
 
 
 def test_changing_one_trial_redoes_that_subject_only(first, cohort, tmp_path, capsys):
