@@ -227,8 +227,9 @@ def _manifest_value(raw, name: str, where: str, base: Path):
         items = raw if isinstance(raw, list) else str(raw).split(";")
         paths = tuple(base / str(t).strip() for t in items if str(t).strip())
         return paths or None
-    if name == "markerset":
-        return base / str(raw).strip()
+    if name == "markerset":  # a file beside the manifest, or a built-in marker set's name
+        path = base / str(raw).strip()
+        return path if path.exists() or "/" in str(raw) or "." in str(raw) else Path(raw.strip())
     if not isinstance(raw, str):
         raise HandModelError(f"{where}: {name} must be text, not {raw!r}")
     return raw.strip()
@@ -320,7 +321,7 @@ def subject_inputs(spec: SubjectSpec) -> list[Path]:
         truth = truth_paths(trial)[0]
         if truth.exists():
             files.append(truth)
-    if spec.markerset is not None:
+    if spec.markerset is not None and spec.markerset.is_file():  # else a built-in name
         files.append(spec.markerset)
     return files
 
@@ -343,6 +344,7 @@ def subject_key(spec: SubjectSpec, settings: BatchSettings) -> tuple[str, list[d
         "hand_length_m": spec.hand_length_m,
         "hand_breadth_m": spec.hand_breadth_m,
         "trials": [t.name for t in spec.trials],
+        "markerset": None if spec.markerset is None else spec.markerset.name,
     }
     feed("handmodel", __version__.encode())
     feed("settings", json.dumps(settings.to_dict(), sort_keys=True).encode())
@@ -488,13 +490,11 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
     from .export import urdf_to_mjcf
     from .fit import fit_trial
     from .formats import load_trial
-    from .markers import MarkerSet
     from .template import render_urdf
 
     spec, out = job.spec, job.staging_dir
     sid = spec.subject
-    markerset = MarkerSet.from_file(spec.markerset) if spec.markerset else None
-    trials = [load_trial(p, markerset=markerset, units=spec.units, side=spec.side)
+    trials = [load_trial(p, markerset=spec.markerset, units=spec.units, side=spec.side)
               for p in spec.trials]  # fmt: skip
     fit = fit_trial(trials, subject=sid, side=spec.side, options=job.settings.options)
     files: dict[str, Path] = {}

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmark: ``handmodel batch`` on simulated cohorts, serial against 2 workers against Dask.
 
-Usage: python scripts/bench_batch.py [--subjects 40] [--duration-s 10] [--out out/bench_batch]
+Usage: python scripts/bench_batch.py [--subjects 40] [--duration-s 4] [--out out/bench_batch]
                                      [--md docs/results/batch.md] [--quick]
 
 Simulates a cohort (one ball grasp per subject, 60 Hz, default skin artefacts, truth files
@@ -220,10 +220,10 @@ def write_markdown(results: dict, path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=40)
-    ap.add_argument("--duration-s", type=float, default=10.0)
+    ap.add_argument("--duration-s", type=float, default=4.0)
     ap.add_argument("--lengths", default="1,10,60", help="trial lengths (s) to scale over")
-    ap.add_argument("--length-subjects", type=int, default=4)
-    ap.add_argument("--counts", default="5,10,20", help="cohort sizes to scale over")
+    ap.add_argument("--length-subjects", type=int, default=2)
+    ap.add_argument("--counts", default="10,20", help="cohort sizes to scale over")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_batch")
     ap.add_argument("--md", type=Path, default=ROOT / "docs" / "results" / "batch.md")
     ap.add_argument("--seed", type=int, default=0)

@@ -224,17 +224,31 @@ def test_changing_one_trial_redoes_that_subject_only(first, cohort, tmp_path, ca
 
 
 def test_settings_are_part_of_the_key_and_force_redoes(first, cohort, tmp_path, capsys):
+    """A measured hand size, another seed, --force and --viewer; one subject: two fits."""
     c, o = copy_run(first, cohort, tmp_path)
-    manifest = c / "one.csv"  # one subject of the cohort keeps this to two fits
-    manifest.write_text("subject,trials\nS01,S01.trc\n")
-    rc, stdout, _ = batch(capsys, manifest, "--out", o)  # same inputs, same settings
-    assert rc == 0 and counts(stdout) == (0, 1, 0)
-    rc, stdout, _ = batch(capsys, manifest, "--out", o, "--workers", "1", "--seed", "1")
+    manifest = c / "one.csv"
+    manifest.write_text("subject,trials,hand_length_m,hand_breadth_m\nS01,S01.trc,0.19,0.085\n")
+    rc, stdout, _ = batch(capsys, manifest, "--out", o, "--workers", "1")
+    assert rc == 0 and counts(stdout) == (1, 0, 0)  # the size given is part of the key
+    folder = o / "subjects" / "S01"
+    ev = json.loads((folder / "evaluation" / "S01.trc.json").read_text())
+    assert ev["baseline_size"] == {"how": "given", "hand_length_m": 0.19, "hand_breadth_m": 0.085}
+    with open(o / "lengths.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["hand_length_m"], r["hand_length_source"]) for r in rows} == {
+        ("0.190000000", "given")
+    }
+    distal = next(r for r in rows if r["digit"] == "ring" and r["link"] == "distal")
+    assert float(distal["buchholz_m"]) == pytest.approx(0.107 * 0.19, abs=1e-9)
+    rc, stdout, _ = batch(capsys, manifest, "--out", o, "--seed", "1")
     assert rc == 0 and counts(stdout) == (1, 0, 0)
     rc, stdout, _ = batch(capsys, manifest, "--out", o, "--seed", "1")
     assert rc == 0 and counts(stdout) == (0, 1, 0)
-    rc, stdout, _ = batch(capsys, manifest, "--out", o, "--seed", "1", "--force")
+    assert not (folder / "S01.html").exists()
+    rc, stdout, _ = batch(capsys, manifest, "--out", o, "--seed", "1", "--force", "--viewer")
     assert rc == 0 and counts(stdout) == (1, 0, 0)
+    assert "S01.html" in json.loads((folder / "batch.json").read_text())["files"]
+    assert (folder / "S01.html").stat().st_size > 10_000
 
 
 # ------------------------------------------------------------------ a bad subject
