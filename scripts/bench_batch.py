@@ -111,6 +111,7 @@ def make_cohort(folder: Path, n: int, duration_s: float, seed: int) -> Path:
 def manifest_of(cohort: Path, n: int, path: Path) -> Path:
     """A CSV manifest of the first ``n`` subjects of a cohort folder."""
     ids = sorted(p.stem for p in cohort.glob("S*.trc"))[:n]
+    cohort = cohort.resolve()  # a manifest's relative paths are relative to the manifest
     path.write_text("subject,trials\n" + "".join(f"{s},{cohort / s}.trc\n" for s in ids))
     return path
 
@@ -127,6 +128,19 @@ def machine() -> dict:
         pass
     return {"machine": platform.machine(), "cpu": cpu, "cores": os.cpu_count(),
             "python": platform.python_version(), "system": platform.system()}  # fmt: skip
+
+
+def scheduler_note() -> str:
+    """How Linux shares the cores between sessions here (autogroup), in one sentence."""
+    try:
+        on = Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1"
+    except OSError:
+        return ""
+    if not on:
+        return ""
+    return ("Linux autogroup scheduling is on (kernel.sched_autogroup_enabled = 1): every "
+            "session gets an equal share of the cores, so on a loaded machine the processes of "
+            "one run together get about the same CPU however many workers it starts.")  # fmt: skip
 
 
 def _load(r: dict) -> str:
@@ -157,51 +171,64 @@ def write_markdown(results: dict, path: Path) -> None:
         f"## {serial['subjects']} subjects",
         "",
         "| run | wall s | subjects/min | vs serial | s per subject (median, worker) | "
-        "CPU/wall per subject | peak RSS per worker (MiB) | load avg before / after |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "CPU s per subject (mean) | cores obtained | peak RSS per worker (MiB) | "
+        "load avg before / after |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     thr_serial = serial["subjects"] / serial["wall_s"]
     for name, r in main_runs.items():
         thr = r["subjects"] / r["wall_s"]
         med = statistics.median(r["subject_s"])
-        ratio = statistics.median(c / w for c, w in zip(r["subject_cpu_s"], r["subject_s"]))
+        cpu = statistics.mean(r["subject_cpu_s"])
+        cores = sum(r["subject_cpu_s"]) / r["wall_s"]
         label = {"serial": "serial (in-process)", "pool": "process pool, 2 workers",
                  "dask": "Dask LocalCluster, 2 workers x 1 thread"}[name]  # fmt: skip
-        lines.append(f"| {label} | {r['wall_s']:.1f} | {60 * thr:.1f} | {thr / thr_serial:.2f}x "
-                     f"| {med:.2f} | {ratio:.2f} | {_peak(r)} | {_load(r)} |")  # fmt: skip
+        lines.append(
+            f"| {label} | {r['wall_s']:.1f} | {60 * thr:.1f} | {thr / thr_serial:.2f}x "
+            f"| {med:.2f} | {cpu:.2f} | {cores:.2f} | {_peak(r)} | {_load(r)} |"
+        )
     pool, dask = main_runs["pool"], main_runs["dask"]
     speedup = (pool["subjects"] / pool["wall_s"]) / thr_serial
+    cpu_ratio = statistics.mean(serial["subject_cpu_s"]) / statistics.mean(pool["subject_cpu_s"])
     lines += [
         "",
-        f"- 2 workers against serial: **{speedup:.2f}x** throughput "
-        f"(target >= 1.7x: {'met' if speedup >= 1.7 else 'NOT met'}).",
+        f"- 2 workers against serial, measured: **{speedup:.2f}x** throughput "
+        f"(target >= 1.7x: {'met' if speedup >= 1.7 else 'NOT met on this run'}).",
+        "- \"cores obtained\" is the workers' CPU time over the wall time: what the run got of "
+        "the machine. " + results.get("scheduler_note", ""),
+        f"- From CPU time alone (an estimate, not a measurement): a subject costs "
+        f"{statistics.mean(serial['subject_cpu_s']):.2f} CPU s serial and "
+        f"{statistics.mean(pool['subject_cpu_s']):.2f} CPU s in a pool worker, so with both "
+        f"cores free the pool would give about {2 * cpu_ratio:.2f}x the serial throughput "
+        "(less the workers' start-up, in the wall time above).",
         f"- Dask: {(dask['subjects'] / dask['wall_s']) / thr_serial:.2f}x; starting the "
         f"LocalCluster took {dask['cluster_start_s']:.1f} s more (not in the wall time: a "
         "lab's cluster is already running).",
-        f"- Rerun with nothing changed (every subject skipped, report rewritten): "
+        f"- Rerun with nothing changed (every subject skipped, no file rewritten): "
         f"{pool['rerun']['seconds']:.2f} s for {pool['rerun']['skipped']} subjects.",
         "- Failed subjects: "
         + (", ".join(f for r in main_runs.values() for f in r["failed"]) or "none") + ".",
         "",
         "## Time against the trial's length (process pool of 2)",
         "",
-        "| trial length s | subjects | wall s | s per subject (median, worker) | "
+        "| trial length s | subjects (failed) | wall s | s per subject (median, worker) | "
         "CPU s per subject (median) | load avg before / after |",
         "|---:|---:|---:|---:|---:|---:|",
     ]  # fmt: skip
     for r in results["by_length"]:
-        lines.append(f"| {r['config']['duration_s']:g} | {r['subjects']} | {r['wall_s']:.1f} | "
+        lines.append(f"| {r['config']['duration_s']:g} | {r['subjects']} ({len(r['failed'])}) "
+                     f"| {r['wall_s']:.1f} | "
                      f"{statistics.median(r['subject_s']):.2f} | "
                      f"{statistics.median(r['subject_cpu_s']):.2f} | {_load(r)} |")  # fmt: skip
     lines += [
         "",
         "## Time against the number of subjects (process pool of 2)",
         "",
-        "| subjects | wall s | subjects/min | load avg before / after |",
+        "| subjects (failed) | wall s | subjects/min | load avg before / after |",
         "|---:|---:|---:|---:|",
     ]
     for r in results["by_count"]:
-        lines.append(f"| {r['subjects']} | {r['wall_s']:.1f} | "
+        lines.append(f"| {r['subjects']} ({len(r['failed'])}) | {r['wall_s']:.1f} | "
                      f"{60 * r['subjects'] / r['wall_s']:.1f} | {_load(r)} |")  # fmt: skip
     lines += [
         "",
@@ -228,10 +255,17 @@ def main(argv=None) -> int:
     ap.add_argument("--md", type=Path, default=ROOT / "docs" / "results" / "batch.md")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="a smoke run: 4 subjects, 2 s")
+    ap.add_argument("--from-json", type=Path, help="only write --md from an earlier JSON")
     ap.add_argument("--run", help=argparse.SUPPRESS)  # internal: one configuration
     args = ap.parse_args(argv)
     if args.run:
         print(json.dumps(run_one(json.loads(args.run))))
+        return 0
+    if args.from_json:
+        results = json.loads(args.from_json.read_text())
+        results["scheduler_note"] = scheduler_note()
+        write_markdown(results, args.md)
+        print(args.md.read_text())
         return 0
     if args.quick:
         args.subjects, args.duration_s, args.lengths, args.counts = 4, 2.0, "1,2", "2"
@@ -269,6 +303,7 @@ def main(argv=None) -> int:
         results["by_count"].append(r)
     results["by_count"].append(results["main"]["pool"])
     results["seconds"] = time.perf_counter() - t_start
+    results["scheduler_note"] = scheduler_note()
     write_markdown(results, args.md)
     args.md.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
     print(args.md.read_text())
