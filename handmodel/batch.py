@@ -33,11 +33,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import __version__
+from . import __version__, formats
 from . import anthropometry as anth
 from .errors import DependencyError, HandModelError, TrialError
 from .fit import LINK_NAMES, FitOptions
-from .formats import SUFFIXES
 from .output import atomic_path, write_atomic
 
 RECORD = "batch.json"
@@ -77,6 +76,8 @@ LENGTH_COLUMNS = (
     "hand_length_source",
     "buchholz_m",
 )
+TRIAL_SUFFIXES: tuple[str, ...] = getattr(formats, "READ_SUFFIXES", formats.SUFFIXES)
+"""The trial files a cohort folder may hold (those :func:`handmodel.formats.load_trial` reads)."""
 _SUBJECT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -146,7 +147,9 @@ class BatchSettings:
 
 
 def _is_trial(path: Path) -> bool:
-    return path.is_file() and path.suffix.lower() in SUFFIXES and not path.name.startswith(".")
+    return (
+        path.is_file() and path.suffix.lower() in TRIAL_SUFFIXES and not path.name.startswith(".")
+    )
 
 
 def _prefix(path: Path) -> str:
@@ -187,7 +190,9 @@ def discover(
             f"not '{source.suffix or source.name}'"
         )
     if not specs:
-        raise HandModelError(f"{source}: no subject found (trial files are {', '.join(SUFFIXES)})")
+        raise HandModelError(
+            f"{source}: no subject found (trial files are {', '.join(TRIAL_SUFFIXES)})"
+        )
     seen: dict[str, SubjectSpec] = {}
     for spec in specs:
         if spec.subject in seen:
@@ -404,25 +409,17 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-def _interval_of(link, digit_dict: dict, digit: str, i: int) -> tuple[float, float] | None:
-    """The 95 % interval of link ``i`` of a digit, where the fit reports one.
+def _interval_of(digit_params, i: int) -> tuple[float, float] | None:
+    """The 95 % interval of link ``i`` of a digit, where the fit gives one.
 
-    Read from a field of the link's diagnostics, or from the parameters JSON of the digit,
-    whose name says interval or CI: four (lo, hi) pairs for the links, or three for the
-    segments.
+    Read from ``DigitParameters.links_ci95_m`` (four (low, high) pairs: palm origin to the
+    base joint, then the three segments), which the fit fills when it bootstraps.
     """
-    for name in ("ci95_m", "interval_m", "ci_m", "interval95_m"):
-        value = getattr(link, name, None)
-        if value is not None and len(value) == 2:
-            return float(value[0]), float(value[1])
-    for key, value in digit_dict.items():
-        if not re.search(r"(^|_)(ci|ci95|interval|intervals)(_|$)", key):
-            continue
-        if isinstance(value, list) and len(value) in (3, 4):
-            j = i if len(value) == 4 else i - 1
-            if 0 <= j < len(value) and isinstance(value[j], list) and len(value[j]) == 2:
-                return float(value[j][0]), float(value[j][1])
-    return None
+    intervals = getattr(digit_params, "links_ci95_m", None)
+    if not intervals:
+        return None
+    low, high = intervals[i]
+    return float(low), float(high)
 
 
 def lengths_rows(fit, spec: SubjectSpec) -> list[dict]:
@@ -434,12 +431,11 @@ def lengths_rows(fit, spec: SubjectSpec) -> list[dict]:
     hl = spec.hand_length_m if given else params.hand_length_m
     hb = spec.hand_breadth_m if given else params.hand_breadth_m
     buchholz = HandParameters.from_buchholz(hl, hb, side=params.side)
-    digits_json = params.to_dict()["digits"]
     rows = []
     for d in anth.DIGITS:
         links = fit.digits[d].links
         for i, (name, length) in enumerate(zip(LINK_NAMES[d], params.digit(d).links_m)):
-            interval = _interval_of(links[i], digits_json[d], d, i)
+            interval = _interval_of(params.digit(d), i)
             rows.append({
                 "subject": params.subject,
                 "side": params.side,

@@ -167,16 +167,14 @@ def test_lengths_csv_holds_every_length(first):
 
 
 def test_interval_read_where_the_parameters_carry_one():
-    class Link:  # diagnostics without an interval field
-        pass
+    class Digit:  # DigitParameters with or without the fit's bootstrap intervals
+        links_ci95_m = None
 
-    digit = {"lengths_m": [0.04, 0.025, 0.018],
-             "lengths_ci95_m": [[0.039, 0.041], [0.024, 0.026], [0.017, 0.019]]}  # fmt: skip
-    assert _interval_of(Link(), digit, "index", 0) is None  # the wrist link: not given
-    assert _interval_of(Link(), digit, "index", 2) == (0.024, 0.026)
-    link = Link()
-    link.ci95_m = (0.01, 0.02)
-    assert _interval_of(link, {}, "index", 1) == (0.01, 0.02)
+    assert _interval_of(Digit(), 1) is None
+    digit = Digit()
+    digit.links_ci95_m = ((0.08, 0.09), (0.039, 0.041), (0.024, 0.026), (0.017, 0.019))
+    assert _interval_of(digit, 0) == (0.08, 0.09)
+    assert _interval_of(digit, 2) == (0.024, 0.026)
 
 
 def test_combine_is_the_statistics_of_the_union():
