@@ -39,7 +39,7 @@ DFKI_TSV = Path("dfki_hand_embodiment") / "recording.tsv"
 
 
 def _default_data() -> Path:
-    for p in (REPO.parent.parent / "shared" / "data" / "real", Path("/work/shared/data/real")):
+    for p in (REPO.parent / "shared" / "data" / "real", Path("/work/shared/data/real")):
         if p.exists():
             return p
     return REPO.parent / "shared" / "data" / "real"

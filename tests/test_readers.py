@@ -20,7 +20,7 @@ from handmodel.formats import load_trial, write_csv, write_trc
 from handmodel.markers import MarkerSet, MarkerTrial, validate_trial
 
 REPO = Path(__file__).resolve().parents[1]
-REAL = REPO.parent.parent / "shared" / "data" / "real"
+REAL = REPO.parent / "shared" / "data" / "real"  # shared/ lies beside the checkout
 if not REAL.exists():
     REAL = Path("/work/shared/data/real")
 DFKI = REAL / "dfki_hand_embodiment" / "recording.tsv"

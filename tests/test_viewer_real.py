@@ -24,7 +24,7 @@ from handmodel.model import HandModel
 from handmodel.study import viewer_data
 
 REPO = Path(__file__).resolve().parents[1]
-REAL = REPO.parent.parent / "shared" / "data" / "real"
+REAL = REPO.parent / "shared" / "data" / "real"  # shared/ lies beside the checkout
 if not REAL.exists():
     REAL = Path("/work/shared/data/real")
 CALISCOPE = REAL / "caliscope_holistic" / "xyz_SIMPLE_HOLISTIC.csv"
