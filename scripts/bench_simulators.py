@@ -28,7 +28,7 @@ from bench_artefacts import wobble  # noqa: E402
 
 from handmodel import anthropometry as anth  # noqa: E402
 from handmodel import myohand, synth  # noqa: E402
-from handmodel.evaluation import evaluate  # noqa: E402
+from handmodel.evaluation import evaluate, oracle_markers  # noqa: E402
 from handmodel.fit import fit_trial  # noqa: E402
 from handmodel.parameters import HandParameters  # noqa: E402
 from handmodel.synth import SkinArtefacts  # noqa: E402
@@ -52,6 +52,7 @@ def run_row(sim_module, skin, add_wobble: bool, with_cal: bool, n: int, seed: in
     study = sim_module.simulate_study(n, seed, "right", None, skin, True)
     err = {"refined": [], "esm": [], "buchholz": []}
     tips = {"model": [], "baseline": [], "oracle": []}
+    strict = {"model": [], "baseline": [], "oracle": []}
     seconds = []
     for i, (grasp, cal) in enumerate(study):
         rng = np.random.default_rng(seed * 100 + i)
@@ -66,14 +67,21 @@ def run_row(sim_module, skin, add_wobble: bool, with_cal: bool, n: int, seed: in
         err["esm"].append(phalanx_errors_mm(result.esm.params, truth))
         santos = HandParameters.from_buchholz(truth.hand_length_m, truth.hand_breadth_m)
         err["buchholz"].append(phalanx_errors_mm(santos, truth))
-        ev = evaluate(trials[0], result.params, truth=truth).to_dict()
+        # the oracle: the true hand with the simulator's own marker model where we have it in
+        # our model's form (ours: skin terms included); MyoHand's skinned markers are not,
+        # so its oracle uses the markers our model derives from the true geometry
+        markers = oracle_markers(grasp) if sim_module is synth else None
+        ev = evaluate(trials[0], result.params, truth=truth, truth_markers=markers)
         for row in tips:
-            tips[row].append(ev[row]["grand_mean_mm"] if ev.get(row) else np.nan)
+            summary = getattr(ev, row)
+            tips[row].append(summary.grand_mean_mm if summary else np.nan)
+            strict[row].append(summary.tip_left_out_grand_mean_mm if summary else np.nan)
     e = {k: np.array(v) for k, v in err.items()}
     return {
         "rmse": {k: float(np.sqrt(np.mean(v**2))) for k, v in e.items()},
         "bias": e["refined"].mean(axis=(0, 1)),
         "tips": {k: float(np.mean(v)) for k, v in tips.items()},
+        "strict": {k: float(np.mean(v)) for k, v in strict.items()},
         "seconds": float(np.median(seconds)),
     }
 
@@ -86,8 +94,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     lines = [
         "| simulator | motion | artefacts | refined | ESM | Buchholz | bias prox / mid / dist "
-        "(refined) | fingertip fitted / SANTOS / oracle | fit s |",
-        "|---|---|---|---:|---:|---:|---|---|---:|",
+        "(refined) | fingertip fitted / SANTOS / oracle | tip left out: fitted / SANTOS / "
+        "oracle | fit s |",
+        "|---|---|---|---:|---:|---:|---|---|---|---:|",
     ]
     t_start = time.time()
     for sim_name, module in SIMULATORS.items():
@@ -96,10 +105,11 @@ def main(argv=None) -> int:
                 r = run_row(module, skin, add_wobble, with_cal, args.subjects, args.seed)
                 bias = " / ".join(f"{v:+.2f}" for v in r["bias"])
                 tips = " / ".join(f"{r['tips'][k]:.2f}" for k in ("model", "baseline", "oracle"))
+                out = " / ".join(f"{r['strict'][k]:.2f}" for k in ("model", "baseline", "oracle"))
                 lines.append(
                     f"| {sim_name} | {motion} | {art} | {r['rmse']['refined']:.2f} | "
                     f"{r['rmse']['esm']:.2f} | {r['rmse']['buchholz']:.2f} | {bias} | {tips} | "
-                    f"{r['seconds']:.2f} |"
+                    f"{out} | {r['seconds']:.2f} |"
                 )
                 print(lines[-1], flush=True)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -108,7 +118,10 @@ def main(argv=None) -> int:
         "Produced by `python scripts/bench_simulators.py` "
         f"({args.subjects} right-hand subjects per row, seed {args.seed}). Phalanx length RMS "
         "error in mm over the 15 phalanges of every subject; bias: mean signed error per "
-        "segment; fingertip: grand mean error (mm) of `handmodel.evaluate` on the grasp.\n\n"
+        "segment; fingertip: grand mean error (mm) of `handmodel.evaluate` on the grasp (IK "
+        "postures; all markers, and each tip left out of its digit's IK). MyoHand's oracle "
+        "has the true skeleton but our model's marker geometry, not MyoHand's skinned "
+        "markers.\n\n"
         + "\n".join(lines)
         + "\n\nBars (DESIGN.md): artefact-free grasp <= 0.2 mm; default artefacts grasp + "
         "calibration <= 0.4 mm, grasp alone <= 0.8 mm; bias within +-0.2 mm; on both "
