@@ -28,12 +28,15 @@ import sys
 import threading
 import time
 import warnings
+from collections import Counter
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from .errors import DependencyError, TrialError, TrialWarning
+from .markers import DEFAULT_LABELS, canonical_label
+from .output import atomic_path
 
 TIMEOUT_S = 20.0
 """Time ezc3d may take for one file, plus :data:`TIMEOUT_S_PER_MB` per megabyte of it."""
@@ -566,3 +569,84 @@ def read(path: str | Path) -> C3DContent:
         "units": units,
     }
     return C3DContent(xyz, labels, rate_hz, units, side or None, subject or None, info, wild)
+
+
+# ------------------------------------------------------------------ after reading, and writing
+def drop_unneeded_duplicates(raw, markerset, path: Path):
+    """Drop, with a warning, labels outside the marker set that are empty or occur twice.
+
+    A lab's body marker set must not keep the hand from being read; the markers the marker
+    set needs must still be unique (MarkerSet.apply refuses a duplicate of those).
+    """
+    needed = set(DEFAULT_LABELS) | set(markerset.mapping.values())
+    keys = [markerset.mapping.get(canonical_label(lb), canonical_label(lb)) for lb in raw.labels]
+    counts = Counter(keys)
+    drop = {k for k, n in counts.items() if k not in needed and (n > 1 or not k)}
+    if not drop:
+        return raw
+    shown = ", ".join(f"'{k}' ({counts[k]}x)" if k else f"{counts[k]} empty" for k in sorted(drop))
+    warnings.warn(
+        TrialWarning(f"ignoring marker labels that are not in the marker set: {shown}", path),
+        stacklevel=4,
+    )
+    keep = [i for i, k in enumerate(keys) if k not in drop]
+    wild = None if raw.wild is None else raw.wild[:, keep]
+    return raw._replace(
+        positions=raw.positions[:, keep], labels=[raw.labels[i] for i in keep], wild=wild
+    )
+
+
+def warn_wild(raw, labels: tuple[str, ...], markerset, path: Path) -> None:
+    """Warn of implausible samples (as the reader found them) of the markers in use."""
+    if raw.wild is None:
+        return
+    needed = set(DEFAULT_LABELS) | set(markerset.mapping.values())
+    cols = [i for i, lb in enumerate(labels) if lb in needed]
+    wild = raw.wild[:, cols]
+    if not wild.any():
+        return
+    frame, col = (int(v) for v in np.argwhere(wild)[0])
+    more = int(wild.sum()) - 1
+    warnings.warn(
+        TrialWarning(
+            f"marker {labels[cols[col]]} leaves its neighbouring frames by more than "
+            f"{WILD_SAMPLE_M * 1000:g} mm and comes back at frame index {frame} (0-based)"
+            + (f", and {more} more such sample(s)" if more else "")
+            + ": a corrupt sample?",
+            path,
+        ),
+        stacklevel=4,
+    )
+
+
+def write(trial, path: str | Path, force: bool = False) -> Path:
+    """Write a trial as C3D in millimetres; gaps get residual -1 and zero coordinates.
+
+    The side and subject, if known, go to ``HANDMODEL:SIDE`` and ``SUBJECTS:NAMES``.
+
+    Raises:
+        OutputExistsError: ``path`` exists and ``force`` is false.
+    """
+    try:
+        import ezc3d
+    except ImportError as exc:  # pragma: no cover - ezc3d is a dependency
+        raise DependencyError("ezc3d", "writing C3D files") from exc
+
+    out = ezc3d.c3d()
+    out["parameters"]["POINT"]["RATE"]["value"] = [float(trial.rate_hz)]
+    out["parameters"]["POINT"]["LABELS"]["value"] = list(trial.labels)
+    out["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    xyz_mm = np.transpose(trial.positions_m, (2, 1, 0)) * 1000.0  # 3 x markers x frames
+    gaps = np.any(np.isnan(xyz_mm), axis=0)
+    points = np.ones((4, trial.n_markers, trial.n_frames))
+    points[:3] = np.where(gaps[None], 0.0, xyz_mm)
+    out["data"]["points"] = points
+    residuals = np.where(gaps, -1.0, 0.0)[None]
+    out["data"]["meta_points"]["residuals"] = residuals
+    if trial.side is not None:
+        out.add_parameter("HANDMODEL", "SIDE", [trial.side])
+    if trial.subject is not None:
+        out.add_parameter("SUBJECTS", "NAMES", [trial.subject])
+    with atomic_path(path, force) as tmp:
+        out.write(str(tmp))
+    return Path(path)

@@ -15,18 +15,15 @@ from __future__ import annotations
 
 import csv
 import math
-import warnings
-from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from . import c3d
-from .c3d import WILD_SAMPLE_M
-from .errors import DependencyError, TrialError, TrialWarning, UnitsError
-from .markers import DEFAULT_LABELS, MarkerSet, MarkerTrial, canonical_label, validate_trial
-from .output import atomic_path, write_atomic
+from .errors import TrialError, UnitsError
+from .markers import MarkerSet, MarkerTrial, validate_trial
+from .output import write_atomic
 from .textio import (
     MAX_LINE_CHARS,
     LineReader,
@@ -128,53 +125,6 @@ def _split_prefix(labels: list[str]) -> str | None:
     return None
 
 
-def _drop_unneeded_duplicates(raw: _Raw, markerset: MarkerSet, path: Path) -> _Raw:
-    """Drop, with a warning, labels outside the marker set that are empty or occur twice.
-
-    A lab's body marker set must not keep the hand from being read; the markers the marker
-    set needs must still be unique (MarkerSet.apply refuses a duplicate of those).
-    """
-    needed = set(DEFAULT_LABELS) | set(markerset.mapping.values())
-    keys = [markerset.mapping.get(canonical_label(lb), canonical_label(lb)) for lb in raw.labels]
-    counts = Counter(keys)
-    drop = {k for k, n in counts.items() if k not in needed and (n > 1 or not k)}
-    if not drop:
-        return raw
-    shown = ", ".join(f"'{k}' ({counts[k]}x)" if k else f"{counts[k]} empty" for k in sorted(drop))
-    warnings.warn(
-        TrialWarning(f"ignoring marker labels that are not in the marker set: {shown}", path),
-        stacklevel=4,
-    )
-    keep = [i for i, k in enumerate(keys) if k not in drop]
-    wild = None if raw.wild is None else raw.wild[:, keep]
-    return raw._replace(
-        positions=raw.positions[:, keep], labels=[raw.labels[i] for i in keep], wild=wild
-    )
-
-
-def _warn_wild(raw: _Raw, labels: tuple[str, ...], markerset: MarkerSet, path: Path) -> None:
-    """Warn of implausible samples (as the reader found them) of the markers in use."""
-    if raw.wild is None:
-        return
-    needed = set(DEFAULT_LABELS) | set(markerset.mapping.values())
-    cols = [i for i, lb in enumerate(labels) if lb in needed]
-    wild = raw.wild[:, cols]
-    if not wild.any():
-        return
-    frame, col = (int(v) for v in np.argwhere(wild)[0])
-    more = int(wild.sum()) - 1
-    warnings.warn(
-        TrialWarning(
-            f"marker {labels[cols[col]]} leaves its neighbouring frames by more than "
-            f"{WILD_SAMPLE_M * 1000:g} mm and comes back at frame index {frame} (0-based)"
-            + (f", and {more} more such sample(s)" if more else "")
-            + ": a corrupt sample?",
-            path,
-        ),
-        stacklevel=4,
-    )
-
-
 def _to_trial(
     raw: _Raw,
     path: Path,
@@ -193,12 +143,12 @@ def _to_trial(
             f"the file's units {shown(raw.units)} are not m, cm or mm; pass --units m, cm or mm",
             path,
         )
-    raw = _drop_unneeded_duplicates(raw, markerset, path)
+    raw = c3d.drop_unneeded_duplicates(raw, markerset, path)
     side = side if side is not None else raw.side
     labels = markerset.apply(raw.labels, path, side)
     if side is None:
         side = markerset.side_of(raw.labels)
-    _warn_wild(raw, labels, markerset, path)
+    c3d.warn_wild(raw, labels, markerset, path)
     positions = raw.positions  # the reader's own array: scaled in place, not copied
     if UNIT_FACTORS[unit] != 1.0:
         positions *= UNIT_FACTORS[unit]
@@ -376,36 +326,8 @@ def _read_c3d_raw(path: Path) -> _Raw:
 
 
 def write_c3d(trial: MarkerTrial, path: str | Path, force: bool = False) -> Path:
-    """Write a trial as C3D in millimetres; gaps get residual -1 and zero coordinates.
-
-    The side and subject, if known, go to ``HANDMODEL:SIDE`` and ``SUBJECTS:NAMES``.
-
-    Raises:
-        OutputExistsError: ``path`` exists and ``force`` is false.
-    """
-    try:
-        import ezc3d
-    except ImportError as exc:  # pragma: no cover - ezc3d is a dependency
-        raise DependencyError("ezc3d", "writing C3D files") from exc
-
-    c3d = ezc3d.c3d()
-    c3d["parameters"]["POINT"]["RATE"]["value"] = [float(trial.rate_hz)]
-    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(trial.labels)
-    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
-    xyz_mm = np.transpose(trial.positions_m, (2, 1, 0)) * 1000.0  # 3 x markers x frames
-    gaps = np.any(np.isnan(xyz_mm), axis=0)
-    points = np.ones((4, trial.n_markers, trial.n_frames))
-    points[:3] = np.where(gaps[None], 0.0, xyz_mm)
-    c3d["data"]["points"] = points
-    residuals = np.where(gaps, -1.0, 0.0)[None]
-    c3d["data"]["meta_points"]["residuals"] = residuals
-    if trial.side is not None:
-        c3d.add_parameter("HANDMODEL", "SIDE", [trial.side])
-    if trial.subject is not None:
-        c3d.add_parameter("SUBJECTS", "NAMES", [trial.subject])
-    with atomic_path(path, force) as tmp:
-        c3d.write(str(tmp))
-    return Path(path)
+    """Write a trial as C3D in millimetres (:func:`handmodel.c3d.write`)."""
+    return c3d.write(trial, path, force)
 
 
 # --------------------------------------------------------------------------------------------
