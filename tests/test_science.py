@@ -1,0 +1,389 @@
+"""Tests that fail when the science is wrong (issue 15).
+
+Each test names in its docstring what it protects. They check the package's public behaviour
+against something it cannot agree with by construction: a mirrored trial, the truth of a
+simulation, a closed-form expectation, a known noise level, an independent writer of a file.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import handmodel
+from handmodel import evaluate, fit_trial, load_trial, simulate_grasp, synth
+from handmodel.fit import FitOptions
+from handmodel.model import HandModel
+from handmodel.parameters import HandParameters
+from handmodel.posture import estimate_posture
+from handmodel.synth import GraspSpec, SkinArtefacts, simulate_cohort
+
+DIGITS = ("thumb", "index", "middle", "ring", "little")
+FINGERS = DIGITS[1:]
+SPEC = GraspSpec(duration_s=3.0)
+CLEAN = SkinArtefacts.none()
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(seed)
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    """A simulated right-hand grasp with the default artefacts (noise, sliding, gaps)."""
+    return simulate_cohort(1, 21, "right", SPEC, SkinArtefacts())[0]
+
+
+@pytest.fixture(scope="module")
+def clean():
+    """A noise-free simulated right-hand grasp."""
+    return simulate_cohort(1, 22, "right", SPEC, CLEAN)[0]
+
+
+def _mirror_trial(trial):
+    """The trial seen in a mirror (lab x -> -x): a left hand making the same motion."""
+    return dataclasses.replace(
+        trial, positions_m=trial.positions_m * np.array([-1.0, 1.0, 1.0]), side="left"
+    )
+
+
+def _in_palm(sim) -> np.ndarray:
+    """The simulated markers (T, M, 3) in the true palm frame."""
+    d = sim.trial.positions_m - sim.palm_origin_m[:, None, :]
+    return np.einsum("tji,tmj->tmi", sim.palm_rotation, d)
+
+
+# ---------------------------------------------------------------------- fit: symmetry
+def test_a_mirrored_trial_gives_the_mirrored_hand(noisy):
+    """Protects left-right symmetry of a whole fit: the mirror image of a trial gives the
+    mirror image of the fitted hand, the thumb's rest orientation included."""
+    right = fit_trial(noisy.trial)
+    left = fit_trial(_mirror_trial(noisy.trial))
+    assert right.params.side == "right" and left.params.side == "left"
+    back = left.params.mirrored()
+    for d in DIGITS:
+        r, m = right.params.digit(d), back.digit(d)
+        assert m.lengths_m == pytest.approx(r.lengths_m, abs=1e-6), d
+        assert m.base_in_palm_m == pytest.approx(r.base_in_palm_m, abs=1e-6), d
+        assert m.marker_depths_m == pytest.approx(r.marker_depths_m, abs=1e-6), d
+        assert m.rest_rpy_rad == pytest.approx(r.rest_rpy_rad, abs=1e-9), d
+    assert back.hand_breadth_m == pytest.approx(right.params.hand_breadth_m, abs=1e-6)
+    # the left thumb points like the true left thumb (the truth's rest has 4 deg of spread)
+    want = noisy.truth.mirrored().thumb.rest_rpy_rad
+    assert left.params.thumb.rest_rpy_rad == pytest.approx(want, abs=0.3)
+
+
+# ---------------------------------------------------------------------- fit: seeds
+def test_each_seed_changes_the_cma_es_run(clean):
+    """Protects ``FitOptions.seed``: another seed gives another CMA-ES run in every digit, the
+    same seed the same run bit for bit."""
+
+    def run(seed):
+        return fit_trial(clean.trial, options=FitOptions(method="esm", passes=0, seed=seed))
+
+    runs = {seed: run(seed) for seed in (0, 1, 2)}
+    again = run(1)
+    for d in DIGITS:
+        np.testing.assert_array_equal(again.digits[d].x, runs[1].digits[d].x)
+        assert again.digits[d].evaluations == runs[1].digits[d].evaluations
+        for a, b in ((0, 1), (0, 2), (1, 2)):
+            assert not np.array_equal(runs[a].digits[d].x, runs[b].digits[d].x), (d, a, b)
+
+
+# ---------------------------------------------------------------------- fit: estimators
+def test_length_noise_estimator_recovers_a_known_sigma():
+    """Protects the noise that weighs the refined method's data against its priors: white
+    noise of a known SD on slowly varying link lengths is estimated to within 5 %."""
+    from handmodel.fit import _DigitCost
+
+    sigma = 4e-4
+    t = np.linspace(0.0, 6.0, 6000)[:, None]
+    slow = np.array([0.08, 0.045, 0.027, 0.018]) + 0.002 * np.sin(t + np.arange(4))
+    lengths = slow + _rng(3).normal(0.0, sigma, slow.shape)
+    stub = SimpleNamespace(lengths=lambda x: lengths[None])
+    assert _DigitCost.length_noise(stub, np.zeros(3)) == pytest.approx(sigma, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def buchholz():
+    """A noise-free grasp of a Buchholz hand (its marker depths are the fit's priors)."""
+    truth = HandParameters.from_buchholz(0.19, 0.0862, subject="B01")
+    return simulate_grasp(truth, _rng(5), SPEC, CLEAN)
+
+
+def test_breadth_and_length_of_a_noise_free_buchholz_hand_are_recovered(buchholz):
+    """Protects the fitted hand breadth (index-little MCP span over Buchholz's 0.251 + 0.402)
+    and hand length, which size the SANTOS baseline."""
+    fit = fit_trial(buchholz.trial)
+    assert fit.params.hand_breadth_m == pytest.approx(0.0862, rel=0.01)
+    assert fit.params.hand_length_m == pytest.approx(0.19, rel=0.01)
+
+
+def test_the_fitted_length_is_the_mean_over_frames(buchholz):
+    """Protects the reported length = mean over frames (DESIGN.md), not the median: the tip
+    marker moved 6 mm along the distal phalanx in a quarter of the frames lengthens the
+    fitted distal phalanx by a quarter of that (the median would not move). The depths are
+    held at the priors (= this hand's depths), so the per-frame lengths are known exactly."""
+    trial = buchholz.trial
+    k = DIGITS.index("index")
+    c = buchholz.centres_in_palm_m[:, k]
+    u = (c[:, 3] - c[:, 2]) / np.linalg.norm(c[:, 3] - c[:, 2], axis=-1, keepdims=True)
+    u_lab = np.einsum("tij,tj->ti", buchholz.palm_rotation, u)
+    pos = trial.positions_m.copy()
+    moved = np.arange(trial.n_frames) % 4 == 1
+    pos[moved, trial.index("INDEX_TIP")] += 0.006 * u_lab[moved]
+    priors = FitOptions(method="esm", passes=0, min_bend_range_rad=10.0)  # depths = priors
+    fit = fit_trial(trial.with_positions(pos), options=priors)
+    true = buchholz.truth.index.lengths_m[2]
+    assert fit.params.index.lengths_m[2] == pytest.approx(true + 0.006 * moved.mean(), abs=1e-6)
+
+
+def _jitter_wrist_along_the_palm(sim, sd_m: float, seed: int):
+    """Move the WRIST marker along its line to the MIDDLE_MCP marker, frame by frame: the
+    back-of-hand normal is unchanged and the wrist-MCP lengths vary by about ``sd_m``."""
+    trial = sim.trial
+    w, m = trial.index("WRIST"), trial.index("MIDDLE_MCP")
+    pos = trial.positions_m.copy()
+    e = pos[:, m] - pos[:, w]
+    e /= np.linalg.norm(e, axis=-1, keepdims=True)
+    pos[:, w] += _rng(seed).normal(0.0, sd_m, (trial.n_frames, 1)) * e
+    return trial.with_positions(pos)
+
+
+def _phalanx_gain(refined, esm) -> float:
+    """Fraction of the phalanx-length variance (links 2-4, never the wrist link) removed."""
+    var = [sum(lk.sd_m**2 for lk in f.links[1:]) for f in (refined, esm)]
+    return 1.0 - var[0] / var[1]
+
+
+def test_the_skin_model_gain_counts_the_phalanges_only(noisy):
+    """Protects the refined method's choice of skin model per digit: its gain is the fraction
+    of the variance of the three phalanx lengths it removes (the wrist-MCP link, which rests on
+    the wrist depth prior, does not count). The WRIST marker jitters along the palm, so that
+    the wrist links vary by millimetres: counted, they would swamp the phalanges' gain."""
+    trial = _jitter_wrist_along_the_palm(noisy, 0.004, 1)
+    every = fit_trial(trial, options=FitOptions(min_skin_model_gain=-1.0))
+    assert all(f.skin_model for f in every.digits.values())
+    assert all(every.digits[d].links[0].sd_m > 0.002 for d in FINGERS)
+    gain = {d: _phalanx_gain(every.digits[d], every.esm.digits[d]) for d in DIGITS}
+    positive = sorted(g for g in gain.values() if g > 0)
+    assert len(positive) >= 2, gain
+    threshold = positive[0] - 1e-6  # every digit whose skin model helps, and only those
+    chosen = fit_trial(trial, options=FitOptions(min_skin_model_gain=threshold))
+    assert {d for d in DIGITS if chosen.digits[d].skin_model} == {
+        d for d in DIGITS if gain[d] >= threshold
+    }
+
+
+# ---------------------------------------------------------------------- evaluation
+def test_the_oracle_row_is_the_truth_evaluated_as_the_model(noisy):
+    """Protects the oracle: it is the truth's own evaluation (its postures from its own
+    depths), whatever hand is evaluated beside it."""
+    truth = noisy.truth
+    as_model = evaluate(noisy.trial, truth, truth=truth)
+    other = truth
+    for d in DIGITS:  # a fitted hand: other depths (other postures) and other lengths
+        p = truth.digit(d)
+        other = other.with_digit(
+            d,
+            marker_depths_m=tuple(v + 0.002 for v in p.marker_depths_m),
+            lengths_m=tuple(v * 1.03 for v in p.lengths_m),
+        )
+    beside = evaluate(noisy.trial, other, truth=truth)
+    assert not np.allclose(beside.posture.q, as_model.posture.q)
+    for ev in (as_model, beside):
+        np.testing.assert_allclose(ev.oracle.error_mm, as_model.model.error_mm, atol=1e-12)
+        for d in DIGITS:
+            assert ev.oracle.digits[d].mean_mm == pytest.approx(
+                as_model.model.digits[d].mean_mm, abs=1e-12
+            )
+    assert beside.model.grand_mean_mm > beside.oracle.grand_mean_mm + 0.5
+
+
+# ---------------------------------------------------------------------- posture
+def test_angles_below_the_lower_limit_are_clipped_and_counted(clean):
+    """Protects the lower joint limits in the posture code: a rest orientation turned by
+    delta shifts the measured MCP abduction by delta, below the lower limit for some frames."""
+    model = HandModel.from_parameters(clean.truth)
+    name = "index_mcp_abd"
+    i = model.q_index(name)
+    lo = model.lower[i]
+    assert lo == pytest.approx(math.radians(-13), abs=1e-9)  # SANTOS (tests/test_published.py)
+    true = clean.q[:, clean.joint_names.index(name)]
+    values = np.unique(np.round(true, 9))
+    assert values.size > 10
+    cut = 0.5 * (values[values.size // 2] + values[values.size // 2 + 1])
+    delta = lo - cut  # frames with a true abduction below ``cut`` end up below the limit
+    s = clean.truth.mirror_sign
+    params = clean.truth.with_digit("index", rest_rpy_rad=(0.0, 0.0, -s * delta))
+    post = estimate_posture(clean.trial, params, model.joint_names)
+    measured = true + delta
+    below = int(np.sum(measured < lo))
+    assert 0 < below < clean.trial.n_frames
+    assert post.clipped == {name: below}
+    np.testing.assert_allclose(post.q[:, i], np.maximum(measured, lo), atol=1e-6)
+
+
+# ---------------------------------------------------------------------- formats
+def test_a_c3d_coordinate_of_exactly_zero_is_kept(clean, tmp_path):
+    """Protects C3D reading: only a residual < 0 or all three coordinates zero mark a gap; a
+    marker with one or two coordinates exactly 0.0 (a lab origin placed on it) is data."""
+    ezc3d = pytest.importorskip("ezc3d")
+    trial = clean.trial
+    w = trial.index("WRIST")
+    pos = trial.positions_m - np.array([*trial.positions_m[0, w, :2], 0.0])  # WRIST x, y = 0
+    pos[3, trial.index("INDEX_TIP"), 2] = 0.0  # and one z exactly 0.0
+    mm = pos * 1000.0
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [trial.rate_hz]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(trial.labels)
+    points = np.ones((4, mm.shape[1], mm.shape[0]))
+    points[:3] = np.transpose(mm, (2, 1, 0))
+    c3d["data"]["points"] = points
+    c3d["data"]["meta_points"]["residuals"] = np.zeros((1, mm.shape[1], mm.shape[0]))
+    path = tmp_path / "origin_on_a_marker.c3d"
+    c3d.write(str(path))
+    back = load_trial(path, validate=False)
+    assert np.isfinite(back.positions_m).all()
+    np.testing.assert_allclose(back.positions_m, pos, atol=1e-6)
+    assert back.positions_m[0, w, 0] == 0.0 and back.positions_m[0, w, 1] == 0.0
+
+
+# ---------------------------------------------------------------------- the simulator alone
+def _finger_geometry(sim, digit: str):
+    """Closed-form expectations for a finger (rest orientation zero) of a noise-free trial:
+    true centres, the three joint bends, the dorsal bisectors and the distal tangents.
+
+    From the module doc of the marker model: the palm side of the MCP is the direction in the
+    finger's flexion plane perpendicular to the back-of-hand normal (which points from the
+    wrist centre to the WRIST marker), pointing distally; each joint's tangent is the mean of
+    its two sides' directions and its bisector is that tangent turned dorsally by 90 degrees.
+    """
+    k = DIGITS.index(digit)
+    c = sim.centres_in_palm_m[:, k]  # (T, 4, 3)
+    u = np.diff(c, axis=1)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    z = np.array([0.0, 0.0, 1.0])
+    a = np.cross(z, u[:, 0])
+    a /= np.linalg.norm(a, axis=-1, keepdims=True)  # flexion axis (DH: abduction first)
+    wrist = _in_palm(sim)[:, sim.trial.index("WRIST")]
+    b = wrist / np.linalg.norm(wrist, axis=-1, keepdims=True)
+    b = b - np.sum(b * a, axis=-1, keepdims=True) * a
+    b /= np.linalg.norm(b, axis=-1, keepdims=True)
+    u0 = np.cross(a, b)
+    assert np.all(u0[:, 0] > 0.9)  # the palm side points distally
+    uh = np.cross(a, z)  # horizontal, distal, in the flexion plane
+    tilt = np.arctan2(np.sum(b * uh, axis=-1), np.sum(b * z, axis=-1))
+    sides = np.concatenate([u0[:, None], u], axis=1)  # (T, 4, 3)
+    bend = np.arccos(np.clip(np.sum(sides[:, :-1] * sides[:, 1:], axis=-1), -1, 1))
+    tangent = sides[:, :-1] + sides[:, 1:]
+    tangent /= np.linalg.norm(tangent, axis=-1, keepdims=True)
+    normal = np.cross(tangent, a[:, None])
+    q = sim.q[:, [sim.joint_names.index(f"{digit}_{j}_flex") for j in ("mcp", "pip", "dip")]]
+    # closed form: PIP and DIP bend by their hinge angles; the MCP by its flexion counted
+    # from the back of the hand, which is tilted distally by ``tilt`` (unsigned: |q - tilt|)
+    np.testing.assert_allclose(bend[:, 1:], q[:, 1:], atol=1e-9)
+    np.testing.assert_allclose(bend[:, 0], np.abs(q[:, 0] - tilt), atol=1e-9)
+    np.testing.assert_allclose(q[0], q.min(axis=0), atol=1e-12)  # frame 0 is the rest
+    return c, bend, tangent, normal, q
+
+
+def _simulate(artefacts: SkinArtefacts, seed: int = 31):
+    """A calibration trial (one joint level at a time, frame 0 at rest) of a random subject."""
+    truth = simulate_cohort(1, seed, "right", SPEC, CLEAN)[0].truth
+    return truth, synth.simulate_calibration(truth, _rng(seed), 60.0, 0.6, artefacts)
+
+
+@pytest.mark.parametrize("digit", ["index", "little"])
+def test_tissue_compression_makes_the_depth_fall_with_flexion(digit):
+    """Protects the simulator's compression artefact (alone): each joint marker's depth is
+    d (1 - c (bend - bend at rest)), the bend a closed-form angle of the true chain."""
+    c_frac = 0.06
+    truth, sim = _simulate(SkinArtefacts(0.0, 0.0, 0.0, c_frac, False))
+    centres, bend, _, normal, q = _finger_geometry(sim, digit)
+    labels = [f"{digit.upper()}_{j}" for j in ("MCP", "PIP", "DIP")]
+    m = _in_palm(sim)[:, [sim.trial.index(lab) for lab in labels]]
+    offset = m - centres[:, :3]
+    d0 = np.array(truth.digit(digit).marker_depths_m)
+    want = d0 * (1 - c_frac * (bend - bend[0]))
+    np.testing.assert_allclose(np.linalg.norm(offset, axis=-1), want, atol=1e-9)
+    np.testing.assert_allclose(np.sum(offset * normal, axis=-1), want, atol=1e-9)
+    flexed = np.argmax(q[:, 1])  # the PIP flexed most: its marker is nearer its centre
+    assert np.linalg.norm(offset[flexed, 1]) < d0[1] * (1 - 0.5 * c_frac)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the MCP bend of the marker model is unsigned and counted from the back of the "
+    "hand, tilted ~0.2 rad distally: from rest up to that flexion the bend falls, so the "
+    "simulated MCP marker deepens (and slides proximally) as the MCP flexes",
+)
+def test_the_mcp_marker_depth_falls_as_the_mcp_flexes_from_rest():
+    """Protects the sign of the compression artefact at the MCP (DESIGN.md: the depth falls
+    with flexion): over the calibration's MCP movement the depth never grows while the
+    flexion grows."""
+    _, sim = _simulate(SkinArtefacts(0.0, 0.0, 0.0, 0.06, False))
+    k = DIGITS.index("index")
+    q = sim.q[:, sim.joint_names.index("index_mcp_flex")]
+    m = _in_palm(sim)[:, sim.trial.index("INDEX_MCP")]
+    depth = np.linalg.norm(m - sim.centres_in_palm_m[:, k, 0], axis=-1)
+    rising = np.diff(q) > 1e-6
+    assert rising.sum() > 5
+    assert np.all(np.diff(depth)[rising] <= 1e-12)
+
+
+@pytest.mark.parametrize("digit", ["index", "ring"])
+def test_skin_sliding_moves_the_markers_distally_by_k_times_the_bend(digit):
+    """Protects the simulator's skin sliding (alone): each joint marker moves along the digit,
+    distally, by k (bend - bend at rest), its depth unchanged."""
+    k = 0.003
+    truth, sim = _simulate(SkinArtefacts(0.0, k, 0.0, 0.0, False))
+    centres, bend, tangent, normal, q = _finger_geometry(sim, digit)
+    labels = [f"{digit.upper()}_{j}" for j in ("MCP", "PIP", "DIP")]
+    m = _in_palm(sim)[:, [sim.trial.index(lab) for lab in labels]]
+    offset = m - centres[:, :3]
+    along = np.sum(offset * tangent, axis=-1)
+    np.testing.assert_allclose(along, k * (bend - bend[0]), atol=1e-9)
+    d0 = np.array(truth.digit(digit).marker_depths_m)
+    np.testing.assert_allclose(np.sum(offset * normal, axis=-1), np.broadcast_to(d0, along.shape),
+                               atol=1e-9)  # fmt: skip
+    assert along[np.argmax(q[:, 1]), 1] > 0.5 * k  # flexed: distal, millimetres
+
+
+SIMULATOR_MODULES = ("synth.py",)
+FITTER_MODULES = {"handmodel.fit", "handmodel.landmarks"}
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if node.level:
+                module = "handmodel" + ("." + module if module else "")
+                out |= {f"{module}.{alias.name}" for alias in node.names if not node.module}
+            out.add(module)
+    return out
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="synth.py builds its markers with landmarks.py (back_normal, joint_bends, "
+    "joint_normals, joint_tangents, unit): the simulator shares the fitter's geometry",
+)
+@pytest.mark.parametrize("module", SIMULATOR_MODULES)
+def test_no_simulator_imports_the_fitters_geometry(module):
+    """Protects the simulators' independence: a simulator that builds its markers with the
+    fitter's own geometry agrees with the fitter by construction (DESIGN.md)."""
+    path = Path(handmodel.__file__).parent / module
+    shared = _imports(path) & FITTER_MODULES
+    assert not shared, f"{module} imports {sorted(shared)}"
