@@ -13,6 +13,7 @@ from handmodel import synth
 from handmodel.evaluation import evaluate, format_table
 from handmodel.model import HandModel
 from handmodel.parameters import HandParameters
+from handmodel.posture import estimate_posture
 from handmodel.synth import GraspSpec, SkinArtefacts
 
 SPEC = GraspSpec(duration_s=3.0)
@@ -68,18 +69,22 @@ def test_truth_as_model_on_clean_data_is_exact(clean):
 
 
 def test_known_length_errors_give_known_tip_errors(clean):
-    """Postures use directions only, so a phalanx 3 mm too long misses the tip by 3 mm."""
+    """Postures use directions only, so a phalanx 3 mm too long misses the tip by 3 mm. Every
+    digit gets its own error, so that a grand mean over the wrong digits cannot agree."""
     p = clean.truth
-    ix, mid = p.index.lengths_m, p.middle.lengths_m
-    wrong = p.with_digit("index", lengths_m=(ix[0], ix[1], ix[2] + 0.003))
-    wrong = wrong.with_digit("middle", lengths_m=(mid[0] + 0.002, mid[1], mid[2]))
+    wrong = p
+    for d, (segment, mm) in {"thumb": (2, 1.0), "index": (2, 3.0), "middle": (0, 2.0),
+                             "ring": (1, 4.0), "little": (2, 7.0)}.items():  # fmt: skip
+        lengths = list(p.digit(d).lengths_m)
+        lengths[segment] += mm / 1000
+        wrong = wrong.with_digit(d, lengths_m=tuple(lengths))
     ev = evaluate(clean.trial, wrong, truth=clean.truth)
-    expected = {"thumb": 0.0, "index": 3.0, "middle": 2.0, "ring": 0.0, "little": 0.0}
+    expected = {"thumb": 1.0, "index": 3.0, "middle": 2.0, "ring": 4.0, "little": 7.0}
     for d, mm in expected.items():
         assert ev.model.digits[d].mean_mm == pytest.approx(mm, abs=1e-6), d
         assert ev.model.digits[d].sd_mm == pytest.approx(0.0, abs=1e-6), d
-    assert ev.model.grand_mean_mm == pytest.approx(1.0, abs=1e-6)
-    assert ev.model.grand_mean_fingers_mm == pytest.approx(1.25, abs=1e-6)
+    assert ev.model.grand_mean_mm == pytest.approx(17.0 / 5, abs=1e-6)
+    assert ev.model.grand_mean_fingers_mm == pytest.approx(16.0 / 4, abs=1e-6)  # II-V
     assert ev.oracle.grand_mean_mm < 1e-3
 
 
@@ -111,9 +116,20 @@ def test_digit_means_match_a_recomputation(noisy):
         means.append(cell.mean_mm)
     assert ev.model.grand_mean_mm == pytest.approx(sum(means) / 5, rel=1e-12)
     assert ev.model.grand_mean_fingers_mm == pytest.approx(sum(means[1:]) / 4, rel=1e-12)
-    for row in ("baseline", "oracle"):
+    # the other rows' grand means, from FK of their own hands (baseline: Buchholz hand on the
+    # model's postures; oracle: the truth on its own postures), never from the rows' digits
+    truth_model = HandModel.from_parameters(noisy.truth)
+    truth_post = estimate_posture(noisy.trial, noisy.truth, truth_model.joint_names)
+    rows = {
+        "baseline": (HandModel.from_parameters(ev.baseline_params).fingertips(post.q), post),
+        "oracle": (truth_model.fingertips(truth_post.q), truth_post),
+    }
+    for row, (tips, p) in rows.items():
+        err = np.linalg.norm(tips - p.tips_in_palm_m, axis=-1) * 1000
+        digit_means = [err[p.valid[:, k], k].mean() for k in range(5)]
         s = getattr(ev, row)
-        assert s.grand_mean_mm == pytest.approx(np.mean([s.digits[d].mean_mm for d in anth.DIGITS]))
+        assert s.grand_mean_mm == pytest.approx(np.mean(digit_means), rel=1e-9), row
+        assert s.grand_mean_fingers_mm == pytest.approx(np.mean(digit_means[1:]), rel=1e-9), row
 
 
 def test_baseline_is_the_buchholz_hand_of_the_given_size(noisy):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -188,10 +189,15 @@ def test_digit_fk_agrees_with_pinocchio(models, which, rng):
 @pytest.mark.parametrize("which", ["right", "left"])
 def test_random_configurations_within_limits(models, which, rng):
     m = models[which]
-    for name, (lo, hi) in anth.JOINT_LIMITS_RAD.items():
-        i = m.q_index(name)
-        assert m.lower[i] == pytest.approx(lo, abs=1e-9), name
-        assert m.upper[i] == pytest.approx(hi, abs=1e-9), name
+    # Pinocchio's bounds are the URDF's <limit> elements (the published values themselves are
+    # pinned in tests/test_published.py)
+    for joint in ET.fromstring(m.urdf).findall("joint"):
+        if joint.get("type") != "revolute":
+            continue
+        i = m.q_index(joint.get("name"))
+        limit = joint.find("limit")
+        assert m.lower[i] == float(limit.get("lower")), joint.get("name")
+        assert m.upper[i] == float(limit.get("upper")), joint.get("name")
     qs = m.random_configuration(rng, 2000)
     assert qs.shape == (2000, 25)
     assert np.all(qs >= m.lower) and np.all(qs <= m.upper)

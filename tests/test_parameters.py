@@ -152,20 +152,12 @@ def test_wrong_structure_is_a_parameter_error(right_params, mutate):
 
 # ---------------------------------------------------------------------- Buchholz
 @pytest.mark.parametrize("hl, hb", [(0.19, 0.085), (0.1725, 0.0785), (0.2013, 0.0917)])
-def test_from_buchholz_matches_the_coefficients(hl, hb):
+def test_from_buchholz_metadata_and_priors(hl, hb):
+    """The Buchholz hand's size, source and priors; its coefficients are pinned against the
+    publication in tests/test_published.py."""
     p = HandParameters.from_buchholz(hl, hb)
     for d in anth.DIGITS:
-        seg = anth.BUCHHOLZ_SEGMENT_COEFFS[d]
-        ax, ry = anth.BUCHHOLZ_JOINT_COEFFS[d]
-        dp = p.digit(d)
-        assert dp.lengths_m == pytest.approx([seg[1] * hl, seg[2] * hl, seg[3] * hl], abs=1e-15)
-        assert dp.base_in_palm_m == pytest.approx([ax * hl, ry * hb, 0.0], abs=1e-15)
-        assert dp.marker_depths_m == anth.NOMINAL_MARKER_DEPTH_M[d]
-    # spot checks against the published tables (Buchholz et al. 1992, Tables 4 and 5)
-    assert p.index.lengths_m[0] == pytest.approx(0.245 * hl, abs=1e-15)
-    assert p.middle.lengths_m == pytest.approx([0.266 * hl, 0.170 * hl, 0.108 * hl], abs=1e-15)
-    assert p.thumb.lengths_m == pytest.approx([0.251 * hl, 0.196 * hl, 0.158 * hl], abs=1e-15)
-    assert p.little.base_in_palm_m == pytest.approx([0.368 * hl, -0.402 * hb, 0.0], abs=1e-15)
+        assert p.digit(d).marker_depths_m == anth.NOMINAL_MARKER_DEPTH_M[d]
     assert p.index.base_in_palm_m[1] > 0 > p.little.base_in_palm_m[1]  # radial is +y (right)
     assert p.hand_length_m == hl and p.hand_breadth_m == hb
     assert p.wrist_depth_m == anth.NOMINAL_WRIST_DEPTH_M

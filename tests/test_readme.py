@@ -38,6 +38,39 @@ def test_readme_snippet_runs(name, demo_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     if name != "api":
         assert "index tip" in proc.stdout
+    else:
+        _check_api_output(proc.stdout)
+
+
+PHALANGES = {
+    "thumb": ("metacarpal", "proximal", "distal"),
+    **{f: ("proximal", "middle", "distal") for f in ("index", "middle", "ring", "little")},
+}
+
+
+def _check_api_output(stdout: str) -> None:
+    """What the API snippet prints is right: its fitted phalanges against the simulated truth
+    (the snippet's subject, rebuilt here), its evaluation table with the fitted hand beating
+    the SANTOS baseline and the oracle (the true hand) the best of the three."""
+    import handmodel as hm
+
+    truth = hm.synth.simulate_study(n_subjects=1, seed=0)[0][0].truth
+    fitted = {}
+    for line in stdout.splitlines():
+        m = re.match(r"^(thumb|index|middle|ring|little)\s+(\S+)\s+(\d+\.\d+)\s", line)
+        if m and m.group(2) in PHALANGES[m.group(1)]:
+            fitted[(m.group(1), PHALANGES[m.group(1)].index(m.group(2)))] = float(m.group(3))
+    assert len(fitted) == 15, stdout
+    for (d, k), mm in fitted.items():  # grasp + calibration: the 0.4 mm RMS bar, 1 mm each
+        assert mm == pytest.approx(truth.digit(d).lengths_m[k] * 1000, abs=1.0), (d, k)
+    grand = {}
+    for line in stdout.splitlines():
+        m = re.match(r"^(model|baseline|oracle)\s+((?:\d+\.\d+ \(\d+\.\d+\)\s+){5})(\d+\.\d+)$",
+                     line.strip())  # fmt: skip
+        if m:
+            grand[m.group(1)] = float(m.group(3))
+    assert set(grand) == {"model", "baseline", "oracle"}, stdout
+    assert grand["oracle"] <= grand["model"] < grand["baseline"], grand
 
 
 def test_snippets_agree_on_the_fingertip(demo_dir, tmp_path):

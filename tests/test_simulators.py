@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 import sys
 import xml.etree.ElementTree as ET
 
@@ -135,9 +136,13 @@ def test_mujoco_loads_the_mjcf_export(hand, tmp_path):
     assert model.nsite == 5
     data = mujoco.MjData(model)
     _assert_agree(_mujoco_tips(model, data, hand, "site"), hand, "MuJoCo (MJCF)")
-    # the limits survive the conversion at full precision
-    for name, (lo, hi) in anth.JOINT_LIMITS_RAD.items():
-        np.testing.assert_allclose(model.joint(name).range, [lo, hi], atol=1e-9)
+    # the URDF's limits survive the conversion at full precision (the published values are
+    # pinned in tests/test_published.py)
+    for joint in ET.parse(hand["path"]).getroot().findall("joint"):
+        if joint.get("type") == "revolute":
+            limit = joint.find("limit")
+            want = [float(limit.get("lower")), float(limit.get("upper"))]
+            np.testing.assert_allclose(model.joint(joint.get("name")).range, want, atol=1e-9)
 
 
 def _pose_in(pb, parent: tuple, child: tuple) -> tuple:
@@ -192,9 +197,30 @@ def test_export_refuses_to_overwrite(tmp_path, right_params):
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["hand.urdf", "hand.xml"]
 
 
+_MJCF_IN_A_NEW_PROCESS = """
+import sys
+from handmodel import HandParameters, render_urdf, urdf_to_mjcf
+params = HandParameters.from_json(sys.stdin.read())
+sys.stdout.write(urdf_to_mjcf(render_urdf(params)))
+"""
+
+
 def test_mjcf_is_deterministic(right_params):
-    text = render_urdf(right_params)
-    assert urdf_to_mjcf(text) == urdf_to_mjcf(text)
+    """The same hand gives the same MJCF bytes in another process (another hash seed, another
+    MuJoCo instance), from parameters that only compare equal."""
+    import subprocess
+
+    pytest.importorskip("mujoco")
+    here = urdf_to_mjcf(render_urdf(right_params))
+    text = right_params.to_json()
+    for seed in ("1", "2"):
+        done = subprocess.run(
+            [sys.executable, "-c", _MJCF_IN_A_NEW_PROCESS], input=text, capture_output=True,
+            text=True, timeout=120, env={**os.environ, "PYTHONHASHSEED": seed}, check=True,
+        )  # fmt: skip
+        assert done.stdout == here
+    root = ET.fromstring(here)
+    assert root.tag == "mujoco" and len(root.findall(".//joint")) == 25
 
 
 def test_mjcf_without_mujoco(monkeypatch, tmp_path, right_params):

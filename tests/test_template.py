@@ -191,17 +191,15 @@ def test_inertias_are_physical(side, hl):
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
-def test_joint_limits_are_the_published_ones(side):
+def test_every_joint_has_a_limit_with_effort_and_velocity(side):
+    """The published values of the limits are pinned in tests/test_published.py."""
     root = ET.fromstring(render_urdf(_hand(0.19, side)))
-    joints = _joints(root)
-    for name, (lo, hi) in anth.JOINT_LIMITS_RAD.items():
-        limit = joints[name].find("limit")
-        assert float(limit.get("lower")) == pytest.approx(lo, abs=1e-9), name
-        assert float(limit.get("upper")) == pytest.approx(hi, abs=1e-9), name
+    for name, joint in _joints(root).items():
+        if joint.get("type") != "revolute":
+            continue
+        limit = joint.find("limit")
+        assert float(limit.get("lower")) <= 0 <= float(limit.get("upper")), name
         assert float(limit.get("effort")) > 0 and float(limit.get("velocity")) > 0
-    assert math.degrees(float(joints["index_pip_flex"].find("limit").get("upper"))) == (
-        pytest.approx(100.0, abs=1e-6)
-    )
 
 
 def _process_default():
