@@ -13,6 +13,7 @@ from handmodel.fit import FitOptions, combine_trials, fit_trial, infer_side
 from handmodel.synth import GraspSpec, SkinArtefacts, simulate_cohort, simulate_study
 
 SHORT = GraspSpec(duration_s=4.0)
+pytestmark = pytest.mark.fit  # `make mutation` runs these for fit.py only (seconds each)
 
 
 def phalanx_errors_mm(params, truth) -> np.ndarray:

@@ -172,21 +172,36 @@ def test_every_joint_is_pinned_or_declared_unsourced():
     assert len(anth.JOINT_NAMES) == 25
 
 
+@pytest.fixture(scope="module")
+def rendered() -> dict:
+    """Per side: the URDF's <limit> of every joint and the Pinocchio model's bounds."""
+    out = {}
+    for side in ("right", "left"):
+        params = HandParameters.from_buchholz(0.19, 0.085, side=side)
+        joints = ET.fromstring(render_urdf(params)).findall("joint")
+        limits = {
+            j.get("name"): (
+                float(j.find("limit").get("lower")),
+                float(j.find("limit").get("upper")),
+            )
+            for j in joints
+            if j.find("limit") is not None
+        }
+        model = HandModel.from_parameters(params)
+        bounds = {n: (model.lower[model.q_index(n)], model.upper[model.q_index(n)]) for n in limits}
+        out[side] = (limits, bounds)
+    return out
+
+
 @pytest.mark.parametrize(("name", "lo", "hi", "source"), _limit_params())
-def test_joint_limits_are_the_published_ones(name, lo, hi, source):
+def test_joint_limits_are_the_published_ones(rendered, name, lo, hi, source):
     """Protects each published range of motion: the package's table, the URDF of both sides
     and the Pinocchio model all carry it (``source`` names the publication)."""
     want = (math.radians(lo), math.radians(hi))
     assert anth.JOINT_LIMITS_RAD[name] == pytest.approx(want, abs=1e-12), source
-    for side in ("right", "left"):
-        params = HandParameters.from_buchholz(0.19, 0.085, side=side)
-        joints = {j.get("name"): j for j in ET.fromstring(render_urdf(params)).findall("joint")}
-        limit = joints[name].find("limit")
-        got = (float(limit.get("lower")), float(limit.get("upper")))
-        assert got == pytest.approx(want, abs=1e-9), (side, source)
-        model = HandModel.from_parameters(params)
-        i = model.q_index(name)
-        assert (model.lower[i], model.upper[i]) == pytest.approx(want, abs=1e-9), (side, source)
+    for side, (limits, bounds) in rendered.items():
+        assert limits[name] == pytest.approx(want, abs=1e-9), (side, source)
+        assert bounds[name] == pytest.approx(want, abs=1e-9), (side, source)
     default = _xacro_defaults()["joint_limits"].split()
     k = default.index(name)
     assert (float(default[k + 1]), float(default[k + 2])) == pytest.approx(want, abs=1e-9)

@@ -60,11 +60,13 @@ def _in_palm(sim) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- fit: symmetry
+@pytest.mark.fit
 def test_a_mirrored_trial_gives_the_mirrored_hand(noisy):
     """Protects left-right symmetry of a whole fit: the mirror image of a trial gives the
     mirror image of the fitted hand, the thumb's rest orientation included."""
-    right = fit_trial(noisy.trial)
-    left = fit_trial(_mirror_trial(noisy.trial))
+    options = FitOptions(restarts=0, passes=1)  # the whole schedule: ESM, a pass, refined
+    right = fit_trial(noisy.trial, options=options)
+    left = fit_trial(_mirror_trial(noisy.trial), options=options)
     assert right.params.side == "right" and left.params.side == "left"
     back = left.params.mirrored()
     for d in DIGITS:
@@ -80,12 +82,15 @@ def test_a_mirrored_trial_gives_the_mirrored_hand(noisy):
 
 
 # ---------------------------------------------------------------------- fit: seeds
+@pytest.mark.fit
 def test_each_seed_changes_the_cma_es_run(clean):
     """Protects ``FitOptions.seed``: another seed gives another CMA-ES run in every digit, the
     same seed the same run bit for bit."""
 
     def run(seed):
-        return fit_trial(clean.trial, options=FitOptions(method="esm", passes=0, seed=seed))
+        return fit_trial(
+            clean.trial, options=FitOptions(method="esm", passes=0, restarts=0, seed=seed)
+        )
 
     runs = {seed: run(seed) for seed in (0, 1, 2)}
     again = run(1)
@@ -117,6 +122,7 @@ def buchholz():
     return simulate_grasp(truth, _rng(5), SPEC, CLEAN)
 
 
+@pytest.mark.fit
 def test_breadth_and_length_of_a_noise_free_buchholz_hand_are_recovered(buchholz):
     """Protects the fitted hand breadth (index-little MCP span over Buchholz's 0.251 + 0.402)
     and hand length, which size the SANTOS baseline."""
@@ -125,6 +131,7 @@ def test_breadth_and_length_of_a_noise_free_buchholz_hand_are_recovered(buchholz
     assert fit.params.hand_length_m == pytest.approx(0.19, rel=0.01)
 
 
+@pytest.mark.fit
 def test_the_fitted_length_is_the_mean_over_frames(buchholz):
     """Protects the reported length = mean over frames (DESIGN.md), not the median: the tip
     marker moved 6 mm along the distal phalanx in a quarter of the frames lengthens the
@@ -162,20 +169,22 @@ def _phalanx_gain(refined, esm) -> float:
     return 1.0 - var[0] / var[1]
 
 
+@pytest.mark.fit
 def test_the_skin_model_gain_counts_the_phalanges_only(noisy):
     """Protects the refined method's choice of skin model per digit: its gain is the fraction
     of the variance of the three phalanx lengths it removes (the wrist-MCP link, which rests on
     the wrist depth prior, does not count). The WRIST marker jitters along the palm, so that
     the wrist links vary by millimetres: counted, they would swamp the phalanges' gain."""
     trial = _jitter_wrist_along_the_palm(noisy, 0.004, 1)
-    every = fit_trial(trial, options=FitOptions(min_skin_model_gain=-1.0))
+    fast = {"restarts": 0, "passes": 1}
+    every = fit_trial(trial, options=FitOptions(min_skin_model_gain=-1.0, **fast))
     assert all(f.skin_model for f in every.digits.values())
     assert all(every.digits[d].links[0].sd_m > 0.002 for d in FINGERS)
     gain = {d: _phalanx_gain(every.digits[d], every.esm.digits[d]) for d in DIGITS}
     positive = sorted(g for g in gain.values() if g > 0)
     assert len(positive) >= 2, gain
     threshold = positive[0] - 1e-6  # every digit whose skin model helps, and only those
-    chosen = fit_trial(trial, options=FitOptions(min_skin_model_gain=threshold))
+    chosen = fit_trial(trial, options=FitOptions(min_skin_model_gain=threshold, **fast))
     assert {d for d in DIGITS if chosen.digits[d].skin_model} == {
         d for d in DIGITS if gain[d] >= threshold
     }
