@@ -396,3 +396,29 @@ def test_no_simulator_imports_the_fitters_geometry(module):
     path = Path(handmodel.__file__).parent / module
     shared = _imports(path) & FITTER_MODULES
     assert not shared, f"{module} imports {sorted(shared)}"
+
+
+# ---------------------------------------------------------------------- survivors of make mutation
+def test_digit_fk_defaults_to_a_right_hand():
+    """Protects ``kinematics.digit_fk``'s default side (a right hand): its fingertip is
+    Pinocchio's for a right hand, abduction included (a survivor of ``make mutation``)."""
+    from handmodel.kinematics import digit_fk
+
+    p = HandParameters.from_buchholz(0.19, 0.085, side="right")
+    model = HandModel.from_parameters(p)
+    q = (0.2, 0.5, 0.3, 0.2)
+    names = ("index_mcp_abd", "index_mcp_flex", "index_pip_flex", "index_dip_flex")
+    pin = model.fingertips(dict(zip(names, q)))[DIGITS.index("index")]
+    np.testing.assert_allclose(digit_fk("index", p.index, np.array(q))[0][-1], pin, atol=1e-12)
+
+
+def test_digit_fk_names_a_wrong_number_of_angles():
+    """Protects ``digit_fk``'s message for a wrong number of joint angles (a survivor of
+    ``make mutation``): digit, angles needed and angles given."""
+    from handmodel.kinematics import digit_fk
+
+    p = HandParameters.from_buchholz(0.19, 0.085)
+    with pytest.raises(ValueError, match=r"^index needs 4 joint angles, got 3$"):
+        digit_fk("index", p.index, np.zeros((7, 3)))
+    with pytest.raises(ValueError, match=r"^thumb needs 6 joint angles, got 4$"):
+        digit_fk("thumb", p.thumb, np.zeros(4))
