@@ -26,8 +26,15 @@ MUTMUT = Path(sys.executable).parent / "mutmut"
 KILLED = {1, 3, -11, -9, 36, -24, 24, 152, 255}  # test failure, crash, or timeout
 STATUS = {0: "survived", 33: "no tests", 34: "skipped", 35: "suspicious", 37: "type error"}
 
+NOTES = "<!-- notes: kept by scripts/mutation_report.py -->"
 # mutant name -> why no test can kill it (filled in after reviewing a run's survivors)
-EQUIVALENT: dict[str, str] = {}
+_FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
+EQUIVALENT: dict[str, str] = {
+    "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
+    "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
+    "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,
+    "handmodel.kinematics.x_digit_fk__mutmut_6": _FLOAT,
+}
 
 
 def _diff(name: str) -> str:
@@ -101,6 +108,10 @@ def main() -> int:
         reason = EQUIVALENT.get(key)
         tag = f" — equivalent: {reason}" if reason else ""
         text.append(f"- `{key}`: {_diff(key)}{tag}")
+    notes = ""  # the hand-written part of the file (below NOTES) is kept across runs
+    if args.out.exists() and NOTES in args.out.read_text(encoding="utf-8"):
+        notes = args.out.read_text(encoding="utf-8").split(NOTES, 1)[1]
+    text += ["", NOTES + notes.rstrip("\n")]
     args.out.write_text("\n".join(text) + "\n", encoding="utf-8")
     print(f"wrote {args.out}: score {score} over {denom} mutants")
     return 0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import json
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -422,3 +423,46 @@ def test_digit_fk_names_a_wrong_number_of_angles():
         digit_fk("index", p.index, np.zeros((7, 3)))
     with pytest.raises(ValueError, match=r"^thumb needs 6 joint angles, got 4$"):
         digit_fk("thumb", p.thumb, np.zeros(4))
+
+
+@pytest.mark.parametrize(
+    ("content", "field", "message"),
+    [
+        (None, "path", "{path}: no such file"),
+        (b"\xff\xfe\x00", "path", "{path}: cannot read ("),
+        ('{"format": ', "json", "{path}: not valid JSON (Expecting value at line 1)"),
+        ("[1, 2]", "format", "{path}: not a handmodel.HandParameters document"),
+    ],
+    ids=["missing", "binary", "truncated", "not-a-document"],
+)
+def test_load_errors_name_the_field_and_the_problem(tmp_path, content, field, message):
+    """Protects ``HandParameters.load``'s errors (survivors of ``make mutation``): the field,
+    the file and what is wrong with it, in one sentence."""
+    from handmodel.errors import ParameterError
+
+    path = tmp_path / "subject.json"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        path.write_text(content, encoding="utf-8")
+    with pytest.raises(ParameterError) as info:
+        HandParameters.load(path)
+    assert info.value.field == field
+    assert str(info.value).startswith(f"{field}: " + message.format(path=path))
+
+
+def test_load_error_of_a_field_keeps_its_own_message(tmp_path):
+    """Protects the re-raised field error of ``HandParameters.load``: the file, then the
+    field's own message without its field prefix."""
+    from handmodel.errors import ParameterError
+
+    data = HandParameters.from_buchholz(0.19, 0.085).to_dict()
+    data["digits"]["index"]["lengths_m"] = [45.5, 26.6, 18.0]  # millimetres
+    path = tmp_path / "mm.json"
+    path.write_text(json.dumps(data), encoding="utf-8")
+    with pytest.raises(ParameterError) as direct:
+        HandParameters.from_dict(data)
+    with pytest.raises(ParameterError) as info:
+        HandParameters.load(path)
+    own = str(direct.value).split(": ", 1)[1]
+    assert str(info.value) == f"index.lengths_m: {path}: {own}"
