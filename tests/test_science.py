@@ -466,3 +466,32 @@ def test_load_error_of_a_field_keeps_its_own_message(tmp_path):
         HandParameters.load(path)
     own = str(direct.value).split(": ", 1)[1]
     assert str(info.value) == f"index.lengths_m: {path}: {own}"
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "message"),
+    [
+        ({"format": "other"}, "format", "not a handmodel.HandParameters document"),
+        ({"units": "m"}, "units", "expected an object, got 'm'"),
+        ({"digits": []}, "digits", "expected an object with one object per digit"),
+    ],
+    ids=["format", "units", "digits"],
+)
+def test_from_dict_structure_errors(change, field, message):
+    """Protects ``HandParameters.from_dict``'s structural errors (survivors of ``make
+    mutation``): the field and the whole sentence."""
+    from handmodel.errors import ParameterError
+
+    data = {**HandParameters.from_buchholz(0.19, 0.085).to_dict(), **change}
+    with pytest.raises(ParameterError) as info:
+        HandParameters.from_dict(data)
+    assert info.value.field == field
+    assert str(info.value) == f"{field}: {message}"
+
+
+def test_a_document_without_units_is_si():
+    """Protects the default of a missing ``units`` object: SI, as every file of the package."""
+    p = HandParameters.from_buchholz(0.19, 0.085)
+    data = p.to_dict()
+    del data["units"]
+    assert HandParameters.from_dict(data) == p
