@@ -495,3 +495,64 @@ def test_a_document_without_units_is_si():
     data = p.to_dict()
     del data["units"]
     assert HandParameters.from_dict(data) == p
+
+
+def test_parameters_from_urdf_errors_name_the_source(tmp_path, right_params):
+    """Protects ``parameters_from_urdf``'s errors (survivors of ``make mutation``): each names
+    the file (or "the URDF text") and what is wrong."""
+    from handmodel.errors import ModelError
+    from handmodel.template import PARAMETERS_COMMENT, parameters_from_urdf, render_urdf
+
+    plain = "<robot name='x'><link name='a'/></robot>"
+    corrupt = render_urdf(right_params).replace(PARAMETERS_COMMENT, PARAMETERS_COMMENT + " {x")
+    cases = {
+        tmp_path / "none.urdf": f"{tmp_path / 'none.urdf'}: no such file",
+        "plain": "the URDF text carries no handmodel parameters (was it written by handmodel?)",
+        "file": f"{tmp_path / 'plain.urdf'} carries no handmodel parameters (was it written by "
+        "handmodel?)",
+        "corrupt": "the URDF text carries corrupt handmodel parameters",
+    }
+    (tmp_path / "plain.urdf").write_text(plain, encoding="utf-8")
+    (tmp_path / "binary.urdf").write_bytes(b"\xff\xfe<robot")
+    inputs = {"plain": plain, "file": tmp_path / "plain.urdf", "corrupt": corrupt}
+    for key, message in cases.items():
+        with pytest.raises(ModelError) as info:
+            parameters_from_urdf(inputs.get(key, key))
+        assert str(info.value) == message
+    with pytest.raises(ModelError) as info:
+        parameters_from_urdf(tmp_path / "binary.urdf")
+    assert str(info.value).startswith(f"{tmp_path / 'binary.urdf'}: cannot read the URDF (")
+    # the embedded parameters may span lines (a pretty-printed file)
+    text = render_urdf(right_params)
+    head, tail = text.split(PARAMETERS_COMMENT, 1)
+    body, rest = tail.split("-->", 1)
+    pretty = json.dumps(json.loads(body), indent=2)
+    assert parameters_from_urdf(f"{head}{PARAMETERS_COMMENT}\n{pretty}\n-->{rest}") == right_params
+
+
+def test_evaluation_json_and_table_layout(noisy):
+    """Protects the evaluation's file layout (survivors of ``make mutation``): the JSON keys,
+    units and two-space indent, the table's header and a row without a middle row."""
+    from handmodel.evaluation import format_table
+
+    ev = evaluate(noisy.trial, noisy.truth, truth=noisy.truth, trial_name="S.trc")
+    data = ev.to_dict()
+    assert list(data) == [
+        "subject", "trial", "units", "model", "baseline", "oracle", "baseline_size",
+        "clipped_frames",
+    ]  # fmt: skip
+    assert data["units"] == "mm" and data["baseline_size"] == ev.baseline_size
+    assert data["clipped_frames"] == ev.clipped_frames
+    assert ev.to_json().startswith('{\n  "subject": ') and ev.to_json().endswith("}\n")
+    lines = ev.table().splitlines()
+    head = "model     " + "".join(f"{d:>14}" for d in DIGITS) + "  grand mean"
+    assert lines[0] == head and [ln.split()[0] for ln in lines[1:]] == [
+        "model", "baseline", "oracle",
+    ]  # fmt: skip
+    m = data["model"]
+    row = "model     " + "".join(
+        f"{m['digits'][d]['mean_mm']:>7.2f} ({m['digits'][d]['sd_mm']:.2f})" for d in DIGITS
+    )
+    assert lines[1] == row + f"{m['grand_mean_mm']:>12.2f}"
+    data["baseline"] = None  # a missing row is skipped, the rows after it stay
+    assert [ln.split()[0] for ln in format_table(data).splitlines()[1:]] == ["model", "oracle"]
