@@ -556,3 +556,29 @@ def test_evaluation_json_and_table_layout(noisy):
     assert lines[1] == row + f"{m['grand_mean_mm']:>12.2f}"
     data["baseline"] = None  # a missing row is skipped, the rows after it stay
     assert [ln.split()[0] for ln in format_table(data).splitlines()[1:]] == ["model", "oracle"]
+
+
+def test_from_dict_defaults_of_optional_keys():
+    """Protects the defaults of a hand-written parameters file (survivors of ``make
+    mutation``): SI units when one unit is left out, a zero rest orientation, the stated
+    16 mm wrist depth prior, source "user"; a missing required key is named."""
+    from handmodel.errors import ParameterError
+
+    p = HandParameters.from_buchholz(0.19, 0.085)
+    data = p.to_dict()
+    for key in ("wrist_depth_m", "source"):
+        del data[key]
+    del data["digits"]["thumb"]["rest_rpy_rad"]
+    for units in ({"length": "m"}, {"angle": "rad"}):
+        q = HandParameters.from_dict({**data, "units": units})
+        assert q.thumb.rest_rpy_rad == (0.0, 0.0, 0.0)
+        assert q.wrist_depth_m == 0.016 and q.source == "user"
+        assert q.index == p.index
+    for units in ({"length": "mm"}, {"angle": "deg"}):
+        with pytest.raises(ParameterError) as info:
+            HandParameters.from_dict({**data, "units": units})
+        assert str(info.value) == f"units: expected metres and radians, got {units}"
+    del data["hand_length_m"]
+    with pytest.raises(ParameterError) as info:
+        HandParameters.from_dict(data)
+    assert str(info.value) == "hand_length_m: missing from the parameters file"
