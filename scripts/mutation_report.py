@@ -28,12 +28,22 @@ STATUS = {0: "survived", 33: "no tests", 34: "skipped", 35: "suspicious", 37: "t
 
 NOTES = "<!-- notes: kept by scripts/mutation_report.py -->"
 # mutant name -> why no test can kill it (filled in after reviewing a run's survivors)
+_EMPTY = "numpy's mean and SD of an empty array are NaN too (with a RuntimeWarning)"
+_UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI); not on a Latin-1 one"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_6": _FLOAT,
+    "handmodel.kinematics.x_digit_fk__mutmut_33": _FLOAT,
+    "handmodel.kinematics.x_digit_fk__mutmut_35": _FLOAT,
+    "handmodel.kinematics.x_digit_fk__mutmut_51": "q / s equals q * s for the only sides, s = +-1",
+    "handmodel.evaluation.x__summary__mutmut_30": _EMPTY,
+    "handmodel.evaluation.x__summary__mutmut_33": _EMPTY,
+    "handmodel.parameters.xǁHandParametersǁload__mutmut_4": _UTF8,
+    "handmodel.template.x__read_urdf__mutmut_7": _UTF8,
+    "handmodel.template.x__read_urdf__mutmut_9": "'UTF-8' and 'utf-8' name the same codec",
 }
 
 

@@ -542,6 +542,9 @@ def test_evaluation_json_and_table_layout(noisy):
         "clipped_frames",
     ]  # fmt: skip
     assert data["units"] == "mm" and data["baseline_size"] == ev.baseline_size
+    names = [(s.name, s.source) for s in (ev.model, ev.baseline, ev.oracle)]
+    assert names == [("model", noisy.truth.source), ("baseline", "buchholz"), ("oracle", "truth")]
+    assert data["model"]["source"] == noisy.truth.source
     assert data["clipped_frames"] == ev.clipped_frames
     assert ev.to_json().startswith('{\n  "subject": ') and ev.to_json().endswith("}\n")
     lines = ev.table().splitlines()
