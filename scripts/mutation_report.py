@@ -29,7 +29,7 @@ STATUS = {0: "survived", 33: "no tests", 34: "skipped", 35: "suspicious", 37: "t
 NOTES = "<!-- notes: kept by scripts/mutation_report.py -->"
 # mutant name -> why no test can kill it (filled in after reviewing a run's survivors)
 _EMPTY = "numpy's mean and SD of an empty array are NaN too (with a RuntimeWarning)"
-_UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI); not on a Latin-1 one"
+_UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI)"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
