@@ -545,6 +545,14 @@ def test_evaluation_json_and_table_layout(noisy):
     names = [(s.name, s.source) for s in (ev.model, ev.baseline, ev.oracle)]
     assert names == [("model", noisy.truth.source), ("baseline", "buchholz"), ("oracle", "truth")]
     assert data["model"]["source"] == noisy.truth.source
+    assert list(data["model"]) == ["source", "digits", "grand_mean_mm", "grand_mean_fingers_mm"]
+    assert ev.clipped_frames == ev.posture.clipped and isinstance(ev.clipped_frames, dict)
+    assert (ev.baseline_params.subject, ev.baseline_params.side) == (noisy.truth.subject, "right")
+    unnamed = evaluate(noisy.trial, noisy.truth)
+    assert unnamed.trial == "trial"  # an in-memory trial without a file
+    on_file = dataclasses.replace(noisy.trial, source=Path("/data/S07.c3d"))
+    from_file = evaluate(on_file, noisy.truth)
+    assert from_file.trial == "S07.c3d"
     assert data["clipped_frames"] == ev.clipped_frames
     assert ev.to_json().startswith('{\n  "subject": ') and ev.to_json().endswith("}\n")
     lines = ev.table().splitlines()
