@@ -137,7 +137,7 @@ def test_the_fitted_length_is_the_mean_over_frames(buchholz):
     """Protects the reported length = mean over frames (DESIGN.md), not the median: the tip
     marker moved 6 mm along the distal phalanx in a quarter of the frames lengthens the
     fitted distal phalanx by a quarter of that (the median would not move). The depths are
-    held at the priors (= this hand's depths), so the per-frame lengths are known exactly."""
+    held at the priors, so that the moved tip cannot move them."""
     trial = buchholz.trial
     k = DIGITS.index("index")
     c = buchholz.centres_in_palm_m[:, k]
@@ -147,9 +147,10 @@ def test_the_fitted_length_is_the_mean_over_frames(buchholz):
     moved = np.arange(trial.n_frames) % 4 == 1
     pos[moved, trial.index("INDEX_TIP")] += 0.006 * u_lab[moved]
     priors = FitOptions(method="esm", passes=0, min_bend_range_rad=10.0)  # depths = priors
-    fit = fit_trial(trial.with_positions(pos), options=priors)
-    true = buchholz.truth.index.lengths_m[2]
-    assert fit.params.index.lengths_m[2] == pytest.approx(true + 0.006 * moved.mean(), abs=1e-6)
+    base = fit_trial(trial, options=priors).params.index.lengths_m[2]
+    fit = fit_trial(trial.with_positions(pos), options=priors).params.index.lengths_m[2]
+    # mean: +1.5 mm; median: 0 (0.2 mm leaves room for a tip marker off the phalanx axis)
+    assert fit - base == pytest.approx(0.006 * moved.mean(), abs=2e-4)
 
 
 def _jitter_wrist_along_the_palm(sim, sd_m: float, seed: int):
