@@ -20,6 +20,7 @@ from handmodel.synth import (
 )
 
 SHORT = GraspSpec(duration_s=4.0)
+pytestmark = pytest.mark.fit  # `make mutation` runs these for fit.py only (seconds each)
 
 
 def phalanx_errors_mm(params, truth) -> np.ndarray:
