@@ -112,6 +112,18 @@ def cmd_fit(args) -> int:
     params_path, urdf_path = out / f"{subject}.params.json", out / f"{subject}.urdf"
     for p in (params_path, urdf_path):
         check_writable(p, args.force)
+    from .scaling import is_sparse, scale_hand
+
+    if is_sparse(trial):  # no joint markers (a glove): scale a hand and place its markers
+        scaled = scale_hand(trial, side=args.side, subject=subject)
+        urdf = render_urdf(scaled.params)
+        scaled.params.save(params_path, force=args.force)
+        write_atomic(urdf_path, urdf, force=args.force)
+        print(f"subject {subject} ({scaled.params.side} hand), scaled from sparse markers")
+        print(scaled.table())
+        print(params_path)
+        print(urdf_path)
+        return 0
     options = FitOptions(method=args.method, seed=args.seed)
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip

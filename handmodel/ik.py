@@ -360,7 +360,10 @@ def solve(
     def start(idx):
         """The closed-form start of some frames, inside the bounds."""
         sub = dataclasses.replace(trial, positions_m=trial.positions_m[idx])
-        R0, o0, q0 = closed_form_posture(sub, params)
+        if trial.has(anth.WRIST_MARKER):
+            R0, o0, q0 = closed_form_posture(sub, params)
+        else:  # a sparse marker set (no joint markers): the palm markers registered
+            R0, o0, q0 = registered_start(sub, kin)
         q0 = {d: prob.full_q(d, np.clip(v, prob.lo[d], prob.hi[d])) for d, v in q0.items()}
         return q0, R0, o0
 
@@ -425,6 +428,46 @@ def solve(
         converged=conv,
         cost=cost,
     )
+
+
+def registered_start(trial: MarkerTrial, kin: MarkerKinematics):
+    """The IK's start without joint markers: the palm by its markers, the digits straight.
+
+    The palm pose is the rigid registration (Kabsch) of the model's palm markers onto the
+    measured ones (at least three present); frames with fewer hold the previous frame's pose.
+
+    Returns:
+        palm rotation (T, 3, 3), palm origin (T, 3), angles per digit (T, n_joints), zeros.
+    """
+    T = trial.n_frames
+    model = kin.palm_positions()
+    labels = kin.labels(None)
+    index = {lab: i for i, lab in enumerate(trial.labels)}
+    cols = [index.get(lab, -1) for lab in labels]
+    y = np.full((T, len(labels), 3), np.nan)
+    for m, c in enumerate(cols):
+        if c >= 0:
+            y[:, m] = trial.positions_m[:, c]
+    ok = np.isfinite(y).all(axis=-1)  # (T, K)
+    R = np.broadcast_to(np.eye(3), (T, 3, 3)).copy()
+    o = np.zeros((T, 3))
+    good = ok.sum(axis=1) >= 3
+    for t in np.nonzero(good)[0]:
+        a, b = model[ok[t]], y[t, ok[t]]
+        ca, cb = a.mean(axis=0), b.mean(axis=0)
+        U, _, Vt = np.linalg.svd((b - cb).T @ (a - ca))
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+        R[t] = U @ D @ Vt
+        o[t] = cb - R[t] @ ca
+    if good.any():
+        idx = np.where(good, np.arange(T), -1)
+        np.maximum.accumulate(idx, out=idx)
+        idx = np.where(idx < 0, np.argmax(good), idx)
+        R, o = R[idx], o[idx]
+    else:
+        o[:] = np.nan_to_num(np.nanmean(trial.positions_m.reshape(-1, 3), axis=0))
+    q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    return R, o, q
 
 
 def _measured(trial: MarkerTrial, prob: _Problem) -> np.ndarray:

@@ -1,0 +1,165 @@
+"""The real recordings through the IK: docs/results/glove.md and docs/results/real_ik.md.
+
+* The DFKI glove (sparse markers): a Buchholz hand scaled and its markers placed
+  (:func:`handmodel.scaling.scale_hand`), then the IK over all frames; marker residual
+  median and 95th percentile per marker; frames with every hand marker present that fail.
+* caliscope (markerless keypoints, both hands): a Buchholz hand whose links are the median
+  keypoint distances, with joint-centre markers (:func:`handmodel.scaling.keypoint_hand`),
+  through the IK on every frame; the fingertip error with the tip left out of its digit's IK
+  (:mod:`handmodel.evaluation`), per digit, median and 95th percentile.
+
+Usage: python scripts/real_ik.py [--data DIR] [--out docs/results] [--force]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from handmodel import anthropometry as anth
+from handmodel.evaluation import evaluate_hand
+from handmodel.formats import load_trial
+from handmodel.ik import solve
+from handmodel.markersets import builtin_markerset
+from handmodel.output import write_atomic
+from handmodel.scaling import keypoint_hand, scale_hand, segment_labels
+
+MACHINE = f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python " \
+          f"{platform.python_version()}"  # fmt: skip
+
+
+def glove(data: Path) -> str:
+    path = data / "dfki_hand_embodiment" / "recording.tsv"
+    trial = load_trial(path, markerset=builtin_markerset("dfki-glove"), side="right")
+    t0 = time.perf_counter()
+    scaled = scale_hand(trial, side="right", subject="dfki")
+    t_scale = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    post = solve(trial, scaled.params)
+    t_ik = time.perf_counter() - t0
+    labels = list(segment_labels(trial))
+    cols = [trial.labels.index(lab) for lab in labels]
+    present = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
+    fail_full = int((~post.converged & present).sum())
+    fail_any = int((~post.converged).sum())
+    rows = []
+    for lab in labels:
+        r = post.residual(lab) * 1e3
+        r = r[np.isfinite(r)]
+        rows.append(f"| {lab} | {scaled.params.markers[lab].link} | {r.size} | "
+                    f"{np.median(r):.2f} | {np.percentile(r, 95):.2f} |")  # fmt: skip
+    return "\n".join([
+        "# The DFKI glove: a hand scaled and posed from sparse markers",
+        "",
+        "Produced by `scripts/real_ik.py` (machine: " + MACHINE + ").",
+        "Data: `dfki_hand_embodiment/recording.tsv` (DFKI `hand_embodiment`, BSD 3-Clause, see",
+        "its LICENSE): 6000 frames at 100 Hz, a right-hand glove with a rigid triad on the back",
+        "of the hand and a phalanx and a tip marker per digit; no joint markers.",
+        "",
+        "Commands (the same as the script):",
+        "",
+        "```",
+        "handmodel fit ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
+        "    --markerset dfki-glove --side right --subject dfki --out OUT",
+        "handmodel ik ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
+        "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot",
+        "```",
+        "",
+        "Method (`handmodel/scaling.py`): a Buchholz hand of one global scale, every marker rigid",
+        "on the segment the `dfki-glove` marker set names, scale and offsets fitted by",
+        f"alternating IK and weighted linear least squares on {len(scaled.frames)} frames",
+        f"evenly spaced over those with every hand marker present ({len(scaled.rms_m)}",
+        f"alternations, {t_scale:.1f} s), then the IK over all {trial.n_frames} frames"
+        f" ({t_ik:.1f} s).",
+        "",
+        "```",
+        scaled.table(),
+        "```",
+        "",
+        f"Frames with every hand marker present: {int(present.sum())} of {trial.n_frames};",
+        f"of those, **{fail_full} did not converge**; over all frames {fail_any} did not.",
+        "",
+        "Marker residual over all frames in which the marker is present (mm):",
+        "",
+        "| marker | segment | frames | median | 95th pct |",
+        "|---|---|---|---|---|",
+        *rows,
+        "",
+        "No ground truth: the scale and the offsets are what these markers constrain (link",
+        "lengths only through one global scale). The tip markers sit far out on their distal",
+        "segments (the fitted offsets), which says the glove's tip markers stand off the",
+        "fingertip or that the distal joints move little in this recording.",
+        "",
+    ])
+
+
+def caliscope(data: Path) -> str:
+    path = data / "caliscope_holistic" / "xyz_SIMPLE_HOLISTIC.csv"
+    lines = [
+        "# Real markerless keypoints through the IK (caliscope, both hands)",
+        "",
+        "Produced by `scripts/real_ik.py` (machine: " + MACHINE + ").",
+        "Data: `caliscope_holistic/xyz_SIMPLE_HOLISTIC.csv` (mprib/caliscope, BSD 2-Clause, see",
+        "its LICENSE): 21 MediaPipe keypoints per hand, triangulated, 691 frames at about 15 Hz.",
+        "",
+        "The hand of each side: `handmodel.scaling.keypoint_hand`, a Buchholz hand whose palm is",
+        "scaled by the median wrist-to-base keypoint distances and whose 15 link lengths are the",
+        "median keypoint distances, its markers `centre` placements at the joint origins (not",
+        "the keypoint fit of the `realfit` branch). The IK then runs on every frame; the",
+        "fingertip error is evaluation.py's strict definition: the tip left out of its digit's",
+        "IK, the distal joint following the proximal one by the coupling measured on the trial.",
+        "",
+        "Commands: `python scripts/real_ik.py` (the hands are built in the script; the IK is",
+        "`handmodel.evaluation.evaluate_hand`, the same as `handmodel evaluate`).",
+        "",
+    ]
+    for side in ("right", "left"):
+        trial = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
+        hand = keypoint_hand(trial, side=side, subject=f"caliscope_{side}")
+        t0 = time.perf_counter()
+        ev = evaluate_hand(trial, hand, "model")
+        seconds = time.perf_counter() - t0
+        cols = [trial.labels.index(lab) for lab in anth.REQUIRED_MARKERS]
+        full = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
+        fails = [int((~p.converged & full).sum()) for p in (ev.posture, ev.strict_posture)]
+        lines += [
+            f"## {side} hand",
+            "",
+            f"Frames with all 21 keypoints: {int(full.sum())} of {trial.n_frames}; of those "
+            f"**{fails[0]} did not converge** (all-marker IK) and {fails[1]} (tip left out). "
+            f"Hand: scale {hand.hand_length_m / 0.19:.3f} of the 190 mm hand ({seconds:.1f} s for",
+            "both IK runs).",
+            "",
+            "| digit | frames | tip left out: median mm | 95th pct mm | all markers: median mm |",
+            "|---|---|---|---|---|",
+        ]
+        for d in anth.DIGITS:
+            s, a = ev.tip_left_out[d], ev.digits[d]
+            lines.append(f"| {d} | {s.n} | {s.median_mm:.2f} | {s.p95_mm:.2f} | "
+                         f"{a.median_mm:.2f} |")  # fmt: skip
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[3] / "shared" / "data"
+                                          / "real"))  # fmt: skip
+    ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    data, out = Path(args.data), Path(args.out)
+    texts = {"glove.md": glove(data), "real_ik.md": caliscope(data)}
+    for name, text in texts.items():
+        write_atomic(out / name, text, force=args.force)
+        print(out / name)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,133 @@
+"""Tests of handmodel.scaling: a hand scaled and its markers placed from sparse markers, and
+the IK on joint-centre (keypoint) markers, both against a simulated hand's truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handmodel import anthropometry as anth
+from handmodel import synth
+from handmodel.ik import solve
+from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.markers import MarkerTrial
+from handmodel.markersets import builtin_markerset
+from handmodel.parameters import HandParameters
+from handmodel.scaling import (
+    NOMINAL_HAND_BREADTH_M,
+    NOMINAL_HAND_LENGTH_M,
+    ScalingOptions,
+    is_sparse,
+    keypoint_hand,
+    scale_hand,
+)
+from handmodel.synth import GraspSpec, SkinArtefacts
+
+TRUE_SCALE = 1.06
+
+
+def _glove_model(hand: HandParameters) -> MarkerModel:
+    """Markers placed as the DFKI glove's (segments from the marker set), known offsets."""
+    ms = builtin_markerset("dfki-glove")
+    rng = np.random.default_rng(3)
+    out = [
+        MarkerPlacement("HAND_TOP", "segment", "palm", (0.070, -0.012, 0.028)),
+        MarkerPlacement("HAND_LEFT", "segment", "palm", (0.025, 0.018, 0.026)),
+        MarkerPlacement("HAND_RIGHT", "segment", "palm", (0.024, -0.015, 0.027)),
+    ]
+    for d in anth.DIGITS:
+        for kind in ("PHALANX", "TIP"):
+            label = f"{d.upper()}_{kind}"
+            link = ms.segments[label]
+            length = hand.digit(d).lengths_m[2 if kind == "TIP" else 1 if d != "thumb" else 1]
+            along = length * (1.0 if kind == "TIP" else 0.5)
+            off = (along + rng.uniform(-3e-3, 3e-3), rng.uniform(-2e-3, 2e-3),
+                   0.009 + rng.uniform(-2e-3, 2e-3))  # fmt: skip
+            out.append(MarkerPlacement(label, "segment", link, off))
+    return MarkerModel(tuple(out))
+
+
+@pytest.fixture(scope="module")
+def glove_sim():
+    sim = synth.simulate_cohort(1, 11, "right", GraspSpec(duration_s=3.0),
+                                SkinArtefacts.none())[0]  # fmt: skip
+    hand = HandParameters.from_buchholz(NOMINAL_HAND_LENGTH_M * TRUE_SCALE,
+                                        NOMINAL_HAND_BREADTH_M * TRUE_SCALE, "right", "S")
+    model = _glove_model(hand)
+    kin = MarkerKinematics(hand, model)
+    q = {d: sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+         for d in anth.DIGITS}  # fmt: skip
+    labels, P = kin.positions(q)
+    lab = np.einsum("tij,tmj->tmi", sim.palm_rotation, P) + sim.palm_origin_m[:, None]
+    trial = MarkerTrial(
+        positions_m=lab, labels=labels, rate_hz=sim.trial.rate_hz, side="right",
+        markerset=builtin_markerset("dfki-glove"),
+    )  # fmt: skip
+    fixed = ScalingOptions(frames=40, iterations=15, scale=False, start_scale=TRUE_SCALE)
+    return trial, model, scale_hand(trial, "right", "S", fixed)
+
+
+@pytest.fixture(scope="module")
+def glove_scaled(glove_sim):
+    trial, model, _ = glove_sim
+    return scale_hand(trial, "right", "S", ScalingOptions(frames=40, iterations=20))
+
+
+def test_glove_trial_is_sparse(glove_sim):
+    trial, _, _ = glove_sim
+    assert is_sparse(trial)
+
+
+def test_glove_scaling_recovers_offsets_at_the_true_scale(glove_sim):
+    trial, model, result = glove_sim
+    # stated tolerances: every offset within 1.5 mm, residual below 0.2 mm
+    assert result.scale == TRUE_SCALE
+    for p in model.placements:
+        fitted = np.array(result.params.markers[p.label].offset_m)
+        err = np.linalg.norm(fitted - np.array(p.offset_m))
+        assert err < 1.5e-3, (p.label, fitted, p.offset_m)
+    assert min(result.rms_m) < 2e-4
+
+
+def test_glove_scale_moves_toward_the_truth(glove_scaled):
+    # the scale is only weakly determined by these markers (the offsets absorb most of a
+    # wrong scale) and the alternation moves along it slowly: from 1.0 it must move toward
+    # the true 1.06 and explain the markers to 0.3 mm RMS, not (yet) reach it
+    assert 1.0 < glove_scaled.scale <= TRUE_SCALE + 0.01, glove_scaled.scale
+    assert min(glove_scaled.rms_m) < 3e-4
+
+
+def test_glove_ik_on_all_frames_converges(glove_sim):
+    trial, _, result = glove_sim
+    post = solve(trial, result.params)
+    assert post.converged.all()
+    assert np.nanmax(post.residuals_m) < 2e-3
+
+
+def test_ik_on_keypoint_centres_reproduces_true_angles():
+    sim = synth.simulate_cohort(1, 12, "right", GraspSpec(duration_s=2.0),
+                                SkinArtefacts.none())[0]  # fmt: skip
+    truth = sim.truth
+    # true joint centres as keypoints: WRIST at the palm origin, the chain's centres per digit
+    labels = [anth.WRIST_MARKER]
+    pts = [sim.palm_origin_m[:, None]]
+    for k, d in enumerate(anth.DIGITS):
+        c = np.einsum("tij,tmj->tmi", sim.palm_rotation, sim.centres_in_palm_m[:, k])
+        pts.append(c + sim.palm_origin_m[:, None])
+        labels.extend(anth.digit_markers(d))
+    trial = MarkerTrial(
+        positions_m=np.concatenate(pts, axis=1), labels=tuple(labels),
+        rate_hz=sim.trial.rate_hz, side="right", markerset=builtin_markerset("keypoints"),
+    )  # fmt: skip
+    hand = keypoint_hand(trial, "right", "S")
+    # the keypoint hand's links are the (constant) true distances
+    for d in anth.DIGITS:
+        assert np.allclose(hand.digit(d).lengths_m, truth.digit(d).lengths_m, atol=1e-9)
+    # with the true palm geometry and the centre markers the IK gives the true angles
+    true_hand = truth.replace(markers=hand.markers)
+    post = solve(trial, true_hand)
+    assert post.converged.all()
+    names = [n for d in anth.DIGITS for n in anth.DIGIT_JOINTS[d]]
+    q = post.q[:, [post.joint_names.index(n) for n in names]]
+    q_true = sim.q[:, [sim.joint_names.index(n) for n in names]]
+    assert np.degrees(np.abs(q - q_true)).max() < 0.5
