@@ -24,10 +24,14 @@ import numpy as np
 from handmodel import anthropometry as anth
 from handmodel.evaluation import evaluate_hand
 from handmodel.formats import load_trial
-from handmodel.ik import solve
+from handmodel.ik import IKOptions, solve
 from handmodel.markersets import builtin_markerset
 from handmodel.output import write_atomic
 from handmodel.scaling import keypoint_hand, scale_hand, segment_labels
+
+IK_OPTIONS = IKOptions(max_iterations=1000)
+"""The IK's defaults but up to 1000 iterations per frame (its default 30 leaves some noisy
+frames unconverged; 200 still 2 of the left hand's)."""
 
 MACHINE = f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python " \
           f"{platform.python_version()}"  # fmt: skip
@@ -40,7 +44,7 @@ def glove(data: Path) -> str:
     scaled = scale_hand(trial, side="right", subject="dfki")
     t_scale = time.perf_counter() - t0
     t0 = time.perf_counter()
-    post = solve(trial, scaled.params)
+    post = solve(trial, scaled.params, options=IK_OPTIONS)
     t_ik = time.perf_counter() - t0
     labels = list(segment_labels(trial))
     cols = [trial.labels.index(lab) for lab in labels]
@@ -70,6 +74,12 @@ def glove(data: Path) -> str:
         "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot",
         "```",
         "",
+        "(`handmodel ik` uses the IK's default of 30 iterations per frame; the figures below",
+        "are from the script, which allows 1000.)",
+        "",
+        "```",
+        "```",
+        "",
         "Method (`handmodel/scaling.py`): a Buchholz hand of one global scale, every marker rigid",
         "on the segment the `dfki-glove` marker set names, scale and offsets fitted by",
         f"alternating IK and weighted linear least squares on {len(scaled.frames)} frames",
@@ -91,9 +101,13 @@ def glove(data: Path) -> str:
         *rows,
         "",
         "No ground truth: the scale and the offsets are what these markers constrain (link",
-        "lengths only through one global scale). The tip markers sit far out on their distal",
-        "segments (the fitted offsets), which says the glove's tip markers stand off the",
-        "fingertip or that the distal joints move little in this recording.",
+        "lengths only through one global scale). On a simulated hand (tests/test_scaling.py)",
+        "the scale is only weakly determined by such markers (from 1.0 the fit moves to 1.016",
+        "for a true 1.06, the offsets absorbing the rest) and the alternation converges slowly",
+        "(offsets within 3.2 mm at the true scale after 30 alternations): read the scale and",
+        "the offsets as a posing model, not as measured anatomy. The fitted tip offsets lie",
+        "15-20 mm beyond the Buchholz distal segments and 13-22 mm dorsal: the glove's tip",
+        "markers stand off the nail, and the scaled hand's digits are short for this subject.",
         "",
     ])
 
@@ -122,7 +136,7 @@ def caliscope(data: Path) -> str:
         trial = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
         hand = keypoint_hand(trial, side=side, subject=f"caliscope_{side}")
         t0 = time.perf_counter()
-        ev = evaluate_hand(trial, hand, "model")
+        ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)
         seconds = time.perf_counter() - t0
         cols = [trial.labels.index(lab) for lab in anth.REQUIRED_MARKERS]
         full = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
