@@ -190,7 +190,7 @@ def cmd_evaluate(args) -> int:
 def cmd_ik(args) -> int:
     import numpy as np
 
-    from .ik import OUTPUT_FORMATS, solve, write_ik
+    from .ik import OUTPUT_FORMATS, IKOptions, solve, write_ik
     from .output import check_writable
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
@@ -199,7 +199,7 @@ def cmd_ik(args) -> int:
     check_writable(args.output, args.force)
     params = _load_params(Path(args.model))
     trial = _load(args)
-    post = solve(trial, params)
+    post = solve(trial, params, options=IKOptions(max_iterations=args.max_iterations))
     bad = int((~post.converged).sum())
     if bad:
         print(f"warning: the IK did not converge in {bad} of {trial.n_frames} frames "
@@ -358,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, type=Path, help="SUBJECT.urdf or .params.json")
     p.add_argument("-o", "--output", required=True, type=Path, help="FILE.mot, .csv or .npz")
     p.add_argument("--force", action="store_true", help="overwrite the output")
+    p.add_argument("--max-iterations", type=int, default=30,
+                   help="Gauss-Newton iterations per frame at most (default 30)")
     _add_trial_options(p)
     p.set_defaults(func=cmd_ik)
 
