@@ -29,6 +29,7 @@ from . import anthropometry as anth
 from .ik import COUPLED_JOINT, IKOptions
 from .markermodel import MarkerModel
 from .markers import MarkerTrial
+from .outliers import screened_evaluation
 from .parameters import HandParameters
 from .posture import Posture, estimate_posture
 
@@ -287,6 +288,7 @@ def evaluate_hand(
     )
 
 
+@screened_evaluation  # outlier frames dropped and reported (handmodel.outliers)
 def evaluate(
     trial: MarkerTrial,
     params: HandParameters,
