@@ -324,17 +324,31 @@ def keypoint_hand(trial: MarkerTrial, side: str | None = None, subject: str = "s
     scale = float(np.clip(np.median(ratios), *SCALE_RANGE))
     hand = HandParameters.from_buchholz(NOMINAL_HAND_LENGTH_M * scale,
                                         NOMINAL_HAND_BREADTH_M * scale, side, subject)  # fmt: skip
-    placements = [MarkerPlacement(anth.WRIST_MARKER, "centre", "palm", (0.0, 0.0, 0.0))]
     for d in anth.DIGITS:
-        labels = anth.digit_markers(d)
-        chain = [trial.marker(lab) for lab in labels]
+        chain = [trial.marker(lab) for lab in anth.digit_markers(d)]
         lengths = tuple(
             float(np.nanmedian(np.linalg.norm(chain[j + 1] - chain[j], axis=1)))
             for j in range(3)
         )
         hand = hand.with_digit(d, lengths_m=lengths)
+    return hand.replace(markers=centre_markers(hand), source="buchholz:keypoints")
+
+
+def centre_markers(params: HandParameters) -> MarkerModel:
+    """A hand's marker model for joint-centre points (keypoints): ``"centre"`` placements.
+
+    ``WRIST`` at the palm origin, each joint's point at the origin of its distal link, the tip
+    at the end of the distal segment (its position in the distal frame at q = 0).
+    """
+    placements = [MarkerPlacement(anth.WRIST_MARKER, "centre", "palm", (0.0, 0.0, 0.0))]
+    for d in anth.DIGITS:
+        labels = anth.digit_markers(d)
         for j, link in enumerate(SEGMENT_LINKS[d]):
             placements.append(MarkerPlacement(labels[j], "centre", link, (0.0, 0.0, 0.0)))
+        centres, frames, _, _ = chain_fk(d, params.digit(d),
+                                         np.zeros(len(anth.DIGIT_JOINTS[d])),
+                                         params.mirror_sign)  # fmt: skip
+        tip = frames[2].T @ (centres[3] - centres[2])
         placements.append(MarkerPlacement(labels[3], "centre", SEGMENT_LINKS[d][2],
-                                          (lengths[2], 0.0, 0.0)))  # fmt: skip
-    return hand.replace(markers=MarkerModel(tuple(placements)), source="buchholz:keypoints")
+                                          tuple(float(v) for v in tip)))  # fmt: skip
+    return MarkerModel(tuple(placements))

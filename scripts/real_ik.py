@@ -23,11 +23,12 @@ import numpy as np
 
 from handmodel import anthropometry as anth
 from handmodel.evaluation import evaluate_hand
+from handmodel.fit import FitOptions, fit_trial
 from handmodel.formats import load_trial
 from handmodel.ik import IKOptions, solve
 from handmodel.markersets import builtin_markerset
 from handmodel.output import write_atomic
-from handmodel.scaling import keypoint_hand, scale_hand, segment_labels
+from handmodel.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
 
 IK_OPTIONS = IKOptions(max_iterations=1000)
 """The IK's defaults but up to 1000 iterations per frame (its default 30 leaves some noisy
@@ -121,42 +122,56 @@ def caliscope(data: Path) -> str:
         "Data: `caliscope_holistic/xyz_SIMPLE_HOLISTIC.csv` (mprib/caliscope, BSD 2-Clause, see",
         "its LICENSE): 21 MediaPipe keypoints per hand, triangulated, 691 frames at about 15 Hz.",
         "",
-        "The hand of each side: `handmodel.scaling.keypoint_hand`, a Buchholz hand whose palm is",
-        "scaled by the median wrist-to-base keypoint distances and whose 15 link lengths are the",
-        "median keypoint distances, its markers `centre` placements at the joint origins (not",
-        "the keypoint fit of the `realfit` branch). The IK then runs on every frame; the",
-        "fingertip error is evaluation.py's strict definition: the tip left out of its digit's",
-        "IK, the distal joint following the proximal one by the coupling measured on the trial.",
+        "Two hands per side, each with `centre` markers at its joint origins",
+        "(`handmodel.scaling.centre_markers`): **buchholz-median**, a Buchholz hand whose palm",
+        "is scaled by the median wrist-to-base keypoint distances and whose 15 link lengths are",
+        "the median keypoint distances (`handmodel.scaling.keypoint_hand`); **keypoint-fit**, what",
+        "`handmodel fit --markerset mediapipe` gives on this branch (main's keypoint fit, from",
+        "the `realfit` branch; here without its bootstrap intervals, which do not change the",
+        "lengths). The IK then runs on every frame; the fingertip error is evaluation.py's",
+        "strict definition: the tip left out of its digit's IK, the distal joint following the",
+        "proximal one by the coupling measured on the trial (all-marker residual for reference).",
+        "The IK allows up to 1000 iterations per frame (its default 30 leaves up to 89 noisy",
+        "frames per hand unconverged).",
         "",
-        "Commands: `python scripts/real_ik.py` (the hands are built in the script; the IK is",
-        "`handmodel.evaluation.evaluate_hand`, the same as `handmodel evaluate`).",
+        "Commands: `python scripts/real_ik.py` (the IK is `handmodel.evaluation.evaluate_hand`,",
+        "what `handmodel evaluate` runs). The keypoint-fit hand alone, as a user would:",
+        "`handmodel fit ../shared/data/real/caliscope_holistic/xyz_SIMPLE_HOLISTIC.csv",
+        "--markerset mediapipe --side right --out OUT --subject caliscope_right`.",
         "",
     ]
     for side in ("right", "left"):
         trial = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
-        hand = keypoint_hand(trial, side=side, subject=f"caliscope_{side}")
-        t0 = time.perf_counter()
-        ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)
-        seconds = time.perf_counter() - t0
         cols = [trial.labels.index(lab) for lab in anth.REQUIRED_MARKERS]
         full = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
-        fails = [int((~p.converged & full).sum()) for p in (ev.posture, ev.strict_posture)]
-        lines += [
-            f"## {side} hand",
-            "",
-            f"Frames with all 21 keypoints: {int(full.sum())} of {trial.n_frames}; of those "
-            f"**{fails[0]} did not converge** (all-marker IK) and {fails[1]} (tip left out). "
-            f"Hand: scale {hand.hand_length_m / 0.19:.3f} of the 190 mm hand ({seconds:.1f} s for",
-            "both IK runs).",
-            "",
-            "| digit | frames | tip left out: median mm | 95th pct mm | all markers: median mm |",
-            "|---|---|---|---|---|",
-        ]
-        for d in anth.DIGITS:
-            s, a = ev.tip_left_out[d], ev.digits[d]
-            lines.append(f"| {d} | {s.n} | {s.median_mm:.2f} | {s.p95_mm:.2f} | "
-                         f"{a.median_mm:.2f} |")  # fmt: skip
-        lines.append("")
+        fitted = fit_trial([trial], subject=f"caliscope_{side}", side=side,
+                           options=FitOptions(bootstrap=0)).params  # fmt: skip
+        hands = {
+            "buchholz-median": keypoint_hand(trial, side=side, subject=f"caliscope_{side}"),
+            "keypoint-fit": fitted.replace(markers=centre_markers(fitted)),
+        }
+        lines += [f"## {side} hand", "",
+                  f"Frames with all 21 keypoints: {int(full.sum())} of {trial.n_frames}.", ""]
+        for name, hand in hands.items():
+            t0 = time.perf_counter()
+            ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)
+            seconds = time.perf_counter() - t0
+            fails = [int((~p.converged & full).sum()) for p in (ev.posture, ev.strict_posture)]
+            lines += [
+                f"### {name} ({hand.source}), {side}",
+                "",
+                f"Of the frames with all keypoints **{fails[0]} did not converge** (all-marker "
+                f"IK) and **{fails[1]}** (tip left out); {seconds:.1f} s for both IK runs.",
+                "",
+                "| digit | frames | tip left out: median mm | 95th pct mm | all markers: median mm"
+                " |",
+                "|---|---|---|---|---|",
+            ]
+            for d in anth.DIGITS:
+                st, a = ev.tip_left_out[d], ev.digits[d]
+                lines.append(f"| {d} | {st.n} | {st.median_mm:.2f} | {st.p95_mm:.2f} | "
+                             f"{a.median_mm:.2f} |")  # fmt: skip
+            lines.append("")
     return "\n".join(lines)
 
 
