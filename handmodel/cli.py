@@ -195,6 +195,19 @@ def cmd_fit(args) -> int:
     subject = _subject_id(args, trial, Path(args.trial[0]))
     params_path, urdf_path = out / f"{subject}.params.json", out / f"{subject}.urdf"
     check_outputs((params_path, urdf_path), out, args.force)
+    from .scaling import is_sparse, scale_hand
+
+    if is_sparse(trial):  # no joint markers (a glove): scale a hand and place its markers
+        scaled = scale_hand(trial, side=args.side, subject=subject)
+        urdf = render_urdf(scaled.params)
+        with output_set(args.force):
+            scaled.params.save(params_path, force=args.force)
+            write_atomic(urdf_path, urdf, force=args.force)
+        print(f"subject {subject} ({scaled.params.side} hand), scaled from sparse markers")
+        print(scaled.table())
+        print(params_path)
+        print(urdf_path)
+        return 0
     boot = args.bootstrap
     if boot is None:  # a keypoint replicate is a Huber mean, a marker one a local refit
         boot = 200 if set(trial.point_kinds.values()) == {"centre"} else 30
@@ -273,16 +286,16 @@ def cmd_evaluate(args) -> int:
 def cmd_ik(args) -> int:
     import numpy as np
 
-    from .ik import OUTPUT_FORMATS, solve, write_ik
+    from .ik import OUTPUT_FORMATS, IKOptions, solve, write_ik
     from .output import check_writable
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
         raise HandModelError(f"{args.output}: the output must end in "
                              f"{', '.join(OUTPUT_FORMATS)}")  # fmt: skip
     check_writable(args.output, args.force)
-    params = _load_params(Path(args.model))
+    params, _ = _load_params(Path(args.model))
     trial = _load(args)
-    post = solve(trial, params)
+    post = solve(trial, params, options=IKOptions(max_iterations=args.max_iterations))
     bad = int((~post.converged).sum())
     if bad:
         print(f"warning: the IK did not converge in {bad} of {trial.n_frames} frames "
@@ -567,6 +580,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, type=Path, help="SUBJECT.urdf or .params.json")
     p.add_argument("-o", "--output", required=True, type=Path, help="FILE.mot, .csv or .npz")
     p.add_argument("--force", action="store_true", help="overwrite the output")
+    p.add_argument("--max-iterations", type=int, default=30,
+                   help="Gauss-Newton iterations per frame at most (default 30)")
     _add_trial_options(p)
     p.set_defaults(func=cmd_ik)
 
