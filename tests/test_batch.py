@@ -261,7 +261,10 @@ def test_a_corrupt_trial_fails_alone(first, cohort, tmp_path, capsys):
     assert "Traceback" not in err
     bad = str(c / "S03.trc")
     err_lines = [ln for ln in err.splitlines() if bad in ln]
-    assert err_lines == [f"handmodel batch: S03: {bad}: line 21 has a non-numeric value '1.2.3'"]
+    # one line naming the subject, the file, the line, the marker and the bad cell
+    assert len(err_lines) == 1, err_lines
+    assert err_lines[0].startswith(f"handmodel batch: S03: {bad}: line 21 ")
+    assert "'THUMB_CMC'" in err_lines[0] and "'1.2.3' is not a number" in err_lines[0]
     assert "1 of 3 subject(s) failed" in err
     lines = [ln for ln in (o / "report.md").read_text().splitlines() if "S03.trc" in ln]
     assert len(lines) == 1 and lines[0].startswith("- S03: ") and "line 21" in lines[0]
