@@ -295,6 +295,7 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
     converged = np.zeros(n, dtype=bool)
     P, jac = prob.palm_frame_markers(q, frames)
     r, _, w, cost = prob.cost_terms(P, R, o, frames)
+    state = (q, jac, R, o, P, r, w, cost, lam, nu)
     active = np.arange(n)
     for _ in range(max_iterations or opt.max_iterations):
         if active.size == 0:
@@ -306,28 +307,81 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
                                        r[active], w[active], lam[active])  # fmt: skip
         Pn, jn = prob.palm_frame_markers(qn, fa)
         rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
-        old = cost[active]
-        gain = (old - cn) / np.maximum(pred, 1e-300)
-        better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
-        small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
-        acc = active[better]
-        for d in q:
-            q[d][acc] = qn[d][better]
-            jac[d][acc] = jn[d][better]
-        R[acc], o[acc], P[acc], r[acc], w[acc], cost[acc] = (
-            Rn[better], on[better], Pn[better], rn_[better], wn[better], cn[better]
-        )
-        # Nielsen's damping update: by the gain ratio of the accepted steps
-        gb = np.clip(gain[better], 0.0, 1.0)
-        lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
-        nu[acc] = 2.0
-        rej = active[~better]
-        lam[rej] = lam[rej] * nu[rej]
-        nu[rej] = nu[rej] * 2.0
-        done = small | (lam[active] > 1e8)
+        done, small = _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step,
+                                 pred)  # fmt: skip
         converged[active[small]] = True
         active = active[~done]
     return q, R, o, cost, converged
+
+
+def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
+    """Accept or reject the candidate steps of the slots ``idx`` (Nielsen's damping update);
+    returns per slot whether it is done and whether it converged."""
+    opt = prob.options
+    q, jac, R, o, P, r, w, cost, lam, nu = state
+    old = cost[idx]
+    gain = (old - cn) / np.maximum(pred, 1e-300)
+    better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
+    small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
+    acc = idx[better]
+    for d in q:
+        q[d][acc] = qn[d][better]
+        jac[d][acc] = jn[d][better]
+    R[acc], o[acc], P[acc], r[acc], w[acc], cost[acc] = (
+        Rn[better], on[better], Pn[better], rn_[better], wn[better], cn[better]
+    )
+    gb = np.clip(gain[better], 0.0, 1.0)
+    lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
+    nu[acc] = 2.0
+    rej = idx[~better]
+    lam[rej] = lam[rej] * nu[rej]
+    nu[rej] = nu[rej] * 2.0
+    return small | (lam[idx] > 1e8), small
+
+
+def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
+    """Every stream's frames in order, each from the previous frame's solution (its first
+    from ``init``), at most ``iterations`` damped Gauss-Newton steps per frame.
+
+    The streams advance asynchronously: a stream whose frame is done moves on to its next
+    frame while the others keep iterating, so every step works on a full batch of streams.
+    Each frame's iterations are exactly those of :func:`_solve_frames` from the same start.
+    """
+    q0, R0, o0 = init
+    S = len(heads)
+    q = {d: v.copy() for d, v in q0.items()}
+    R, o = R0.copy(), o0.copy()
+    frame = heads.copy()
+    last = np.minimum(heads + seg, T) - 1
+    P, jac = prob.palm_frame_markers(q, frame)
+    r, _, w, cost = prob.cost_terms(P, R, o, frame)
+    lam, nu, iters = np.full(S, 1e-8), np.full(S, 2.0), np.zeros(S, dtype=int)
+    state = (q, jac, R, o, P, r, w, cost, lam, nu)
+    active = np.arange(S)
+    while active.size:
+        fa = frame[active]
+        qa = {d: q[d][active] for d in q}
+        ja = {d: jac[d][active] for d in jac}
+        qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], fa, P[active], ja,
+                                       r[active], w[active], lam[active])  # fmt: skip
+        Pn, jn = prob.palm_frame_markers(qn, fa)
+        rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
+        done, small = _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step,
+                                 pred)  # fmt: skip
+        iters[active] += 1
+        done |= iters[active] >= iterations
+        fin = active[done]
+        nxt = fin[:0]
+        if fin.size:
+            store(frame[fin], ({d: q[d][fin] for d in q}, R[fin], o[fin], cost[fin],
+                               small[done]))  # fmt: skip
+            nxt = fin[frame[fin] < last[fin]]
+            if nxt.size:  # the next frame from this one's solution (P, jac depend on q only)
+                frame[nxt] += 1
+                r[nxt], _, w[nxt], cost[nxt] = prob.cost_terms(P[nxt], R[nxt], o[nxt],
+                                                               frame[nxt])  # fmt: skip
+                lam[nxt], nu[nxt], iters[nxt] = 1e-8, 2.0, 0
+        active = np.sort(np.concatenate([active[~done], nxt]))
 
 
 def solve(
@@ -379,14 +433,7 @@ def solve(
             q[d][idx] = qs[d]
         R[idx], o[idx], cost[idx], conv[idx] = Rs, os_, cs, vs
 
-    q0, R0, o0 = start(heads)
-    store(heads, _solve_frames(prob, q0, R0, o0, heads, options.stream_iterations))
-    for t in range(1, seg):
-        idx = heads + t
-        idx = idx[idx < T]
-        prev = idx - 1
-        init = {d: q[d][prev] for d in q}
-        store(idx, _solve_frames(prob, init, R[prev], o[prev], idx, options.stream_iterations))
+    _solve_streams(prob, heads, seg, T, start(heads), options.stream_iterations, store)
     # frames not converged within the stream's iterations: continued, all at once
     retry = np.nonzero(~conv)[0]
     if retry.size:
