@@ -253,6 +253,20 @@ def _bend_range(chain: np.ndarray) -> float:
     return float(np.percentile(bend, 95) - np.percentile(bend, 5))
 
 
+CHUNK_FRAMES = 20_000
+"""Frames per chunk of the per-frame computations over every frame (bounds their memory)."""
+
+
+def _by_chunks(n: int, fn: Callable[[slice], np.ndarray], axis: int = 0, rows: int = 1):
+    """``fn(slice(None))`` computed on chunks of the ``n`` frames and concatenated along
+    ``axis``: the same numbers (every frame is computed on its own), bounded memory.
+    ``rows``: how many frames' worth each frame costs (a population evaluated at once)."""
+    step = max(1, CHUNK_FRAMES // max(rows, 1))
+    if n <= step:
+        return fn(slice(None))
+    return np.concatenate([fn(slice(a, a + step)) for a in range(0, n, step)], axis=axis)
+
+
 class _DigitCost:
     """Vectorized cost (1) of one digit over a population of parameter vectors.
 
@@ -278,13 +292,16 @@ class _DigitCost:
         self.nail_ratio = nail_ratio
         ref = thumb_axis_reference(prep.side_sign)
         self.thumb_ref = np.einsum("tij,j->ti", prep.rotation[ok], ref)
-        self.axis = flexion_axis(digit, self.markers, prep.rotation[ok][:, :, 2], self.thumb_ref)
+        n = self.markers.shape[0]
+        self.axis = _by_chunks(n, lambda c: flexion_axis(
+            digit, self.markers[c], self.z[c], self.thumb_ref[c]))  # fmt: skip
         prior = np.array(anth.NOMINAL_MARKER_DEPTH_M[digit])
-        self.start = centres_from_markers(
-            digit, self.markers, prior[None], self.z, axis=self.axis, iterations=4,
+        self.start = _by_chunks(n, lambda c: centres_from_markers(
+            digit, self.markers[c], prior[None], self.z[c], axis=self.axis[c], iterations=4,
             tip_height_m=nail_ratio * prior[2],
-        )  # fmt: skip
-        bend = joint_bends(self.start, self.axis, self.z, nail_ratio * prior[2])
+        ))  # fmt: skip
+        bend = _by_chunks(n, lambda c: joint_bends(
+            self.start[c], self.axis[c], self.z[c], nail_ratio * prior[2]))  # fmt: skip
         self.bend_ref = np.percentile(bend, 2, axis=0) if len(bend) else np.zeros(3)
         self.bend = bend - self.bend_ref
         self.method = method
@@ -323,14 +340,15 @@ class _DigitCost:
         return d0 + x[:, None, 3:6] * self.bend[None], x[:, None, 6:9] * self.bend[None]
 
     def centres(self, x: np.ndarray) -> np.ndarray:
+        """Joint centres (P, T, 4, 3) of a population x (P, n_params), in chunks of frames."""
         skin = None
         if self.method != "esm":
             skin = (x[:, None, 3:6], x[:, None, 6:9], self.bend_ref)
-        return centres_from_markers(
-            self.digit, self.markers[None], x[:, None, :3], self.z[None], axis=self.axis[None],
-            start=self.start[None], iterations=self.iterations, skin=skin,
-            tip_height_m=self.nail_ratio * x[:, None, 2],
-        )  # fmt: skip
+        return _by_chunks(self.markers.shape[0], lambda c: centres_from_markers(
+            self.digit, self.markers[None, c], x[:, None, :3], self.z[None, c],
+            axis=self.axis[None, c], start=self.start[None, c], iterations=self.iterations,
+            skin=skin, tip_height_m=self.nail_ratio * x[:, None, 2],
+        ), axis=1, rows=x.shape[0])  # fmt: skip
 
     def lengths(self, x: np.ndarray) -> np.ndarray:
         c = self.centres(x)
@@ -424,6 +442,8 @@ def _cma_minimize(
 def combine_trials(trials: list[MarkerTrial]) -> MarkerTrial:
     """One trial holding the frames of several trials of a subject (same markers, same rate)."""
     first = trials[0]
+    if len(trials) == 1:  # nothing to combine (no copy of a long trial)
+        return first
     labels = tuple(first.labels)
     parts = []
     for t in trials:
