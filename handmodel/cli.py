@@ -280,7 +280,7 @@ def cmd_ik(args) -> int:
         raise HandModelError(f"{args.output}: the output must end in "
                              f"{', '.join(OUTPUT_FORMATS)}")  # fmt: skip
     check_writable(args.output, args.force)
-    params = _load_params(Path(args.model))
+    params, _ = _load_params(Path(args.model))
     trial = _load(args)
     post = solve(trial, params)
     bad = int((~post.converged).sum())

@@ -43,6 +43,9 @@ from .parameters import HandParameters
 
 LOSSES = ("cauchy", "huber", "l2")
 
+IK_CHUNK_FRAMES = 20_000
+"""Frames per chunk of a long trial (whole streams; bounds the IK's working memory)."""
+
 # The coupled (distal) joint and the joint that drives it, per digit kind (indices into
 # DIGIT_JOINTS[digit]): DIP from PIP, the thumb's IP from its MCP flexion.
 COUPLED_JOINT = {"thumb": (5, 3), "finger": (3, 2)}
@@ -407,50 +410,75 @@ def solve(
 
     options = options or IKOptions()
     kin = MarkerKinematics(params, markers)
-    prob = _Problem(trial, kin, options)
     T = trial.n_frames
-    frames = np.arange(T)
+    lo = {d: np.array([anth.JOINT_LIMITS_RAD[n][0] for n in anth.DIGIT_JOINTS[d]])
+          for d in anth.DIGITS}  # fmt: skip
+    hi = {d: np.array([anth.JOINT_LIMITS_RAD[n][1] for n in anth.DIGIT_JOINTS[d]])
+          for d in anth.DIGITS}  # fmt: skip
 
-    def start(idx):
-        """The closed-form start of some frames, inside the bounds."""
-        sub = dataclasses.replace(trial, positions_m=trial.positions_m[idx])
-        R0, o0, q0 = closed_form_posture(sub, params)
-        q0 = {d: prob.full_q(d, np.clip(v, prob.lo[d], prob.hi[d])) for d, v in q0.items()}
+    def frames_of(idx) -> MarkerTrial:
+        return dataclasses.replace(trial, positions_m=trial.positions_m[idx])
+
+    def start(prob, idx):
+        """The closed-form start of some frames (over exactly those frames), in the bounds."""
+        R0, o0, q0 = closed_form_posture(frames_of(idx), params)
+        q0 = {d: prob.full_q(d, np.clip(v, lo[d], hi[d])) for d, v in q0.items()}
         return q0, R0, o0
 
     # Frames are solved in S interleaved streams of consecutive frames: every frame but the
     # first of its stream starts from the previous frame's solution (warm start), and all
-    # streams are solved at once (vectorized).
+    # streams are solved at once (vectorized). Long trials go in chunks of whole streams
+    # (bounded memory); every frame's iterations are the same as without chunks.
     seg = max(1, min(int(options.stream_frames), -(-T // 64)))  # at least 64 streams
-    heads = np.arange(0, T, seg)
+    heads_all = np.arange(0, T, seg)
+    prob = _Problem(frames_of(slice(0, 0)), kin, options)
+    h_q, h_R, h_o = start(prob, heads_all)  # the closed form over all heads at once
+    M = len(prob.labels)
     q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
     R, o = np.zeros((T, 3, 3)), np.zeros((T, 3))
     cost, conv = np.zeros(T), np.zeros(T, dtype=bool)
+    chunk = seg * max(1, IK_CHUNK_FRAMES // seg)
+    for a in range(0, T, chunk):
+        b = min(a + chunk, T)
+        prob = _Problem(frames_of(slice(a, b)), kin, options)
+        qc = {d: v[a:b] for d, v in q.items()}  # views: the chunk's frames
+        Rc, oc, cc, vc = R[a:b], o[a:b], cost[a:b], conv[a:b]
 
-    def store(idx, sol):
-        qs, Rs, os_, cs, vs = sol
-        for d in q:
-            q[d][idx] = qs[d]
-        R[idx], o[idx], cost[idx], conv[idx] = Rs, os_, cs, vs
+        def store(idx, sol, qc=qc, Rc=Rc, oc=oc, cc=cc, vc=vc):
+            qs, Rs, os_, cs, vs = sol
+            for d in qc:
+                qc[d][idx] = qs[d]
+            Rc[idx], oc[idx], cc[idx], vc[idx] = Rs, os_, cs, vs
 
-    _solve_streams(prob, heads, seg, T, start(heads), options.stream_iterations, store)
-    # frames not converged within the stream's iterations: continued, all at once
-    retry = np.nonzero(~conv)[0]
-    if retry.size:
-        init = {d: q[d][retry] for d in q}
-        store(retry, _solve_frames(prob, init, R[retry], o[retry], retry))
+        hs = slice(a // seg, a // seg + -(-(b - a) // seg))
+        init = ({d: v[hs] for d, v in h_q.items()}, h_R[hs], h_o[hs])
+        _solve_streams(prob, np.arange(0, b - a, seg), seg, b - a, init,
+                       options.stream_iterations, store)  # fmt: skip
+        # frames not converged within the stream's iterations: continued, all at once
+        retry = np.nonzero(~vc)[0]
+        if retry.size:
+            init = {d: qc[d][retry] for d in qc}
+            store(retry, _solve_frames(prob, init, Rc[retry], oc[retry], retry))
     # frames that still did not converge: again from the closed form, keeping the better
     retry = np.nonzero(~conv)[0]
     if retry.size:
-        q0, R0, o0 = start(retry)
-        q1, R1, o1, c1, v1 = _solve_frames(prob, q0, R0, o0, retry)
+        prob = _Problem(frames_of(retry), kin, options)
+        q0, R0, o0 = start(prob, retry)
+        q1, R1, o1, c1, v1 = _solve_frames(prob, q0, R0, o0, np.arange(retry.size))
         better = (v1 & ~conv[retry]) | ((v1 == conv[retry]) & (c1 < cost[retry]))
         idx = retry[better]
-        store(idx, ({d: q1[d][better] for d in q1}, R1[better], o1[better], c1[better],
-                    v1[better]))  # fmt: skip
-    P, _ = prob.palm_frame_markers(q, frames)
-    lab = np.einsum("tij,tmj->tmi", R, P) + o[:, None, :]
-    residual = np.linalg.norm(lab - _measured(trial, prob), axis=-1)  # NaN where absent
+        for d in q:
+            q[d][idx] = q1[d][better]
+        R[idx], o[idx], cost[idx], conv[idx] = R1[better], o1[better], c1[better], v1[better]
+    P = np.empty((T, M, 3))
+    residual = np.empty((T, M))
+    for a in range(0, T, chunk):
+        b = min(a + chunk, T)
+        prob = _Problem(frames_of(slice(a, b)), kin, options)
+        f = np.arange(b - a)
+        P[a:b], _ = prob.palm_frame_markers({d: v[a:b] for d, v in q.items()}, f)
+        lab = np.einsum("tij,tmj->tmi", R[a:b], P[a:b]) + o[a:b, None, :]
+        residual[a:b] = np.linalg.norm(lab - _measured(frames_of(slice(a, b)), prob), axis=-1)
     angles = {}
     for d in anth.DIGITS:
         qd = prob.full_q(d, q[d])
