@@ -9,6 +9,7 @@ Run on one core: ``taskset -c 0 .venv/bin/python scripts/bench_ik.py``.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -37,7 +38,7 @@ def main() -> None:
         cpu.append(time.process_time() - c0)
     best = min(times)
     print(f"machine: {platform.machine()}, Python {platform.python_version()}, "
-          f"numpy {np.__version__}")  # fmt: skip
+          f"numpy {np.__version__}, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"frames: {n}, best of {args.repeat}: {best:.3f} s wall -> {n / best:,.0f} frames/s; "
           f"CPU time {min(cpu):.3f} s -> {n / min(cpu):,.0f} frames/s "
           "(CPU time is the figure on a shared machine; run pinned to one core)")
