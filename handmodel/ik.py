@@ -43,6 +43,9 @@ from .parameters import HandParameters
 
 LOSSES = ("cauchy", "huber", "l2")
 
+IK_CHUNK_FRAMES = 20_000
+"""Frames per chunk of a long trial (whole streams; bounds the IK's working memory)."""
+
 # The coupled (distal) joint and the joint that drives it, per digit kind (indices into
 # DIGIT_JOINTS[digit]): DIP from PIP, the thumb's IP from its MCP flexion.
 COUPLED_JOINT = {"thumb": (5, 3), "finger": (3, 2)}
@@ -295,6 +298,7 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
     converged = np.zeros(n, dtype=bool)
     P, jac = prob.palm_frame_markers(q, frames)
     r, _, w, cost = prob.cost_terms(P, R, o, frames)
+    state = (q, jac, R, o, P, r, w, cost, lam, nu)
     active = np.arange(n)
     for _ in range(max_iterations or opt.max_iterations):
         if active.size == 0:
@@ -306,28 +310,81 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
                                        r[active], w[active], lam[active])  # fmt: skip
         Pn, jn = prob.palm_frame_markers(qn, fa)
         rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
-        old = cost[active]
-        gain = (old - cn) / np.maximum(pred, 1e-300)
-        better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
-        small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
-        acc = active[better]
-        for d in q:
-            q[d][acc] = qn[d][better]
-            jac[d][acc] = jn[d][better]
-        R[acc], o[acc], P[acc], r[acc], w[acc], cost[acc] = (
-            Rn[better], on[better], Pn[better], rn_[better], wn[better], cn[better]
-        )
-        # Nielsen's damping update: by the gain ratio of the accepted steps
-        gb = np.clip(gain[better], 0.0, 1.0)
-        lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
-        nu[acc] = 2.0
-        rej = active[~better]
-        lam[rej] = lam[rej] * nu[rej]
-        nu[rej] = nu[rej] * 2.0
-        done = small | (lam[active] > 1e8)
+        done, small = _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step,
+                                 pred)  # fmt: skip
         converged[active[small]] = True
         active = active[~done]
     return q, R, o, cost, converged
+
+
+def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
+    """Accept or reject the candidate steps of the slots ``idx`` (Nielsen's damping update);
+    returns per slot whether it is done and whether it converged."""
+    opt = prob.options
+    q, jac, R, o, P, r, w, cost, lam, nu = state
+    old = cost[idx]
+    gain = (old - cn) / np.maximum(pred, 1e-300)
+    better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
+    small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
+    acc = idx[better]
+    for d in q:
+        q[d][acc] = qn[d][better]
+        jac[d][acc] = jn[d][better]
+    R[acc], o[acc], P[acc], r[acc], w[acc], cost[acc] = (
+        Rn[better], on[better], Pn[better], rn_[better], wn[better], cn[better]
+    )
+    gb = np.clip(gain[better], 0.0, 1.0)
+    lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
+    nu[acc] = 2.0
+    rej = idx[~better]
+    lam[rej] = lam[rej] * nu[rej]
+    nu[rej] = nu[rej] * 2.0
+    return small | (lam[idx] > 1e8), small
+
+
+def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
+    """Every stream's frames in order, each from the previous frame's solution (its first
+    from ``init``), at most ``iterations`` damped Gauss-Newton steps per frame.
+
+    The streams advance asynchronously: a stream whose frame is done moves on to its next
+    frame while the others keep iterating, so every step works on a full batch of streams.
+    Each frame's iterations are exactly those of :func:`_solve_frames` from the same start.
+    """
+    q0, R0, o0 = init
+    S = len(heads)
+    q = {d: v.copy() for d, v in q0.items()}
+    R, o = R0.copy(), o0.copy()
+    frame = heads.copy()
+    last = np.minimum(heads + seg, T) - 1
+    P, jac = prob.palm_frame_markers(q, frame)
+    r, _, w, cost = prob.cost_terms(P, R, o, frame)
+    lam, nu, iters = np.full(S, 1e-8), np.full(S, 2.0), np.zeros(S, dtype=int)
+    state = (q, jac, R, o, P, r, w, cost, lam, nu)
+    active = np.arange(S)
+    while active.size:
+        fa = frame[active]
+        qa = {d: q[d][active] for d in q}
+        ja = {d: jac[d][active] for d in jac}
+        qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], fa, P[active], ja,
+                                       r[active], w[active], lam[active])  # fmt: skip
+        Pn, jn = prob.palm_frame_markers(qn, fa)
+        rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
+        done, small = _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step,
+                                 pred)  # fmt: skip
+        iters[active] += 1
+        done |= iters[active] >= iterations
+        fin = active[done]
+        nxt = fin[:0]
+        if fin.size:
+            store(frame[fin], ({d: q[d][fin] for d in q}, R[fin], o[fin], cost[fin],
+                               small[done]))  # fmt: skip
+            nxt = fin[frame[fin] < last[fin]]
+            if nxt.size:  # the next frame from this one's solution (P, jac depend on q only)
+                frame[nxt] += 1
+                r[nxt], _, w[nxt], cost[nxt] = prob.cost_terms(P[nxt], R[nxt], o[nxt],
+                                                               frame[nxt])  # fmt: skip
+                lam[nxt], nu[nxt], iters[nxt] = 1e-8, 2.0, 0
+        active = np.sort(np.concatenate([active[~done], nxt]))
 
 
 def solve(
@@ -353,60 +410,79 @@ def solve(
 
     options = options or IKOptions()
     kin = MarkerKinematics(params, markers)
-    prob = _Problem(trial, kin, options)
     T = trial.n_frames
-    frames = np.arange(T)
+    lo = {d: np.array([anth.JOINT_LIMITS_RAD[n][0] for n in anth.DIGIT_JOINTS[d]])
+          for d in anth.DIGITS}  # fmt: skip
+    hi = {d: np.array([anth.JOINT_LIMITS_RAD[n][1] for n in anth.DIGIT_JOINTS[d]])
+          for d in anth.DIGITS}  # fmt: skip
 
-    def start(idx):
-        """The closed-form start of some frames, inside the bounds."""
-        sub = dataclasses.replace(trial, positions_m=trial.positions_m[idx])
+    def frames_of(idx) -> MarkerTrial:
+        return dataclasses.replace(trial, positions_m=trial.positions_m[idx])
+
+    def start(prob, idx):
+        """The closed-form start of some frames (over exactly those frames), in the bounds."""
+        sub = frames_of(idx)
         if trial.has(anth.WRIST_MARKER):
             R0, o0, q0 = closed_form_posture(sub, params)
         else:  # a sparse marker set (no joint markers): the palm markers registered
             R0, o0, q0 = registered_start(sub, kin)
-        q0 = {d: prob.full_q(d, np.clip(v, prob.lo[d], prob.hi[d])) for d, v in q0.items()}
+        q0 = {d: prob.full_q(d, np.clip(v, lo[d], hi[d])) for d, v in q0.items()}
         return q0, R0, o0
 
     # Frames are solved in S interleaved streams of consecutive frames: every frame but the
     # first of its stream starts from the previous frame's solution (warm start), and all
-    # streams are solved at once (vectorized).
+    # streams are solved at once (vectorized). Long trials go in chunks of whole streams
+    # (bounded memory); every frame's iterations are the same as without chunks.
     seg = max(1, min(int(options.stream_frames), -(-T // 64)))  # at least 64 streams
-    heads = np.arange(0, T, seg)
+    heads_all = np.arange(0, T, seg)
+    prob = _Problem(frames_of(slice(0, 0)), kin, options)
+    h_q, h_R, h_o = start(prob, heads_all)  # the closed form over all heads at once
+    M = len(prob.labels)
     q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
     R, o = np.zeros((T, 3, 3)), np.zeros((T, 3))
     cost, conv = np.zeros(T), np.zeros(T, dtype=bool)
+    chunk = seg * max(1, IK_CHUNK_FRAMES // seg)
+    for a in range(0, T, chunk):
+        b = min(a + chunk, T)
+        prob = _Problem(frames_of(slice(a, b)), kin, options)
+        qc = {d: v[a:b] for d, v in q.items()}  # views: the chunk's frames
+        Rc, oc, cc, vc = R[a:b], o[a:b], cost[a:b], conv[a:b]
 
-    def store(idx, sol):
-        qs, Rs, os_, cs, vs = sol
-        for d in q:
-            q[d][idx] = qs[d]
-        R[idx], o[idx], cost[idx], conv[idx] = Rs, os_, cs, vs
+        def store(idx, sol, qc=qc, Rc=Rc, oc=oc, cc=cc, vc=vc):
+            qs, Rs, os_, cs, vs = sol
+            for d in qc:
+                qc[d][idx] = qs[d]
+            Rc[idx], oc[idx], cc[idx], vc[idx] = Rs, os_, cs, vs
 
-    q0, R0, o0 = start(heads)
-    store(heads, _solve_frames(prob, q0, R0, o0, heads, options.stream_iterations))
-    for t in range(1, seg):
-        idx = heads + t
-        idx = idx[idx < T]
-        prev = idx - 1
-        init = {d: q[d][prev] for d in q}
-        store(idx, _solve_frames(prob, init, R[prev], o[prev], idx, options.stream_iterations))
-    # frames not converged within the stream's iterations: continued, all at once
-    retry = np.nonzero(~conv)[0]
-    if retry.size:
-        init = {d: q[d][retry] for d in q}
-        store(retry, _solve_frames(prob, init, R[retry], o[retry], retry))
+        hs = slice(a // seg, a // seg + -(-(b - a) // seg))
+        init = ({d: v[hs] for d, v in h_q.items()}, h_R[hs], h_o[hs])
+        _solve_streams(prob, np.arange(0, b - a, seg), seg, b - a, init,
+                       options.stream_iterations, store)  # fmt: skip
+        # frames not converged within the stream's iterations: continued, all at once
+        retry = np.nonzero(~vc)[0]
+        if retry.size:
+            init = {d: qc[d][retry] for d in qc}
+            store(retry, _solve_frames(prob, init, Rc[retry], oc[retry], retry))
     # frames that still did not converge: again from the closed form, keeping the better
     retry = np.nonzero(~conv)[0]
     if retry.size:
-        q0, R0, o0 = start(retry)
-        q1, R1, o1, c1, v1 = _solve_frames(prob, q0, R0, o0, retry)
+        prob = _Problem(frames_of(retry), kin, options)
+        q0, R0, o0 = start(prob, retry)
+        q1, R1, o1, c1, v1 = _solve_frames(prob, q0, R0, o0, np.arange(retry.size))
         better = (v1 & ~conv[retry]) | ((v1 == conv[retry]) & (c1 < cost[retry]))
         idx = retry[better]
-        store(idx, ({d: q1[d][better] for d in q1}, R1[better], o1[better], c1[better],
-                    v1[better]))  # fmt: skip
-    P, _ = prob.palm_frame_markers(q, frames)
-    lab = np.einsum("tij,tmj->tmi", R, P) + o[:, None, :]
-    residual = np.linalg.norm(lab - _measured(trial, prob), axis=-1)  # NaN where absent
+        for d in q:
+            q[d][idx] = q1[d][better]
+        R[idx], o[idx], cost[idx], conv[idx] = R1[better], o1[better], c1[better], v1[better]
+    P = np.empty((T, M, 3))
+    residual = np.empty((T, M))
+    for a in range(0, T, chunk):
+        b = min(a + chunk, T)
+        prob = _Problem(frames_of(slice(a, b)), kin, options)
+        f = np.arange(b - a)
+        P[a:b], _ = prob.palm_frame_markers({d: v[a:b] for d, v in q.items()}, f)
+        lab = np.einsum("tij,tmj->tmi", R[a:b], P[a:b]) + o[a:b, None, :]
+        residual[a:b] = np.linalg.norm(lab - _measured(frames_of(slice(a, b)), prob), axis=-1)
     angles = {}
     for d in anth.DIGITS:
         qd = prob.full_q(d, q[d])
