@@ -35,7 +35,7 @@ from .landmarks import (
 )
 from .markers import MarkerTrial
 from .outliers import screened_fit
-from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
+from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters, size_from_digits
 
 METHODS = ("refined", "esm")
 POINTS = ("markers", "centres")  # skin markers over the joints, or joint centres (keypoints)
@@ -695,11 +695,7 @@ def _assemble(prep, subject, side, fits, centres, options, method):
                 "depths; its lengths rest on the depth priors"
             )
         digit_fits[d] = dataclasses.replace(fit, links=tuple(links))
-    mid = digits["middle"]
-    hl = (mid.base_length_m + sum(mid.lengths_m)) / sum(anth.BUCHHOLZ_SEGMENT_COEFFS["middle"])
-    hb = abs(digits["index"].base_in_palm_m[1] - digits["little"].base_in_palm_m[1]) / (
-        anth.BUCHHOLZ_JOINT_COEFFS["index"][1] - anth.BUCHHOLZ_JOINT_COEFFS["little"][1]
-    )
+    hl, hb = size_from_digits(digits)
     params = HandParameters(
         subject=subject,
         side=side,

@@ -33,7 +33,7 @@ from .errors import FitError
 from .fit import LINK_NAMES, DigitFit, FitResult, LinkDiagnostics, infer_side
 from .landmarks import flexion_axis, palm_frame, thumb_axis_reference, to_frame, unit
 from .markers import MarkerTrial
-from .parameters import DigitParameters, HandParameters
+from .parameters import DigitParameters, HandParameters, size_from_digits
 
 METHOD = "keypoints"
 HUBER_K = 1.345
@@ -272,11 +272,7 @@ def fit_keypoints(
             bend_range_rad=math.nan,
             links=links,
         )
-    mid = digits["middle"]
-    hl = (mid.base_length_m + sum(mid.lengths_m)) / sum(anth.BUCHHOLZ_SEGMENT_COEFFS["middle"])
-    hb = abs(digits["index"].base_in_palm_m[1] - digits["little"].base_in_palm_m[1]) / (
-        anth.BUCHHOLZ_JOINT_COEFFS["index"][1] - anth.BUCHHOLZ_JOINT_COEFFS["little"][1]
-    )
+    hl, hb = size_from_digits(digits)
     params = HandParameters(
         subject=subject,
         side=side,

@@ -142,6 +142,20 @@ class DigitParameters:
         return out
 
 
+def size_from_digits(digits: dict[str, DigitParameters]) -> tuple[float, float]:
+    """Hand length and breadth (m) that Buchholz's regression assigns to these digits.
+
+    Length from the middle finger's wrist-to-tip links, breadth from the index-little MCP
+    distance across the palm (Buchholz et al. 1992, Tables 4 and 5).
+    """
+    mid = digits["middle"]
+    hl = (mid.base_length_m + sum(mid.lengths_m)) / sum(anth.BUCHHOLZ_SEGMENT_COEFFS["middle"])
+    hb = abs(digits["index"].base_in_palm_m[1] - digits["little"].base_in_palm_m[1]) / (
+        anth.BUCHHOLZ_JOINT_COEFFS["index"][1] - anth.BUCHHOLZ_JOINT_COEFFS["little"][1]
+    )
+    return hl, hb
+
+
 @dataclass(frozen=True)
 class HandParameters:
     """Everything that defines one subject's hand (SI units, palm frame of DESIGN.md).
