@@ -13,9 +13,7 @@ frame, empty fields for gaps; the file carries no units, so reading needs them (
 
 from __future__ import annotations
 
-import csv
 import math
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +29,7 @@ from .textio import (
     RowSink,
     check_labels,
     check_regular_file,
+    csv_records,
     decode_label,
     parse_cell,
     plain_line,
@@ -537,25 +536,9 @@ def write_trc(trial: MarkerTrial, path: str | Path, force: bool = False, units: 
 _AXES = ("_X", "_Y", "_Z")
 
 
-def _csv_records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
-    """Non-blank CSV records with the number of the line each ends on."""
-    reader = csv.reader(line + "\n" for line in lines)
-    while True:
-        try:
-            row = next(reader)
-        except StopIteration:
-            return
-        except csv.Error as exc:
-            raise TrialError(
-                f"is not a valid CSV file (line {reader.line_num}: {shown(exc, 60)})", path
-            ) from None
-        if any(f.strip() for f in row):
-            yield reader.line_num, row
-
-
 def _read_csv_raw(path: Path) -> _Raw:
     with LineReader(path) as lines:
-        records = _csv_records(lines, path)
+        records = csv_records(lines, path)
         first = next(records, None)
         if first is None:
             raise TrialError("is empty", path)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from .textio import (
     RawTrial,
     RowSink,
     check_regular_file,
+    csv_records,
     parse_cell,
     plain_line,
     shown,
@@ -66,21 +67,6 @@ def looks_like_keypoint_csv(first_line: str) -> bool:
     return _columns(header) is not None
 
 
-def _records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
-    reader = csv.reader(line + "\n" for line in lines)
-    while True:
-        try:
-            row = next(reader)
-        except StopIteration:
-            return
-        except csv.Error as exc:
-            raise TrialError(
-                f"is not a valid CSV file (line {reader.line_num}: {shown(exc, 60)})", path
-            ) from None
-        if any(f.strip() for f in row):
-            yield reader.line_num, row
-
-
 def _integer(text: str, what: str, line_no: int, path: Path) -> int:
     value = parse_cell(text, lambda: f"line {line_no}, the {what} column", path)
     if math.isnan(value) or value != int(value) or abs(value) > 1e12:
@@ -116,7 +102,7 @@ def read_keypoint_csv_raw(
         for pid, label in ids.items():
             wanted[int(pid)] = (s, labels_of[s].index(label))
     with LineReader(path) as lines:
-        records = _records(lines, path)
+        records = csv_records(lines, path)
         first = next(records, None)
         cols = None if first is None else _columns(first[1])
         if cols is None:
@@ -249,7 +235,7 @@ def _rate_from_history(path: Path) -> float:
             f"states no rate and there is no {FRAME_TIMES_FILE} beside it; pass --rate-hz", path
         ) from None
     with LineReader(history) as lines:
-        records = _records(lines, history)
+        records = csv_records(lines, history)
         first = next(records, None)
         names = [h.strip().lower() for h in first[1]] if first else []
         if _SYNC not in names or _TIME not in names:

@@ -13,6 +13,7 @@ What every text reader needs and must get right the same way:
 
 from __future__ import annotations
 
+import csv
 import io
 import math
 import os
@@ -372,3 +373,19 @@ def check_labels(labels: list[str], path: Path, where: str) -> None:
             raise TrialError(
                 f"{where} has a marker label with a control character, {shown(label, 40)}", path
             )
+
+
+def csv_records(lines: LineReader, path: Path) -> Iterator[tuple[int, list[str]]]:
+    """Non-blank CSV records with the number of the line each ends on."""
+    reader = csv.reader(line + "\n" for line in lines)
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise TrialError(
+                f"is not a valid CSV file (line {reader.line_num}: {shown(exc, 60)})", path
+            ) from None
+        if any(f.strip() for f in row):
+            yield reader.line_num, row
