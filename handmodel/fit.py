@@ -585,7 +585,7 @@ def _fit_digit(
         x0 = prior if start is None else np.asarray(start)
         x0 = np.concatenate([x0, np.zeros(9 - x0.size)])
     if method != "esm":  # the bends move with the centres too
-        cost.iterations = full_cost.iterations = 4
+        cost.iterations = full_cost.iterations = 3
     elif start is not None:
         cost.iterations = full_cost.iterations = 6
     if not identifiable:
