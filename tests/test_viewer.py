@@ -473,8 +473,10 @@ def test_the_server_stops_when_its_parent_dies(tmp_path):
         parent.kill()
         parent.wait()
         parent.stdout.close()
-    deadline = time.monotonic() + 10
-    while _pid_alive_not_zombie(int(pid)) and time.monotonic() < deadline:
+    # the server reads EOF on its stdin at once; its process and its listening socket go away
+    # a moment apart, so wait for both (generously: the wait ends as soon as both are gone)
+    deadline = time.monotonic() + 60
+    while (_pid_alive_not_zombie(int(pid)) or _port_open(url)) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _pid_alive_not_zombie(int(pid)), "the server outlived its killed parent"
     assert not _port_open(url)
