@@ -218,6 +218,21 @@ def infer_side(trial: MarkerTrial) -> str:
     return "right" if s < 0 else "left"
 
 
+def resolve_side_and_subject(
+    trial: MarkerTrial, side: str | None, subject: str | None, points: str
+) -> tuple[str, str, list[str]]:
+    """The side (given, the trial's, else inferred) and subject id of a fit, and a warning
+    when the given side disagrees with the layout of the ``points`` ("markers", "points")."""
+    warns: list[str] = []
+    inferred = infer_side(trial)
+    side = side or trial.side or inferred
+    if side != inferred:
+        warns.append(
+            f"the {points} look like a {inferred} hand but the side given is {side}; check --side"
+        )
+    return side, subject or trial.subject or "subject", warns
+
+
 @dataclass(frozen=True)
 class _Prepared:
     side_sign: int
@@ -496,14 +511,7 @@ def fit_trial(
         from .keypointfit import fit_keypoints
 
         return fit_keypoints(trial, subject, side)
-    warns: list[str] = []
-    inferred = infer_side(trial)
-    side = side or trial.side or inferred
-    if side != inferred:
-        warns.append(
-            f"the markers look like a {inferred} hand but the side given is {side}; check --side"
-        )
-    subject = subject or trial.subject or "subject"
+    side, subject, warns = resolve_side_and_subject(trial, side, subject, "markers")
     s = 1 if side == "right" else -1
     # The schedule: a global CMA-ES run per digit on the paper's cost (palm axes from the MCP
     # markers, the wrist depth prior), then passes that take the palm axes from the MCP

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import anthropometry as anth
 from .errors import FitError
-from .fit import LINK_NAMES, DigitFit, FitResult, LinkDiagnostics, infer_side
+from .fit import LINK_NAMES, DigitFit, FitResult, LinkDiagnostics, resolve_side_and_subject
 from .landmarks import flexion_axis, palm_frame, thumb_axis_reference, to_frame, unit
 from .markers import MarkerTrial
 from .parameters import DigitParameters, HandParameters, size_from_digits
@@ -214,14 +214,7 @@ def fit_keypoints(
         FitError: a digit or the palm has fewer than :data:`MIN_FRAMES` plausible frames.
     """
     t0 = time.perf_counter()
-    warns: list[str] = []
-    inferred = infer_side(trial)
-    side = side or trial.side or inferred
-    if side != inferred:
-        warns.append(
-            f"the points look like a {inferred} hand but the side given is {side}; check --side"
-        )
-    subject = subject or trial.subject or "subject"
+    side, subject, warns = resolve_side_and_subject(trial, side, subject, "points")
     s = 1 if side == "right" else -1
     dist, kept = keypoint_distances(trial)
     source = f"{trial.source}: " if trial.source else ""
