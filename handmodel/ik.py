@@ -304,17 +304,23 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
         if active.size == 0:
             break
         fa = frames[active]
-        qa = {d: q[d][active] for d in q}
-        ja = {d: jac[d][active] for d in jac}
-        qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], fa, P[active], ja,
-                                       r[active], w[active], lam[active])  # fmt: skip
-        Pn, jn = prob.palm_frame_markers(qn, fa)
-        rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
-        done, small = _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step,
-                                 pred)  # fmt: skip
+        done, small = _lm_iteration(prob, state, active, fa)
         converged[active[small]] = True
         active = active[~done]
     return q, R, o, cost, converged
+
+
+def _lm_iteration(prob, state, active, frames):
+    """One damped Gauss-Newton step of the slots ``active`` (at ``frames``), accepted or
+    rejected in ``state`` by :func:`_lm_update`; returns per slot done, converged."""
+    q, jac, R, o, P, r, w, _, lam, _ = state
+    qa = {d: q[d][active] for d in q}
+    ja = {d: jac[d][active] for d in jac}
+    qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], frames, P[active], ja,
+                                   r[active], w[active], lam[active])  # fmt: skip
+    Pn, jn = prob.palm_frame_markers(qn, frames)
+    rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, frames)
+    return _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred)
 
 
 def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
@@ -363,14 +369,7 @@ def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
     active = np.arange(S)
     while active.size:
         fa = frame[active]
-        qa = {d: q[d][active] for d in q}
-        ja = {d: jac[d][active] for d in jac}
-        qn, Rn, on, step, pred = _step(prob, qa, R[active], o[active], fa, P[active], ja,
-                                       r[active], w[active], lam[active])  # fmt: skip
-        Pn, jn = prob.palm_frame_markers(qn, fa)
-        rn_, _, wn, cn = prob.cost_terms(Pn, Rn, on, fa)
-        done, small = _lm_update(prob, state, active, qn, Rn, on, Pn, jn, rn_, wn, cn, step,
-                                 pred)  # fmt: skip
+        done, small = _lm_iteration(prob, state, active, fa)
         iters[active] += 1
         done |= iters[active] >= iterations
         fin = active[done]
