@@ -68,34 +68,38 @@ def _deg(lo: float, hi: float) -> tuple[float, float]:
 # (its axes are mirrored so that a positive angle means the same anatomical motion).
 # Wrist and thumb MCP/IP: Eaton Hand clinical norms; finger MCP/PIP/DIP and thumb CMC/MCP:
 # the SANTOS ranges of motion (Pena-Pitarch et al. 2005, OpenRAVE header), with the clinical
-# MCP hyperextension; thumb CMC axial rotation has no published range and is wide enough for
-# opposition. Positive angles: flexion toward the palm, radial deviation / abduction of
-# a finger toward the thumb, wrist supination, thumb CMC abduction away from the palm.
+# MCP hyperextension (Eaton: 0-45); PIP 0-100 (SANTOS and Eaton: no hyperextension); thumb
+# CMC and MCP adduction 0, abduction 60 (SANTOS). Finger MCP abduction/adduction as SANTOS
+# reads for each finger: the index and middle abduct toward the thumb (positive), the ring and
+# little abduct away from it (little: abduction 19 ulnar, adduction 33 radial). Forearm and
+# thumb CMC axial rotation have no published range here and are wide enough for opposition.
+# Positive angles: flexion toward the palm, radial deviation / abduction of a finger toward
+# the thumb, wrist supination, thumb CMC abduction away from the palm.
 JOINT_LIMITS_RAD: dict[str, tuple[float, float]] = {
     "wrist_flex": _deg(-70, 75),
     "wrist_dev": _deg(-35, 20),
     "wrist_rot": _deg(-80, 85),
     "thumb_cmc_flex": _deg(-25, 35),
-    "thumb_cmc_abd": _deg(-10, 60),
+    "thumb_cmc_abd": _deg(0, 60),
     "thumb_cmc_rot": _deg(-45, 60),
     "thumb_mcp_flex": _deg(-10, 55),
-    "thumb_mcp_abd": _deg(-15, 60),
+    "thumb_mcp_abd": _deg(0, 60),
     "thumb_ip_flex": _deg(-15, 80),
     "index_mcp_abd": _deg(-13, 42),
     "index_mcp_flex": _deg(-45, 90),
-    "index_pip_flex": _deg(-5, 100),
+    "index_pip_flex": _deg(0, 100),
     "index_dip_flex": _deg(-30, 90),
     "middle_mcp_abd": _deg(-8, 35),
     "middle_mcp_flex": _deg(-45, 90),
-    "middle_pip_flex": _deg(-5, 100),
+    "middle_pip_flex": _deg(0, 100),
     "middle_dip_flex": _deg(-30, 90),
     "ring_mcp_abd": _deg(-20, 14),
     "ring_mcp_flex": _deg(-45, 90),
-    "ring_pip_flex": _deg(-5, 100),
+    "ring_pip_flex": _deg(0, 100),
     "ring_dip_flex": _deg(-30, 90),
-    "little_mcp_abd": _deg(-33, 19),
+    "little_mcp_abd": _deg(-19, 33),
     "little_mcp_flex": _deg(-45, 90),
-    "little_pip_flex": _deg(-5, 100),
+    "little_pip_flex": _deg(0, 100),
     "little_dip_flex": _deg(-30, 90),
 }
 """Lower and upper limit of each of the 25 revolute joints (DESIGN.md names)."""

@@ -67,28 +67,12 @@ _SOURCED_LIMITS_DEG = {
 # anthropometry.py: "wide enough for opposition"). They are not pinned here.
 UNSOURCED = {"wrist_rot", "thumb_cmc_rot"}
 
-# Where the package's limits differ from the source it cites (anthropometry.JOINT_LIMITS_RAD's
-# comment): strict xfails, so that a fix of the table turns them into failures to remove.
-_DEVIATIONS = {
-    "thumb_cmc_abd": "the package allows 10 deg of adduction; SANTOS gives 0",
-    "thumb_mcp_abd": "the package allows 15 deg of adduction; SANTOS gives 0",
-    "little_mcp_abd": "the package has (-33, 19): SANTOS's adduction 33 / abduction 19 swapped "
-    "with respect to the reading used for the ring finger",
-    **{
-        f"{f}_pip_flex": "the package allows 5 deg of PIP hyperextension; SANTOS and Eaton give 0"
-        for f in DIGITS[1:]
-    },
-}
-
 
 def _limit_params():
-    out = []
-    for name, (lo, hi, source) in _SOURCED_LIMITS_DEG.items():
-        marks = ()
-        if name in _DEVIATIONS:
-            marks = pytest.mark.xfail(strict=True, reason=_DEVIATIONS[name])
-        out.append(pytest.param(name, lo, hi, source, marks=marks, id=name))
-    return out
+    return [
+        pytest.param(name, lo, hi, source, id=name)
+        for name, (lo, hi, source) in _SOURCED_LIMITS_DEG.items()
+    ]
 
 
 # The paper (Yang et al.), Table 2: fingertip position error, mean (SD) mm, and the grand means
