@@ -4,9 +4,13 @@ A subject is sampled from the paper's population (hand length normal, mean 186 m
 with link lengths from the Buchholz coefficients and a few percent of individual variation per
 segment. A trial grasps a 50 mm ball at 60 Hz from natural full extension, the wrist still and
 the hand drifting slightly in the lab. Skin markers sit over each joint centre at a depth along
-the joint bisector (:mod:`handmodel.landmarks`), with optional skin sliding that grows linearly
-with the joint's bend (Zhang, Lee & Braido 2003), tissue compression, Gaussian measurement
-noise and occlusion gaps; every artefact is switchable and every random draw is seeded.
+the joint bisector, with optional skin sliding that grows linearly with the joint's bend (Zhang,
+Lee & Braido 2003), tissue compression, Gaussian measurement noise and occlusion gaps; every
+artefact is switchable and every random draw is seeded.
+
+The marker model is the simulator's own (:func:`joint_markers`), written from the true segment
+frames of the chain; the fitter's geometry (:mod:`handmodel.landmarks`) is not used, so that a
+round trip through the fitter tests the fitter rather than agreeing with itself.
 """
 
 from __future__ import annotations
@@ -22,7 +26,6 @@ import numpy as np
 from . import anthropometry as anth
 from .errors import HandModelError
 from .kinematics import digit_fk, rot_x, rot_y, rot_z
-from .landmarks import back_normal, joint_bends, joint_normals, joint_tangents, unit
 from .markers import MarkerSet, MarkerTrial
 from .output import write_atomic
 from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
@@ -340,15 +343,93 @@ def simulate_calibration(
     return _simulate_markers(truth, q_digits, rng, rate_hz, skin, excursions)
 
 
-def _true_flexion_axis(digit: str, centres: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """The digit's flexion axis from its true chain (..., 4, 3) and segment frames (..., 3, 3, 3).
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
-    The thumb's is the y axis of its proximal phalanx frame (its MCP and IP axis); a finger's
-    is the palm's z crossed with its proximal segment, as in :func:`landmarks.flexion_axis`.
+
+def joint_frames(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each joint's hinge: its axis, its proximal side and its signed flexion (the true chain).
+
+    A joint's axis is the flexion axis (y) of the segment it moves; its distal side is that
+    segment's direction (x); its proximal side is the previous segment's direction, or for the
+    base joint (MCP, thumb CMC) the back of the metacarpals: the direction perpendicular to
+    the axis and to the palm's dorsal z, pointing distally. The flexion is the signed angle
+    from the proximal to the distal side about the axis (positive toward the palm).
+
+    Args:
+        frames: (..., 3, 3, 3) segment frames in the palm frame (:func:`digit_fk`).
+
+    Returns:
+        axes (..., 3, 3), proximal sides (..., 3, 3), flexion (..., 3) radians; one row per
+        joint (base, second, third).
     """
-    if digit == "thumb":
-        return frames[..., 1, :, 1]
-    return unit(np.cross([0.0, 0.0, 1.0], centres[..., 1, :] - centres[..., 0, :]))
+    axes = frames[..., :, :, 1]
+    distal = frames[..., :, :, 0]
+    metacarpals = np.cross(axes[..., 0, :], [0.0, 0.0, 1.0])
+    proximal = np.concatenate([metacarpals[..., None, :], distal[..., :-1, :]], axis=-2)
+    # in the hinge's plane (a no-op for a planar chain)
+    proximal = _unit(proximal - np.sum(proximal * axes, axis=-1, keepdims=True) * axes)
+    sin = np.sum(np.cross(proximal, distal) * axes, axis=-1)
+    cos = np.sum(proximal * distal, axis=-1)
+    return axes, proximal, np.arctan2(sin, cos)
+
+
+def joint_markers(
+    centres: np.ndarray,
+    frames: np.ndarray,
+    depths_m: np.ndarray,
+    flexion_ref_rad: np.ndarray,
+    excursion_m_per_rad: np.ndarray,
+    compression_per_rad: float,
+) -> np.ndarray:
+    """Skin markers (..., 3, 3) over the three joints of a digit (the simulator's marker model).
+
+    A joint's marker is a point fixed in the joint's half-angle frame: the proximal side's
+    frame turned about the joint's axis by half the flexion, so that its x runs along the
+    bisector of the two segment directions and its z (x cross axis) points dorsally. The
+    marker sits at ``depth (1 - compression * f)`` along that z and ``excursion * f`` along
+    that x, with ``f`` the flexion beyond ``flexion_ref_rad`` (the posture in which the markers
+    were placed): the skin slides distally and the tissue compresses as the joint flexes.
+
+    Args:
+        centres: (..., 4, 3) joint centres and tip (:func:`digit_fk`).
+        frames: (..., 3, 3, 3) segment frames.
+        depths_m: (3,) marker depths at the placement posture.
+        flexion_ref_rad: (3,) flexion of the placement posture.
+        excursion_m_per_rad: (3,) skin excursion per radian of flexion.
+        compression_per_rad: fraction of the depth lost per radian of flexion.
+    """
+    axes, proximal, flexion = joint_frames(frames)
+    half = 0.5 * flexion[..., None]
+    # Rodrigues: the proximal side (perpendicular to the axis) turned by half the flexion
+    x = np.cos(half) * proximal + np.sin(half) * np.cross(axes, proximal)
+    z = np.cross(x, axes)
+    f = flexion - flexion_ref_rad
+    depth = np.asarray(depths_m) * (1 - compression_per_rad * f)
+    slide = np.asarray(excursion_m_per_rad) * f
+    return centres[..., :3, :] + slide[..., None] * x + depth[..., None] * z
+
+
+def wrist_marker(
+    index_mcp: np.ndarray,
+    middle_mcp: np.ndarray,
+    little_mcp: np.ndarray,
+    depth_m: float,
+    side_sign: int,
+) -> np.ndarray:
+    """The dorsal wrist marker (3,), ``depth_m`` above the wrist centre (the palm origin).
+
+    It lies on the back-of-hand normal n, which is perpendicular to the index-little MCP line
+    and to the line from the marker to the middle MCP: n . (middle - depth n) = 0, so
+    n . middle = depth; in the plane perpendicular to the MCP line n is the middle MCP's
+    direction turned dorsally by acos(depth / |middle|) (closed form).
+    """
+    radial = _unit(side_sign * (np.asarray(index_mcp) - np.asarray(little_mcp)))
+    m = np.asarray(middle_mcp) - np.dot(middle_mcp, radial) * radial
+    e1 = _unit(m)
+    cos = depth_m / np.linalg.norm(m)
+    n = cos * e1 + math.sqrt(1.0 - cos * cos) * np.cross(e1, radial)
+    return depth_m * n
 
 
 def lab_drift(rng: np.random.Generator, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -411,46 +492,29 @@ def _simulate_markers(
 
     R, origin = lab_drift(rng, t)
 
-    # Skin markers in the palm frame. The wrist marker sits above the wrist centre along the
-    # back-of-hand normal, which itself depends on the marker (a fast fixed point).
     mcp = {d: np.array(truth.digit(d).base_in_palm_m) for d in ("index", "middle", "little")}
-    back = np.array([0.0, 0.0, 1.0])
-    for _ in range(60):
-        back = back_normal(
-            truth.wrist_depth_m * back, mcp["index"], mcp["middle"], mcp["little"], s
-        )
-    back = np.broadcast_to(back, (n, 3))
-    palm_z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (n, 3))
+    wrist = wrist_marker(mcp["index"], mcp["middle"], mcp["little"], truth.wrist_depth_m, s)
     labels = [anth.WRIST_MARKER]
-    pts = [truth.wrist_depth_m * back]
+    pts = [np.broadcast_to(wrist, (n, 3))]
     skin_truth: dict[str, dict[str, np.ndarray]] = {}
     for k, d in enumerate(anth.DIGITS):
         p = truth.digit(d)
-        c = centres[:, k]
-        axis = _true_flexion_axis(d, c, frames[:, k])
-        # the base joint's palm side is the back of the metacarpals (the palm's z), the
-        # third joint's distal side the distal bone (the tip marker sits on the nail above it)
-        h = p.tip_height_m
-        normals = joint_normals(c, axis, palm_z, h)
-        tangent = joint_tangents(c, axis, palm_z, h)
-        # Skin excursion and compression grow with the bend away from the posture in which
+        # Skin excursion and compression grow with the flexion away from the posture in which
         # the markers were placed (natural full extension), where both are zero.
-        rest, rest_frames = digit_fk(d, p, np.array(_EXTENSION[d]), s)
-        bend_ref = joint_bends(rest, _true_flexion_axis(d, rest, rest_frames), palm_z[0], h)
-        bend = joint_bends(c, axis, palm_z, h) - bend_ref
-        depth = np.array(p.marker_depths_m) * (1 - skin.compression * bend)
-        k_slide = excursions[d]
-        m = c[:, :3] + depth[..., None] * normals + (k_slide * bend)[..., None] * tangent
+        _, rest_frames = digit_fk(d, p, np.array(_EXTENSION[d]), s)
+        flexion_ref = joint_frames(rest_frames)[2]
+        m = joint_markers(centres[:, k], frames[:, k], np.array(p.marker_depths_m), flexion_ref,
+                          excursions[d], skin.compression)  # fmt: skip
         skin_truth[d] = {
             "compression_m_per_rad": -skin.compression * np.array(p.marker_depths_m),
-            "excursion_m_per_rad": k_slide,
-            "bend_ref_rad": bend_ref,
+            "excursion_m_per_rad": excursions[d],
+            "bend_ref_rad": np.abs(flexion_ref),
         }
         for j, lab in enumerate(anth.digit_markers(d)[:3]):
             labels.append(lab)
             pts.append(m[:, j])
         labels.append(anth.digit_markers(d)[3])
-        pts.append(c[:, 3])
+        pts.append(centres[:, k, 3])
     markers_palm = np.stack(pts, axis=1)
     markers_lab = np.einsum("tij,tmj->tmi", R, markers_palm) + origin[:, None, :]
     markers_lab = measured(markers_lab, labels, rng, skin)

@@ -239,7 +239,8 @@ def test_angles_below_the_lower_limit_are_clipped_and_counted(clean):
     measured = true + delta
     below = int(np.sum(measured < lo))
     assert 0 < below < clean.trial.n_frames
-    assert post.clipped == {name: below}
+    # the simulated thumb rests at MCP abduction 0, SANTOS's adduction limit (every frame)
+    assert post.clipped[name] == below and set(post.clipped) <= {name, "thumb_mcp_abd"}
     np.testing.assert_allclose(post.q[:, i], np.maximum(measured, lo), atol=1e-6)
 
 
@@ -360,6 +361,46 @@ def test_skin_sliding_moves_the_markers_distally_by_k_times_the_bend(digit):
     assert along[np.argmax(q[:, 1]), 1] > 0.5 * k  # flexed: distal, millimetres
 
 
+@pytest.mark.parametrize("digit", DIGITS)
+def test_without_artefacts_each_marker_is_on_its_bisector_at_its_depth(digit):
+    """Protects the simulator's marker placement (no artefact): each joint marker is its
+    centre plus depth times the bisector of the dorsal normals (z) of the two segments that
+    meet there, the base joint's proximal normal being the palm's z projected into the joint's
+    plane (the back of the metacarpals); from the true FK frames, not the simulator's code."""
+    truth, sim = _simulate(CLEAN)
+    k = DIGITS.index(digit)
+    qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+    frames = digit_fk(digit, truth.digit(digit), qd, truth.mirror_sign)[1]  # (T, 3, 3, 3)
+    dorsal = frames[..., :, 2]
+    axis = frames[:, 0, :, 1]
+    z = np.array([0.0, 0.0, 1.0]) - np.outer(axis @ np.array([0.0, 0.0, 1.0]), [1.0, 1, 1]) * axis
+    proximal = np.concatenate([z[:, None], dorsal[:, :2]], axis=1)
+    bisector = proximal / np.linalg.norm(proximal, axis=-1, keepdims=True) + dorsal
+    bisector /= np.linalg.norm(bisector, axis=-1, keepdims=True)
+    labels = anth.digit_markers(digit)[:3]
+    m = _in_palm(sim)[:, [sim.trial.index(lab) for lab in labels]]
+    want = sim.centres_in_palm_m[:, k, :3] + np.array(truth.digit(digit).marker_depths_m)[
+        :, None] * bisector  # fmt: skip
+    np.testing.assert_allclose(m, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_wrist_marker_is_on_the_back_normal_at_its_depth(side):
+    """Protects the simulator's wrist marker: it lies ``wrist_depth_m`` from the wrist centre
+    along a dorsal normal perpendicular to the index-little MCP line and to the line from the
+    marker itself to the middle MCP (the back of the hand; DESIGN.md)."""
+    sim = simulate_cohort(1, 32, side, SPEC, CLEAN)[0]
+    p = sim.truth
+    w = _in_palm(sim)[:, sim.trial.index(anth.WRIST_MARKER)]
+    np.testing.assert_allclose(np.linalg.norm(w, axis=-1), p.wrist_depth_m, atol=1e-12)
+    mcp = {d: np.array(p.digit(d).base_in_palm_m) for d in ("index", "middle", "little")}
+    n = w / p.wrist_depth_m
+    np.testing.assert_allclose(n @ (mcp["index"] - mcp["little"]), 0.0, atol=1e-12)
+    np.testing.assert_allclose((mcp["middle"] - w) @ n[0], 0.0, atol=1e-12)
+    assert (n[:, 2] > 0.9).all()  # dorsal
+    assert (n[:, 0] > 0).all()  # leaning distally: n . middle = depth > 0
+
+
 SIMULATOR_MODULES = ("synth.py",)
 FITTER_MODULES = {"handmodel.fit", "handmodel.landmarks"}
 
@@ -378,11 +419,6 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="synth.py builds its markers with landmarks.py (back_normal, joint_bends, "
-    "joint_normals, joint_tangents, unit): the simulator shares the fitter's geometry",
-)
 @pytest.mark.parametrize("module", SIMULATOR_MODULES)
 def test_no_simulator_imports_the_fitters_geometry(module):
     """Protects the simulators' independence: a simulator that builds its markers with the

@@ -308,3 +308,29 @@ def test_cli_refuses_to_overwrite(tmp_path, capsys):
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
     assert _synth(tmp_path, "--seed", "9", "--force") == 0
     assert (tmp_path / "S01.truth.json").read_bytes() != before["S01.truth.json"]
+
+
+# ------------------------------------------------------------------ the marker model, one hinge
+@pytest.mark.parametrize(("k", "c"), [(0.0, 0.0), (0.003, 0.0), (0.0, 0.05)])
+def test_one_hinge_marker_in_closed_form(k, c):
+    """Protects synth's marker model on one joint, one artefact at a time: a finger flexed by
+    f about the palm's y at the MCP has its marker at depth d (1 - c (f - f0)) along
+    (sin f/2, 0, cos f/2) and slid k (f - f0) along (cos f/2, 0, -sin f/2) (hand-derived)."""
+    p = HandParameters.from_buchholz(0.19, 0.085).index
+    p = dataclasses.replace(p, base_in_palm_m=(0.08, 0.0, 0.0))
+    f = np.linspace(-0.3, 1.4, 9)
+    q = np.stack([np.zeros_like(f), f, np.zeros_like(f), np.zeros_like(f)], axis=1)
+    centres, frames = digit_fk("index", p, q)
+    depths, f0 = np.array([0.01, 0.009, 0.008]), np.array([0.08, 0.0, 0.0])
+    m = synth.joint_markers(centres, frames, depths, f0, np.full(3, k), c)[:, 0]
+    h = f / 2
+    depth = 0.01 * (1 - c * (f - 0.08))
+    slide = k * (f - 0.08)
+    want = (
+        np.array([0.08, 0.0, 0.0])
+        + depth[:, None] * np.stack([np.sin(h), 0 * h, np.cos(h)], axis=1)
+        + slide[:, None] * np.stack([np.cos(h), 0 * h, -np.sin(h)], axis=1)
+    )
+    np.testing.assert_allclose(m, want, atol=1e-12)
+    flexion = synth.joint_frames(frames)[2]
+    np.testing.assert_allclose(flexion, np.stack([f, 0 * f, 0 * f], axis=1), atol=1e-12)
