@@ -45,18 +45,27 @@ reproduce: $(STAMP)
 # Mutation testing (mutmut; slow, not part of `make test`): mutate the numerical modules one
 # change at a time and run the fast test subset of pyproject's [tool.mutmut] on each mutant.
 # The fitter's tests (marker "fit", seconds each) run only for fit.py's mutants. Writes
-# docs/results/mutation.md. `make mutation MUTATION_MODULES="kinematics parameters"` for some.
-MUTATION_MODULES ?= kinematics parameters template evaluation landmarks posture formats synth fit
+# docs/results/mutation.md. `make mutation MUTATION_MODULES="kinematics parameters"` for some;
+# `MUTATION_SAMPLE=60 MUTATION_SEED=0` runs a seeded random sample of 60 mutants per module
+# (a sampled estimate with its interval; the whole set takes hours on this machine).
+MUTATION_MODULES ?= kinematics parameters template evaluation landmarks posture ik markermodel \
+	formats synth myohand fit
 MUTATION_JOBS    ?= 1
+MUTATION_SAMPLE  ?= 0
+MUTATION_SEED    ?= 0
+MUTATION_PICK     = $(PY) scripts/mutation_report.py --sample $(MUTATION_SAMPLE) \
+	--seed $(MUTATION_SEED) --names
 mutation: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[test,mutation]"
-	@set -f; others="$(foreach m,$(filter-out fit,$(MUTATION_MODULES)),handmodel.$(m).*)"; \
-	if [ -n "$$others" ]; then \
-	  PYTEST_ADDOPTS='-m "not fit"' $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) $$others \
-	    || exit 1; fi
-	@if [ -n "$(filter fit,$(MUTATION_MODULES))" ]; then \
-	  $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) "handmodel.fit.*" || exit 1; fi
-	$(PY) scripts/mutation_report.py --out docs/results/mutation.md $(MUTATION_MODULES)
+	@set -f; others="$(filter-out fit,$(MUTATION_MODULES))"; \
+	if [ -n "$$others" ]; then names=$$($(MUTATION_PICK) $$others) || exit 1; \
+	  PYTEST_ADDOPTS='-m "not fit"' $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) \
+	    $$names || exit 1; fi
+	@set -f; if [ -n "$(filter fit,$(MUTATION_MODULES))" ]; then \
+	  names=$$($(MUTATION_PICK) fit) || exit 1; \
+	  $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) $$names || exit 1; fi
+	$(PY) scripts/mutation_report.py --sample $(MUTATION_SAMPLE) --seed $(MUTATION_SEED) \
+	  --out docs/results/mutation.md $(MUTATION_MODULES)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info out mutants

@@ -2,12 +2,20 @@
 """Summarize a mutmut run (``make mutation``) into docs/results/mutation.md.
 
 Usage: python scripts/mutation_report.py [--out docs/results/mutation.md] MODULE [MODULE ...]
+       python scripts/mutation_report.py --sample N --seed S --names MODULE [MODULE ...]
+       python scripts/mutation_report.py --sample N --seed S MODULE [MODULE ...]
 
 Reads mutmut's per-file results under ``mutants/`` and writes, per module, the mutants
 generated, checked, killed and surviving, the score (killed / (checked - equivalent)) and every
 survivor with its one-line change; equivalent mutants (no behaviour can tell them apart) are
 listed in ``EQUIVALENT`` below with a one-line reason each (mutant names change when their
 function changes: review them after each run).
+
+With ``--sample N --seed S`` the score is a sampled estimate: per module a fixed random sample
+of N mutant names (numpy's generator seeded with S and the module's name, drawn from the
+sorted names), and only those are counted, with a 95 % Wilson interval. ``--names`` generates
+the mutants (mutmut's own generator, no tests run) and prints the sample, one name a line, for
+``mutmut run <names>`` (``make mutation MUTATION_SAMPLE=N MUTATION_SEED=S``).
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import os
 import platform
 import subprocess
@@ -47,6 +56,47 @@ EQUIVALENT: dict[str, str] = {
 }
 
 
+def _generate() -> None:
+    """Generate mutmut's mutants under ``mutants/`` (no tests run), as ``mutmut run`` does."""
+    import contextlib
+
+    from mutmut import __main__ as mm
+
+    os.chdir(ROOT)
+    with contextlib.redirect_stdout(sys.stderr):  # stdout carries the names
+        mm.makedirs(Path("mutants"), exist_ok=True)
+        mm.copy_src_dir()
+        mm.copy_also_copy_files()
+        mm.setup_source_paths()
+        mm.create_mutants(1)
+
+
+def _meta(module: str) -> dict | None:
+    meta = ROOT / "mutants" / "handmodel" / f"{module}.py.meta"
+    return json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else None
+
+
+def sample_names(module: str, n: int, seed: int) -> list[str]:
+    """A fixed random sample of ``n`` mutant names of a module (all of them if fewer)."""
+    names = sorted(_meta(module) or {})
+    if n >= len(names):
+        return names
+    import numpy as np
+
+    rng = np.random.default_rng([seed, *module.encode()])
+    return sorted(names[i] for i in rng.choice(len(names), size=n, replace=False))
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion k / n."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
 def _diff(name: str) -> str:
     """The changed line of a mutant, as ``-old`` / ``+new``."""
     out = subprocess.run([str(MUTMUT), "show", name], cwd=ROOT, capture_output=True, text=True)
@@ -58,41 +108,71 @@ def _diff(name: str) -> str:
     return " / ".join(f"`{ln}`" for ln in lines[:2]) or "(no diff)"
 
 
+def _score(killed: int, denom: int) -> str:
+    if not denom:
+        return "-"
+    lo, hi = wilson(killed, denom)
+    return f"{100 * killed / denom:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="+")
     ap.add_argument("--out", type=Path, default=ROOT / "docs/results/mutation.md")
+    ap.add_argument("--sample", type=int, default=0, help="mutants sampled per module (0: all)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
+    ap.add_argument("--names", action="store_true", help="generate, print the sample, exit")
     args = ap.parse_args()
+    if args.names:
+        _generate()
+        for module in args.modules:
+            names = sample_names(module, args.sample, args.seed) if args.sample else []
+            print("\n".join(names or [f"handmodel.{module}.*"]))
+        return 0
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()  # fmt: skip
     version = subprocess.run([str(MUTMUT), "--version"], capture_output=True, text=True).stdout
     rows, survivors = [], []
-    totals = dict.fromkeys(("n", "checked", "killed", "survived", "equivalent", "other"), 0)
+    totals = dict.fromkeys(
+        ("n", "sampled", "checked", "killed", "survived", "equivalent", "other"), 0
+    )
     for module in args.modules:
         meta = ROOT / "mutants" / "handmodel" / f"{module}.py.meta"
         if not meta.exists():
-            rows.append(f"| {module} | not run | | | | | |")
+            rows.append(f"| {module} | not run | | | | | | |")
             continue
         codes = json.loads(meta.read_text())["exit_code_by_key"]
+        n_all = len(codes)
+        if args.sample:
+            codes = {k: codes[k] for k in sample_names(module, args.sample, args.seed)}
         checked = {k: v for k, v in codes.items() if v is not None}
         killed = sum(v in KILLED for v in checked.values())
         surv = sorted(k for k, v in checked.items() if v == 0)
         equivalent = [k for k in surv if k in EQUIVALENT]
         other = len(checked) - killed - len(surv)
         denom = len(checked) - len(equivalent)
-        score = f"{100 * killed / denom:.1f} %" if denom else "-"
+        score = _score(killed, denom)
         rows.append(
-            f"| {module} | {len(codes)} | {len(checked)} | {killed} | {len(surv)} "
+            f"| {module} | {n_all} | {len(codes)} | {len(checked)} | {killed} | {len(surv)} "
             f"| {len(equivalent)} | {other} | {score} |"
         )
         for key, value in zip(
-            ("n", "checked", "killed", "survived", "equivalent", "other"),
-            (len(codes), len(checked), killed, len(surv), len(equivalent), other),
+            ("n", "sampled", "checked", "killed", "survived", "equivalent", "other"),
+            (n_all, len(codes), len(checked), killed, len(surv), len(equivalent), other),
         ):
             totals[key] += value
         survivors += [(module, k) for k in surv]
     denom = totals["checked"] - totals["equivalent"]
-    score = f"{100 * totals['killed'] / denom:.1f} %" if denom else "-"
+    score = _score(totals["killed"], denom)
+    if args.sample:
+        sampling = (
+            f"**A sampled estimate**: per module a seeded random sample of {args.sample} mutants "
+            f"(seed {args.seed}; `scripts/mutation_report.py --sample {args.sample} --seed "
+            f"{args.seed} --names` lists them), not the whole set; the interval is the 95 % "
+            "Wilson score interval of the binomial proportion killed / (checked - equivalent)."
+        )
+    else:
+        sampling = "Every mutant generated was offered to the run (no sample)."
     today = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     text = [
         "# Mutation testing",
@@ -102,14 +182,19 @@ def main() -> int:
         f"other jobs, Python {platform.python_version()}. Test subset: pyproject "
         "`[tool.mutmut]` (the fitter's tests only for fit.py's mutants).",
         "",
-        "| module | mutants | checked | killed | survived | equivalent | other | score |",
-        "|---|---|---|---|---|---|---|---|",
-        *rows,
-        f"| **total** | {totals['n']} | {totals['checked']} | {totals['killed']} "
-        f"| {totals['survived']} | {totals['equivalent']} | {totals['other']} | **{score}** |",
+        sampling,
         "",
-        "Score = killed / (checked - equivalent); *other* = no covering test, skipped or "
-        "suspicious; mutants not checked (time ran out) are not counted.",
+        "| module | mutants | sampled | checked | killed | survived | equivalent | other "
+        "| score (95 % interval) |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        f"| **total** | {totals['n']} | {totals['sampled']} | {totals['checked']} "
+        f"| {totals['killed']} | {totals['survived']} | {totals['equivalent']} "
+        f"| {totals['other']} | **{score}** |",
+        "",
+        "Score = killed / (checked - equivalent); *mutants* = all mutmut generates for the "
+        "module; *other* = no covering test, skipped or suspicious (counted as not killed); "
+        "mutants not checked (time ran out) are not counted.",
         "",
         "## Survivors",
         "",
