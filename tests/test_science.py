@@ -401,6 +401,37 @@ def test_the_wrist_marker_is_on_the_back_normal_at_its_depth(side):
     assert (n[:, 0] > 0).all()  # leaning distally: n . middle = depth > 0
 
 
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_fitters_geometry_inverts_the_simulators_marker_model(side):
+    """Protects the fitter's marker geometry (``landmarks.centres_from_markers``: bisectors,
+    tangents, bends, the palm side of the base joint, the skin terms' signs) against the
+    simulator's independently written model: given the true depths and skin coefficients, the
+    inversion recovers every true joint centre of a trial with sliding and compression
+    (iterated to convergence; landmarks' ``cross(z, axis)`` survivor of issue 15)."""
+    from handmodel.landmarks import centres_from_markers, thumb_axis_reference
+
+    truth = simulate_cohort(1, 31, side, SPEC, CLEAN)[0].truth
+    sim = synth.simulate_calibration(
+        truth, _rng(31), 60.0, 0.6, SkinArtefacts(0.0, 0.003, 0.0, 0.06, False)
+    )
+    palm = _in_palm(sim)
+    z = np.broadcast_to([0.0, 0.0, 1.0], (palm.shape[0], 3))
+    ref = np.broadcast_to(thumb_axis_reference(truth.mirror_sign), z.shape)
+    for k, digit in enumerate(DIGITS):
+        m = palm[:, [sim.trial.index(lab) for lab in anth.digit_markers(digit)]]
+        skin = sim.skin_in_palm[digit]
+        p = truth.digit(digit)
+        c = centres_from_markers(
+            digit, m, np.array(p.marker_depths_m), z, ref if digit == "thumb" else None,
+            iterations=20, tip_height_m=p.tip_height_m,
+            skin=(skin["compression_m_per_rad"], skin["excursion_m_per_rad"],
+                  skin["bend_ref_rad"]),
+        )  # fmt: skip
+        moved = np.abs(m[:, :3] - sim.centres_in_palm_m[:, k, :3]).max()
+        assert moved > 0.005  # the markers are millimetres off the centres
+        np.testing.assert_allclose(c, sim.centres_in_palm_m[:, k], atol=1e-9, err_msg=digit)
+
+
 SIMULATOR_MODULES = ("synth.py",)
 FITTER_MODULES = {"handmodel.fit", "handmodel.landmarks"}
 
