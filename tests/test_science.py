@@ -658,3 +658,125 @@ def test_from_dict_defaults_of_optional_keys():
     with pytest.raises(ParameterError) as info:
         HandParameters.from_dict(data)
     assert str(info.value) == "hand_length_m: missing from the parameters file"
+
+
+# ---------------------------------------------------------------------- survivors, second session
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("abc", "line 4 (frame index 2, 0-based), the time column: 'abc' is not a number"),
+        ("nan", "has a missing value in the time column at frame index 2 (0-based)"),
+    ],
+)
+def test_a_bad_time_cell_of_a_csv_trial_is_named(tmp_path, value, message):
+    """Protects ``formats``' messages for the time column of a handmodel CSV (survivors of
+    ``make mutation``): the column's name and the 0-based frame index of the bad cell."""
+    from handmodel.errors import TrialError
+    from handmodel.formats import write_trial
+
+    sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
+    write_trial(sim.trial, tmp_path / "t.csv")
+    lines = (tmp_path / "t.csv").read_text(encoding="utf-8").splitlines()
+    cells = lines[3].split(",")
+    cells[1] = value
+    lines[3] = ",".join(cells)
+    (tmp_path / "b.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(TrialError) as err:
+        load_trial(tmp_path / "b.csv")
+    assert str(err.value) == f"{tmp_path / 'b.csv'}: {message}"
+
+
+def test_palm_quaternions_of_the_ik_table_are_the_rotations():
+    """Protects the palm orientation written by ``ik_table`` (``ik._quaternions``, a survivor
+    of ``make mutation``): the rotation matrix of each quaternion (closed form) is the input
+    rotation, for rotations whose largest component is w, x, y or z."""
+    from handmodel.ik import _quaternions
+
+    rng = _rng(5)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]).transpose(2, 0, 1)  # fmt: skip
+    got = _quaternions(R)
+    same = np.sign(np.sum(got * q, axis=1))[:, None]  # q and -q are the same rotation
+    np.testing.assert_allclose(got, same * q, atol=1e-9)
+    assert set(np.argmax(np.abs(q), axis=1)) == {0, 1, 2, 3}
+
+
+def test_landmarks_joint_normals_are_the_bisectors_of_the_true_chain():
+    """Protects ``landmarks.joint_normals`` (no test of the subset called it once the
+    simulator stopped using it): on a simulated chain, the unit bisector of the two segments'
+    dorsal normals (frame z from the true FK), the base joint's proximal one the palm's z."""
+    from handmodel.landmarks import joint_normals
+
+    sim = simulate_cohort(1, 33, "right", SPEC, CLEAN)[0]
+    for k, digit in enumerate(FINGERS, start=1):
+        qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+        p = sim.truth.digit(digit)
+        frames = digit_fk(digit, p, qd, sim.truth.mirror_sign)[1]
+        c = sim.centres_in_palm_m[:, k]
+        axis = frames[:, 0, :, 1]
+        z = np.broadcast_to([0.0, 0.0, 1.0], (len(c), 3))
+        sides = np.concatenate([z[:, None], frames[..., :, 2]], axis=1)
+        want = sides[:, :-1] + sides[:, 1:]
+        want /= np.linalg.norm(want, axis=-1, keepdims=True)
+        got = joint_normals(c, axis, z, p.tip_height_m)
+        np.testing.assert_allclose(got, want, atol=1e-9, err_msg=digit)
+
+
+def test_marker_placements_round_trip_their_skin_terms():
+    """Protects ``MarkerPlacement.to_dict`` / ``from_dict`` (survivors of ``make mutation``):
+    a skin marker's depth change, excursion and reference bend survive a JSON round trip."""
+    from handmodel.markermodel import MarkerPlacement
+
+    p = MarkerPlacement("index_pip", "skin", "index_middle", (0.0, 0.0, 0.009), 0.5,
+                        -0.0004, 0.0025, 0.21)  # fmt: skip
+    back = MarkerPlacement.from_dict(json.loads(json.dumps(p.to_dict())))
+    assert back == p
+    assert (back.depth_m_per_rad, back.excursion_m_per_rad, back.bend_ref_rad) == (
+        -0.0004, 0.0025, 0.21)  # fmt: skip
+
+
+def test_a_marker_model_contains_only_its_labels():
+    """Protects ``MarkerModel.__contains__`` (a survivor of ``make mutation``): its labels in
+    any case, nothing else, and no non-string."""
+    from handmodel.markermodel import MarkerModel
+
+    model = MarkerModel.from_parameters(HandParameters.from_buchholz(0.19, 0.085))
+    assert "INDEX_PIP" in model and "index_pip" in model
+    assert "NO_SUCH_MARKER" not in model
+    assert 5 not in model
+
+
+def test_the_myohand_grasp_moves_every_joint_it_places_markers_in():
+    """Protects the MyoHand simulator's motion tables (a survivor of ``make mutation``): the
+    grasp synergy names exactly the joints the rest posture names, the thumb's CMC abduction
+    among them, each with a change of at least 0.05 rad but the middle finger's abduction."""
+    from handmodel import myohand
+
+    rest, synergy = myohand._motion_tables()
+    assert set(synergy) == set(rest)
+    assert "cmc_abduction_r" in synergy
+    moving = {k for k, v in synergy.items() if abs(v) >= 0.05}
+    assert len(set(synergy) - moving) == 1  # the middle finger does not abduct
+
+
+def test_keypoint_trial_is_the_true_centres_in_the_lab():
+    """Protects ``synth.keypoint_trial`` (no test of the subset called it): WRIST at the palm
+    origin, every other keypoint the true joint centre moved into the lab (computed here)."""
+    sim = simulate_cohort(1, 34, "left", GraspSpec(duration_s=0.5), CLEAN)[0]
+    kp = synth.keypoint_trial(sim)
+    np.testing.assert_allclose(kp.positions_m[:, kp.index(anth.WRIST_MARKER)], sim.palm_origin_m,
+                               atol=1e-12)  # fmt: skip
+    for k, digit in enumerate(DIGITS):
+        for j, lab in enumerate(anth.digit_markers(digit)):
+            c = sim.centres_in_palm_m[:, k, j]
+            want = np.array([R @ v for R, v in zip(sim.palm_rotation, c)]) + sim.palm_origin_m
+            np.testing.assert_allclose(kp.positions_m[:, kp.index(lab)], want, atol=1e-12)
+    noisy = synth.keypoint_trial(sim, noise_m=0.001, seed=3)
+    dev = noisy.positions_m - kp.positions_m
+    assert 0.0008 < dev.std() < 0.0012
