@@ -780,3 +780,102 @@ def test_keypoint_trial_is_the_true_centres_in_the_lab():
     noisy = synth.keypoint_trial(sim, noise_m=0.001, seed=3)
     dev = noisy.positions_m - kp.positions_m
     assert 0.0008 < dev.std() < 0.0012
+
+
+def _trc_variant(tmp_path, name: str, edit) -> Path:
+    """A written TRC trial with its header lines (1-based 2 and 3) edited by ``edit``."""
+    from handmodel.formats import write_trial
+
+    sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
+    write_trial(sim.trial, tmp_path / "t.trc")
+    lines = (tmp_path / "t.trc").read_text(encoding="utf-8").split("\n")
+    keys, values = lines[1].split("\t"), lines[2].split("\t")
+    edit(keys, values)
+    lines[1], lines[2] = "\t".join(keys), "\t".join(values)
+    (tmp_path / name).write_text("\n".join(lines), encoding="utf-8")
+    return tmp_path / name
+
+
+def _set_frames(value):
+    def edit(keys, values):
+        values[keys.index("NumFrames")] = value
+
+    return edit
+
+
+def _drop_frames(keys, values):
+    i = keys.index("NumFrames")
+    del keys[i], values[i]
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (_drop_frames, "has a TRC header without NumFrames on line 2"),
+        (_set_frames("1.5"), "line 3 has an invalid NumFrames '1.5'"),
+        # a header claiming more rows than the file can hold: read what is there, then say so
+        (_set_frames("1000000000"),
+         "is a truncated TRC file (the header declares 1000000000 frames, 12 were read)"),
+    ],
+)  # fmt: skip
+def test_trc_header_errors_name_the_field(tmp_path, edit, message):
+    """Protects ``formats``' TRC header checks (survivors of ``make mutation``): a missing or
+    invalid NumFrames named as such, and a header that claims more frames than the file's size
+    allows read without a crash (the row bound is an integer)."""
+    from handmodel.errors import TrialError
+
+    path = _trc_variant(tmp_path, "b.trc", edit)
+    with pytest.raises(TrialError) as err:
+        load_trial(path)
+    assert str(err.value) == f"{path}: {message}"
+
+
+def test_a_rate_that_is_not_a_number_names_the_file(tmp_path):
+    """Protects ``load_trial``'s message for a bad ``rate_hz`` (a survivor of ``make
+    mutation``): one sentence that starts with the file."""
+    from handmodel.errors import TrialError
+    from handmodel.formats import write_trial
+
+    sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
+    path = write_trial(sim.trial, tmp_path / "t.csv")
+    with pytest.raises(TrialError) as err:
+        load_trial(path, rate_hz="fast")
+    assert str(err.value) == f"{path}: the rate 'fast' is not a number"
+
+
+def test_myohand_subjects_keep_their_marker_lifts_within_two_sd():
+    """Protects the MyoHand subject sampler's clipping of the marker lifts (a survivor of
+    ``make mutation``): skin-marker and nail-marker lifts stay within 2 SD of their means, and
+    both sides of that range are reached over 400 subjects."""
+    from handmodel import myohand
+
+    nail, joint = [], []
+    for seed in range(400):
+        s = myohand.sample_subject(_rng(seed), "S01")
+        for d in DIGITS:
+            labels = anth.digit_markers(d)
+            nail.append(s.lift_m[labels[3]])
+            means = myohand._LIFT_MEAN_M["thumb" if d == "thumb" else "finger"]
+            joint += [s.lift_m[labels[k]] - means[k] for k in range(3)]
+    nail_dev = (np.array(nail) - myohand._NAIL_LIFT_MEAN_M) / myohand._NAIL_LIFT_SD_M
+    joint_dev = np.array(joint) / myohand._LIFT_SD_M
+    for dev in (nail_dev, joint_dev):
+        assert dev.max() <= 2 + 1e-9 and dev.min() >= -2 - 1e-9
+        assert dev.max() > 1.999 and dev.min() < -1.999  # the clip is reached (2.3 % a side)
+
+
+def test_myohand_fingertips_touch_the_ball_at_the_grip():
+    """Protects the MyoHand simulator's contact search (``_contact_scale``'s bisection, a
+    survivor of ``make mutation``): at the grip every fingertip marker lies on the contact
+    sphere (ball radius plus the pad offset), within a micrometre."""
+    from handmodel import myohand
+
+    spec = GraspSpec(duration_s=3.0)
+    sim = myohand.simulate_grasp(myohand.MyoHandSubject.nominal("N01"), _rng(1), spec, CLEAN)
+    palm = _in_palm(sim)
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    assert sim.grip_frames.size > 0
+    for d in DIGITS:
+        tip = palm[sim.grip_frames, sim.trial.index(anth.digit_markers(d)[3])]
+        dist = np.linalg.norm(tip - sim.ball_centre_in_palm_m, axis=1)
+        np.testing.assert_allclose(dist, radius, atol=1e-6, err_msg=d)
