@@ -879,3 +879,39 @@ def test_myohand_fingertips_touch_the_ball_at_the_grip():
         tip = palm[sim.grip_frames, sim.trial.index(anth.digit_markers(d)[3])]
         dist = np.linalg.norm(tip - sim.ball_centre_in_palm_m, axis=1)
         np.testing.assert_allclose(dist, radius, atol=1e-6, err_msg=d)
+
+
+def test_registered_start_is_the_palm_pose_of_the_palm_markers():
+    """Protects ``ik.registered_start`` (the IK's start for a sparse marker set, which no test
+    of the subset called): the rigid pose that moves the model's palm markers onto the
+    measured ones, the previous frame's pose where fewer than three are present (the first
+    good frame's before any), and straight digits."""
+    from handmodel.ik import registered_start
+    from handmodel.kinematics import rpy_matrix
+    from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+    from handmodel.markers import MarkerTrial
+
+    hand = HandParameters.from_buchholz(0.19, 0.085)
+    palm = (("HAND_TOP", (0.070, -0.012, 0.028)), ("HAND_LEFT", (0.025, 0.018, 0.026)),
+            ("HAND_RIGHT", (0.024, -0.015, 0.027)), ("HAND_BACK", (0.045, 0.002, 0.031)))
+    tip = MarkerPlacement("INDEX_TIP", "segment", "index_distal", (0.02, 0.0, 0.005))
+    model = MarkerModel((*(MarkerPlacement(lab, "segment", "palm", xyz) for lab, xyz in palm), tip))
+    kin = MarkerKinematics(hand, model)
+    rng = _rng(8)
+    T = 6
+    R = np.stack([rpy_matrix(rng.uniform(-1, 1, 3)) for _ in range(T)])
+    o = rng.normal(0, 0.2, (T, 3))
+    local = np.array([xyz for _, xyz in palm])
+    pos = np.einsum("tij,kj->tki", R, local) + o[:, None]
+    pos = np.concatenate([pos, np.zeros((T, 1, 3))], axis=1)
+    pos[0, :2] = np.nan  # frame 0: two palm markers only -> frame 1's pose
+    pos[3, 1:3] = np.nan  # frame 3: two palm markers only -> frame 2's pose
+    pos[4, 3] = np.nan  # frame 4: three are enough
+    trial = MarkerTrial(pos, (*(lab for lab, _ in palm), "INDEX_TIP"), 60.0, "right")
+    R0, o0, q0 = registered_start(trial, kin)
+    source = [1, 1, 2, 2, 4, 5]
+    np.testing.assert_allclose(R0, R[source], atol=1e-9)
+    np.testing.assert_allclose(o0, o[source], atol=1e-9)
+    assert set(q0) == set(DIGITS)
+    for d in DIGITS:
+        assert q0[d].shape == (T, len(anth.DIGIT_JOINTS[d])) and not q0[d].any()
