@@ -54,6 +54,8 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.template.x__read_urdf__mutmut_7": _UTF8,
     "handmodel.template.x__read_urdf__mutmut_9": "'UTF-8' and 'utf-8' name the same codec",
     "handmodel.ik.x_ik_table__mutmut_33": "numpy's astype(None) is astype(float64)",
+    "handmodel.markermodel.xǁMarkerKinematicsǁdigit_positions__mutmut_3": "jacobian=None is "
+    "falsy like False: the same branches",
     "handmodel.landmarks.x__kabsch__mutmut_33": "einsum subscripts in upper case: the same "
     "contraction",
     "handmodel.formats.x__add_trc_row__mutmut_36": "unreachable: with sep None, split() drops "

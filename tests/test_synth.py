@@ -334,3 +334,19 @@ def test_one_hinge_marker_in_closed_form(k, c):
     np.testing.assert_allclose(m, want, atol=1e-12)
     flexion = synth.joint_frames(frames)[2]
     np.testing.assert_allclose(flexion, np.stack([f, 0 * f, 0 * f], axis=1), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_every_digit_can_reach_the_ball(seed):
+    """Protects ``synth.ball_centre`` (its closest approach, a survivor of ``make mutation``):
+    along its grasp path every digit's fingertip comes at least 0.9 mm inside the contact
+    sphere (the placement aims 1 mm inside), computed here along a finer path."""
+    spec = GraspSpec()
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    truth = synth.sample_subject(np.random.default_rng(seed), "S", ("right", "left")[seed % 2])
+    ball = synth.ball_centre(truth, radius)
+    s = np.linspace(0.0, 1.0, 2001)[:, None]
+    for d in anth.DIGITS:
+        q = np.array(synth._EXTENSION[d]) + s * np.array(synth._SYNERGY[d])
+        tips = digit_fk(d, truth.digit(d), q, truth.mirror_sign)[0][:, -1]
+        assert np.linalg.norm(tips - ball, axis=1).min() < radius - 0.0009, d
