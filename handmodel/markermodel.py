@@ -38,7 +38,7 @@ import numpy as np
 from . import anthropometry as anth
 from .errors import ParameterError
 from .kinematics import _ROT, chain_spec, digit_fk, rpy_matrix
-from .landmarks import back_normal, cross, unit
+from .landmarks import back_normal, unit
 
 KINDS = ("skin", "segment", "centre")
 
@@ -318,15 +318,6 @@ def derived_marker_model(params) -> MarkerModel:
     return MarkerModel(tuple(out), (0.0, 0.0, 1.0))
 
 
-def _dunit(v: np.ndarray, dv: np.ndarray | None):
-    """unit(v) and, with dv (broadcastable against v), its derivative along dv."""
-    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
-    vh = v / np.maximum(n, 1e-300)
-    if dv is None:
-        return vh, None
-    return vh, (dv - vh * np.sum(vh * dv, axis=-1, keepdims=True)) / np.maximum(n, 1e-300)
-
-
 def flexion_axis_of_chain(digit: str, centres: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """The digit's flexion axis (..., 3) from its chain (..., 4, 3) and frames (..., 3, 3, 3).
 
@@ -373,6 +364,225 @@ def chain_fk(digit: str, p, q: np.ndarray, side_sign: int = 1):
     )
 
 
+# ---------------------------------------------------------------------------------------
+# The fast evaluator: component-first arrays (3, ..., T), digits of the same structure at
+# once, closed-form derivatives of the skin geometry (module doc of MarkerKinematics).
+
+
+def _c3(a, b):
+    """Cross product of component-first vectors (3, ...)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])  # fmt: skip
+
+
+def _d3(a, b):
+    """Dot product of component-first vectors (3, ...)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+class _Group:
+    """Digits of one chain kind whose marker sets have the same structure (kinds and
+    segments in order), evaluated together: parameters and offsets on a digit axis G."""
+
+    def __init__(self, digits, kin):
+        self.digits = tuple(digits)
+        self.thumb = digits[0] == "thumb"
+        spec = chain_spec(digits[0])
+        self.n = len(spec)
+        self.spec = spec
+        self.starts = np.array([st for _, _, st in spec], dtype=int)
+        # m[j, s]: joint j turns segment s (and the points distal to its start)
+        self.mask = (self.starts[:, None] <= np.arange(3)[None, :]).astype(float)
+        s = kin.side_sign
+        self.sign = [s if mirrored else 1 for _, mirrored, _ in spec]
+        par = [kin.params.digit(d) for d in digits]
+        R0 = np.stack([rpy_matrix(p.rest_rpy_rad) for p in par])  # (G, 3, 3)
+        self.R0 = [R0[:, :, c].T[:, :, None] for c in range(3)]  # columns, each (3, G, 1)
+        self.base = np.array([p.base_in_palm_m for p in par], dtype=float).T[:, :, None]
+        self.length = np.array([p.lengths_m for p in par], dtype=float).T[:, :, None]  # (3,G,1)
+        pls = [kin.by_digit[d] for d in digits]
+        k = len(pls[0])
+        self.k = k
+        self.seg = np.array([link_digit(p.link)[1] for p in pls[0]], dtype=int)
+        skin = np.array([p.kind == "skin" for p in pls[0]], dtype=bool)
+        self.skin_idx = np.nonzero(skin)[0]
+        self.rigid_idx = np.nonzero(~skin)[0]
+
+        def table(attr, idx):  # (len(idx), G, 1)
+            return np.array([[getattr(pl[i], attr) for pl in pls] for i in idx],
+                            dtype=float).reshape(len(idx), len(pls), 1)  # fmt: skip
+
+        def offsets(idx):  # (3, len(idx), G, 1)
+            return np.array([[pl[i].offset_m for pl in pls] for i in idx],
+                            dtype=float).reshape(len(idx), len(pls), 3).transpose(2, 0, 1)[
+                                ..., None]  # fmt: skip
+
+        ks, kr = self.skin_idx, self.rigid_idx
+        self.off_r = offsets(kr)
+        self.off_s = offsets(ks)
+        self.sk = self.seg[ks]
+        self.blend = table("blend", ks)
+        self.rate, self.exc, self.ref = (table(a, ks) for a in
+                                         ("depth_m_per_rad", "excursion_m_per_rad",
+                                          "bend_ref_rad"))  # fmt: skip
+        self.has_skin = bool(np.any(self.rate) or np.any(self.exc))
+        self.back = np.array(kin.back)[:, None, None]
+
+    def evaluate(self, q: np.ndarray, jacobian: bool = True):
+        """Markers (3, k, G, T) and Jacobian (3, k, n, G, T) at angles q (n, G, T)."""
+        n, starts, mask = self.n, self.starts, self.mask
+        X, Y, Z = self.R0
+        pos = self.base
+        L = self.length
+        cen, frames, axes = [pos], [], []
+        seg = 0
+        for j, (axis, _, start) in enumerate(self.spec):
+            if start != seg:
+                frames.append((X, Y, Z))
+                pos = pos + X * L[seg]
+                cen.append(pos)
+                seg = start
+            sg = self.sign[j]
+            th = q[j] * sg
+            c, s = np.cos(th), np.sin(th)
+            if axis == "x":
+                axes.append(X * sg if sg != 1 else X)
+                Y, Z = c * Y + s * Z, c * Z - s * Y
+            elif axis == "y":
+                axes.append(Y * sg if sg != 1 else Y)
+                X, Z = c * X - s * Z, s * X + c * Z
+            else:
+                axes.append(Z * sg if sg != 1 else Z)
+                X, Y = c * X + s * Y, c * Y - s * X
+        frames.append((X, Y, Z))
+        cen.append(pos + X * L[seg])
+        shape = np.broadcast_shapes(*(x.shape for x in frames[-1]))
+        cen = [np.broadcast_to(c_, shape) for c_ in cen]
+        C = np.stack(cen, axis=1)  # (3, 4, G, T)
+        W = np.stack([np.broadcast_to(w_, shape) for w_ in axes], axis=1)  # (3, n, G, T)
+        K = self.k
+        P = np.empty((3, K, *shape[1:]))
+        J = np.zeros((3, K, n, *shape[1:])) if jacobian else None
+        kr = self.rigid_idx
+        if kr.size:
+            sr = self.seg[kr]
+            Fx = np.stack([frames[s][0] for s in sr], axis=1)  # (3, kr, G, T)
+            Fy = np.stack([frames[s][1] for s in sr], axis=1)
+            Fz = np.stack([frames[s][2] for s in sr], axis=1)
+            o = self.off_r
+            pr = C[:, sr] + o[0] * Fx + o[1] * Fy + o[2] * Fz
+            P[:, kr] = pr
+            if jacobian:  # joint j turns the marker about its axis if at or proximal to it
+                arm = pr[:, :, None] - C[:, starts][:, None]  # (3, kr, n, G, T)
+                m = mask[:, sr].T[:, :, None, None]  # (kr, n, 1, 1)
+                J[:, kr] = _c3(W[:, None], arm) * m
+        ks = self.skin_idx
+        if ks.size:
+            p, dp = self._skin(C, frames, W, jacobian)
+            P[:, ks] = p
+            if jacobian:
+                J[:, ks] = dp
+        return P, J
+
+    def _skin(self, C, frames, W, jacobian):
+        """Skin markers (3, ks, G, T) and their Jacobian (3, ks, n, G, T)."""
+        mask, starts = self.mask, self.starts
+        U = C[:, 1:] - C[:, :-1]  # (3, 3, G, T) segment vectors
+        back = self.back
+        if self.thumb:
+            a = np.broadcast_to(frames[1][1], U[:, 0].shape)
+        else:
+            v = np.array([-U[1, 0], U[0, 0], np.zeros_like(U[0, 0])])
+            nv = np.sqrt(_d3(v, v))
+            a = v / nv
+        ba = _d3(back, a)
+        zb = back - ba * a
+        nzb = np.sqrt(_d3(zb, zb))
+        zpb = zb / nzb
+        VS = _c3(U, a[:, None])  # (3, 3, G, T)
+        nvs = np.sqrt(_d3(VS, VS))
+        Zs = VS / nvs  # segment dorsal normals
+        Xs = _c3(a[:, None], Zs)
+        Zall = np.concatenate([zpb[:, None], Zs], axis=1)  # (3, 4, G, T): back, seg 0..2
+        sk = self.sk
+        zp, zd = Zall[:, sk], Zall[:, sk + 1]  # (3, ks, G, T)
+        x = Xs[:, sk]
+        S = _d3(a[:, None], _c3(zp, zd))
+        Cc = _d3(zp, zd)
+        theta = np.arctan2(S, Cc)
+        blend = self.blend
+        phi = -(1.0 - blend) * theta
+        cp, sp = np.cos(phi), np.sin(phi)
+        xr = cp * x - sp * zd
+        zr = cp * zd + sp * x
+        o = self.off_s
+        ak = a[:, None]
+        ov = o[0] * xr + o[1] * ak + o[2] * zr  # the offset in the palm frame
+        p = C[:, sk] + ov
+        if self.has_skin:
+            ub = _c3(a, zpb)
+            nu = np.sqrt(_d3(U, U))
+            UH = U / nu
+            D = np.concatenate([ub[:, None], UH], axis=1)  # (3, 4, G, T)
+            cosb = np.clip(_d3(D[:, :-1], D[:, 1:]), -1.0, 1.0)[sk]  # (ks, G, T)
+            bend = np.arccos(cosb) - self.ref
+            tsum = D[:, sk] + D[:, sk + 1]
+            ntsum = np.sqrt(_d3(tsum, tsum))
+            tang = tsum / ntsum
+            p = p + (self.rate * bend) * zr + (self.exc * bend) * tang
+        if not jacobian:
+            return p, None
+        Wn = W  # (3, n, G, T): one tangent per joint
+        if self.thumb:
+            da = _c3(Wn, a[:, None]) * mask[:, 1][:, None, None]  # (3, n, G, T)
+        else:
+            du0 = _c3(Wn, U[:, 0][:, None]) * mask[:, 0][:, None, None]
+            dv = np.array([-du0[1], du0[0], np.zeros_like(du0[0])])
+            da = (dv - a[:, None] * _d3(a[:, None], dv)) / nv
+        # beta_s: the rate at which normal s turns about a (d z_s . (a x z_s))
+        #   segment s: z_s = unit(u_s x a): (-m_js W_j.(u_s x z_s) + da_j.(x_s x u_s)) / |v_s|
+        g1 = _c3(U, Zs)  # (3, 3, G, T)
+        g2 = _c3(Xs, U)
+        WG1 = np.einsum("cn...,cs...->sn...", Wn, g1)  # (3seg, n, G, T)
+        DG2 = np.einsum("cn...,cs...->sn...", da, g2)
+        beta_s = (-(mask.T[:, :, None, None]) * WG1 + DG2) / nvs[:, None]  # (3, n, G, T)
+        #   the back: z = unit(back - (back.a) a): -(back.a) da.(a x zpb) / |zb|
+        beta_b = -ba * _d3(da, _c3(a, zpb)[:, None]) / nzb  # (n, G, T)
+        beta = np.concatenate([beta_b[None], beta_s], axis=0)  # (4, n, G, T)
+        # angular velocity of the frame (x_s, a, z_s): (da.z) x + beta a - (x.da) z
+        daz = np.einsum("cn...,cs...->sn...", da, Zs)  # (3seg, n, G, T)
+        dax = np.einsum("cn...,cs...->sn...", da, Xs)
+        om = (daz[None] * Xs[:, :, None] + beta_s[None] * a[:, None, None]
+              - dax[None] * Zs[:, :, None])  # (3, 3seg, n, G, T)
+        dtheta = beta[sk + 1] - beta[sk]  # (ks, n, G, T)
+        dphi = -(1.0 - blend)[:, None] * dtheta
+        omF = om[:, sk] + dphi[None] * ak[:, :, None]  # (3, ks, n, G, T)
+        arm = C[:, sk][:, :, None] - C[:, starts][:, None]  # (3, ks, n, G, T)
+        msk = mask[:, sk].T[:, :, None, None]  # (ks, n, 1, 1)
+        dp = _c3(W[:, None], arm) * msk + _c3(omF, ov[:, :, None])
+        if self.has_skin:
+            dzr = _c3(omF, zr[:, :, None])
+            # d cos(bend): the two directions D_sk, D_sk+1 (sk >= 1: segments sk-1, sk)
+            dUH = _c3(Wn[:, None], UH[:, :, None]) * mask.T[None, :, :, None, None]  # (3,3,n,..)
+            dzb = -_d3(back, da) * a[:, None] - ba * da
+            dzpb = (dzb - zpb[:, None] * _d3(zpb[:, None], dzb)) / nzb
+            dub = _c3(da, zpb[:, None]) + _c3(a[:, None], dzpb)  # (3, n, G, T)
+            dD = np.concatenate([dub[:, None], dUH], axis=1)  # (3, 4, n, G, T)
+            dDa, dDb = dD[:, sk], dD[:, sk + 1]  # (3, ks, n, G, T)
+            Da, Db = D[:, sk][:, :, None], D[:, sk + 1][:, :, None]
+            dcos = _d3(dDa, Db) + _d3(Da, dDb)
+            sinb = np.sqrt(np.maximum(1.0 - cosb**2, 1e-24))
+            dbend = -dcos / sinb[:, None]  # (ks, n, G, T)
+            dts = dDa + dDb
+            tg = tang[:, :, None]
+            dtang = (dts - tg * _d3(tg, dts)) / ntsum[:, None]
+            b_ = bend[:, None]
+            rate, exc = self.rate[:, None], self.exc[:, None]
+            dp = dp + rate * (dbend * zr[:, :, None] + b_ * dzr)
+            dp = dp + exc * (dbend * tg + b_ * dtang)
+        return p, dp
+
+
 class MarkerKinematics:
     """Marker positions of one hand for many frames at once (numpy, palm frame).
 
@@ -390,20 +600,14 @@ class MarkerKinematics:
         self.by_digit: dict[str, list[MarkerPlacement]] = {
             d: list(self.markers.digit_placements(d)) for d in anth.DIGITS
         }
-        self._compiled = {d: self._compile(d) for d in anth.DIGITS}
-
-    def _compile(self, digit: str) -> dict[str, np.ndarray]:
-        pl = self.by_digit[digit]
-        seg = np.array([link_digit(p.link)[1] for p in pl], dtype=int)
-        return {
-            "seg": seg,
-            "offset": np.array([p.offset_m for p in pl]).reshape(-1, 3),
-            "skin": np.array([p.kind == "skin" for p in pl], dtype=bool),
-            "blend": np.array([p.blend for p in pl]),
-            "depth_rate": np.array([p.depth_m_per_rad for p in pl]),
-            "excursion": np.array([p.excursion_m_per_rad for p in pl]),
-            "bend_ref": np.array([p.bend_ref_rad for p in pl]),
-        }
+        self._single = {d: _Group((d,), self) for d in anth.DIGITS}
+        sig: dict = {}
+        for d in anth.DIGITS:
+            key = (d == "thumb", tuple((p.kind == "skin", link_digit(p.link)[1])
+                                       for p in self.by_digit[d]))  # fmt: skip
+            sig.setdefault(key, []).append(d)
+        self._groups = [self._single[ds[0]] if len(ds) == 1 else _Group(tuple(ds), self)
+                        for ds in sig.values()]  # fmt: skip
 
     def labels(self, digit: str | None = None) -> tuple[str, ...]:
         """Labels in the order of :meth:`digit_positions` (``None``: the palm's markers)."""
@@ -423,129 +627,38 @@ class MarkerKinematics:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """The digit's markers (..., K, 3) and their Jacobian (..., K, 3, n) in the palm frame.
 
-        The Jacobian is analytic and exact for every kind (forward-mode derivatives of the
+        The Jacobian is analytic and exact for every kind (closed-form derivatives of the
         skin geometry through the flexion axis, the dorsal normals and the bend).
         """
         q = np.asarray(q, dtype=float)
-        c = self._compiled[digit]
-        centres, frames, axes, starts = chain_fk(
-            digit, self.params.digit(digit), q, self.side_sign
-        )
-        seg = c["seg"]
-        origin = centres[..., seg, :]  # (..., K, 3)
-        R = frames[..., seg, :, :]  # (..., K, 3, 3)
-        pos = origin + np.matmul(R, c["offset"][:, :, None])[..., 0]
-        J = None
-        rigid = np.nonzero(~c["skin"])[0]
-        if jacobian:  # rigid: joint i turns every marker on a segment at or distal to its own
-            J = np.empty((*pos.shape[:-1], len(starts), 3))
-            if rigid.size:
-                arm = pos[..., rigid, None, :] - centres[..., starts, :][..., None, :, :]
-                Jr = cross(np.broadcast_to(axes[..., None, :, :], arm.shape), arm)
-                J[..., rigid, :, :] = Jr * (starts[None, :] <= seg[rigid, None])[..., None]
-        k = np.nonzero(c["skin"])[0]
-        if k.size:
-            p, dp = self._skin(digit, c, k, centres, frames, axes, starts, jacobian)
-            pos = pos.copy()
-            pos[..., k, :] = p
-            if jacobian:
-                J[..., k, :, :] = np.swapaxes(dp, -3, -2)  # (..., n, k, 3) -> (..., k, n, 3)
-        return pos, None if J is None else np.swapaxes(J, -1, -2)
-
-    def _skin(self, digit, c, k, centres, frames, axes, starts, jacobian):
-        """Skin markers (..., k, 3) and their derivatives (..., n, k, 3) (module doc)."""
-        sk = c["seg"][k]
-        back = self.back
-        u = np.diff(centres, axis=-2)  # (..., 3, 3)
-        if digit == "thumb":
-            a = frames[..., 1, :, 1]
-        else:
-            v = np.stack([-u[..., 0, 1], u[..., 0, 0], np.zeros_like(u[..., 0, 0])], axis=-1)
-            a, _ = _dunit(v, None)
-        zb = back - np.sum(back * a, axis=-1, keepdims=True) * a
-        zpb, _ = _dunit(zb, None)
-        vs = cross(u, a[..., None, :])
-        z_seg, _ = _dunit(vs, None)
-        z_prev = np.concatenate([zpb[..., None, :], z_seg[..., :-1, :]], axis=-2)
-        zp, zd = z_prev[..., sk, :], z_seg[..., sk, :]
-        ak = a[..., None, :]
-        x = cross(ak, zd)
-        zz = cross(zp, zd)
-        S = np.sum(ak * zz, axis=-1)
-        C = np.sum(zp * zd, axis=-1)
-        theta = np.arctan2(S, C)
-        blend = c["blend"][k]
-        phi = -(1.0 - blend) * theta
-        cp, sp = np.cos(phi)[..., None], np.sin(phi)[..., None]
-        xr = cp * x - sp * zd
-        zr = cp * zd + sp * x
-        off = c["offset"][k]
-        ox, oy, oz = off[:, 0, None], off[:, 1, None], off[:, 2, None]
-        p = centres[..., sk, :] + ox * xr + oy * ak + oz * zr
-        rate, exc, ref = c["depth_rate"][k], c["excursion"][k], c["bend_ref"][k]
-        has_skin = bool(np.any(rate) or np.any(exc))
-        if has_skin:
-            ub = cross(a, zpb)  # the palm side's direction (landmarks._palm_side)
-            uh, _ = _dunit(u, None)
-            D = np.concatenate([ub[..., None, :], uh], axis=-2)  # (..., 4, 3)
-            cosb = np.clip(np.sum(D[..., :-1, :] * D[..., 1:, :], axis=-1), -1.0, 1.0)
-            bend_all = np.arccos(cosb)
-            tang_all, _ = _dunit(D[..., :-1, :] + D[..., 1:, :], None)
-            bend = bend_all[..., sk] - ref
-            tang = tang_all[..., sk, :]
-            p = p + (rate * bend)[..., None] * zr + (exc * bend)[..., None] * tang
+        batch = q.shape[:-1]
+        grp = self._single[digit]
+        qf = q.reshape(-1, q.shape[-1]).T[:, None, :]  # (n, 1, T)
+        P, J = grp.evaluate(qf, jacobian)
+        pos = P[:, :, 0].transpose(2, 1, 0).reshape(*batch, grp.k, 3)
         if not jacobian:
-            return p, None
-        # forward-mode derivatives: one tangent per joint on a new axis -3 (or -2 for vectors)
-        W = axes  # (..., n, 3)
-        seg_mask = (starts[:, None] <= np.arange(3)[None, :]).astype(float)  # (n, 3)
-        du = cross(W[..., :, None, :], u[..., None, :, :]) * seg_mask[..., None]  # (..., n,3,3)
-        arm = centres[..., None, :3, :] - centres[..., starts, :][..., :, None, :]
-        dcen = cross(W[..., :, None, :], arm) * seg_mask[..., None]  # (..., n, 3, 3)
-        if digit == "thumb":
-            da = cross(W, a[..., None, :]) * (starts <= 1)[:, None]
-        else:
-            dv = np.stack(
-                [-du[..., 0, 1], du[..., 0, 0], np.zeros_like(du[..., 0, 0])], axis=-1
-            )
-            _, da = _dunit(v[..., None, :], dv)
-        dzb = -np.sum(back * da, axis=-1, keepdims=True) * a[..., None, :] - np.sum(
-            back * a, axis=-1, keepdims=True
-        )[..., None, :] * da
-        _, dzpb = _dunit(zb[..., None, :], dzb)
-        dvs = cross(du, a[..., None, None, :]) + cross(u[..., None, :, :], da[..., :, None, :])
-        _, dz_seg = _dunit(vs[..., None, :, :], dvs)  # (..., n, 3, 3)
-        dz_prev = np.concatenate([dzpb[..., :, None, :], dz_seg[..., :, :-1, :]], axis=-2)
-        dzp, dzd = dz_prev[..., sk, :], dz_seg[..., sk, :]  # (..., n, k, 3)
-        dak = da[..., :, None, :]
-        zp_, zd_, x_, zz_ = (t[..., None, :, :] for t in (zp, zd, x, zz))
-        dx = cross(dak, zd_) + cross(ak[..., None, :, :], dzd)
-        dS = np.sum(dak * zz_, axis=-1) + np.sum(
-            ak[..., None, :, :] * (cross(dzp, zd_) + cross(zp_, dzd)), axis=-1
-        )
-        dC = np.sum(dzp * zd_, axis=-1) + np.sum(zp_ * dzd, axis=-1)
-        S_, C_ = S[..., None, :], C[..., None, :]
-        dtheta = (C_ * dS - S_ * dC) / np.maximum(S_**2 + C_**2, 1e-300)
-        dphi = (-(1.0 - blend) * dtheta)[..., None]
-        cp_, sp_ = cp[..., None, :, :], sp[..., None, :, :]
-        dxr = -sp_ * dphi * x_ + cp_ * dx - cp_ * dphi * zd_ - sp_ * dzd
-        dzr = -sp_ * dphi * zd_ + cp_ * dzd + cp_ * dphi * x_ + sp_ * dx
-        dp = dcen[..., sk, :] + ox * dxr + oy * dak + oz * dzr
-        if has_skin:
-            dub = cross(da, zpb[..., None, :]) + cross(a[..., None, :], dzpb)
-            _, duh = _dunit(u[..., None, :, :], du)
-            dD = np.concatenate([dub[..., :, None, :], duh], axis=-2)  # (..., n, 4, 3)
-            D_ = D[..., None, :, :]
-            dcos = np.sum(dD[..., :-1, :] * D_[..., 1:, :] + D_[..., :-1, :] * dD[..., 1:, :], -1)
-            sinb = np.sqrt(np.maximum(1.0 - cosb**2, 1e-24))[..., None, :]
-            dbend = (-dcos / sinb)[..., sk]  # (..., n, k)
-            _, dtang = _dunit((D[..., :-1, :] + D[..., 1:, :])[..., None, :, :],
-                              dD[..., :-1, :] + dD[..., 1:, :])  # fmt: skip
-            dtang = dtang[..., sk, :]
-            bend_ = bend[..., None, :, None]
-            dp = dp + rate[:, None] * (dbend[..., None] * zr[..., None, :, :] + bend_ * dzr)
-            dp = dp + exc[:, None] * (dbend[..., None] * tang[..., None, :, :] + bend_ * dtang)
-        return p, dp
+            return pos, None
+        return pos, J[:, :, :, 0].transpose(3, 1, 0, 2).reshape(*batch, grp.k, 3, grp.n)
+
+    def evaluate(self, q_by_digit: dict[str, np.ndarray], jacobian: bool = True):
+        """Every digit's markers and Jacobians for many frames at once (the IK's hot path).
+
+        Args:
+            q_by_digit: per digit the angles (T, n).
+            jacobian: also the Jacobians.
+
+        Returns:
+            per digit the markers (T, K, 3) and the Jacobian (T, K, 3, n) (or None), in the
+            palm frame; digits of the same structure are evaluated together.
+        """
+        out = {}
+        for grp in self._groups:
+            q = np.stack([np.asarray(q_by_digit[d], dtype=float).T for d in grp.digits], 1)
+            P, J = grp.evaluate(q, jacobian)
+            for g, d in enumerate(grp.digits):
+                out[d] = (P[:, :, g].transpose(2, 1, 0),
+                          None if J is None else J[:, :, :, g].transpose(3, 1, 0, 2))
+        return out
 
     def positions(self, q_by_digit: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
         """Every marker in the palm frame: labels and (..., M, 3), palm markers first."""
