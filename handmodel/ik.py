@@ -156,6 +156,14 @@ class _Problem:
                 free = free[free != j]
             self.free[d] = free
             self.lo[d], self.hi[d] = lim[:, 0], lim[:, 1]
+        self.cols: dict[str, slice] = {}
+        col = 6
+        for d in self.digits:
+            self.cols[d] = slice(col, col + len(self.free[d]))
+            col += len(self.free[d])
+        self.nvar = col
+        self.lo_free = np.concatenate([self.lo[d][self.free[d]] for d in self.digits])
+        self.hi_free = np.concatenate([self.hi[d][self.free[d]] for d in self.digits])
 
     def full_q(self, d: str, q: np.ndarray) -> np.ndarray:
         """Apply the digit's coupling (if any) to angles (..., n)."""
@@ -174,8 +182,9 @@ class _Problem:
         k = len(self.kin.palm)
         out[:, :k] = self.kin.palm_positions()
         jac = {}
+        ev = self.kin.evaluate({d: self.full_q(d, q[d]) for d in self.digits})
         for d in self.digits:
-            pos, J = self.kin.digit_positions_and_jacobian(d, self.full_q(d, q[d]))
+            pos, J = ev[d]
             out[:, self.slices[d]] = pos
             if d in self.coupling:
                 j, drv, _, b = self.coupling[d]
@@ -185,8 +194,9 @@ class _Problem:
         return out, jac
 
     def cost_terms(self, P, R, o, frames):
-        """Residuals (n, M, 3), their norms, robust weights (n, M) and cost (n,)."""
-        r = _rotate(R, P) + o[:, None, :] - self.y[frames]
+        """Residuals (n, M, 3) in the palm frame, their norms, robust weights (n, M) and the
+        cost (n,)."""
+        r = P - np.matmul(self.y[frames] - o[:, None, :], R)  # R^T (y - o) row-wise
         rn = np.sqrt(np.einsum("tmi,tmi->tm", r, r))
         c = self.options.scale_m
         present = self.present[frames]
@@ -209,81 +219,100 @@ def _rotate(R: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 
 def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
-    """One damped Gauss-Newton step for the given frames: new (q, R, o) candidates."""
+    """One damped Gauss-Newton step for the given frames: new (q, R, o) candidates.
+
+    Everything is in the palm frame (residuals, Jacobians): the palm's update is a
+    translation ``v`` and a rotation ``w`` in its own frame, ``o + R v`` and ``R exp(w)``,
+    so the digits' Jacobians are used as the kinematics gives them.
+    """
     n = len(frames)
     digits = prob.digits
-    nvar = 6 + sum(len(prob.free[d]) for d in digits)
+    nvar = prob.nvar
     M = len(prob.labels)
-    X = _rotate(R, P)  # R p, markers relative to the palm origin
-    Jp = np.empty((n, M, 3, 6))  # w.r.t. the palm's translation and rotation
+    Jp = np.empty((n, M, 3, 6))  # w.r.t. the palm's translation and rotation: [I, -[P]x]
     Jp[..., 0:3] = np.eye(3)
-    Jp[..., 3:6] = _skew_apply(X)
+    Jp[..., 3:6] = _skew_apply(P)
     wf = np.repeat(w, 3, axis=1)[..., None]  # (n, 3M, 1)
     rf = r.reshape(n, M * 3, 1)
+    wrf = wf * rf
     Jpf = Jp.reshape(n, M * 3, 6)
     JpW = np.swapaxes(Jpf * wf, 1, 2)  # (n, 6, 3M)
     H = np.zeros((n, nvar, nvar))
-    g = np.zeros((n, nvar))
+    g = np.empty((n, nvar))
     H[:, :6, :6] = JpW @ Jpf
-    g[:, :6] = (JpW @ rf)[..., 0]
-    col = 6
+    g[:, :6] = (np.swapaxes(Jpf, 1, 2) @ wrf)[..., 0]
     for d in digits:  # the digits' blocks: each digit's markers depend on its joints only
-        k = len(prob.free[d])
+        c = prob.cols[d]
         sl = prob.slices[d]
         rows = slice(3 * sl.start, 3 * sl.stop)
-        Jd = np.matmul(R[:, None], jac[d]).reshape(n, -1, k)  # (n, 3K, k)
-        JdW = np.swapaxes(Jd * wf[:, rows], 1, 2)  # (n, k, 3K)
-        c = slice(col, col + k)
+        Jd = jac[d].reshape(n, -1, c.stop - c.start)  # (n, 3K, k)
+        JdT = np.swapaxes(Jd, 1, 2)
+        JdW = JdT * np.swapaxes(wf[:, rows], 1, 2)  # (n, k, 3K)
         H[:, c, c] = JdW @ Jd
         H[:, c, :6] = JdW @ Jpf[:, rows]
         H[:, :6, c] = np.swapaxes(H[:, c, :6], 1, 2)
-        g[:, c] = (JdW @ rf[:, rows])[..., 0]
-        col += k
+        g[:, c] = (JdT @ wrf[:, rows])[..., 0]
     # active bounds: a joint at a limit whose descent direction (-g) points outward
     x = np.concatenate([q[d][:, prob.free[d]] for d in digits], axis=1)
-    lo = np.concatenate([prob.lo[d][prob.free[d]] for d in digits])
-    hi = np.concatenate([prob.hi[d][prob.free[d]] for d in digits])
+    lo, hi = prob.lo_free, prob.hi_free
     eps = 1e-12
-    active = ((x <= lo + eps) & (g[:, 6:] > 0)) | ((x >= hi - eps) & (g[:, 6:] < 0))
-    act = np.concatenate([np.zeros((n, 6), dtype=bool), active], axis=1)
+    act = np.zeros((n, nvar), dtype=bool)
+    act[:, 6:] = ((x <= lo + eps) & (g[:, 6:] > 0)) | ((x >= hi - eps) & (g[:, 6:] < 0))
     diag = np.einsum("tii->ti", H)
     scale = np.maximum(diag, 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-12))
-    eye = np.eye(nvar)
-    A = H + (lam[:, None] * scale)[:, :, None] * eye
-    g = np.where(act, 0.0, g)
-    bound_lo = np.concatenate([np.full((n, 6), -np.inf), np.broadcast_to(lo, (n, len(lo)))], 1)
-    bound_hi = np.concatenate([np.full((n, 6), np.inf), np.broadcast_to(hi, (n, len(hi)))], 1)
-    xx = np.concatenate([np.zeros((n, 6)), x], axis=1)
-    fixed = act.copy()
-    fixed_dx = np.zeros((n, nvar))
-    for _ in range(3):  # variables whose step crosses a bound stop at it; the rest re-solved
-        keep = ~fixed
-        rhs = -g - np.matmul(A, fixed_dx[..., None])[..., 0]
-        Ar = A * (keep[:, :, None] & keep[:, None, :]) + fixed[:, :, None] * eye
-        rhs = np.where(fixed, fixed_dx, rhs)
-        dx = np.linalg.solve(Ar, rhs[..., None])[..., 0]
-        over = keep & ((xx + dx < bound_lo) | (xx + dx > bound_hi))
-        if not over.any():
-            break
-        fixed_dx = np.where(over, np.clip(xx + dx, bound_lo, bound_hi) - xx, fixed_dx)
-        fixed |= over
+    A = H.copy()
+    A.reshape(n, -1)[:, :: nvar + 1] += lam[:, None] * scale
+    g[act] = 0.0
+    # bounds relative to the current point (the palm is free)
+    blo = np.full((n, nvar), -np.inf)
+    bhi = np.full((n, nvar), np.inf)
+    blo[:, 6:] = lo - x
+    bhi[:, 6:] = hi - x
+    dx = _bounded_solve(A, -g, act, blo, bhi)
     # the decrease the quadratic model predicts (for the damping's gain ratio)
     pred = -(np.sum(g * dx, axis=1) + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx))
-    o_new = o + dx[:, 0:3]
-    R_new = _rodrigues(dx[:, 3:6]) @ R
+    o_new = o + np.einsum("tij,tj->ti", R, dx[:, 0:3])
+    R_new = R @ _rodrigues(dx[:, 3:6])
     q_new = {}
-    col = 6
     step = np.abs(dx[:, :6]).max(axis=1)
     for d in digits:
-        k = len(prob.free[d])
+        c = prob.cols[d]
         qd = q[d].copy()
         f = prob.free[d]
-        new = np.clip(qd[:, f] + dx[:, col : col + k], prob.lo[d][f], prob.hi[d][f])
+        new = np.clip(qd[:, f] + dx[:, c], prob.lo[d][f], prob.hi[d][f])
         step = np.maximum(step, np.abs(new - qd[:, f]).max(axis=1))
         qd[:, f] = new
         q_new[d] = qd
-        col += k
     return q_new, R_new, o_new, step, pred
+
+
+def _bounded_solve(A, rhs, fixed, blo, bhi, rounds: int = 3):
+    """Solve ``A dx = rhs`` per frame with the variables ``fixed`` held at 0; a variable
+    whose step leaves ``[blo, bhi]`` stops at the bound and the rest are solved again (up to
+    ``rounds`` solves, each only for the frames that need it)."""
+    n, nvar = rhs.shape
+    dx = np.zeros((n, nvar))
+    todo = np.arange(n)
+    fixed = fixed.copy()
+    fixed_dx = np.zeros((n, nvar))
+    eye = np.eye(nvar)
+    for i in range(rounds):
+        Ai, fi, fdx = A[todo], fixed[todo], fixed_dx[todo]
+        keep = ~fi
+        b = rhs[todo] - np.matmul(Ai, fdx[..., None])[..., 0]
+        if fi.any():
+            Ai = Ai * (keep[:, :, None] & keep[:, None, :]) + fi[:, :, None] * eye
+            b = np.where(fi, fdx, b)
+        d = np.linalg.solve(Ai, b[..., None])[..., 0]
+        dx[todo] = d
+        over = keep & ((d < blo[todo]) | (d > bhi[todo]))
+        rows = over.any(axis=1)
+        if i == rounds - 1 or not rows.any():
+            break
+        fixed_dx[todo] = np.where(over, np.clip(d, blo[todo], bhi[todo]), fdx)
+        fixed[todo] |= over
+        todo = todo[rows]
+    return dx
 
 
 def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):

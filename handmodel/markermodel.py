@@ -493,14 +493,14 @@ class _Group:
             a = np.broadcast_to(frames[1][1], U[:, 0].shape)
         else:
             v = np.array([-U[1, 0], U[0, 0], np.zeros_like(U[0, 0])])
-            nv = np.sqrt(_d3(v, v))
+            nv = np.maximum(np.sqrt(_d3(v, v)), 1e-300)
             a = v / nv
         ba = _d3(back, a)
         zb = back - ba * a
-        nzb = np.sqrt(_d3(zb, zb))
+        nzb = np.maximum(np.sqrt(_d3(zb, zb)), 1e-300)
         zpb = zb / nzb
         VS = _c3(U, a[:, None])  # (3, 3, G, T)
-        nvs = np.sqrt(_d3(VS, VS))
+        nvs = np.maximum(np.sqrt(_d3(VS, VS)), 1e-300)
         Zs = VS / nvs  # segment dorsal normals
         Xs = _c3(a[:, None], Zs)
         Zall = np.concatenate([zpb[:, None], Zs], axis=1)  # (3, 4, G, T): back, seg 0..2
@@ -521,13 +521,13 @@ class _Group:
         p = C[:, sk] + ov
         if self.has_skin:
             ub = _c3(a, zpb)
-            nu = np.sqrt(_d3(U, U))
+            nu = np.maximum(np.sqrt(_d3(U, U)), 1e-300)
             UH = U / nu
             D = np.concatenate([ub[:, None], UH], axis=1)  # (3, 4, G, T)
             cosb = np.clip(_d3(D[:, :-1], D[:, 1:]), -1.0, 1.0)[sk]  # (ks, G, T)
             bend = np.arccos(cosb) - self.ref
             tsum = D[:, sk] + D[:, sk + 1]
-            ntsum = np.sqrt(_d3(tsum, tsum))
+            ntsum = np.maximum(np.sqrt(_d3(tsum, tsum)), 1e-300)
             tang = tsum / ntsum
             p = p + (self.rate * bend) * zr + (self.exc * bend) * tang
         if not jacobian:
