@@ -431,35 +431,33 @@ class _Group:
     def evaluate(self, q: np.ndarray, jacobian: bool = True):
         """Markers (3, k, G, T) and Jacobian (3, k, n, G, T) at angles q (n, G, T)."""
         n, starts, mask = self.n, self.starts, self.mask
+        shape = (3, *np.broadcast_shapes(q.shape[1:], self.base.shape[1:]))
         X, Y, Z = self.R0
-        pos = self.base
         L = self.length
-        cen, frames, axes = [pos], [], []
+        C = np.empty((3, 4, *shape[1:]))  # joint centres and the distal end
+        W = np.empty((3, n, *shape[1:]))  # joint axes
+        C[:, 0] = pos = self.base
+        frames = []
         seg = 0
         for j, (axis, _, start) in enumerate(self.spec):
             if start != seg:
                 frames.append((X, Y, Z))
-                pos = pos + X * L[seg]
-                cen.append(pos)
+                C[:, start] = pos = pos + X * L[seg]
                 seg = start
             sg = self.sign[j]
             th = q[j] * sg
             c, s = np.cos(th), np.sin(th)
             if axis == "x":
-                axes.append(X * sg if sg != 1 else X)
+                W[:, j] = X * sg
                 Y, Z = c * Y + s * Z, c * Z - s * Y
             elif axis == "y":
-                axes.append(Y * sg if sg != 1 else Y)
+                W[:, j] = Y * sg
                 X, Z = c * X - s * Z, s * X + c * Z
             else:
-                axes.append(Z * sg if sg != 1 else Z)
+                W[:, j] = Z * sg
                 X, Y = c * X + s * Y, c * Y - s * X
         frames.append((X, Y, Z))
-        cen.append(pos + X * L[seg])
-        shape = np.broadcast_shapes(*(x.shape for x in frames[-1]))
-        cen = [np.broadcast_to(c_, shape) for c_ in cen]
-        C = np.stack(cen, axis=1)  # (3, 4, G, T)
-        W = np.stack([np.broadcast_to(w_, shape) for w_ in axes], axis=1)  # (3, n, G, T)
+        C[:, 3] = pos + X * L[seg]
         K = self.k
         P = np.empty((3, K, *shape[1:]))
         J = np.zeros((3, K, n, *shape[1:])) if jacobian else None
@@ -552,16 +550,21 @@ class _Group:
         # angular velocity of the frame (x_s, a, z_s): (da.z) x + beta a - (x.da) z
         daz = np.einsum("cn...,cs...->sn...", da, Zs)  # (3seg, n, G, T)
         dax = np.einsum("cn...,cs...->sn...", da, Xs)
-        om = (daz[None] * Xs[:, :, None] + beta_s[None] * a[:, None, None]
-              - dax[None] * Zs[:, :, None])  # (3, 3seg, n, G, T)
         dtheta = beta[sk + 1] - beta[sk]  # (ks, n, G, T)
         dphi = -(1.0 - blend)[:, None] * dtheta
-        omF = om[:, sk] + dphi[None] * ak[:, :, None]  # (3, ks, n, G, T)
+        # the marker's frame turns at om_F = daz x + (beta + dphi) a - dax z (per tangent),
+        # so d(F v) = om_F x (F v) = daz (x x Fv) + (beta + dphi) (a x Fv) - dax (z x Fv)
+        c_x, c_a, c_z = daz[sk], beta_s[sk] + dphi, dax[sk]
+
+        def turn(v):
+            return (c_x * _c3(x, v)[:, :, None] + c_a * _c3(ak, v)[:, :, None]
+                    - c_z * _c3(zd, v)[:, :, None])  # fmt: skip
+
         arm = C[:, sk][:, :, None] - C[:, starts][:, None]  # (3, ks, n, G, T)
         msk = mask[:, sk].T[:, :, None, None]  # (ks, n, 1, 1)
-        dp = _c3(W[:, None], arm) * msk + _c3(omF, ov[:, :, None])
+        dp = _c3(W[:, None], arm) * msk + turn(ov)
         if self.has_skin:
-            dzr = _c3(omF, zr[:, :, None])
+            dzr = turn(zr)
             # d cos(bend): the two directions D_sk, D_sk+1 (sk >= 1: segments sk-1, sk)
             dUH = _c3(Wn[:, None], UH[:, :, None]) * mask.T[None, :, :, None, None]  # (3,3,n,..)
             dzb = -_d3(back, da) * a[:, None] - ba * da
