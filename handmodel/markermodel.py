@@ -669,8 +669,11 @@ class MarkerKinematics:
         labels = list(self.labels(None))
         batch = np.shape(next(iter(q_by_digit.values())))[:-1]
         parts.append(np.broadcast_to(self.palm_positions(), (*batch, len(self.palm), 3)))
+        flat = {d: np.asarray(q, dtype=float).reshape(-1, np.shape(q)[-1])
+                for d, q in q_by_digit.items()}  # fmt: skip
+        ev = self.evaluate(flat, jacobian=False)  # the digits of one structure together
         for d in anth.DIGITS:
-            parts.append(self.digit_positions(d, q_by_digit[d]))
+            parts.append(ev[d][0].reshape(*batch, -1, 3))
             labels.extend(self.labels(d))
         return tuple(labels), np.concatenate(parts, axis=-2)
 
