@@ -258,10 +258,17 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     eps = 1e-12
     act = np.zeros((n, nvar), dtype=bool)
     act[:, 6:] = ((x <= lo + eps) & (g[:, 6:] > 0)) | ((x >= hi - eps) & (g[:, 6:] < 0))
-    diag = np.einsum("tii->ti", H)
+    # Levenberg-Marquardt damping, lam times the Hessian's diagonal in the lab's coordinates
+    # (the palm's rotation there is R w): the same steps as a solve in the lab frame
+    diag = np.einsum("tii->ti", H).copy()
+    Hrr = H[:, 3:6, 3:6]
+    diag[:, 3:6] = np.einsum("tij,tjk,tik->ti", R, Hrr, R)  # diag(R Hrr R^T)
     scale = np.maximum(diag, 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-12))
     A = H.copy()
-    A.reshape(n, -1)[:, :: nvar + 1] += lam[:, None] * scale
+    damp = lam[:, None] * scale
+    A.reshape(n, -1)[:, :: nvar + 1] += damp
+    A[:, 3:6, 3:6] -= damp[:, 3:6, None] * np.eye(3)  # the rotation's: R^T diag R
+    A[:, 3:6, 3:6] += np.einsum("tji,tj,tjk->tik", R, damp[:, 3:6], R)
     g[act] = 0.0
     # bounds relative to the current point (the palm is free)
     blo = np.full((n, nvar), -np.inf)
@@ -274,7 +281,8 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     o_new = o + np.einsum("tij,tj->ti", R, dx[:, 0:3])
     R_new = R @ _rodrigues(dx[:, 3:6])
     q_new = {}
-    step = np.abs(dx[:, :6]).max(axis=1)
+    dlab = np.einsum("tij,tpj->tpi", R, dx[:, :6].reshape(n, 2, 3))  # the palm's step in
+    step = np.abs(dlab).max(axis=(1, 2))  # the lab's coordinates
     for d in digits:
         c = prob.cols[d]
         qd = q[d].copy()
