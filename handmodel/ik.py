@@ -305,19 +305,22 @@ def _bounded_solve(A, rhs, fixed, blo, bhi, rounds: int = 3):
     fixed_dx = np.zeros((n, nvar))
     eye = np.eye(nvar)
     for i in range(rounds):
-        Ai, fi, fdx = A[todo], fixed[todo], fixed_dx[todo]
+        if i == 0:  # nothing held at a bound yet but the active set: no step to carry
+            Ai, fi, fdx, b, bl, bh = A, fixed, fixed_dx, rhs, blo, bhi
+        else:
+            Ai, fi, fdx, bl, bh = A[todo], fixed[todo], fixed_dx[todo], blo[todo], bhi[todo]
+            b = rhs[todo] - np.matmul(Ai, fdx[..., None])[..., 0]
         keep = ~fi
-        b = rhs[todo] - np.matmul(Ai, fdx[..., None])[..., 0]
         if fi.any():
             Ai = Ai * (keep[:, :, None] & keep[:, None, :]) + fi[:, :, None] * eye
             b = np.where(fi, fdx, b)
         d = np.linalg.solve(Ai, b[..., None])[..., 0]
         dx[todo] = d
-        over = keep & ((d < blo[todo]) | (d > bhi[todo]))
+        over = keep & ((d < bl) | (d > bh))
         rows = over.any(axis=1)
         if i == rounds - 1 or not rows.any():
             break
-        fixed_dx[todo] = np.where(over, np.clip(d, blo[todo], bhi[todo]), fdx)
+        fixed_dx[todo] = np.where(over, np.clip(d, bl, bh), fdx)
         fixed[todo] |= over
         todo = todo[rows]
     return dx
