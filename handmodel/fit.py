@@ -365,17 +365,19 @@ class _DigitCost:
             skin=skin, tip_height_m=self.nail_ratio * x[:, None, 2],
         ), axis=1, rows=x.shape[0])  # fmt: skip
 
-    def lengths(self, x: np.ndarray) -> np.ndarray:
-        c = self.centres(x)
+    def lengths(self, x: np.ndarray, centres: np.ndarray | None = None) -> np.ndarray:
+        """Link lengths (P, T, 4) of a population x, from its ``centres`` if already computed."""
+        c = self.centres(x) if centres is None else centres
         l0 = np.linalg.norm(c[..., 0, :] - self.wc[None], axis=-1)
         rest = np.linalg.norm(np.diff(c, axis=-2), axis=-1)
         return np.concatenate([l0[..., None], rest], axis=-1)  # (P, T, 4)
 
-    def residuals(self, x: np.ndarray) -> np.ndarray:
-        """The terms of cost (1) as residual vectors (P, n_residuals)."""
+    def residuals(self, x: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+        """The terms of cost (1) as residual vectors (P, n_residuals); ``lengths``: the
+        population's link lengths if already computed."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         self.evaluations += x.shape[0]
-        lengths = self.lengths(x)
+        lengths = self.lengths(x) if lengths is None else lengths
         r = (lengths - lengths.mean(axis=1, keepdims=True)).reshape(x.shape[0], -1)
         if self.method == "esm":  # constant depths: the D term is identically zero
             return r
@@ -391,8 +393,8 @@ class _DigitCost:
         lengths = self.lengths(np.atleast_2d(x))[0]  # with the skin terms of x
         return float(np.median(np.std(np.diff(lengths, axis=0), axis=0)) / math.sqrt(2))
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        r = self.residuals(x)
+    def __call__(self, x: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+        r = self.residuals(x, lengths)
         return np.sum(r * r, axis=1)
 
 
@@ -413,7 +415,7 @@ def _least_squares(cost: _DigitCost, x0, lower, upper):
 
     x0 = np.clip(x0, lower + 1e-9, upper - 1e-9)
     res = least_squares(fun, x0, jac=jac, bounds=(lower, upper), method="trf", x_scale=0.001,
-                        xtol=1e-9, ftol=1e-10, max_nfev=30)  # fmt: skip
+                        xtol=1e-6, ftol=1e-8, max_nfev=30)  # fmt: skip
     return res.x, float(2 * res.cost)
 
 
@@ -436,7 +438,7 @@ def _cma_minimize(
                 "seed": int(rng.integers(1, 2**31 - 1)),
                 "maxiter": options.max_iterations,
                 "tolfun": 1e-13,
-                "tolx": 2e-5,  # 20 um: the basin; the local passes that follow polish
+                "tolx": 1e-4,  # 100 um: the basin; the local passes that follow polish
                 "verbose": -9,
                 "CMA_stds": list(span / 4),
             }
@@ -608,8 +610,11 @@ def _fit_digit(
         cost.evaluations += search.evaluations
     else:  # a later pass: polish the last solution locally (the cost is a sum of squares)
         x, _ = _least_squares(cost, x0, lower, upper)
-    f = float(full_cost(x[None])[0])
-    lengths = full_cost.lengths(x[None])[0]
+    # every complete frame's centres, once: the cost, the lengths and the postures' start
+    centres = full_cost.centres(x[None])
+    lengths = full_cost.lengths(x[None], centres)
+    f = float(full_cost(x[None], lengths)[0])
+    lengths = lengths[0]
     fit = DigitFit(
         digit=digit,
         depths_m=tuple(float(v) for v in x[:3]),
@@ -625,7 +630,7 @@ def _fit_digit(
         identifiable=identifiable,
     )
     full = np.full((prep.wrist_centre.shape[0], 4, 3), np.nan)
-    full[full_cost.valid] = full_cost.centres(x[None])[0]
+    full[full_cost.valid] = centres[0]
     return fit, full
 
 

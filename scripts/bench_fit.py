@@ -38,19 +38,22 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    load_before = os.getloadavg()[0]
     study = simulate_study(args.subjects, args.seed, spec=GraspSpec(duration_s=10.0))
     rows = []
     for trials in ("grasp", "grasp+calibration"):
         for method in ("refined", "esm"):
-            times, errs = [], []
+            times, cpu, errs = [], [], []
             for grasp, cal in study:
                 data = [grasp.trial] if trials == "grasp" else [grasp.trial, cal.trial]
-                best = np.inf
+                best, best_cpu = np.inf, np.inf
                 for _ in range(args.repeats):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     result = fit_trial(data, options=FitOptions(method=method, seed=args.seed))
                     best = min(best, time.perf_counter() - t0)
+                    best_cpu = min(best_cpu, time.process_time() - c0)
                 times.append(best)
+                cpu.append(best_cpu)
                 errs += [
                     result.params.digit(d).lengths_m[i] - grasp.truth.digit(d).lengths_m[i]
                     for d in anth.DIGITS
@@ -63,6 +66,7 @@ def main(argv=None) -> int:
                 "frames": int(sum(t.n_frames for t in data)),
                 "seconds_per_subject_median": float(np.median(times)),
                 "seconds_per_subject_max": float(np.max(times)),
+                "cpu_seconds_per_subject_median": float(np.median(cpu)),
                 "phalanx_rms_mm": float(np.sqrt(np.mean(errs_mm**2))),
                 "phalanx_max_abs_mm": float(np.max(np.abs(errs_mm))),
             })  # fmt: skip
@@ -71,17 +75,21 @@ def main(argv=None) -> int:
         f"Python {platform.python_version()}, one core used",
         "trial": f"grasp {study[0][0].trial.n_frames} frames at 60 Hz, 21 markers",
         "subjects": args.subjects,
+        "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
         "results": rows,
     }
-    print(f"machine: {info['machine']}; trial: {info['trial']}")
+    print(f"machine: {info['machine']}; trial: {info['trial']}; load average "
+          f"{load_before:.1f} before, {info['load_average_1min']['after']:.1f} after")
     print(
         f"{'trials':<18} {'method':<8} {'frames':>6} {'s/subject (median)':>18} {'max':>6} "
+        f"{'CPU s (median)':>14} "
         f"{'phalanx RMS mm':>15} {'max |err| mm':>13}"
     )
     for r in rows:
         print(f"{r['trials']:<18} {r['method']:<8} {r['frames']:6d} "
               f"{r['seconds_per_subject_median']:18.2f} "
-              f"{r['seconds_per_subject_max']:6.2f} {r['phalanx_rms_mm']:15.3f} "
+              f"{r['seconds_per_subject_max']:6.2f} {r['cpu_seconds_per_subject_median']:14.2f} "
+              f"{r['phalanx_rms_mm']:15.3f} "
               f"{r['phalanx_max_abs_mm']:13.3f}")  # fmt: skip
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
