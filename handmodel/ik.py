@@ -21,7 +21,10 @@ Per frame, weighted robust least squares of the hand's model markers
 * the model's marker function (:class:`handmodel.markermodel.MarkerKinematics`) is exact
   for every marker kind and so is its analytic Jacobian (tested against finite differences
   and, for rigid markers, Pinocchio's frame Jacobians). Pinocchio has no batched
-  kinematics, and per-frame Python calls into it are far too slow for whole recordings.
+  kinematics, and per-frame Python calls into it are far too slow for whole recordings;
+* each step is solved in the palm frame (residuals and Jacobians there, the palm's update
+  ``o + R v``, ``R exp(w)``), its damping taken in the lab's coordinates: the steps of a
+  solve in the lab frame without rotating every digit's Jacobian.
 
 The wrist angles come from the forearm markers when the trial has them (zero otherwise).
 """
@@ -211,11 +214,6 @@ class _Problem:
             rho = 0.5 * rn**2
             w = np.ones_like(rn)
         return r, rn, w * w0, np.sum(rho * w0, axis=1)
-
-
-def _rotate(R: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """R (n, 3, 3) applied to points P (n, M, 3)."""
-    return np.matmul(P, np.swapaxes(R, -1, -2))
 
 
 def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):

@@ -382,7 +382,17 @@ def _d3(a, b):
 
 class _Group:
     """Digits of one chain kind whose marker sets have the same structure (kinds and
-    segments in order), evaluated together: parameters and offsets on a digit axis G."""
+    segments in order), evaluated together: parameters and offsets on a digit axis G.
+
+    Arrays are component-first, ``(3, ..., G, T)``. The derivatives w.r.t. joint ``j``
+    (axis ``W_j`` in the palm frame): a rigid marker turns about the axis,
+    ``W_j x (p - c_j)``; a skin marker sits at ``c + F o`` with ``F = (x_r, a, z_r)`` its
+    flexion frame rotated by ``phi = -(1 - blend) theta`` about the flexion axis ``a``, and
+    ``F`` turns at ``(da . z) x + (beta + dphi) a - (x . da) z``, where ``beta_s = dz_s .
+    (a x z_s)`` is the turn of segment s's dorsal normal about ``a`` (a dot product of the
+    joint axes with one vector per segment) and ``dtheta`` the difference of the two normals'
+    turns; the skin terms add the bend's derivative through the two segment directions.
+    """
 
     def __init__(self, digits, kin):
         self.digits = tuple(digits)
@@ -588,6 +598,9 @@ class _Group:
 
 class MarkerKinematics:
     """Marker positions of one hand for many frames at once (numpy, palm frame).
+
+    Digits whose marker sets have the same structure (the four fingers, usually) are
+    evaluated together; the Jacobians are in closed form (:class:`_Group`).
 
     Args:
         params: the hand's parameters.
