@@ -350,3 +350,13 @@ def test_every_digit_can_reach_the_ball(seed):
         q = np.array(synth._EXTENSION[d]) + s * np.array(synth._SYNERGY[d])
         tips = digit_fk(d, truth.digit(d), q, truth.mirror_sign)[0][:, -1]
         assert np.linalg.norm(tips - ball, axis=1).min() < radius - 0.0009, d
+
+
+def test_same_seed_same_calibration_trials():
+    """Protects the seeding of the calibration trials (``simulate_study``, a survivor of
+    ``make mutation``): the same seed gives the same calibration markers, another seed others."""
+    spec = GraspSpec(duration_s=0.5)
+    a, b, c = (synth.simulate_study(1, s, "right", spec)[0][1] for s in (4, 4, 5))
+    np.testing.assert_array_equal(a.trial.positions_m, b.trial.positions_m)
+    assert a.trial.positions_m.shape == c.trial.positions_m.shape
+    assert not np.array_equal(a.trial.positions_m, c.trial.positions_m, equal_nan=True)
