@@ -131,6 +131,7 @@ def main() -> int:
     ap.add_argument("--sample", type=int, default=0, help="mutants sampled per module (0: all)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
     ap.add_argument("--names", action="store_true", help="generate, print the sample, exit")
+    ap.add_argument("--commit", help="the commit the mutants were made from (default: HEAD)")
     args = ap.parse_args()
     if args.names:
         _generate()
@@ -138,8 +139,9 @@ def main() -> int:
             names = sample_names(module, args.sample, args.seed) if args.sample else []
             print("\n".join(names or [f"handmodel.{module}.*"]))
         return 0
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
-                            capture_output=True, text=True).stdout.strip()  # fmt: skip
+    head = ["git", "rev-parse", "--short", "HEAD"]
+    commit = args.commit or subprocess.run(head, cwd=ROOT, capture_output=True, text=True).stdout
+    commit = commit.strip()
     version = subprocess.run([str(MUTMUT), "--version"], capture_output=True, text=True).stdout
     rows, survivors = [], []
     totals = dict.fromkeys(
