@@ -56,6 +56,8 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.ik.x_ik_table__mutmut_33": "numpy's astype(None) is astype(float64)",
     "handmodel.markermodel.xǁMarkerKinematicsǁdigit_positions__mutmut_3": "jacobian=None is "
     "falsy like False: the same branches",
+    "handmodel.synth.x_sample_subject__mutmut_110": "1 - e has the law of 1 + e for a centred "
+    "normal e: the same population of subjects",
     "handmodel.landmarks.x__kabsch__mutmut_33": "einsum subscripts in upper case: the same "
     "contraction",
     "handmodel.formats.x__add_trc_row__mutmut_36": "unreachable: with sep None, split() drops "

@@ -360,3 +360,14 @@ def test_same_seed_same_calibration_trials():
     np.testing.assert_array_equal(a.trial.positions_m, b.trial.positions_m)
     assert a.trial.positions_m.shape == c.trial.positions_m.shape
     assert not np.array_equal(a.trial.positions_m, c.trial.positions_m, equal_nan=True)
+
+
+def test_only_index_and_little_mcps_share_their_height():
+    """Protects ``synth.sample_subject``'s MCP heights (a survivor of ``make mutation``): the
+    index and little MCPs share z (the palm frame's definition), the middle's is 0, and the
+    ring's is its own (about -2 mm), in every subject."""
+    for seed in range(8):
+        p = synth.sample_subject(np.random.default_rng(seed), "S")
+        z = {d: p.digit(d).base_in_palm_m[2] for d in anth.DIGITS}
+        assert z["index"] == z["little"] and z["middle"] == 0.0
+        assert z["ring"] != z["index"] and -0.006 < z["ring"] < 0.002
