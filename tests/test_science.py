@@ -915,3 +915,19 @@ def test_registered_start_is_the_palm_pose_of_the_palm_markers():
     assert set(q0) == set(DIGITS)
     for d in DIGITS:
         assert q0[d].shape == (T, len(anth.DIGIT_JOINTS[d])) and not q0[d].any()
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_closed_form_posture_is_exact_on_the_simulators_markers(side):
+    """Protects ``posture.closed_form_posture`` on its own (the IK's start; the IK hides its
+    errors by converging anyway; survivors of ``make mutation``): on noise-free markers of the
+    independently written simulator it gives the true palm pose and every true joint angle."""
+    from handmodel.posture import closed_form_posture
+
+    sim = simulate_cohort(1, 3, side, SPEC, CLEAN)[0]
+    R, o, q = closed_form_posture(sim.trial, sim.truth)
+    np.testing.assert_allclose(R, sim.palm_rotation, atol=1e-8)
+    np.testing.assert_allclose(o, sim.palm_origin_m, atol=1e-9)
+    for d in DIGITS:
+        true_q = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+        np.testing.assert_allclose(q[d], true_q, atol=1e-8, err_msg=d)
