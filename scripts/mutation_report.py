@@ -58,6 +58,7 @@ EQUIVALENT: dict[str, str] = {
     "falsy like False: the same branches",
     "handmodel.synth.x_sample_subject__mutmut_110": "1 - e has the law of 1 + e for a centred "
     "normal e: the same population of subjects",
+    "handmodel.posture.x__thumb_initial__mutmut_119": "axis=+1 of a (T, 3) array is axis=-1",
     "handmodel.landmarks.x__kabsch__mutmut_33": "einsum subscripts in upper case: the same "
     "contraction",
     "handmodel.formats.x__add_trc_row__mutmut_36": "unreachable: with sep None, split() drops "

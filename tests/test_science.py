@@ -931,3 +931,21 @@ def test_the_closed_form_posture_is_exact_on_the_simulators_markers(side):
     for d in DIGITS:
         true_q = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
         np.testing.assert_allclose(q[d], true_q, atol=1e-8, err_msg=d)
+
+
+def test_fill_rigid_puts_a_missing_point_back_where_the_rigid_set_has_it():
+    """Protects ``landmarks.fill_rigid`` and its Kabsch fit (the translation's sign, a survivor
+    of ``make mutation``): a rigid set moved through random poses, one point missing in some
+    frames, gets that point back at its true place."""
+    from handmodel.kinematics import rpy_matrix
+    from handmodel.landmarks import fill_rigid
+
+    rng = _rng(9)
+    shape = rng.normal(0, 0.04, (4, 3))
+    R = np.stack([rpy_matrix(rng.uniform(-1, 1, 3)) for _ in range(8)])
+    o = rng.normal(0, 0.3, (8, 3))
+    truth = np.einsum("tij,kj->tki", R, shape) + o[:, None]
+    gappy = truth.copy()
+    gappy[[1, 4, 6], 2] = np.nan
+    gappy[5, 0] = np.nan
+    np.testing.assert_allclose(fill_rigid(gappy), truth, atol=1e-9)
