@@ -295,7 +295,9 @@ def cmd_ik(args) -> int:
     check_writable(args.output, args.force)
     params, _ = _load_params(Path(args.model))
     trial = _load(args)
-    post = solve(trial, params, options=IKOptions(max_iterations=args.max_iterations))
+    its = args.max_iterations
+    options = IKOptions() if its is None else IKOptions(max_iterations=its)
+    post = solve(trial, params, options=options)
     bad = int((~post.converged).sum())
     if bad:
         print(f"warning: the IK did not converge in {bad} of {trial.n_frames} frames "
@@ -580,8 +582,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, type=Path, help="SUBJECT.urdf or .params.json")
     p.add_argument("-o", "--output", required=True, type=Path, help="FILE.mot, .csv or .npz")
     p.add_argument("--force", action="store_true", help="overwrite the output")
-    p.add_argument("--max-iterations", type=int, default=30,
-                   help="Gauss-Newton iterations per frame at most (default 30)")
+    p.add_argument("--max-iterations", type=int, default=None,
+                   help="iterations per frame at most (default: IKOptions.max_iterations)")
     _add_trial_options(p)
     p.set_defaults(func=cmd_ik)
 

@@ -40,10 +40,18 @@ import numpy as np
 
 from . import anthropometry as anth
 from .errors import HandModelError
-from .markermodel import MarkerKinematics, MarkerModel
+from .markermodel import MarkerKinematics, MarkerModel, chain_fk
 from .markers import MarkerTrial
 from .parameters import HandParameters
 
+LAMBDA_START = 1e-3
+"""The damping at a frame's first step (times the Hessian's diagonal)."""
+
+LAMBDA_REJECTED = 0.1
+"""After a rejected step the damping is at least this: a smaller one barely shortens it."""
+
+MAX_JOINT_STEP_RAD = 0.5
+"""A step changes no joint angle by more than this (the linear model's reach)."""
 LOSSES = ("cauchy", "huber", "l2")
 
 IK_CHUNK_FRAMES = 20_000
@@ -76,7 +84,7 @@ class IKOptions:
 
     loss: str = "cauchy"
     scale_m: float = 0.005
-    max_iterations: int = 30
+    max_iterations: int = 100
     tolerance: float = 1e-6
     cost_tolerance: float = 1e-5
     weights: Mapping[str, float] = field(default_factory=dict)
@@ -122,6 +130,7 @@ class _Problem:
     def __init__(self, trial: MarkerTrial, kin: MarkerKinematics, options: IKOptions):
         self.kin = kin
         self.options = options
+        self.second_order = False  # the full Hessian model (set by _solve_frames)
         self.digits = anth.DIGITS
         self.labels = list(kin.labels(None))
         self.slices = {}
@@ -185,7 +194,13 @@ class _Problem:
         k = len(self.kin.palm)
         out[:, :k] = self.kin.palm_positions()
         jac = {}
-        ev = self.kin.evaluate({d: self.full_q(d, q[d]) for d in self.digits})
+        qf = {d: self.full_q(d, q[d]) for d in self.digits}
+        ev = self.kin.evaluate(qf)
+        if self.second_order:  # every joint's Jacobian and axis (for _add_second_order)
+            for d in self.digits:
+                jac["_full" + d] = ev[d][1]
+                jac["_axes" + d] = chain_fk(d, self.kin.params.digit(d), qf[d],
+                                            self.kin.side_sign)[2]  # fmt: skip
         for d in self.digits:
             pos, J = ev[d]
             out[:, self.slices[d]] = pos
@@ -250,6 +265,10 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
         H[:, c, :6] = JdW @ Jpf[:, rows]
         H[:, :6, c] = np.swapaxes(H[:, c, :6], 1, 2)
         g[:, c] = (JdT @ wrf[:, rows])[..., 0]
+    Hgn = H
+    so = prob.second_order
+    if so:
+        H = _add_second_order(prob, H, P, jac, r, w)
     # active bounds: a joint at a limit whose descent direction (-g) points outward
     x = np.concatenate([q[d][:, prob.free[d]] for d in digits], axis=1)
     lo, hi = prob.lo_free, prob.hi_free
@@ -258,8 +277,8 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     act[:, 6:] = ((x <= lo + eps) & (g[:, 6:] > 0)) | ((x >= hi - eps) & (g[:, 6:] < 0))
     # Levenberg-Marquardt damping, lam times the Hessian's diagonal in the lab's coordinates
     # (the palm's rotation there is R w): the same steps as a solve in the lab frame
-    diag = np.einsum("tii->ti", H).copy()
-    Hrr = H[:, 3:6, 3:6]
+    diag = np.einsum("tii->ti", Hgn).copy()
+    Hrr = Hgn[:, 3:6, 3:6]
     diag[:, 3:6] = np.einsum("tij,tjk,tik->ti", R, Hrr, R)  # diag(R Hrr R^T)
     scale = np.maximum(diag, 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-12))
     A = H.copy()
@@ -271,9 +290,16 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     # bounds relative to the current point (the palm is free)
     blo = np.full((n, nvar), -np.inf)
     bhi = np.full((n, nvar), np.inf)
-    blo[:, 6:] = lo - x
-    bhi[:, 6:] = hi - x
+    blo[:, 6:] = np.maximum(lo - x, -MAX_JOINT_STEP_RAD)
+    bhi[:, 6:] = np.minimum(hi - x, MAX_JOINT_STEP_RAD)
     dx = _bounded_solve(A, -g, act, blo, bhi)
+    if so:  # the full model may be indefinite: where its step is no descent, Gauss-Newton's
+        gdx = np.sum(g * dx, axis=1)
+        bad = (gdx >= 0) | (gdx + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx) >= 0)
+        if bad.any():
+            A2 = Hgn[bad] + (A[bad] - H[bad])  # the same damping
+            dx[bad] = _bounded_solve(A2, -g[bad], act[bad], blo[bad], bhi[bad])
+            H[bad] = Hgn[bad]
     # the decrease the quadratic model predicts (for the damping's gain ratio)
     pred = -(np.sum(g * dx, axis=1) + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx))
     o_new = o + np.einsum("tij,tj->ti", R, dx[:, 0:3])
@@ -290,6 +316,41 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
         qd[:, f] = new
         q_new[d] = qd
     return q_new, R_new, o_new, step, pred
+
+
+def _add_second_order(prob: _Problem, H, P, jac, r, w):
+    """``H`` (Gauss-Newton's ``J^T W J``) plus the residuals' curvature ``sum w r . d2p``.
+
+    Gauss-Newton leaves out that term; on noisy data with weakly determined directions (a
+    nearly straight thumb's axial rotation) it is up to 20 times ``J^T W J`` there, and the
+    Gauss-Newton steps overshoot and zig-zag for hundreds of iterations. For a marker turning
+    with joints ``a`` (proximal) and ``b``, ``d2p / da db = W_a x dp/db`` (``W_a`` the joint's
+    axis), so the term is ``W_a . V_b`` with ``V_b = sum_m w_m J_mb x r_m``; the palm's
+    rotation is proximal to every joint (its axes the palm frame's) and its own block is
+    ``sum w (r_a P_b + r_b P_a) / 2 - (r . P) delta_ab``. Exact for rigid markers, for skin
+    markers the rigid part of their motion. The robust loss's weights are held (IRLS).
+    """
+    H = H.copy()
+    rP = np.einsum("tm,tmi,tmj->tij", w, r, P)
+    H[:, 3:6, 3:6] += 0.5 * (rP + np.swapaxes(rP, 1, 2))
+    H[:, 3:6, 3:6] -= np.einsum("tii->t", rP)[:, None, None] * np.eye(3)
+    for d in prob.digits:
+        c, sl, free = prob.cols[d], prob.slices[d], prob.free[d]
+        Jf = np.moveaxis(jac["_full" + d], 3, 2)  # (n, K, joints, 3)
+        V = np.einsum("tk,tkbi->tbi", w[:, sl], np.cross(Jf, r[:, sl, None, :]))  # (n, nf, 3)
+        S = np.einsum("tai,tbi->tab", jac["_axes" + d], V)  # S[a, b] for a <= b
+        nf = S.shape[1]
+        S = np.where(np.triu(np.ones((nf, nf), dtype=bool)), S, np.swapaxes(S, 1, 2))
+        C = np.zeros((nf, len(free)))  # full joints from the free ones (the coupling)
+        C[free, np.arange(len(free))] = 1.0
+        if d in prob.coupling:
+            j, drv, _, b = prob.coupling[d]
+            C[j, list(free).index(drv)] = b
+        H[:, c, c] += C.T @ S @ C
+        X = np.swapaxes(V, 1, 2) @ C  # (n, 3, free): the palm's rotation with the joints
+        H[:, 3:6, c] += X
+        H[:, c, 3:6] += np.swapaxes(X, 1, 2)
+    return H
 
 
 def _bounded_solve(A, rhs, fixed, blo, bhi, rounds: int = 3):
@@ -328,10 +389,11 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
     """Damped Gauss-Newton on the given frames from (q, R, o); returns the solution, the
     final cost and the converged flag per frame (arrays over ``frames``)."""
     opt = prob.options
+    prob.second_order = True
     q = {d: v.copy() for d, v in q.items()}
     R, o = R.copy(), o.copy()
     n = len(frames)
-    lam = np.full(n, 1e-8)
+    lam = np.full(n, LAMBDA_START)
     nu = np.full(n, 2.0)
     converged = np.zeros(n, dtype=bool)
     P, jac = prob.palm_frame_markers(q, frames)
@@ -345,6 +407,7 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
         done, small = _lm_iteration(prob, state, active, fa)
         converged[active[small]] = True
         active = active[~done]
+    prob.second_order = False
     return q, R, o, cost, converged
 
 
@@ -381,7 +444,7 @@ def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
     lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
     nu[acc] = 2.0
     rej = idx[~better]
-    lam[rej] = lam[rej] * nu[rej]
+    lam[rej] = np.maximum(lam[rej] * nu[rej], LAMBDA_REJECTED)
     nu[rej] = nu[rej] * 2.0
     return small | (lam[idx] > 1e8), small
 
@@ -402,7 +465,7 @@ def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
     last = np.minimum(heads + seg, T) - 1
     P, jac = prob.palm_frame_markers(q, frame)
     r, _, w, cost = prob.cost_terms(P, R, o, frame)
-    lam, nu, iters = np.full(S, 1e-8), np.full(S, 2.0), np.zeros(S, dtype=int)
+    lam, nu, iters = np.full(S, LAMBDA_START), np.full(S, 2.0), np.zeros(S, dtype=int)
     state = (q, jac, R, o, P, r, w, cost, lam, nu)
     active = np.arange(S)
     while active.size:
@@ -420,7 +483,7 @@ def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
                 frame[nxt] += 1
                 r[nxt], _, w[nxt], cost[nxt] = prob.cost_terms(P[nxt], R[nxt], o[nxt],
                                                                frame[nxt])  # fmt: skip
-                lam[nxt], nu[nxt], iters[nxt] = 1e-8, 2.0, 0
+                lam[nxt], nu[nxt], iters[nxt] = LAMBDA_START, 2.0, 0
         active = np.sort(np.concatenate([active[~done], nxt]))
 
 
