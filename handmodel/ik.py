@@ -231,15 +231,14 @@ class _Problem:
         return r, rn, w * w0, np.sum(rho * w0, axis=1)
 
 
-def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
-    """One damped Gauss-Newton step for the given frames: new (q, R, o) candidates.
+def _normal_equations(prob: _Problem, P, jac, r, w):
+    """Gauss-Newton's ``H = J^T W J`` (n, nvar, nvar) and the gradient ``g = J^T W r``.
 
     Everything is in the palm frame (residuals, Jacobians): the palm's update is a
     translation ``v`` and a rotation ``w`` in its own frame, ``o + R v`` and ``R exp(w)``,
     so the digits' Jacobians are used as the kinematics gives them.
     """
-    n = len(frames)
-    digits = prob.digits
+    n = len(P)
     nvar = prob.nvar
     M = len(prob.labels)
     Jp = np.empty((n, M, 3, 6))  # w.r.t. the palm's translation and rotation: [I, -[P]x]
@@ -254,7 +253,7 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     g = np.empty((n, nvar))
     H[:, :6, :6] = JpW @ Jpf
     g[:, :6] = (np.swapaxes(Jpf, 1, 2) @ wrf)[..., 0]
-    for d in digits:  # the digits' blocks: each digit's markers depend on its joints only
+    for d in prob.digits:  # the digits' blocks: each digit's markers depend on its joints only
         c = prob.cols[d]
         sl = prob.slices[d]
         rows = slice(3 * sl.start, 3 * sl.stop)
@@ -265,10 +264,23 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
         H[:, c, :6] = JdW @ Jpf[:, rows]
         H[:, :6, c] = np.swapaxes(H[:, c, :6], 1, 2)
         g[:, c] = (JdT @ wrf[:, rows])[..., 0]
-    Hgn = H
+    return H, g
+
+
+def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
+    """One damped step for the given frames: new (q, R, o) candidates, the largest step and
+    the decrease the quadratic model predicts.
+
+    The model is Gauss-Newton's (``prob.second_order`` false: the streams) or the full
+    Hessian's (:func:`_add_second_order`, falling back to Gauss-Newton's in a frame where its
+    damped step is no descent); the bounds by the active set of :func:`_bounded_solve`.
+    """
+    n = len(frames)
+    digits = prob.digits
+    nvar = prob.nvar
+    Hgn, g = _normal_equations(prob, P, jac, r, w)
     so = prob.second_order
-    if so:
-        H = _add_second_order(prob, H, P, jac, r, w)
+    H = _add_second_order(prob, Hgn, P, jac, r, w) if so else Hgn
     # active bounds: a joint at a limit whose descent direction (-g) points outward
     x = np.concatenate([q[d][:, prob.free[d]] for d in digits], axis=1)
     lo, hi = prob.lo_free, prob.hi_free
@@ -385,11 +397,12 @@ def _bounded_solve(A, rhs, fixed, blo, bhi, rounds: int = 3):
     return dx
 
 
-def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
-    """Damped Gauss-Newton on the given frames from (q, R, o); returns the solution, the
-    final cost and the converged flag per frame (arrays over ``frames``)."""
+def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None, second_order=True):
+    """Damped Newton steps on the given frames from (q, R, o) (the full Hessian model of
+    :func:`_add_second_order`; ``second_order=False``: Gauss-Newton's); returns the solution,
+    the final cost and the converged flag per frame (arrays over ``frames``)."""
     opt = prob.options
-    prob.second_order = True
+    prob.second_order = second_order
     q = {d: v.copy() for d, v in q.items()}
     R, o = R.copy(), o.copy()
     n = len(frames)
