@@ -4,20 +4,24 @@ Per frame, weighted robust least squares of the hand's model markers
 (:mod:`handmodel.markermodel`) against the measured ones, over the palm's pose in the lab
 (6 DOF) and the 22 joint angles of the digits, with the joint limits as bounds:
 
-* Gauss-Newton with Levenberg-Marquardt damping (Nielsen's update) on iteratively
-  reweighted residuals (the Cauchy loss by default, scale a few millimetres: a wild marker
-  barely pulls); the bounds by an active set (a joint at its limit whose gradient points
-  outward is held there; a step that would cross a limit stops at it and the other
-  variables are solved again), never by clipping the result;
+* Levenberg-Marquardt on iteratively reweighted residuals (the Cauchy loss by default,
+  scale a few millimetres: a wild marker barely pulls), damping ``lambda`` times the
+  Hessian's diagonal with Nielsen's update, starting at ``LAMBDA_START`` and at least
+  ``LAMBDA_REJECTED`` after a rejected step; the bounds by an active set (a joint at its
+  limit whose gradient points outward is held there; a step that would cross a limit stops
+  at it and the other variables are solved again), never by clipping the result;
 * markers missing in a frame (gaps, NaN) are dropped from that frame's cost;
 * frames are solved in interleaved streams of consecutive frames (``stream_frames``): the
   first frame of a stream starts from a closed-form posture (joint centres from the
   markers, angles from segment directions, :func:`handmodel.posture.closed_form_posture`),
   every other frame from the previous frame's solution (warm start); all streams advance
-  together, vectorized with numpy. Frames that need more than ``stream_iterations`` are
-  continued together at the end, and a frame that still does not converge is solved again
-  from its closed-form start, keeping the better of the two; ``Posture.converged`` flags
-  the rest;
+  together, vectorized with numpy, on Gauss-Newton's model ``J^T W J``. Frames that need
+  more than ``stream_iterations`` are continued together on the full Hessian model
+  (:func:`_add_second_order`: Gauss-Newton's plus the residuals' curvature, which on noisy
+  data dominates in weakly determined directions such as a nearly straight thumb's axial
+  rotation, where Gauss-Newton's steps overshoot and zig-zag for hundreds of iterations),
+  and a frame that still does not converge is solved again from its closed-form start,
+  keeping the better of the two; ``Posture.converged`` flags the rest;
 * the model's marker function (:class:`handmodel.markermodel.MarkerKinematics`) is exact
   for every marker kind and so is its analytic Jacobian (tested against finite differences
   and, for rigid markers, Pinocchio's frame Jacobians). Pinocchio has no batched
@@ -49,9 +53,6 @@ LAMBDA_START = 1e-3
 
 LAMBDA_REJECTED = 0.1
 """After a rejected step the damping is at least this: a smaller one barely shortens it."""
-
-MAX_JOINT_STEP_RAD = 0.5
-"""A step changes no joint angle by more than this (the linear model's reach)."""
 LOSSES = ("cauchy", "huber", "l2")
 
 IK_CHUNK_FRAMES = 20_000
@@ -69,9 +70,15 @@ class IKOptions:
     Attributes:
         loss: robust loss on each marker's 3D residual: "cauchy", "huber" or "l2".
         scale_m: the loss's scale (residuals well below it count as least squares).
-        max_iterations: Gauss-Newton iterations per frame at most.
-        tolerance: a frame has converged when its largest step is below this (rad or m)...
-        cost_tolerance: ... or when a step lowers its cost by less than this fraction.
+        max_iterations: iterations per frame at most (in each of the two solves of a frame
+            the streams leave unconverged: continued, then from the closed form).
+        tolerance: a frame has converged when an accepted step's largest component is below
+            this (rad or m)...
+        cost_tolerance: ... or when an accepted step lowers its cost by less than this
+            fraction of it. ``Posture.converged`` means exactly one of these two held at
+            the frame's last step; in a direction the markers barely determine, the angles
+            may then still be some degrees from the minimum (the cost within about 1e-4 of
+            it on the noisy caliscope keypoints).
         weights: per marker label a weight (default 1).
         exclude: marker labels left out of the cost.
         coupling: per digit ``(a, b)``: its distal joint follows ``a + b * driver`` (DIP from
@@ -302,8 +309,8 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     # bounds relative to the current point (the palm is free)
     blo = np.full((n, nvar), -np.inf)
     bhi = np.full((n, nvar), np.inf)
-    blo[:, 6:] = np.maximum(lo - x, -MAX_JOINT_STEP_RAD)
-    bhi[:, 6:] = np.minimum(hi - x, MAX_JOINT_STEP_RAD)
+    blo[:, 6:] = lo - x
+    bhi[:, 6:] = hi - x
     dx = _bounded_solve(A, -g, act, blo, bhi)
     if so:  # the full model may be indefinite: where its step is no descent, Gauss-Newton's
         gdx = np.sum(g * dx, axis=1)

@@ -30,9 +30,8 @@ from handmodel.markersets import builtin_markerset
 from handmodel.output import write_atomic
 from handmodel.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
 
-IK_OPTIONS = IKOptions(max_iterations=1000)
-"""The IK's defaults but up to 1000 iterations per frame (its default 30 leaves some noisy
-frames unconverged; 200 still 2 of the left hand's)."""
+IK_OPTIONS = IKOptions()
+"""The IK's default options (what a user gets)."""
 
 MACHINE = f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python " \
           f"{platform.python_version()}"  # fmt: skip
@@ -72,12 +71,10 @@ def glove(data: Path) -> str:
         "handmodel fit ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
         "    --markerset dfki-glove --side right --subject dfki --out OUT",
         "handmodel ik ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
-        "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot \\",
-        "    --max-iterations 1000",
+        "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot",
         "```",
         "",
-        "(with the IK's default of 30 iterations per frame 30 frames do not converge; the",
-        "script, like the command above, allows 1000; measured: 6000 frames in 7.6 s.)",
+        "(the IK's default options, as in the script.)",
         "",
         "Method (`handmodel/scaling.py`): a Buchholz hand of one global scale, every marker rigid",
         "on the segment the `dfki-glove` marker set names, scale and offsets fitted by",
@@ -131,8 +128,7 @@ def caliscope(data: Path) -> str:
         "lengths). The IK then runs on every frame; the fingertip error is evaluation.py's",
         "strict definition: the tip left out of its digit's IK, the distal joint following the",
         "proximal one by the coupling measured on the trial (all-marker residual for reference).",
-        "The IK allows up to 1000 iterations per frame (its default 30 leaves up to 89 noisy",
-        "frames per hand unconverged).",
+        "The IK runs with its default options.",
         "",
         "Commands: `python scripts/real_ik.py` (the IK is `handmodel.evaluation.evaluate_hand`,",
         "what `handmodel evaluate` runs). The keypoint-fit hand alone, as a user would:",
