@@ -51,6 +51,9 @@ from .parameters import HandParameters
 LAMBDA_START = 1e-3
 """The damping at a frame's first step (times the Hessian's diagonal)."""
 
+LAMBDA_CONVERGED = 1.0
+"""A step counts for convergence only if damped by at most this (times the diagonal)."""
+
 LAMBDA_REJECTED = 0.1
 """After a rejected step the damping is at least this: a smaller one barely shortens it."""
 LOSSES = ("cauchy", "huber", "l2")
@@ -452,7 +455,10 @@ def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
     old = cost[idx]
     gain = (old - cn) / np.maximum(pred, 1e-300)
     better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
-    small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
+    # converged: an accepted step that is small or gains little, and not only because the
+    # damping shortened it (at most LAMBDA_CONVERGED times the diagonal: about the full step)
+    small = better & (lam[idx] <= LAMBDA_CONVERGED)
+    small &= (step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16)
     acc = idx[better]
     for d in q:
         q[d][acc] = qn[d][better]
