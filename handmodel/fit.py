@@ -43,6 +43,7 @@ POINTS = ("markers", "centres")  # skin markers over the joints, or joint centre
 PRIOR_DEPTH_SD_M = 0.0015  # marker depth around the nominal anthropometric depth
 PRIOR_COMPRESSION_SD = 0.002  # change of depth per radian of bend (m/rad)
 PRIOR_SLIDE_SD = 0.003  # skin excursion along the digit per radian of bend (m/rad)
+ALONG_BOUND_M = 0.004  # bound of a joint marker's constant offset along the digit
 LINK_NAMES = {
     "thumb": ("wrist-CMC", "metacarpal", "proximal", "distal"),
     **{f: ("wrist-MCP", "proximal", "middle", "distal") for f in anth.FINGERS},
@@ -78,6 +79,14 @@ class FitOptions:
         min_bend_range_rad: a digit whose joints bend less than this over the trial cannot
             identify its depths; its depths stay at the priors and a warning is raised.
         slide_penalty: weight of the D term in the refined method (per m^2 of depth change).
+        along_prior_sd_m: with a positive value the refined method also estimates, per
+            joint, where along the digit the marker sits (a constant offset along the digit
+            in the joint's half-angle frame, zero on the bisector through the centre), with
+            this Gaussian prior around zero. Default 0: every marker on its bisector, a
+            stated prior. The data cannot tell the offset from tissue compression (both
+            change the two adjacent links by a term quadratic in the bend), nor, at the DIP,
+            from the nail height; it is identified only by a calibration motion on markers
+            that neither slide nor compress (docs/results/myohand_geometry.md).
         nail_height_ratio: the fingertip marker sits on the nail, dorsal of the distal
             segment's axis, by this fraction of the DIP (IP) marker's depth (a stated prior
             from anatomy: the dorsal skin runs from the DIP to the nail at about the same
@@ -107,6 +116,7 @@ class FitOptions:
     min_length_noise_m: float = 3e-4
     min_skin_model_gain: float = 0.05
     nail_height_ratio: float = 0.75
+    along_prior_sd_m: float = 0.0
     points: str = "markers"
     bootstrap: int = 0
 
@@ -122,6 +132,8 @@ class FitOptions:
             raise FitError(
                 f"depth bounds must satisfy 0 <= lower < upper <= 0.05 m, got {lo}, {hi}"
             )
+        if not (math.isfinite(self.along_prior_sd_m) and 0 <= self.along_prior_sd_m < 0.01):
+            raise FitError("along_prior_sd_m must lie in [0, 0.01) m")
         if self.restarts < 0 or self.popsize < 4 or self.max_iterations < 5:
             raise FitError("restarts >= 0, popsize >= 4 and max_iterations >= 5 are needed")
 
@@ -291,7 +303,13 @@ class _DigitCost:
     """
 
     def __init__(
-        self, digit: str, prep: _Prepared, method: str, slide_penalty: float, nail_ratio: float
+        self,
+        digit: str,
+        prep: _Prepared,
+        method: str,
+        slide_penalty: float,
+        nail_ratio: float,
+        along_sd_m: float = 0.0,
     ):
         chain = prep.chains[digit]
         ok = np.isfinite(chain).all(axis=(1, 2)) & np.isfinite(prep.wrist_centre).all(axis=1)
@@ -325,12 +343,16 @@ class _DigitCost:
         # fixed-point steps of centre -> bisector -> centre from the prior-depth centres: two
         # suffice for the global search; the final, local steps converge to micrometres
         self.iterations = 2
-        self.prior_mean = np.concatenate([prior, np.zeros(6)])
+        # refined: depths, their change and the skin excursion per radian of bend, and with
+        # an along prior each marker's constant offset along the digit
+        self.along = along_sd_m > 0
+        self.prior_mean = np.concatenate([prior, np.zeros(9 if self.along else 6)])
         self.prior_sd = np.concatenate(
             [
                 np.full(3, PRIOR_DEPTH_SD_M),
                 np.full(3, PRIOR_COMPRESSION_SD),
                 np.full(3, PRIOR_SLIDE_SD),
+                np.full(3 if self.along else 0, along_sd_m),
             ]
         )
         self.noise_m = 1.0
@@ -352,17 +374,21 @@ class _DigitCost:
         d0 = x[:, None, :3]
         if self.method == "esm":
             return np.broadcast_to(d0, (x.shape[0], self.markers.shape[0], 3)), None
-        return d0 + x[:, None, 3:6] * self.bend[None], x[:, None, 6:9] * self.bend[None]
+        slide = x[:, None, 6:9] * self.bend[None]
+        if x.shape[1] > 9:  # the constant offset along the digit
+            slide = slide + x[:, None, 9:12]
+        return d0 + x[:, None, 3:6] * self.bend[None], slide
 
     def centres(self, x: np.ndarray) -> np.ndarray:
         """Joint centres (P, T, 4, 3) of a population x (P, n_params), in chunks of frames."""
-        skin = None
+        skin = along = None
         if self.method != "esm":
             skin = (x[:, None, 3:6], x[:, None, 6:9], self.bend_ref)
+            along = x[:, None, 9:12] if x.shape[1] > 9 else None
         return _by_chunks(self.markers.shape[0], lambda c: centres_from_markers(
             self.digit, self.markers[None, c], x[:, None, :3], self.z[None, c],
             axis=self.axis[None, c], start=self.start[None, c], iterations=self.iterations,
-            skin=skin, tip_height_m=self.nail_ratio * x[:, None, 2],
+            skin=skin, tip_height_m=self.nail_ratio * x[:, None, 2], along_m=along,
         ), axis=1, rows=x.shape[0])  # fmt: skip
 
     def lengths(self, x: np.ndarray) -> np.ndarray:
@@ -570,8 +596,9 @@ def _fit_digit(
     digit: str, prep: _Prepared, method: str, options: FitOptions, seed: int, start=None
 ):
     full_cost = _DigitCost(  # every complete frame
-        digit, prep, method, options.slide_penalty, options.nail_height_ratio
-    )
+        digit, prep, method, options.slide_penalty, options.nail_height_ratio,
+        options.along_prior_sd_m,
+    )  # fmt: skip
     cost = full_cost.subset(options.max_frames)  # what the optimizer iterates on
     n = int(full_cost.valid.sum())
     if n < 10:
@@ -588,10 +615,11 @@ def _fit_digit(
         x0 = prior if start is None else np.asarray(start)[:3]
     else:  # depth change and skin excursion per radian of bend
         lim = options.skin_bound_m_per_rad
-        lower = np.concatenate([np.full(3, lo), np.full(6, -lim)])
-        upper = np.concatenate([np.full(3, hi), np.full(6, lim)])
+        n_along = 3 if full_cost.along else 0
+        lower = np.concatenate([np.full(3, lo), np.full(6, -lim), np.full(n_along, -ALONG_BOUND_M)])
+        upper = np.concatenate([np.full(3, hi), np.full(6, lim), np.full(n_along, ALONG_BOUND_M)])
         x0 = prior if start is None else np.asarray(start)
-        x0 = np.concatenate([x0, np.zeros(9 - x0.size)])
+        x0 = np.concatenate([x0, np.zeros(lower.size - x0.size)])
     if method != "esm":  # the bends move with the centres too
         cost.iterations = full_cost.iterations = 3
     elif start is not None:

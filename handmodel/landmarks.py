@@ -242,6 +242,7 @@ def centres_from_markers(
     start: np.ndarray | None = None,
     skin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     tip_height_m: np.ndarray | float | None = None,
+    along_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """Joint centres of one digit from its skin markers.
 
@@ -264,6 +265,9 @@ def centres_from_markers(
             centres, iterated with the bisectors.
         tip_height_m: (...) height of the fingertip marker above the distal segment's axis
             (a nail marker; :func:`segment_directions`); None for a marker on the axis.
+        along_m: (..., 3) constant offset of each joint marker along the digit
+            (:func:`joint_tangents`, distal positive) from the bisector through its centre:
+            where over the joint the marker was placed, in the joint's half-angle frame.
 
     Returns:
         (..., 4, 3) centres; the tip stays the tip marker.
@@ -275,7 +279,9 @@ def centres_from_markers(
     h = tip_height_m
     side = _palm_side(axis, z_palm)
     for _ in range(iterations):
-        n, t, bend = _joint_geometry(pts, axis, side, h, bends=skin is not None)
+        n, t, bend = _joint_geometry(
+            pts, axis, side, h, bends=skin is not None or along_m is not None
+        )
         if skin is None:
             inner = markers[..., :3, :] - depths_m[..., :, None] * n
         else:
@@ -284,6 +290,8 @@ def centres_from_markers(
             depth = depths_m + compression * bend
             inner = markers[..., :3, :] - depth[..., :, None] * n
             inner = inner - (excursion * bend)[..., :, None] * t
+        if along_m is not None:
+            inner = inner - np.asarray(along_m)[..., :, None] * t
         tip = np.broadcast_to(markers[..., 3:, :], (*inner.shape[:-2], 1, 3))
         pts = np.concatenate([inner, tip], axis=-2)
     return pts

@@ -161,6 +161,8 @@ def test_options_are_validated():
         FitOptions(method="magic")
     with pytest.raises(FitError, match="depth bounds"):
         FitOptions(depth_bounds_m=(0.02, 0.01))
+    with pytest.raises(FitError, match="along_prior_sd_m"):
+        FitOptions(along_prior_sd_m=-0.001)
 
 
 def test_skin_model_is_kept_only_where_the_skin_slides():
@@ -176,3 +178,34 @@ def test_skin_model_is_kept_only_where_the_skin_slides():
     sliding = fit_trial([grasp.trial, cal.trial])
     assert sum(fit.skin_model for fit in sliding.digits.values()) >= 3
     assert "(skin model)" in sliding.table()
+
+
+def test_marker_offsets_along_the_digit_are_estimated_with_the_along_option():
+    """Markers placed 1 mm proximal of the MCP bisector and 1 mm distal of the PIP's
+    (noise-free grasp + calibration of our simulator): the default, which puts every marker
+    on its bisector, makes the proximal phalanges 2 mm long; estimating the offsets
+    (``along_prior_sd_m``) brings every finger phalanx within 0.8 mm."""
+    from handmodel.landmarks import flexion_axis, joint_tangents
+
+    (grasp, cal), = simulate_study(1, 4, "right", SHORT, SkinArtefacts.none(), True)
+    shift = np.array([-0.001, 0.001, 0.0])
+
+    def moved(sim):
+        pos, labels = sim.trial.positions_m.copy(), list(sim.trial.labels)
+        z = np.broadcast_to([0.0, 0.0, 1.0], (pos.shape[0], 3))
+        for k, d in enumerate(anth.FINGERS, start=1):
+            c = sim.centres_in_palm_m[:, k]
+            t = joint_tangents(c, flexion_axis(d, c, z), z, sim.truth.digit(d).tip_height_m)
+            t_lab = np.einsum("tij,tkj->tki", sim.palm_rotation, t * shift[None, :, None])
+            for j, label in enumerate(anth.digit_markers(d)[:3]):
+                pos[:, labels.index(label)] += t_lab[:, j]
+        return sim.trial.with_positions(pos)
+
+    trials = [moved(grasp), moved(cal)]
+    fingers = [d for d in anth.DIGITS if d != "thumb"]
+    errors = {}
+    for sd in (0.0, 0.002):
+        params = fit_trial(trials, options=FitOptions(along_prior_sd_m=sd)).params
+        errors[sd] = phalanx_errors_mm(params, grasp.truth)[[anth.DIGITS.index(d) for d in fingers]]
+    assert errors[0.0][:, 0].min() > 1.5, errors[0.0]
+    assert np.abs(errors[0.002]).max() < 0.8, errors[0.002]
