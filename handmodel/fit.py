@@ -83,10 +83,11 @@ class FitOptions:
             joint, where along the digit the marker sits (a constant offset along the digit
             in the joint's half-angle frame, zero on the bisector through the centre), with
             this Gaussian prior around zero. Default 0: every marker on its bisector, a
-            stated prior. The data cannot tell the offset from tissue compression (both
-            change the two adjacent links by a term quadratic in the bend), nor, at the DIP,
-            from the nail height; it is identified only by a calibration motion on markers
-            that neither slide nor compress (docs/results/myohand_geometry.md).
+            stated prior. A grasp cannot identify the offset (it changes the two adjacent
+            links by a term quadratic in the bend, which the depths nearly absorb); grasp +
+            calibration can on markers that do not slide, but with skin sliding the estimate
+            was worse than the prior on our simulator (docs/results/myohand_geometry.md).
+            At the DIP (IP) it is the same unknown as the nail height.
         nail_height_ratio: the fingertip marker sits on the nail, dorsal of the distal
             segment's axis, by this fraction of the DIP (IP) marker's depth (a stated prior
             from anatomy: the dorsal skin runs from the DIP to the nail at about the same
