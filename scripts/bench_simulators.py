@@ -121,7 +121,8 @@ def main(argv=None) -> int:
         "segment; fingertip: grand mean error (mm) of `handmodel.evaluate` on the grasp (IK "
         "postures; all markers, and each tip left out of its digit's IK). MyoHand's oracle "
         "has the true skeleton but our model's marker geometry, not MyoHand's skinned "
-        "markers.\n\n"
+        "markers. Why the fit is biased on MyoHand, assumption by assumption, and what the "
+        "data can identify: [myohand_geometry.md](myohand_geometry.md).\n\n"
         + "\n".join(lines)
         + "\n\nBars (DESIGN.md): artefact-free grasp <= 0.2 mm; default artefacts grasp + "
         "calibration <= 0.4 mm, grasp alone <= 0.8 mm; bias within +-0.2 mm; on both "
