@@ -19,6 +19,7 @@ depths; on simulated data the oracle is the true hand with the simulator's own m
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -347,8 +348,29 @@ def evaluate(
 def oracle_markers(sim) -> MarkerModel:
     """The marker model of a simulated trial's truth, the simulator's skin terms included.
 
+    On a MyoHand trial: MyoHand's own marker placement in our model's form
+    (:func:`handmodel.myohand.oracle_parameters`), with the oracle hand of
+    :func:`oracle_hand`.
+
     Args:
-        sim: a :class:`handmodel.synth.SimulatedTrial`.
+        sim: a :class:`handmodel.synth.SimulatedTrial` (or a MyoHand trial).
     """
+    from .myohand import MyoHandTrial
+
+    if isinstance(sim, MyoHandTrial):
+        return oracle_hand(sim).markers
     markers = MarkerModel.from_parameters(sim.truth)
     return markers.with_skin_terms(sim.skin_in_palm) if sim.skin_in_palm else markers
+
+
+def oracle_hand(sim) -> HandParameters:
+    """The oracle of a simulated trial: its true hand carrying :func:`oracle_markers`.
+
+    On our simulator the truth itself; on MyoHand its true geometry in our model's form,
+    joint centres, lengths and markers from MyoHand (:func:`handmodel.myohand.oracle_parameters`).
+    """
+    from .myohand import MyoHandTrial, oracle_parameters
+
+    if isinstance(sim, MyoHandTrial):
+        return oracle_parameters(sim)
+    return dataclasses.replace(sim.truth, markers=oracle_markers(sim))

@@ -15,7 +15,12 @@ A :class:`MarkerPlacement` puts one marker on one URDF link. Three kinds:
   skin terms included (depth change and excursion along the digit per radian of bend beyond
   ``bend_ref_rad``, the fit's ``skin=`` model). At the base joint (MCP, thumb CMC) the
   proximal side is the back of the hand, whose dorsal normal :attr:`MarkerModel.back_normal`
-  the model carries.
+  the model carries;
+* ``"blend"``: a skin marker over the joint(s) at the origin of its link, skinned to the two
+  segments in joint space: it sits at ``offset_m`` in the frame the link would have with the
+  angles of those joints at ``blend`` times their value (the proximal joints as they are),
+  i.e. it turns by ``blend`` of the joint's rotation about the joint's own axes (the linear
+  blend skinning of an anatomical simulator such as :mod:`handmodel.myohand`).
 
 The flexion axis of a digit is that of :mod:`handmodel.landmarks`: for a finger
 ``unit(z_palm x u1)`` (the MCP flexion axis), for the thumb the y axis of its proximal phalanx
@@ -40,7 +45,7 @@ from .errors import ParameterError
 from .kinematics import _ROT, chain_spec, digit_fk, rpy_matrix
 from .landmarks import back_normal, cross, unit
 
-KINDS = ("skin", "segment", "centre")
+KINDS = ("skin", "segment", "centre", "blend")
 
 SEGMENT_LINKS: dict[str, tuple[str, str, str]] = {
     d: (
@@ -118,9 +123,11 @@ class MarkerPlacement:
             object.__setattr__(self, name, v)
         if not 0.0 <= self.blend <= 1.0:
             raise ParameterError(f"{where}.blend", f"must lie in [0, 1], got {self.blend}")
-        if self.kind == "skin":
+        if self.kind in ("skin", "blend"):
             if self.link == "palm":
                 raise ParameterError(f"{where}.link", "a skin marker sits over a digit joint")
+            if self.kind == "blend" and (self.depth_m_per_rad or self.excursion_m_per_rad):
+                raise ParameterError(f"{where}", "a blend marker has no skin terms")
         elif self.blend != 1.0 or self.depth_m_per_rad or self.excursion_m_per_rad:
             raise ParameterError(
                 f"{where}", f"a {self.kind} marker is rigid: blend 1 and no skin terms"
@@ -146,6 +153,8 @@ class MarkerPlacement:
             "link": self.link,
             "offset_m": list(self.offset_m),
         }
+        if self.kind == "blend":
+            out["blend"] = self.blend
         if self.kind == "skin":
             out.update(
                 blend=self.blend,
@@ -399,6 +408,7 @@ class MarkerKinematics:
             "seg": seg,
             "offset": np.array([p.offset_m for p in pl]).reshape(-1, 3),
             "skin": np.array([p.kind == "skin" for p in pl], dtype=bool),
+            "jblend": np.array([p.kind == "blend" for p in pl], dtype=bool),
             "blend": np.array([p.blend for p in pl]),
             "depth_rate": np.array([p.depth_m_per_rad for p in pl]),
             "excursion": np.array([p.excursion_m_per_rad for p in pl]),
@@ -436,7 +446,7 @@ class MarkerKinematics:
         R = frames[..., seg, :, :]  # (..., K, 3, 3)
         pos = origin + np.matmul(R, c["offset"][:, :, None])[..., 0]
         J = None
-        rigid = np.nonzero(~c["skin"])[0]
+        rigid = np.nonzero(~c["skin"] & ~c["jblend"])[0]
         if jacobian:  # rigid: joint i turns every marker on a segment at or distal to its own
             J = np.empty((*pos.shape[:-1], len(starts), 3))
             if rigid.size:
@@ -450,7 +460,28 @@ class MarkerKinematics:
             pos[..., k, :] = p
             if jacobian:
                 J[..., k, :, :] = np.swapaxes(dp, -3, -2)  # (..., n, k, 3) -> (..., k, n, 3)
+        blended = np.nonzero(c["jblend"])[0]
+        if blended.size:
+            pos = pos.copy()
+        for i in blended:
+            p, dp = self._joint_blend(digit, c, int(i), q, starts, jacobian)
+            pos[..., i, :] = p
+            if jacobian:
+                J[..., i, :, :] = dp
         return pos, None if J is None else np.swapaxes(J, -1, -2)
+
+    def _joint_blend(self, digit, c, i, q, starts, jacobian):
+        """A ``"blend"`` marker (..., 3) and its derivatives (..., n, 3) (module doc)."""
+        seg, w = int(c["seg"][i]), float(c["blend"][i])
+        scale = np.where(starts < seg, 1.0, np.where(starts == seg, w, 0.0))
+        centres, frames, axes, _ = chain_fk(
+            digit, self.params.digit(digit), q * scale, self.side_sign
+        )
+        p = centres[..., seg, :] + frames[..., seg, :, :] @ c["offset"][i]
+        if not jacobian:
+            return p, None
+        arm = p[..., None, :] - centres[..., starts, :]
+        return p, cross(axes, arm) * scale[:, None]
 
     def _skin(self, digit, c, k, centres, frames, axes, starts, jacobian):
         """Skin markers (..., k, 3) and their derivatives (..., n, k, 3) (module doc)."""

@@ -1060,3 +1060,167 @@ def simulate_study(
             cal = _calibration(hand, np.random.default_rng(cal_seed), spec.rate_hz, 1.2, skin)
         out.append((grasp, cal))
     return out
+
+
+# ------------------------------------------------------------------ the oracle in our model's form
+def _frame(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Columns x, y (made orthogonal to x), z = x cross y."""
+    x = _unit(x)
+    y = _unit(y - (y @ x) * x)
+    return np.stack([x, y, np.cross(x, y)], axis=1)
+
+
+def _yz_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(f, g) with Ry(f) Rz(g) x = u (unit, (..., 3))."""
+    return np.arctan2(-u[..., 2], u[..., 0]), np.arcsin(np.clip(u[..., 1], -1.0, 1.0))
+
+
+def _zy_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a, f) with Rz(a) Ry(f) x = u (unit, (..., 3))."""
+    return np.arctan2(u[..., 1], u[..., 0]), np.arcsin(np.clip(-u[..., 2], -1.0, 1.0))
+
+
+@dataclass(frozen=True)
+class _Oracle:
+    """The oracle of one subject (right hand): the hand and our angles at MyoHand's rest."""
+
+    hand: HandParameters
+    rest_q: dict  # per digit our joint angles at MyoHand's rest posture (DIGIT_JOINTS order)
+
+
+def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameters) -> _Oracle:
+    """:func:`oracle_parameters` for a scaled right-hand MyoHand and its placement."""
+    from . import markermodel as mm
+    from .kinematics import chain_spec, digit_fk
+
+    q0 = rest_qpos(model)
+    _, _, anchors, axes = (a[0] for a in _poses(model, q0))
+    origin, palm = _palm_frame(model, anchors)
+    markers = (_rest_markers(model, placements, q0) - origin) @ palm
+    by_label = {p.label: i for i, p in enumerate(placements)}
+    out = [mm.MarkerPlacement(anth.WRIST_MARKER, "segment", "palm",
+                              tuple(markers[by_label[anth.WRIST_MARKER]]))]  # fmt: skip
+    digits, rests = {}, {}
+    for d in anth.DIGITS:
+        labels = anth.digit_markers(d)
+        A = [(anchors[_joint_id(model, _JOINTS[d][k][0])] - origin) @ palm for k in range(3)]
+        f = [_FLEXION_SIGN[d] * axes[_joint_id(model, _JOINTS[d][k][0])] @ palm for k in range(3)]
+        tip = markers[by_label[labels[3]]]
+        # the base frame at our q = 0: the proximal bone at MyoHand's rest posture, x to the
+        # next anchor, y MyoHand's flexion axis there (a finger's MCP, the thumb's MP)
+        frame = _frame(A[1] - A[0], f[1] if d == "thumb" else f[0])
+        lengths = tuple(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise([*A, tip]))
+        depths = tuple(placements[by_label[labels[k]]].depth_m for k in range(3))
+        p = DigitParameters(tuple(A[0]), lengths, depths, _rpy(frame), name=d)
+        rest = np.zeros(len(anth.DIGIT_JOINTS[d]))
+        # rest angles: each next segment pointed at the next anchor (the tip marker), in the
+        # frame our chain has at the rest angles found so far
+        for k, point in ((1, A[2]), (2, tip)):
+            c, fr = digit_fk(d, p, rest)
+            u = fr[k - 1].T @ _unit(point - c[k])
+            if d == "thumb" and k == 1:
+                rest[3], rest[4] = _yz_angles(u)
+            else:
+                rest[-2 if (k == 1 and d != "thumb") else -1] = math.atan2(-u[2], u[0])
+        starts = np.array([st for _, _, st in chain_spec(d)])
+        for k in range(3):
+            w = placements[by_label[labels[k]]].blend_weight
+            scale = np.where(starts < k, 1.0, np.where(starts == k, w, 0.0))
+            cb, fb = digit_fk(d, p, rest * scale)
+            offset = fb[k].T @ (markers[by_label[labels[k]]] - cb[k])
+            out.append(mm.MarkerPlacement(labels[k], "blend", mm.SEGMENT_LINKS[d][k],
+                                          tuple(offset), w))  # fmt: skip
+        c, fr = digit_fk(d, p, rest)
+        out.append(mm.MarkerPlacement(labels[3], "segment", mm.SEGMENT_LINKS[d][2],
+                                      tuple(fr[2].T @ (tip - c[2]))))  # fmt: skip
+        digits[d], rests[d] = p, rest
+    hand = HandParameters(
+        subject=truth.subject,
+        side="right",
+        hand_length_m=truth.hand_length_m,
+        hand_breadth_m=truth.hand_breadth_m,
+        wrist_depth_m=truth.wrist_depth_m,
+        source="synth:myohand:oracle",
+        markers=mm.MarkerModel(tuple(out)),
+        **digits,
+    )
+    return _Oracle(hand, rests)
+
+
+def _oracle_of(sim: MyoHandTrial) -> tuple[object, _Oracle]:
+    if sim.subject_info is None or not sim.placements:
+        raise HandModelError("the MyoHand oracle needs a MyoHand trial with its subject")
+    model = subject_model(dataclasses.replace(sim.subject_info, side="right"))
+    truth = sim.truth if sim.truth.side == "right" else sim.truth.mirrored()
+    return model, _build_oracle(model, list(sim.placements), truth)
+
+
+def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
+    """The true hand of a MyoHand trial in our model's form, markers included (the oracle).
+
+    Built from MyoHand alone (the subject's scaled model, its anchors and axes at the rest
+    posture, and the recorded marker placement), nothing from the fitter. Per digit: the base
+    joint at MyoHand's MCP (thumb: CMC) anchor, the segments between consecutive flexion
+    anchors and from the DIP (IP) anchor to the fingertip marker; the base frame at our q = 0
+    is the proximal bone at MyoHand's rest posture (x to the next anchor, y MyoHand's MCP
+    flexion axis; the thumb's: its MP axis), so that the base joints are at zero where
+    MyoHand placed the markers. Markers: WRIST rigid on the palm and each fingertip marker
+    rigid on its distal segment, at their true rest positions; each joint marker a ``"blend"``
+    marker (:mod:`handmodel.markermodel`) with its recorded blend weight, at its true
+    position at the rest posture. Exact where MyoHand's joints are our joints; the rest is the
+    difference of the two kinematic structures (MyoHand's flexion axes are neither parallel to
+    each other nor orthogonal to the bones; ours are). Skin sliding and compression (artefact
+    trials) are not in the oracle's marker model.
+    """
+    hand = _oracle_of(sim)[1].hand
+    return hand if sim.subject_info.side == "right" else hand.mirrored()
+
+
+def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.ndarray:
+    """MyoHand's true motion of a trial in the oracle's joints (T, len(joint_names)), radians.
+
+    A hinge joint (PIP, DIP, the thumb's IP) keeps MyoHand's rotation from rest, added to the
+    oracle's rest angle; a finger MCP's abduction and flexion point the proximal segment at
+    MyoHand's PIP anchor; the thumb CMC's three angles are MyoHand's metacarpal rotation from
+    rest (Ry Rz Rx in the oracle's base frame), the thumb MCP's two point the proximal phalanx
+    at MyoHand's IP anchor. The wrist is at zero (the trials keep it still).
+    """
+    model, oracle = _oracle_of(sim)
+    q0 = rest_qpos(model)
+    _, xmat, xanchor, _ = _poses(model, sim.q)
+    origin, palm = _palm_frame(model, xanchor)
+    _, rest_mat, _, _ = (a[0] for a in _poses(model, q0))
+    n = sim.q.shape[0]
+    out = {name: np.zeros(n) for name in joint_names}
+
+    def anchor(d: str, level: int) -> np.ndarray:
+        a = xanchor[:, _joint_id(model, _JOINTS[d][level][0])]
+        return np.einsum("tji,tj->ti", palm, a - origin)
+
+    def hinge(d: str, level: int) -> np.ndarray:
+        a = model.jnt_qposadr[_joint_id(model, _JOINTS[d][level][0])]
+        return _FLEXION_SIGN[d] * (sim.q[:, a] - q0[a])
+
+    for d in anth.DIGITS:
+        names = anth.DIGIT_JOINTS[d]
+        rest = oracle.rest_q[d]
+        from .kinematics import rpy_matrix
+
+        frame = rpy_matrix(oracle.hand.digit(d).rest_rpy_rad)
+        if d == "thumb":
+            b = _body_id(model, _CHAINS[d][1])
+            turn = np.einsum("tji,tjk,lk,lm->tim", palm, xmat[:, b], rest_mat[b], palm[0])
+            m = frame.T @ turn @ frame  # Ry(a) Rz(b) Rx(c)
+            out[names[0]] = np.arctan2(-m[:, 2, 0], m[:, 0, 0])
+            out[names[1]] = np.arcsin(np.clip(m[:, 1, 0], -1, 1))
+            out[names[2]] = np.arctan2(-m[:, 1, 2], m[:, 1, 1])
+            meta = frame @ m  # the metacarpal's frame in the palm
+            u = np.einsum("tji,tj->ti", meta, _unit(anchor(d, 2) - anchor(d, 1)))
+            out[names[3]], out[names[4]] = _yz_angles(u)
+            out[names[5]] = rest[5] + hinge(d, 2)
+        else:
+            u = _unit(anchor(d, 1) - anchor(d, 0)) @ frame
+            out[names[0]], out[names[1]] = _zy_angles(u)
+            out[names[2]] = rest[2] + hinge(d, 1)
+            out[names[3]] = rest[3] + hinge(d, 2)
+    return np.stack([out[name] for name in joint_names], axis=1)
