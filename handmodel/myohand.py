@@ -1107,21 +1107,23 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
         f = [_FLEXION_SIGN[d] * axes[_joint_id(model, _JOINTS[d][k][0])] @ palm for k in range(3)]
         tip = markers[by_label[labels[3]]]
         # the base frame at our q = 0: the proximal bone at MyoHand's rest posture, x to the
-        # next anchor, y MyoHand's flexion axis there (a finger's MCP, the thumb's MP)
+        # next anchor, y MyoHand's flexion axis there (a finger's MCP, the thumb's MP) made
+        # square to x (MyoHand's bones are not square to its axes; our segments are)
         frame = _frame(A[1] - A[0], f[1] if d == "thumb" else f[0])
         lengths = tuple(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise([*A, tip]))
         depths = tuple(placements[by_label[labels[k]]].depth_m for k in range(3))
         p = DigitParameters(tuple(A[0]), lengths, depths, _rpy(frame), name=d)
+        # rest angles: the middle segment (the thumb's proximal phalanx) pointed at the next
+        # centre; the distal joint's zero is MyoHand's (the distal segment continues the
+        # middle one when MyoHand's DIP, IP angle is zero)
         rest = np.zeros(len(anth.DIGIT_JOINTS[d]))
-        # rest angles: each next segment pointed at the next anchor (the tip marker), in the
-        # frame our chain has at the rest angles found so far
-        for k, point in ((1, A[2]), (2, tip)):
-            c, fr = digit_fk(d, p, rest)
-            u = fr[k - 1].T @ _unit(point - c[k])
-            if d == "thumb" and k == 1:
-                rest[3], rest[4] = _yz_angles(u)
-            else:
-                rest[-2 if (k == 1 and d != "thumb") else -1] = math.atan2(-u[2], u[0])
+        c, fr = digit_fk(d, p, rest)
+        u = fr[0].T @ _unit(A[2] - c[1])
+        if d == "thumb":
+            rest[3], rest[4] = _yz_angles(u)
+        else:
+            rest[2] = math.atan2(-u[2], u[0])
+        rest[-1] = _FLEXION_SIGN[d] * q0[model.jnt_qposadr[_joint_id(model, _JOINTS[d][2][0])]]
         starts = np.array([st for _, _, st in chain_spec(d)])
         for k in range(3):
             w = placements[by_label[labels[k]]].blend_weight
@@ -1159,18 +1161,22 @@ def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
     """The true hand of a MyoHand trial in our model's form, markers included (the oracle).
 
     Built from MyoHand alone (the subject's scaled model, its anchors and axes at the rest
-    posture, and the recorded marker placement), nothing from the fitter. Per digit: the base
+    posture, the recorded marker placement), nothing from the fitter. Per digit: the base
     joint at MyoHand's MCP (thumb: CMC) anchor, the segments between consecutive flexion
     anchors and from the DIP (IP) anchor to the fingertip marker; the base frame at our q = 0
     is the proximal bone at MyoHand's rest posture (x to the next anchor, y MyoHand's MCP
-    flexion axis; the thumb's: its MP axis), so that the base joints are at zero where
-    MyoHand placed the markers. Markers: WRIST rigid on the palm and each fingertip marker
-    rigid on its distal segment, at their true rest positions; each joint marker a ``"blend"``
-    marker (:mod:`handmodel.markermodel`) with its recorded blend weight, at its true
-    position at the rest posture. Exact where MyoHand's joints are our joints; the rest is the
-    difference of the two kinematic structures (MyoHand's flexion axes are neither parallel to
-    each other nor orthogonal to the bones; ours are). Skin sliding and compression (artefact
-    trials) are not in the oracle's marker model.
+    flexion axis, the thumb's MP axis, made square to x), so that the base joints are at zero
+    where MyoHand placed the markers; the distal joint's zero is MyoHand's. Markers: WRIST
+    rigid on the palm and each fingertip marker rigid on its distal segment, at their true
+    rest positions; each joint marker a ``"blend"`` marker (:mod:`handmodel.markermodel`)
+    with its recorded blend weight, at its true position at the rest posture.
+
+    Exact at the rest posture and for hinge motions about our axes; elsewhere it differs from
+    MyoHand by the difference of the two kinematic structures, which our form cannot
+    express: MyoHand's flexion axes of one finger are up to 15 degrees apart (ours are
+    parallel) and up to 15 degrees from square to the bones (ours are square), its MCP
+    abduction turns after flexion (ours before), its thumb has one MP axis (ours two).
+    Skin sliding and compression (artefact trials) are not in the oracle's marker model.
     """
     hand = _oracle_of(sim)[1].hand
     return hand if sim.subject_info.side == "right" else hand.mirrored()
