@@ -1230,3 +1230,27 @@ def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.nda
             out[names[2]] = rest[2] + hinge(d, 1)
             out[names[3]] = rest[3] + hinge(d, 2)
     return np.stack([out[name] for name in joint_names], axis=1)
+
+
+def simulate_motion(
+    subject: MyoHandSubject,
+    q_by_name: dict[str, np.ndarray],
+    rng: np.random.Generator,
+    rate_hz: float = 60.0,
+    skin: SkinArtefacts | None = None,
+) -> MyoHandTrial:
+    """A trial of given MyoHand joint trajectories (name -> (T,) radians); every other joint
+    at the rest posture, every angle clipped to MyoHand's range.
+
+    Raises:
+        HandModelError: no trajectory, or one of unequal length or of an unknown joint.
+    """
+    skin = skin or SkinArtefacts()
+    lengths = {np.shape(v) for v in q_by_name.values()}
+    if not q_by_name or len(lengths) != 1 or len(next(iter(lengths))) != 1:
+        raise HandModelError("simulate_motion needs joint trajectories of one length (T,)")
+    known = {j for d in anth.DIGITS for j in _digit_joint_names(d)}
+    unknown = sorted(set(q_by_name) - known)
+    if unknown:
+        raise HandModelError(f"MyoHand has no digit joint {unknown[0]!r}")
+    return _simulate(_Hand.build(subject, skin), q_by_name, rng, rate_hz, skin)
