@@ -28,7 +28,7 @@ from bench_artefacts import wobble  # noqa: E402
 
 from handmodel import anthropometry as anth  # noqa: E402
 from handmodel import myohand, synth  # noqa: E402
-from handmodel.evaluation import evaluate, oracle_markers  # noqa: E402
+from handmodel.evaluation import evaluate, oracle_hand  # noqa: E402
 from handmodel.fit import fit_trial  # noqa: E402
 from handmodel.parameters import HandParameters  # noqa: E402
 from handmodel.synth import SkinArtefacts  # noqa: E402
@@ -67,11 +67,9 @@ def run_row(sim_module, skin, add_wobble: bool, with_cal: bool, n: int, seed: in
         err["esm"].append(phalanx_errors_mm(result.esm.params, truth))
         santos = HandParameters.from_buchholz(truth.hand_length_m, truth.hand_breadth_m)
         err["buchholz"].append(phalanx_errors_mm(santos, truth))
-        # the oracle: the true hand with the simulator's own marker model where we have it in
-        # our model's form (ours: skin terms included); MyoHand's skinned markers are not,
-        # so its oracle uses the markers our model derives from the true geometry
-        markers = oracle_markers(grasp) if sim_module is synth else None
-        ev = evaluate(trials[0], result.params, truth=truth, truth_markers=markers)
+        # the oracle: the true hand with the simulator's own marker model in our model's form
+        # (ours: skin terms included; MyoHand: its geometry and skinned markers)
+        ev = evaluate(trials[0], result.params, truth=oracle_hand(grasp))
         for row in tips:
             summary = getattr(ev, row)
             tips[row].append(summary.grand_mean_mm if summary else np.nan)
@@ -119,9 +117,9 @@ def main(argv=None) -> int:
         f"({args.subjects} right-hand subjects per row, seed {args.seed}). Phalanx length RMS "
         "error in mm over the 15 phalanges of every subject; bias: mean signed error per "
         "segment; fingertip: grand mean error (mm) of `handmodel.evaluate` on the grasp (IK "
-        "postures; all markers, and each tip left out of its digit's IK). MyoHand's oracle "
-        "has the true skeleton but our model's marker geometry, not MyoHand's skinned "
-        "markers.\n\n"
+        "postures; all markers, and each tip left out of its digit's IK). The oracle is the "
+        "true hand with the simulator's own markers in our model's form "
+        "(`handmodel.evaluation.oracle_hand`).\n\n"
         + "\n".join(lines)
         + "\n\nBars (DESIGN.md): artefact-free grasp <= 0.2 mm; default artefacts grasp + "
         "calibration <= 0.4 mm, grasp alone <= 0.8 mm; bias within +-0.2 mm; on both "

@@ -208,3 +208,27 @@ def test_blend_marker_round_trip_and_validation():
         MarkerPlacement("INDEX_PIP", "blend", "index_middle", (0, 0, 0.01), 0.5, 0.001)
     with pytest.raises(ParameterError, match="over a digit joint"):
         MarkerPlacement("INDEX_PIP", "blend", "palm", (0, 0, 0.01), 0.5)
+
+
+def test_simulate_motion_moves_only_the_given_joints():
+    """A MyoHand motion of one joint: that joint follows the trajectory (clipped to
+    MyoHand's range), every other joint stays at the rest posture; bad requests are one
+    sentence."""
+    from handmodel.errors import HandModelError
+
+    subject = myohand.MyoHandSubject.nominal()
+    traj = np.linspace(0.0, 1.0, 20)
+    sim = myohand.simulate_motion(subject, {"pm3_flexion_r": traj}, np.random.default_rng(0),
+                                  skin=NONE)  # fmt: skip
+    model = myohand.subject_model(subject)
+    rest = myohand.rest_qpos(model)
+    a = model.jnt_qposadr[model.joint("pm3_flexion_r").id]
+    lo, hi = model.jnt_range[model.joint("pm3_flexion_r").id]
+    np.testing.assert_allclose(sim.q[:, a], np.clip(traj, lo, hi))
+    others = np.delete(sim.q, a, axis=1)
+    np.testing.assert_allclose(others, np.broadcast_to(np.delete(rest, a), others.shape))
+    for bad, match in (({}, "one length"), ({"pm3_flexion_r": np.zeros((2, 2))}, "one length"),
+                       ({"elbow": traj}, "no digit joint")):  # fmt: skip
+        with pytest.raises(HandModelError, match=match) as exc:
+            myohand.simulate_motion(subject, bad, np.random.default_rng(0))
+        assert "\n" not in str(exc.value)
