@@ -1086,6 +1086,7 @@ class _Oracle:
 
     hand: HandParameters
     rest_q: dict  # per digit our joint angles at MyoHand's rest posture (DIGIT_JOINTS order)
+    mp_shift_m: float  # the thumb's MCP centre from MyoHand's MP anchor along its axis
 
 
 def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameters) -> _Oracle:
@@ -1100,15 +1101,19 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
     by_label = {p.label: i for i, p in enumerate(placements)}
     out = [mm.MarkerPlacement(anth.WRIST_MARKER, "segment", "palm",
                               tuple(markers[by_label[anth.WRIST_MARKER]]))]  # fmt: skip
-    digits, rests = {}, {}
+    digits, rests, mp_shift = {}, {}, 0.0
     for d in anth.DIGITS:
         labels = anth.digit_markers(d)
         A = [(anchors[_joint_id(model, _JOINTS[d][k][0])] - origin) @ palm for k in range(3)]
         f = [_FLEXION_SIGN[d] * axes[_joint_id(model, _JOINTS[d][k][0])] @ palm for k in range(3)]
         tip = markers[by_label[labels[3]]]
+        if d == "thumb":  # our MCP centre: the point of MyoHand's MP axis nearest the CMC
+            mp_shift = -float((A[1] - A[0]) @ f[1])  # (any point of a hinge's axis will do)
+            A[1] = A[1] + mp_shift * f[1]
         # the base frame at our q = 0: the proximal bone at MyoHand's rest posture, x to the
-        # next anchor, y MyoHand's flexion axis there (a finger's MCP, the thumb's MP) made
-        # square to x (MyoHand's bones are not square to its axes; our segments are)
+        # next centre, y MyoHand's flexion axis there (a finger's MCP, the thumb's MP, square
+        # to x for the thumb), made square to x for a finger (MyoHand's finger bones are not
+        # square to its axes; our segments are)
         frame = _frame(A[1] - A[0], f[1] if d == "thumb" else f[0])
         lengths = tuple(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise([*A, tip]))
         depths = tuple(placements[by_label[labels[k]]].depth_m for k in range(3))
@@ -1146,7 +1151,7 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
         markers=mm.MarkerModel(tuple(out)),
         **digits,
     )
-    return _Oracle(hand, rests)
+    return _Oracle(hand, rests, mp_shift)
 
 
 def _oracle_of(sim: MyoHandTrial) -> tuple[object, _Oracle]:
@@ -1162,16 +1167,19 @@ def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
 
     Built from MyoHand alone (the subject's scaled model, its anchors and axes at the rest
     posture, the recorded marker placement), nothing from the fitter. Per digit: the base
-    joint at MyoHand's MCP (thumb: CMC) anchor, the segments between consecutive flexion
-    anchors and from the DIP (IP) anchor to the fingertip marker; the base frame at our q = 0
-    is the proximal bone at MyoHand's rest posture (x to the next anchor, y MyoHand's MCP
-    flexion axis, the thumb's MP axis, made square to x), so that the base joints are at zero
-    where MyoHand placed the markers; the distal joint's zero is MyoHand's. Markers: WRIST
+    joint at MyoHand's MCP (thumb: CMC) anchor, the segments between consecutive joint
+    centres (MyoHand's flexion anchors; the thumb's MCP centre is the point of MyoHand's MP
+    axis nearest the CMC anchor, so that the MP is our MCP flexion exactly) and from the DIP
+    (IP) anchor to the fingertip marker; the base frame at our q = 0 is the proximal bone at
+    MyoHand's rest posture (x to the next centre, y MyoHand's MCP flexion axis made square to
+    x; the thumb's: its MP axis), so that the base joints are at zero where MyoHand placed the
+    markers; the distal joint's zero is MyoHand's. Markers: WRIST
     rigid on the palm and each fingertip marker rigid on its distal segment, at their true
     rest positions; each joint marker a ``"blend"`` marker (:mod:`handmodel.markermodel`)
     with its recorded blend weight, at its true position at the rest posture.
 
-    Exact at the rest posture and for hinge motions about our axes; elsewhere it differs from
+    Exact at the rest posture and for the motions our joints contain (the thumb's CMC and MP,
+    a finger's MCP abduction nearly); elsewhere it differs from
     MyoHand by the difference of the two kinematic structures, which our form cannot
     express: MyoHand's flexion axes of one finger are up to 15 degrees apart (ours are
     parallel) and up to 15 degrees from square to the bones (ours are square), its MCP
@@ -1193,7 +1201,7 @@ def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.nda
     """
     model, oracle = _oracle_of(sim)
     q0 = rest_qpos(model)
-    _, xmat, xanchor, _ = _poses(model, sim.q)
+    _, xmat, xanchor, xaxis = _poses(model, sim.q)
     origin, palm = _palm_frame(model, xanchor)
     _, rest_mat, _, _ = (a[0] for a in _poses(model, q0))
     n = sim.q.shape[0]
@@ -1221,7 +1229,10 @@ def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.nda
             out[names[1]] = np.arcsin(np.clip(m[:, 1, 0], -1, 1))
             out[names[2]] = np.arctan2(-m[:, 1, 2], m[:, 1, 1])
             meta = frame @ m  # the metacarpal's frame in the palm
-            u = np.einsum("tji,tj->ti", meta, _unit(anchor(d, 2) - anchor(d, 1)))
+            j = _joint_id(model, _JOINTS[d][1][0])
+            mp_axis = _FLEXION_SIGN[d] * np.einsum("tji,tj->ti", palm, xaxis[:, j])
+            mp = anchor(d, 1) + oracle.mp_shift_m * mp_axis  # the oracle's MCP centre
+            u = np.einsum("tji,tj->ti", meta, _unit(anchor(d, 2) - mp))
             out[names[3]], out[names[4]] = _yz_angles(u)
             out[names[5]] = rest[5] + hinge(d, 2)
         else:

@@ -54,7 +54,8 @@ def _rest_frames(sim) -> np.ndarray:
 
 
 def test_oracle_carries_myohand_geometry(clean):
-    """Joint centres and the WRIST marker from MyoHand's MuJoCo kinematics, computed here."""
+    """Joint centres, lengths and the WRIST marker from MyoHand's MuJoCo kinematics, computed
+    here."""
     sim = clean["right"]
     model = myohand.subject_model(sim.subject_info)
     data = mujoco.MjData(model)
@@ -77,6 +78,9 @@ def test_oracle_carries_myohand_geometry(clean):
                  for k, f in enumerate(anth.FINGERS, start=2)}}  # fmt: skip
     for d, joints in firsts.items():
         a = [palm.T @ (anchor(j) - o) for j in joints]
+        if d == "thumb":  # the MCP centre: the point of MyoHand's MP axis nearest the CMC
+            axis = palm.T @ data.xaxis[model.joint(joints[1]).id]
+            a[1] = a[1] - ((a[1] - a[0]) @ axis) * axis
         np.testing.assert_allclose(hand.digit(d).base_in_palm_m, a[0], atol=1e-9)
         np.testing.assert_allclose(hand.digit(d).lengths_m[:2],
                                    [np.linalg.norm(a[1] - a[0]), np.linalg.norm(a[2] - a[1])],
@@ -103,6 +107,22 @@ def test_oracle_reproduces_myohand_markers_at_rest(clean, side):
     # residuals: the oracle's markers against the trial's (MyoHand's, from MuJoCo) in the lab
     assert np.nanmax(post.residuals_m) < 1e-4, dict(zip(labels, np.nanmax(post.residuals_m, 0)))
     true_q = myohand.true_joint_angles(sim, post.joint_names)[frames]
+    np.testing.assert_allclose(post.q, true_q, atol=np.radians(0.5))
+
+
+@pytest.mark.parametrize("joint", ["mp_flexion_r", "cmc_flexion_r"])
+def test_oracle_follows_myohand_where_our_joints_contain_its_motion(clean, joint):
+    """A motion of MyoHand's thumb MP (our MCP flexion) or CMC flexion (our CMC's three
+    angles) from rest to full grip: the oracle's IK reproduces all 21 markers within 0.1 mm
+    and MyoHand's angles within 0.5 deg."""
+    subject = clean["right"].subject_info
+    rest = myohand._REST_Q[joint]
+    traj = rest + myohand._SYNERGY_Q[joint] * np.sin(np.linspace(0, np.pi, 40)) ** 2
+    sim = myohand.simulate_motion(subject, {joint: traj}, np.random.default_rng(0), skin=NONE)
+    post = solve(sim.trial, myohand.oracle_parameters(sim))
+    assert np.nanmax(post.residuals_m) < 1e-4
+    true_q = myohand.true_joint_angles(sim, post.joint_names)
+    assert np.ptp(true_q, axis=0).max() > 0.3  # it moved (radians)
     np.testing.assert_allclose(post.q, true_q, atol=np.radians(0.5))
 
 
