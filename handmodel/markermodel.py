@@ -1,6 +1,6 @@
 """The marker model: where each marker sits relative to the skeleton (one owner of that fact).
 
-A :class:`MarkerPlacement` puts one marker on one URDF link. Three kinds:
+A :class:`MarkerPlacement` puts one marker on one URDF link. Four kinds:
 
 * ``"segment"``: rigid on its link, at ``offset_m`` in the link frame (the fingertip marker on
   the distal phalanx, the ``WRIST`` marker on the palm);
@@ -82,12 +82,13 @@ class MarkerPlacement:
 
     Attributes:
         label: canonical marker label (e.g. ``INDEX_PIP``).
-        kind: ``"skin"``, ``"segment"`` or ``"centre"`` (module doc).
+        kind: ``"skin"``, ``"segment"``, ``"centre"`` or ``"blend"`` (module doc).
         link: the URDF link carrying it (for a skin marker: the distal segment of its joint).
         offset_m: position in that link's frame at q = 0 (a skin marker: in the link's flexion
             frame, before the blend rotation), in the hand's own coordinates.
         blend: for a skin marker, the fraction of the joint's bend it follows (0.5 bisector,
-            1.0 rigid on the link); 1.0 for the other kinds.
+            1.0 rigid on the link); for a blend marker the fraction of its joints' angles;
+            1.0 for the other kinds.
         depth_m_per_rad: skin marker: change of its depth per radian of bend beyond
             ``bend_ref_rad`` (negative: tissue compression).
         excursion_m_per_rad: skin marker: excursion along the digit per radian of bend.

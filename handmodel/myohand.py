@@ -25,7 +25,10 @@ or :mod:`handmodel.fit`):
 The truth is written in our model's form (:class:`~handmodel.parameters.HandParameters` in the
 palm frame of DESIGN.md: origin at MyoHand's wrist flexion/deviation anchor, x toward the third
 MCP's flexion anchor, y along MCP V -> MCP II, z dorsal), with the true marker placement and
-MyoHand's joint angles in the truth arrays, so that an oracle can be built from them.
+MyoHand's joint angles in the truth arrays. :func:`oracle_parameters` builds the oracle from
+them: MyoHand's true hand in our model's form, its skinned markers included (``"blend"``
+markers of :mod:`handmodel.markermodel`), and :func:`true_joint_angles` MyoHand's motion in
+the oracle's joints.
 """
 
 from __future__ import annotations
