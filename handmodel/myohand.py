@@ -1202,11 +1202,14 @@ def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.nda
     rest (Ry Rz Rx in the oracle's base frame), the thumb MCP's two point the proximal phalanx
     at MyoHand's IP anchor. The wrist is at zero (the trials keep it still).
     """
+    from .kinematics import rpy_matrix
+
     model, oracle = _oracle_of(sim)
     q0 = rest_qpos(model)
     _, xmat, xanchor, xaxis = _poses(model, sim.q)
     origin, palm = _palm_frame(model, xanchor)
-    _, rest_mat, _, _ = (a[0] for a in _poses(model, q0))
+    _, rest_mat, rest_anchor, _ = (a[0] for a in _poses(model, q0))
+    rest_palm = _palm_frame(model, rest_anchor)[1]
     n = sim.q.shape[0]
     out = {name: np.zeros(n) for name in joint_names}
 
@@ -1221,12 +1224,11 @@ def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.nda
     for d in anth.DIGITS:
         names = anth.DIGIT_JOINTS[d]
         rest = oracle.rest_q[d]
-        from .kinematics import rpy_matrix
-
         frame = rpy_matrix(oracle.hand.digit(d).rest_rpy_rad)
         if d == "thumb":
             b = _body_id(model, _CHAINS[d][1])
-            turn = np.einsum("tji,tjk,lk,lm->tim", palm, xmat[:, b], rest_mat[b], palm[0])
+            # the metacarpal's rotation from rest, in the palm frame
+            turn = np.einsum("tji,tjk,lk,lm->tim", palm, xmat[:, b], rest_mat[b], rest_palm)
             m = frame.T @ turn @ frame  # Ry(a) Rz(b) Rx(c)
             out[names[0]] = np.arctan2(-m[:, 2, 0], m[:, 0, 0])
             out[names[1]] = np.arcsin(np.clip(m[:, 1, 0], -1, 1))
