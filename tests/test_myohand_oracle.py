@@ -195,6 +195,9 @@ def test_blend_marker_turns_by_its_weight_of_the_joint(side):
                 c, fr = digit_fk(d, hand.digit(d), q * scale, hand.mirror_sign)
                 expect = c[:, k] + fr[:, k] @ np.array(p.offset_m)
                 np.testing.assert_allclose(pos[:, k], expect, atol=1e-12, err_msg=f"{d} {w}")
+                grouped = kin.evaluate({dd: q if dd == d else np.zeros((5, len(
+                    anth.DIGIT_JOINTS[dd]))) for dd in anth.DIGITS}, jacobian=False)[d][0]
+                np.testing.assert_allclose(grouped[:, k], expect, atol=1e-12)  # IK's path
                 if w == 0.0:  # rigid on the proximal segment: independent of its own joints
                     q2 = q.copy()
                     q2[:, starts == k] += 0.3
