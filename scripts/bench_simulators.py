@@ -119,7 +119,9 @@ def main(argv=None) -> int:
         "segment; fingertip: grand mean error (mm) of `handmodel.evaluate` on the grasp (IK "
         "postures; all markers, and each tip left out of its digit's IK). The oracle is the "
         "true hand with the simulator's own markers in our model's form "
-        "(`handmodel.evaluation.oracle_hand`).\n\n"
+        "(`handmodel.evaluation.oracle_hand`). Why the fit is biased on MyoHand, assumption "
+        "by assumption, and what the data can identify: "
+        "[myohand_geometry.md](myohand_geometry.md).\n\n"
         + "\n".join(lines)
         + "\n\nBars (DESIGN.md): artefact-free grasp <= 0.2 mm; default artefacts grasp + "
         "calibration <= 0.4 mm, grasp alone <= 0.8 mm; bias within +-0.2 mm; on both "
