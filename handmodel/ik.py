@@ -4,20 +4,24 @@ Per frame, weighted robust least squares of the hand's model markers
 (:mod:`handmodel.markermodel`) against the measured ones, over the palm's pose in the lab
 (6 DOF) and the 22 joint angles of the digits, with the joint limits as bounds:
 
-* Gauss-Newton with Levenberg-Marquardt damping (Nielsen's update) on iteratively
-  reweighted residuals (the Cauchy loss by default, scale a few millimetres: a wild marker
-  barely pulls); the bounds by an active set (a joint at its limit whose gradient points
-  outward is held there; a step that would cross a limit stops at it and the other
-  variables are solved again), never by clipping the result;
+* Levenberg-Marquardt on iteratively reweighted residuals (the Cauchy loss by default,
+  scale a few millimetres: a wild marker barely pulls), damping ``lambda`` times the
+  Hessian's diagonal with Nielsen's update, starting at ``LAMBDA_START`` and at least
+  ``LAMBDA_REJECTED`` after a rejected step; the bounds by an active set (a joint at its
+  limit whose gradient points outward is held there; a step that would cross a limit stops
+  at it and the other variables are solved again), never by clipping the result;
 * markers missing in a frame (gaps, NaN) are dropped from that frame's cost;
 * frames are solved in interleaved streams of consecutive frames (``stream_frames``): the
   first frame of a stream starts from a closed-form posture (joint centres from the
   markers, angles from segment directions, :func:`handmodel.posture.closed_form_posture`),
   every other frame from the previous frame's solution (warm start); all streams advance
-  together, vectorized with numpy. Frames that need more than ``stream_iterations`` are
-  continued together at the end, and a frame that still does not converge is solved again
-  from its closed-form start, keeping the better of the two; ``Posture.converged`` flags
-  the rest;
+  together, vectorized with numpy, on Gauss-Newton's model ``J^T W J``. Frames that need
+  more than ``stream_iterations`` are continued together on the full Hessian model
+  (:func:`_add_second_order`: Gauss-Newton's plus the residuals' curvature, which on noisy
+  data dominates in weakly determined directions such as a nearly straight thumb's axial
+  rotation, where Gauss-Newton's steps overshoot and zig-zag for hundreds of iterations),
+  and a frame that still does not converge is solved again from its closed-form start,
+  keeping the better of the two; ``Posture.converged`` flags the rest;
 * the model's marker function (:class:`handmodel.markermodel.MarkerKinematics`) is exact
   for every marker kind and so is its analytic Jacobian (tested against finite differences
   and, for rigid markers, Pinocchio's frame Jacobians). Pinocchio has no batched
@@ -40,10 +44,18 @@ import numpy as np
 
 from . import anthropometry as anth
 from .errors import HandModelError
-from .markermodel import MarkerKinematics, MarkerModel
+from .markermodel import MarkerKinematics, MarkerModel, chain_fk
 from .markers import MarkerTrial
 from .parameters import HandParameters
 
+LAMBDA_START = 1e-3
+"""The damping at a frame's first step (times the Hessian's diagonal)."""
+
+LAMBDA_CONVERGED = 1.0
+"""A step counts for convergence only if damped by at most this (times the diagonal)."""
+
+LAMBDA_REJECTED = 0.1
+"""After a rejected step the damping is at least this: a smaller one barely shortens it."""
 LOSSES = ("cauchy", "huber", "l2")
 
 IK_CHUNK_FRAMES = 20_000
@@ -61,9 +73,15 @@ class IKOptions:
     Attributes:
         loss: robust loss on each marker's 3D residual: "cauchy", "huber" or "l2".
         scale_m: the loss's scale (residuals well below it count as least squares).
-        max_iterations: Gauss-Newton iterations per frame at most.
-        tolerance: a frame has converged when its largest step is below this (rad or m)...
-        cost_tolerance: ... or when a step lowers its cost by less than this fraction.
+        max_iterations: iterations per frame at most (in each of the two solves of a frame
+            the streams leave unconverged: continued, then from the closed form).
+        tolerance: a frame has converged when an accepted step's largest component is below
+            this (rad or m)...
+        cost_tolerance: ... or when an accepted step lowers its cost by less than this
+            fraction of it. ``Posture.converged`` means exactly one of these two held at
+            the frame's last step; in a direction the markers barely determine, the angles
+            may then still be some degrees from the minimum (the cost within about 1e-4 of
+            it on the noisy caliscope keypoints).
         weights: per marker label a weight (default 1).
         exclude: marker labels left out of the cost.
         coupling: per digit ``(a, b)``: its distal joint follows ``a + b * driver`` (DIP from
@@ -76,7 +94,7 @@ class IKOptions:
 
     loss: str = "cauchy"
     scale_m: float = 0.005
-    max_iterations: int = 30
+    max_iterations: int = 100
     tolerance: float = 1e-6
     cost_tolerance: float = 1e-5
     weights: Mapping[str, float] = field(default_factory=dict)
@@ -122,6 +140,7 @@ class _Problem:
     def __init__(self, trial: MarkerTrial, kin: MarkerKinematics, options: IKOptions):
         self.kin = kin
         self.options = options
+        self.second_order = False  # the full Hessian model (set by _solve_frames)
         self.digits = anth.DIGITS
         self.labels = list(kin.labels(None))
         self.slices = {}
@@ -185,7 +204,13 @@ class _Problem:
         k = len(self.kin.palm)
         out[:, :k] = self.kin.palm_positions()
         jac = {}
-        ev = self.kin.evaluate({d: self.full_q(d, q[d]) for d in self.digits})
+        qf = {d: self.full_q(d, q[d]) for d in self.digits}
+        ev = self.kin.evaluate(qf)
+        if self.second_order:  # every joint's Jacobian and axis (for _add_second_order)
+            for d in self.digits:
+                jac["_full" + d] = ev[d][1]
+                jac["_axes" + d] = chain_fk(d, self.kin.params.digit(d), qf[d],
+                                            self.kin.side_sign)[2]  # fmt: skip
         for d in self.digits:
             pos, J = ev[d]
             out[:, self.slices[d]] = pos
@@ -216,15 +241,14 @@ class _Problem:
         return r, rn, w * w0, np.sum(rho * w0, axis=1)
 
 
-def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
-    """One damped Gauss-Newton step for the given frames: new (q, R, o) candidates.
+def _normal_equations(prob: _Problem, P, jac, r, w):
+    """Gauss-Newton's ``H = J^T W J`` (n, nvar, nvar) and the gradient ``g = J^T W r``.
 
     Everything is in the palm frame (residuals, Jacobians): the palm's update is a
     translation ``v`` and a rotation ``w`` in its own frame, ``o + R v`` and ``R exp(w)``,
     so the digits' Jacobians are used as the kinematics gives them.
     """
-    n = len(frames)
-    digits = prob.digits
+    n = len(P)
     nvar = prob.nvar
     M = len(prob.labels)
     Jp = np.empty((n, M, 3, 6))  # w.r.t. the palm's translation and rotation: [I, -[P]x]
@@ -239,7 +263,7 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     g = np.empty((n, nvar))
     H[:, :6, :6] = JpW @ Jpf
     g[:, :6] = (np.swapaxes(Jpf, 1, 2) @ wrf)[..., 0]
-    for d in digits:  # the digits' blocks: each digit's markers depend on its joints only
+    for d in prob.digits:  # the digits' blocks: each digit's markers depend on its joints only
         c = prob.cols[d]
         sl = prob.slices[d]
         rows = slice(3 * sl.start, 3 * sl.stop)
@@ -250,6 +274,23 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
         H[:, c, :6] = JdW @ Jpf[:, rows]
         H[:, :6, c] = np.swapaxes(H[:, c, :6], 1, 2)
         g[:, c] = (JdT @ wrf[:, rows])[..., 0]
+    return H, g
+
+
+def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
+    """One damped step for the given frames: new (q, R, o) candidates, the largest step and
+    the decrease the quadratic model predicts.
+
+    The model is Gauss-Newton's (``prob.second_order`` false: the streams) or the full
+    Hessian's (:func:`_add_second_order`, falling back to Gauss-Newton's in a frame where its
+    damped step is no descent); the bounds by the active set of :func:`_bounded_solve`.
+    """
+    n = len(frames)
+    digits = prob.digits
+    nvar = prob.nvar
+    Hgn, g = _normal_equations(prob, P, jac, r, w)
+    so = prob.second_order
+    H = _add_second_order(prob, Hgn, P, jac, r, w) if so else Hgn
     # active bounds: a joint at a limit whose descent direction (-g) points outward
     x = np.concatenate([q[d][:, prob.free[d]] for d in digits], axis=1)
     lo, hi = prob.lo_free, prob.hi_free
@@ -258,8 +299,8 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     act[:, 6:] = ((x <= lo + eps) & (g[:, 6:] > 0)) | ((x >= hi - eps) & (g[:, 6:] < 0))
     # Levenberg-Marquardt damping, lam times the Hessian's diagonal in the lab's coordinates
     # (the palm's rotation there is R w): the same steps as a solve in the lab frame
-    diag = np.einsum("tii->ti", H).copy()
-    Hrr = H[:, 3:6, 3:6]
+    diag = np.einsum("tii->ti", Hgn).copy()
+    Hrr = Hgn[:, 3:6, 3:6]
     diag[:, 3:6] = np.einsum("tij,tjk,tik->ti", R, Hrr, R)  # diag(R Hrr R^T)
     scale = np.maximum(diag, 1e-9 * np.maximum(diag.max(axis=1, keepdims=True), 1e-12))
     A = H.copy()
@@ -274,6 +315,13 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
     blo[:, 6:] = lo - x
     bhi[:, 6:] = hi - x
     dx = _bounded_solve(A, -g, act, blo, bhi)
+    if so:  # the full model may be indefinite: where its step is no descent, Gauss-Newton's
+        gdx = np.sum(g * dx, axis=1)
+        bad = (gdx >= 0) | (gdx + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx) >= 0)
+        if bad.any():
+            A2 = Hgn[bad] + (A[bad] - H[bad])  # the same damping
+            dx[bad] = _bounded_solve(A2, -g[bad], act[bad], blo[bad], bhi[bad])
+            H[bad] = Hgn[bad]
     # the decrease the quadratic model predicts (for the damping's gain ratio)
     pred = -(np.sum(g * dx, axis=1) + 0.5 * np.einsum("ti,tij,tj->t", dx, H, dx))
     o_new = o + np.einsum("tij,tj->ti", R, dx[:, 0:3])
@@ -290,6 +338,41 @@ def _step(prob: _Problem, q, R, o, frames, P, jac, r, w, lam):
         qd[:, f] = new
         q_new[d] = qd
     return q_new, R_new, o_new, step, pred
+
+
+def _add_second_order(prob: _Problem, H, P, jac, r, w):
+    """``H`` (Gauss-Newton's ``J^T W J``) plus the residuals' curvature ``sum w r . d2p``.
+
+    Gauss-Newton leaves out that term; on noisy data with weakly determined directions (a
+    nearly straight thumb's axial rotation) it is up to 20 times ``J^T W J`` there, and the
+    Gauss-Newton steps overshoot and zig-zag for hundreds of iterations. For a marker turning
+    with joints ``a`` (proximal) and ``b``, ``d2p / da db = W_a x dp/db`` (``W_a`` the joint's
+    axis), so the term is ``W_a . V_b`` with ``V_b = sum_m w_m J_mb x r_m``; the palm's
+    rotation is proximal to every joint (its axes the palm frame's) and its own block is
+    ``sum w (r_a P_b + r_b P_a) / 2 - (r . P) delta_ab``. Exact for rigid markers, for skin
+    markers the rigid part of their motion. The robust loss's weights are held (IRLS).
+    """
+    H = H.copy()
+    rP = np.einsum("tm,tmi,tmj->tij", w, r, P)
+    H[:, 3:6, 3:6] += 0.5 * (rP + np.swapaxes(rP, 1, 2))
+    H[:, 3:6, 3:6] -= np.einsum("tii->t", rP)[:, None, None] * np.eye(3)
+    for d in prob.digits:
+        c, sl, free = prob.cols[d], prob.slices[d], prob.free[d]
+        Jf = np.moveaxis(jac["_full" + d], 3, 2)  # (n, K, joints, 3)
+        V = np.einsum("tk,tkbi->tbi", w[:, sl], np.cross(Jf, r[:, sl, None, :]))  # (n, nf, 3)
+        S = np.einsum("tai,tbi->tab", jac["_axes" + d], V)  # S[a, b] for a <= b
+        nf = S.shape[1]
+        S = np.where(np.triu(np.ones((nf, nf), dtype=bool)), S, np.swapaxes(S, 1, 2))
+        C = np.zeros((nf, len(free)))  # full joints from the free ones (the coupling)
+        C[free, np.arange(len(free))] = 1.0
+        if d in prob.coupling:
+            j, drv, _, b = prob.coupling[d]
+            C[j, list(free).index(drv)] = b
+        H[:, c, c] += C.T @ S @ C
+        X = np.swapaxes(V, 1, 2) @ C  # (n, 3, free): the palm's rotation with the joints
+        H[:, 3:6, c] += X
+        H[:, c, 3:6] += np.swapaxes(X, 1, 2)
+    return H
 
 
 def _bounded_solve(A, rhs, fixed, blo, bhi, rounds: int = 3):
@@ -324,14 +407,16 @@ def _bounded_solve(A, rhs, fixed, blo, bhi, rounds: int = 3):
     return dx
 
 
-def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
-    """Damped Gauss-Newton on the given frames from (q, R, o); returns the solution, the
-    final cost and the converged flag per frame (arrays over ``frames``)."""
+def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None, second_order=True):
+    """Damped Newton steps on the given frames from (q, R, o) (the full Hessian model of
+    :func:`_add_second_order`; ``second_order=False``: Gauss-Newton's); returns the solution,
+    the final cost and the converged flag per frame (arrays over ``frames``)."""
     opt = prob.options
+    prob.second_order = second_order
     q = {d: v.copy() for d, v in q.items()}
     R, o = R.copy(), o.copy()
     n = len(frames)
-    lam = np.full(n, 1e-8)
+    lam = np.full(n, LAMBDA_START)
     nu = np.full(n, 2.0)
     converged = np.zeros(n, dtype=bool)
     P, jac = prob.palm_frame_markers(q, frames)
@@ -345,6 +430,7 @@ def _solve_frames(prob: _Problem, q, R, o, frames, max_iterations=None):
         done, small = _lm_iteration(prob, state, active, fa)
         converged[active[small]] = True
         active = active[~done]
+    prob.second_order = False
     return q, R, o, cost, converged
 
 
@@ -369,7 +455,10 @@ def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
     old = cost[idx]
     gain = (old - cn) / np.maximum(pred, 1e-300)
     better = (cn <= old) & ((gain > 1e-3) | (old - cn <= 1e-14 + 0 * old))
-    small = better & ((step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16))
+    # converged: an accepted step that is small or gains little, and not only because the
+    # damping shortened it (at most LAMBDA_CONVERGED times the diagonal: about the full step)
+    small = better & (lam[idx] <= LAMBDA_CONVERGED)
+    small &= (step < opt.tolerance) | (old - cn <= opt.cost_tolerance * old + 1e-16)
     acc = idx[better]
     for d in q:
         q[d][acc] = qn[d][better]
@@ -381,7 +470,7 @@ def _lm_update(prob, state, idx, qn, Rn, on, Pn, jn, rn_, wn, cn, step, pred):
     lam[acc] = np.maximum(lam[acc] * np.maximum(1 / 3, 1 - (2 * gb - 1) ** 3), 1e-15)
     nu[acc] = 2.0
     rej = idx[~better]
-    lam[rej] = lam[rej] * nu[rej]
+    lam[rej] = np.maximum(lam[rej] * nu[rej], LAMBDA_REJECTED)
     nu[rej] = nu[rej] * 2.0
     return small | (lam[idx] > 1e8), small
 
@@ -402,7 +491,7 @@ def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
     last = np.minimum(heads + seg, T) - 1
     P, jac = prob.palm_frame_markers(q, frame)
     r, _, w, cost = prob.cost_terms(P, R, o, frame)
-    lam, nu, iters = np.full(S, 1e-8), np.full(S, 2.0), np.zeros(S, dtype=int)
+    lam, nu, iters = np.full(S, LAMBDA_START), np.full(S, 2.0), np.zeros(S, dtype=int)
     state = (q, jac, R, o, P, r, w, cost, lam, nu)
     active = np.arange(S)
     while active.size:
@@ -420,7 +509,7 @@ def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
                 frame[nxt] += 1
                 r[nxt], _, w[nxt], cost[nxt] = prob.cost_terms(P[nxt], R[nxt], o[nxt],
                                                                frame[nxt])  # fmt: skip
-                lam[nxt], nu[nxt], iters[nxt] = 1e-8, 2.0, 0
+                lam[nxt], nu[nxt], iters[nxt] = LAMBDA_START, 2.0, 0
         active = np.sort(np.concatenate([active[~done], nxt]))
 
 

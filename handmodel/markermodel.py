@@ -1,6 +1,6 @@
 """The marker model: where each marker sits relative to the skeleton (one owner of that fact).
 
-A :class:`MarkerPlacement` puts one marker on one URDF link. Three kinds:
+A :class:`MarkerPlacement` puts one marker on one URDF link. Four kinds:
 
 * ``"segment"``: rigid on its link, at ``offset_m`` in the link frame (the fingertip marker on
   the distal phalanx, the ``WRIST`` marker on the palm);
@@ -15,7 +15,12 @@ A :class:`MarkerPlacement` puts one marker on one URDF link. Three kinds:
   skin terms included (depth change and excursion along the digit per radian of bend beyond
   ``bend_ref_rad``, the fit's ``skin=`` model). At the base joint (MCP, thumb CMC) the
   proximal side is the back of the hand, whose dorsal normal :attr:`MarkerModel.back_normal`
-  the model carries.
+  the model carries;
+* ``"blend"``: a skin marker over the joint(s) at the origin of its link, skinned to the two
+  segments in joint space: it sits at ``offset_m`` in the frame the link would have with the
+  angles of those joints at ``blend`` times their value (the proximal joints as they are),
+  i.e. it turns by ``blend`` of the joint's rotation about the joint's own axes (the linear
+  blend skinning of an anatomical simulator such as :mod:`handmodel.myohand`).
 
 The flexion axis of a digit is that of :mod:`handmodel.landmarks`: for a finger
 ``unit(z_palm x u1)`` (the MCP flexion axis), for the thumb the y axis of its proximal phalanx
@@ -40,7 +45,7 @@ from .errors import ParameterError
 from .kinematics import _ROT, chain_spec, digit_fk, rpy_matrix
 from .landmarks import back_normal, unit
 
-KINDS = ("skin", "segment", "centre")
+KINDS = ("skin", "segment", "centre", "blend")
 
 SEGMENT_LINKS: dict[str, tuple[str, str, str]] = {
     d: (
@@ -77,12 +82,13 @@ class MarkerPlacement:
 
     Attributes:
         label: canonical marker label (e.g. ``INDEX_PIP``).
-        kind: ``"skin"``, ``"segment"`` or ``"centre"`` (module doc).
+        kind: ``"skin"``, ``"segment"``, ``"centre"`` or ``"blend"`` (module doc).
         link: the URDF link carrying it (for a skin marker: the distal segment of its joint).
         offset_m: position in that link's frame at q = 0 (a skin marker: in the link's flexion
             frame, before the blend rotation), in the hand's own coordinates.
         blend: for a skin marker, the fraction of the joint's bend it follows (0.5 bisector,
-            1.0 rigid on the link); 1.0 for the other kinds.
+            1.0 rigid on the link); for a blend marker the fraction of its joints' angles;
+            1.0 for the other kinds.
         depth_m_per_rad: skin marker: change of its depth per radian of bend beyond
             ``bend_ref_rad`` (negative: tissue compression).
         excursion_m_per_rad: skin marker: excursion along the digit per radian of bend.
@@ -118,9 +124,11 @@ class MarkerPlacement:
             object.__setattr__(self, name, v)
         if not 0.0 <= self.blend <= 1.0:
             raise ParameterError(f"{where}.blend", f"must lie in [0, 1], got {self.blend}")
-        if self.kind == "skin":
+        if self.kind in ("skin", "blend"):
             if self.link == "palm":
                 raise ParameterError(f"{where}.link", "a skin marker sits over a digit joint")
+            if self.kind == "blend" and (self.depth_m_per_rad or self.excursion_m_per_rad):
+                raise ParameterError(f"{where}", "a blend marker has no skin terms")
         elif self.blend != 1.0 or self.depth_m_per_rad or self.excursion_m_per_rad:
             raise ParameterError(
                 f"{where}", f"a {self.kind} marker is rigid: blend 1 and no skin terms"
@@ -146,6 +154,8 @@ class MarkerPlacement:
             "link": self.link,
             "offset_m": list(self.offset_m),
         }
+        if self.kind == "blend":
+            out["blend"] = self.blend
         if self.kind == "skin":
             out.update(
                 blend=self.blend,
@@ -415,8 +425,10 @@ class _Group:
         self.k = k
         self.seg = np.array([link_digit(p.link)[1] for p in pls[0]], dtype=int)
         skin = np.array([p.kind == "skin" for p in pls[0]], dtype=bool)
+        jblend = np.array([p.kind == "blend" for p in pls[0]], dtype=bool)
         self.skin_idx = np.nonzero(skin)[0]
-        self.rigid_idx = np.nonzero(~skin)[0]
+        self.rigid_idx = np.nonzero(~skin & ~jblend)[0]
+        self.blend_idx = np.nonzero(jblend)[0]
 
         def table(attr, idx):  # (len(idx), G, 1)
             return np.array([[getattr(pl[i], attr) for pl in pls] for i in idx],
@@ -429,6 +441,8 @@ class _Group:
 
         ks, kr = self.skin_idx, self.rigid_idx
         self.off_r = offsets(kr)
+        self.off_b = offsets(self.blend_idx)
+        self.blend_b = table("blend", self.blend_idx)  # (kb, G, 1)
         self.off_s = offsets(ks)
         self.sk = self.seg[ks]
         self.blend = table("blend", ks)
@@ -438,9 +452,10 @@ class _Group:
         self.has_skin = bool(np.any(self.rate) or np.any(self.exc))
         self.back = np.array(kin.back)[:, None, None]
 
-    def evaluate(self, q: np.ndarray, jacobian: bool = True):
-        """Markers (3, k, G, T) and Jacobian (3, k, n, G, T) at angles q (n, G, T)."""
-        n, starts, mask = self.n, self.starts, self.mask
+    def _fk(self, q: np.ndarray):
+        """Joint centres (3, 4, G, T), joint axes (3, n, G, T) and the three segment frames
+        (each its columns x, y, z) at angles q (n, G, T)."""
+        n = self.n
         shape = (3, *np.broadcast_shapes(q.shape[1:], self.base.shape[1:]))
         X, Y, Z = self.R0
         L = self.length
@@ -468,6 +483,13 @@ class _Group:
                 X, Y = c * X + s * Y, c * Y - s * X
         frames.append((X, Y, Z))
         C[:, 3] = pos + X * L[seg]
+        return C, W, frames
+
+    def evaluate(self, q: np.ndarray, jacobian: bool = True):
+        """Markers (3, k, G, T) and Jacobian (3, k, n, G, T) at angles q (n, G, T)."""
+        n, starts, mask = self.n, self.starts, self.mask
+        C, W, frames = self._fk(q)
+        shape = C[:, 0].shape
         K = self.k
         P = np.empty((3, K, *shape[1:]))
         J = np.zeros((3, K, n, *shape[1:])) if jacobian else None
@@ -490,6 +512,17 @@ class _Group:
             P[:, ks] = p
             if jacobian:
                 J[:, ks] = dp
+        for b, i in enumerate(self.blend_idx):  # on the chain with its joints' angles scaled
+            k = self.seg[i]
+            own = (starts == k)[:, None, None]
+            scale = np.where(own, self.blend_b[b][None], (starts < k)[:, None, None] * 1.0)
+            Cb, Wb, fb = self._fk(q * scale)  # scale (n, G, 1)
+            o = self.off_b[:, b]
+            pb = Cb[:, k] + o[0] * fb[k][0] + o[1] * fb[k][1] + o[2] * fb[k][2]
+            P[:, i] = pb
+            if jacobian:  # joint j turns it about its axis on that chain, at its scale
+                arm = pb[:, None] - Cb[:, starts]  # (3, n, G, T)
+                J[:, i] = _c3(Wb, arm) * scale
         return P, J
 
     def _skin(self, C, frames, W, jacobian):
@@ -619,8 +652,9 @@ class MarkerKinematics:
         self._single = {d: _Group((d,), self) for d in anth.DIGITS}
         sig: dict = {}
         for d in anth.DIGITS:
-            key = (d == "thumb", tuple((p.kind == "skin", link_digit(p.link)[1])
-                                       for p in self.by_digit[d]))  # fmt: skip
+            kinds = tuple((p.kind == "skin", p.kind == "blend", link_digit(p.link)[1])
+                          for p in self.by_digit[d])  # fmt: skip
+            key = (d == "thumb", kinds)
             sig.setdefault(key, []).append(d)
         self._groups = [self._single[ds[0]] if len(ds) == 1 else _Group(tuple(ds), self)
                         for ds in sig.values()]  # fmt: skip
