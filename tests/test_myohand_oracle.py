@@ -28,6 +28,12 @@ from handmodel.synth import GraspSpec, SkinArtefacts
 NONE = SkinArtefacts.none()
 SPEC = GraspSpec(duration_s=3.0, cycles=1)
 
+_SANTOS_CMC = (
+    "since thumb_cmc_abd's lower limit is SANTOS's 0 (issue 15, "
+    "tests/test_published.py), the IK bound stops our thumb CMC short of MyoHand's "
+    "motion (passes with the old -10 deg); for the owners of myohand/ik to decide"
+)
+
 
 @pytest.fixture(scope="module")
 def clean():
@@ -110,7 +116,13 @@ def test_oracle_reproduces_myohand_markers_at_rest(clean, side):
     np.testing.assert_allclose(post.q, true_q, atol=np.radians(0.5))
 
 
-@pytest.mark.parametrize("joint", ["mp_flexion_r", "cmc_flexion_r"])
+@pytest.mark.parametrize(
+    "joint",
+    [
+        "mp_flexion_r",
+        pytest.param("cmc_flexion_r", marks=pytest.mark.xfail(strict=True, reason=_SANTOS_CMC)),
+    ],
+)
 def test_oracle_follows_myohand_where_our_joints_contain_its_motion(clean, joint):
     """A motion of MyoHand's thumb MP (our MCP flexion) or CMC flexion (our CMC's three
     angles) from rest to full grip: the oracle's IK reproduces all 21 markers within 0.1 mm

@@ -89,12 +89,6 @@ def test_glove_trial_is_sparse(glove_sim):
     assert is_sparse(trial)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="since thumb_mcp_abd's lower limit is SANTOS's 0 (issue 15), the simulated truth "
-    "(thumb MCP abduction 0) sits on the IK's bound and the glove alternation stalls at "
-    "1.38 mm RMS (passes with the old -15 deg bound); for the owner of scaling/ik",
-)
 def test_glove_scaling_recovers_offsets_at_the_true_scale(glove_sim):
     _, model, result = glove_sim
     # stated tolerances (the alternation converges slowly along directions the sparse markers

@@ -892,8 +892,12 @@ def test_registered_start_is_the_palm_pose_of_the_palm_markers():
     from handmodel.markers import MarkerTrial
 
     hand = HandParameters.from_buchholz(0.19, 0.085)
-    palm = (("HAND_TOP", (0.070, -0.012, 0.028)), ("HAND_LEFT", (0.025, 0.018, 0.026)),
-            ("HAND_RIGHT", (0.024, -0.015, 0.027)), ("HAND_BACK", (0.045, 0.002, 0.031)))
+    palm = (
+        ("HAND_TOP", (0.070, -0.012, 0.028)),
+        ("HAND_LEFT", (0.025, 0.018, 0.026)),
+        ("HAND_RIGHT", (0.024, -0.015, 0.027)),
+        ("HAND_BACK", (0.045, 0.002, 0.031)),
+    )
     tip = MarkerPlacement("INDEX_TIP", "segment", "index_distal", (0.02, 0.0, 0.005))
     model = MarkerModel((*(MarkerPlacement(lab, "segment", "palm", xyz) for lab, xyz in palm), tip))
     kin = MarkerKinematics(hand, model)
