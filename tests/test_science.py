@@ -239,7 +239,8 @@ def test_angles_below_the_lower_limit_are_clipped_and_counted(clean):
     measured = true + delta
     below = int(np.sum(measured < lo))
     assert 0 < below < clean.trial.n_frames
-    assert post.clipped == {name: below}
+    # the simulated thumb rests at MCP abduction 0, SANTOS's adduction limit (every frame)
+    assert post.clipped[name] == below and set(post.clipped) <= {name, "thumb_mcp_abd"}
     np.testing.assert_allclose(post.q[:, i], np.maximum(measured, lo), atol=1e-6)
 
 
@@ -360,6 +361,77 @@ def test_skin_sliding_moves_the_markers_distally_by_k_times_the_bend(digit):
     assert along[np.argmax(q[:, 1]), 1] > 0.5 * k  # flexed: distal, millimetres
 
 
+@pytest.mark.parametrize("digit", DIGITS)
+def test_without_artefacts_each_marker_is_on_its_bisector_at_its_depth(digit):
+    """Protects the simulator's marker placement (no artefact): each joint marker is its
+    centre plus depth times the bisector of the dorsal normals (z) of the two segments that
+    meet there, the base joint's proximal normal being the palm's z projected into the joint's
+    plane (the back of the metacarpals); from the true FK frames, not the simulator's code."""
+    truth, sim = _simulate(CLEAN)
+    k = DIGITS.index(digit)
+    qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+    frames = digit_fk(digit, truth.digit(digit), qd, truth.mirror_sign)[1]  # (T, 3, 3, 3)
+    dorsal = frames[..., :, 2]
+    axis = frames[:, 0, :, 1]
+    z = np.array([0.0, 0.0, 1.0]) - np.outer(axis @ np.array([0.0, 0.0, 1.0]), [1.0, 1, 1]) * axis
+    proximal = np.concatenate([z[:, None], dorsal[:, :2]], axis=1)
+    bisector = proximal / np.linalg.norm(proximal, axis=-1, keepdims=True) + dorsal
+    bisector /= np.linalg.norm(bisector, axis=-1, keepdims=True)
+    labels = anth.digit_markers(digit)[:3]
+    m = _in_palm(sim)[:, [sim.trial.index(lab) for lab in labels]]
+    want = sim.centres_in_palm_m[:, k, :3] + np.array(truth.digit(digit).marker_depths_m)[
+        :, None] * bisector  # fmt: skip
+    np.testing.assert_allclose(m, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_wrist_marker_is_on_the_back_normal_at_its_depth(side):
+    """Protects the simulator's wrist marker: it lies ``wrist_depth_m`` from the wrist centre
+    along a dorsal normal perpendicular to the index-little MCP line and to the line from the
+    marker itself to the middle MCP (the back of the hand; DESIGN.md)."""
+    sim = simulate_cohort(1, 32, side, SPEC, CLEAN)[0]
+    p = sim.truth
+    w = _in_palm(sim)[:, sim.trial.index(anth.WRIST_MARKER)]
+    np.testing.assert_allclose(np.linalg.norm(w, axis=-1), p.wrist_depth_m, atol=1e-12)
+    mcp = {d: np.array(p.digit(d).base_in_palm_m) for d in ("index", "middle", "little")}
+    n = w / p.wrist_depth_m
+    np.testing.assert_allclose(n @ (mcp["index"] - mcp["little"]), 0.0, atol=1e-12)
+    np.testing.assert_allclose((mcp["middle"] - w) @ n[0], 0.0, atol=1e-12)
+    assert (n[:, 2] > 0.9).all()  # dorsal
+    assert (n[:, 0] > 0).all()  # leaning distally: n . middle = depth > 0
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_fitters_geometry_inverts_the_simulators_marker_model(side):
+    """Protects the fitter's marker geometry (``landmarks.centres_from_markers``: bisectors,
+    tangents, bends, the palm side of the base joint, the skin terms' signs) against the
+    simulator's independently written model: given the true depths and skin coefficients, the
+    inversion recovers every true joint centre of a trial with sliding and compression
+    (iterated to convergence; landmarks' ``cross(z, axis)`` survivor of issue 15)."""
+    from handmodel.landmarks import centres_from_markers, thumb_axis_reference
+
+    truth = simulate_cohort(1, 31, side, SPEC, CLEAN)[0].truth
+    sim = synth.simulate_calibration(
+        truth, _rng(31), 60.0, 0.6, SkinArtefacts(0.0, 0.003, 0.0, 0.06, False)
+    )
+    palm = _in_palm(sim)
+    z = np.broadcast_to([0.0, 0.0, 1.0], (palm.shape[0], 3))
+    ref = np.broadcast_to(thumb_axis_reference(truth.mirror_sign), z.shape)
+    for k, digit in enumerate(DIGITS):
+        m = palm[:, [sim.trial.index(lab) for lab in anth.digit_markers(digit)]]
+        skin = sim.skin_in_palm[digit]
+        p = truth.digit(digit)
+        c = centres_from_markers(
+            digit, m, np.array(p.marker_depths_m), z, ref if digit == "thumb" else None,
+            iterations=20, tip_height_m=p.tip_height_m,
+            skin=(skin["compression_m_per_rad"], skin["excursion_m_per_rad"],
+                  skin["bend_ref_rad"]),
+        )  # fmt: skip
+        moved = np.abs(m[:, :3] - sim.centres_in_palm_m[:, k, :3]).max()
+        assert moved > 0.005  # the markers are millimetres off the centres
+        np.testing.assert_allclose(c, sim.centres_in_palm_m[:, k], atol=1e-9, err_msg=digit)
+
+
 SIMULATOR_MODULES = ("synth.py",)
 FITTER_MODULES = {"handmodel.fit", "handmodel.landmarks"}
 
@@ -378,11 +450,6 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="synth.py builds its markers with landmarks.py (back_normal, joint_bends, "
-    "joint_normals, joint_tangents, unit): the simulator shares the fitter's geometry",
-)
 @pytest.mark.parametrize("module", SIMULATOR_MODULES)
 def test_no_simulator_imports_the_fitters_geometry(module):
     """Protects the simulators' independence: a simulator that builds its markers with the
@@ -591,3 +658,298 @@ def test_from_dict_defaults_of_optional_keys():
     with pytest.raises(ParameterError) as info:
         HandParameters.from_dict(data)
     assert str(info.value) == "hand_length_m: missing from the parameters file"
+
+
+# ---------------------------------------------------------------------- survivors, second session
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("abc", "line 4 (frame index 2, 0-based), the time column: 'abc' is not a number"),
+        ("nan", "has a missing value in the time column at frame index 2 (0-based)"),
+    ],
+)
+def test_a_bad_time_cell_of_a_csv_trial_is_named(tmp_path, value, message):
+    """Protects ``formats``' messages for the time column of a handmodel CSV (survivors of
+    ``make mutation``): the column's name and the 0-based frame index of the bad cell."""
+    from handmodel.errors import TrialError
+    from handmodel.formats import write_trial
+
+    sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
+    write_trial(sim.trial, tmp_path / "t.csv")
+    lines = (tmp_path / "t.csv").read_text(encoding="utf-8").splitlines()
+    cells = lines[3].split(",")
+    cells[1] = value
+    lines[3] = ",".join(cells)
+    (tmp_path / "b.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(TrialError) as err:
+        load_trial(tmp_path / "b.csv")
+    assert str(err.value) == f"{tmp_path / 'b.csv'}: {message}"
+
+
+def test_palm_quaternions_of_the_ik_table_are_the_rotations():
+    """Protects the palm orientation written by ``ik_table`` (``ik._quaternions``, a survivor
+    of ``make mutation``): the rotation matrix of each quaternion (closed form) is the input
+    rotation, for rotations whose largest component is w, x, y or z."""
+    from handmodel.ik import _quaternions
+
+    rng = _rng(5)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]).transpose(2, 0, 1)  # fmt: skip
+    got = _quaternions(R)
+    same = np.sign(np.sum(got * q, axis=1))[:, None]  # q and -q are the same rotation
+    np.testing.assert_allclose(got, same * q, atol=1e-9)
+    assert set(np.argmax(np.abs(q), axis=1)) == {0, 1, 2, 3}
+
+
+def test_landmarks_joint_normals_are_the_bisectors_of_the_true_chain():
+    """Protects ``landmarks.joint_normals`` (no test of the subset called it once the
+    simulator stopped using it): on a simulated chain, the unit bisector of the two segments'
+    dorsal normals (frame z from the true FK), the base joint's proximal one the palm's z."""
+    from handmodel.landmarks import joint_normals
+
+    sim = simulate_cohort(1, 33, "right", SPEC, CLEAN)[0]
+    for k, digit in enumerate(FINGERS, start=1):
+        qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+        p = sim.truth.digit(digit)
+        frames = digit_fk(digit, p, qd, sim.truth.mirror_sign)[1]
+        c = sim.centres_in_palm_m[:, k]
+        axis = frames[:, 0, :, 1]
+        z = np.broadcast_to([0.0, 0.0, 1.0], (len(c), 3))
+        sides = np.concatenate([z[:, None], frames[..., :, 2]], axis=1)
+        want = sides[:, :-1] + sides[:, 1:]
+        want /= np.linalg.norm(want, axis=-1, keepdims=True)
+        got = joint_normals(c, axis, z, p.tip_height_m)
+        np.testing.assert_allclose(got, want, atol=1e-9, err_msg=digit)
+
+
+def test_marker_placements_round_trip_their_skin_terms():
+    """Protects ``MarkerPlacement.to_dict`` / ``from_dict`` (survivors of ``make mutation``):
+    a skin marker's depth change, excursion and reference bend survive a JSON round trip."""
+    from handmodel.markermodel import MarkerPlacement
+
+    p = MarkerPlacement("index_pip", "skin", "index_middle", (0.0, 0.0, 0.009), 0.5,
+                        -0.0004, 0.0025, 0.21)  # fmt: skip
+    back = MarkerPlacement.from_dict(json.loads(json.dumps(p.to_dict())))
+    assert back == p
+    assert (back.depth_m_per_rad, back.excursion_m_per_rad, back.bend_ref_rad) == (
+        -0.0004, 0.0025, 0.21)  # fmt: skip
+
+
+def test_a_marker_model_contains_only_its_labels():
+    """Protects ``MarkerModel.__contains__`` (a survivor of ``make mutation``): its labels in
+    any case, nothing else, and no non-string."""
+    from handmodel.markermodel import MarkerModel
+
+    model = MarkerModel.from_parameters(HandParameters.from_buchholz(0.19, 0.085))
+    assert "INDEX_PIP" in model and "index_pip" in model
+    assert "NO_SUCH_MARKER" not in model
+    assert 5 not in model
+
+
+def test_the_myohand_grasp_moves_every_joint_it_places_markers_in():
+    """Protects the MyoHand simulator's motion tables (a survivor of ``make mutation``): the
+    grasp synergy names exactly the joints the rest posture names, the thumb's CMC abduction
+    among them, each with a change of at least 0.05 rad but the middle finger's abduction."""
+    from handmodel import myohand
+
+    rest, synergy = myohand._motion_tables()
+    assert set(synergy) == set(rest)
+    assert "cmc_abduction_r" in synergy
+    moving = {k for k, v in synergy.items() if abs(v) >= 0.05}
+    assert len(set(synergy) - moving) == 1  # the middle finger does not abduct
+
+
+def test_keypoint_trial_is_the_true_centres_in_the_lab():
+    """Protects ``synth.keypoint_trial`` (no test of the subset called it): WRIST at the palm
+    origin, every other keypoint the true joint centre moved into the lab (computed here)."""
+    sim = simulate_cohort(1, 34, "left", GraspSpec(duration_s=0.5), CLEAN)[0]
+    kp = synth.keypoint_trial(sim)
+    np.testing.assert_allclose(kp.positions_m[:, kp.index(anth.WRIST_MARKER)], sim.palm_origin_m,
+                               atol=1e-12)  # fmt: skip
+    for k, digit in enumerate(DIGITS):
+        for j, lab in enumerate(anth.digit_markers(digit)):
+            c = sim.centres_in_palm_m[:, k, j]
+            want = np.array([R @ v for R, v in zip(sim.palm_rotation, c)]) + sim.palm_origin_m
+            np.testing.assert_allclose(kp.positions_m[:, kp.index(lab)], want, atol=1e-12)
+    noisy = synth.keypoint_trial(sim, noise_m=0.001, seed=3)
+    dev = noisy.positions_m - kp.positions_m
+    assert 0.0008 < dev.std() < 0.0012
+
+
+def _trc_variant(tmp_path, name: str, edit) -> Path:
+    """A written TRC trial with its header lines (1-based 2 and 3) edited by ``edit``."""
+    from handmodel.formats import write_trial
+
+    sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
+    write_trial(sim.trial, tmp_path / "t.trc")
+    lines = (tmp_path / "t.trc").read_text(encoding="utf-8").split("\n")
+    keys, values = lines[1].split("\t"), lines[2].split("\t")
+    edit(keys, values)
+    lines[1], lines[2] = "\t".join(keys), "\t".join(values)
+    (tmp_path / name).write_text("\n".join(lines), encoding="utf-8")
+    return tmp_path / name
+
+
+def _set_frames(value):
+    def edit(keys, values):
+        values[keys.index("NumFrames")] = value
+
+    return edit
+
+
+def _drop_frames(keys, values):
+    i = keys.index("NumFrames")
+    del keys[i], values[i]
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (_drop_frames, "has a TRC header without NumFrames on line 2"),
+        (_set_frames("1.5"), "line 3 has an invalid NumFrames '1.5'"),
+        # a header claiming more rows than the file can hold: read what is there, then say so
+        (_set_frames("1000000000"),
+         "is a truncated TRC file (the header declares 1000000000 frames, 12 were read)"),
+    ],
+)  # fmt: skip
+def test_trc_header_errors_name_the_field(tmp_path, edit, message):
+    """Protects ``formats``' TRC header checks (survivors of ``make mutation``): a missing or
+    invalid NumFrames named as such, and a header that claims more frames than the file's size
+    allows read without a crash (the row bound is an integer)."""
+    from handmodel.errors import TrialError
+
+    path = _trc_variant(tmp_path, "b.trc", edit)
+    with pytest.raises(TrialError) as err:
+        load_trial(path)
+    assert str(err.value) == f"{path}: {message}"
+
+
+def test_a_rate_that_is_not_a_number_names_the_file(tmp_path):
+    """Protects ``load_trial``'s message for a bad ``rate_hz`` (a survivor of ``make
+    mutation``): one sentence that starts with the file."""
+    from handmodel.errors import TrialError
+    from handmodel.formats import write_trial
+
+    sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
+    path = write_trial(sim.trial, tmp_path / "t.csv")
+    with pytest.raises(TrialError) as err:
+        load_trial(path, rate_hz="fast")
+    assert str(err.value) == f"{path}: the rate 'fast' is not a number"
+
+
+def test_myohand_subjects_keep_their_marker_lifts_within_two_sd():
+    """Protects the MyoHand subject sampler's clipping of the marker lifts (a survivor of
+    ``make mutation``): skin-marker and nail-marker lifts stay within 2 SD of their means, and
+    both sides of that range are reached over 400 subjects."""
+    from handmodel import myohand
+
+    nail, joint = [], []
+    for seed in range(400):
+        s = myohand.sample_subject(_rng(seed), "S01")
+        for d in DIGITS:
+            labels = anth.digit_markers(d)
+            nail.append(s.lift_m[labels[3]])
+            means = myohand._LIFT_MEAN_M["thumb" if d == "thumb" else "finger"]
+            joint += [s.lift_m[labels[k]] - means[k] for k in range(3)]
+    nail_dev = (np.array(nail) - myohand._NAIL_LIFT_MEAN_M) / myohand._NAIL_LIFT_SD_M
+    joint_dev = np.array(joint) / myohand._LIFT_SD_M
+    for dev in (nail_dev, joint_dev):
+        assert dev.max() <= 2 + 1e-9 and dev.min() >= -2 - 1e-9
+        assert dev.max() > 1.999 and dev.min() < -1.999  # the clip is reached (2.3 % a side)
+
+
+def test_myohand_fingertips_touch_the_ball_at_the_grip():
+    """Protects the MyoHand simulator's contact search (``_contact_scale``'s bisection, a
+    survivor of ``make mutation``): at the grip every fingertip marker lies on the contact
+    sphere (ball radius plus the pad offset), within a micrometre."""
+    from handmodel import myohand
+
+    spec = GraspSpec(duration_s=3.0)
+    sim = myohand.simulate_grasp(myohand.MyoHandSubject.nominal("N01"), _rng(1), spec, CLEAN)
+    palm = _in_palm(sim)
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    assert sim.grip_frames.size > 0
+    for d in DIGITS:
+        tip = palm[sim.grip_frames, sim.trial.index(anth.digit_markers(d)[3])]
+        dist = np.linalg.norm(tip - sim.ball_centre_in_palm_m, axis=1)
+        np.testing.assert_allclose(dist, radius, atol=1e-6, err_msg=d)
+
+
+def test_registered_start_is_the_palm_pose_of_the_palm_markers():
+    """Protects ``ik.registered_start`` (the IK's start for a sparse marker set, which no test
+    of the subset called): the rigid pose that moves the model's palm markers onto the
+    measured ones, the previous frame's pose where fewer than three are present (the first
+    good frame's before any), and straight digits."""
+    from handmodel.ik import registered_start
+    from handmodel.kinematics import rpy_matrix
+    from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+    from handmodel.markers import MarkerTrial
+
+    hand = HandParameters.from_buchholz(0.19, 0.085)
+    palm = (
+        ("HAND_TOP", (0.070, -0.012, 0.028)),
+        ("HAND_LEFT", (0.025, 0.018, 0.026)),
+        ("HAND_RIGHT", (0.024, -0.015, 0.027)),
+        ("HAND_BACK", (0.045, 0.002, 0.031)),
+    )
+    tip = MarkerPlacement("INDEX_TIP", "segment", "index_distal", (0.02, 0.0, 0.005))
+    model = MarkerModel((*(MarkerPlacement(lab, "segment", "palm", xyz) for lab, xyz in palm), tip))
+    kin = MarkerKinematics(hand, model)
+    rng = _rng(8)
+    T = 6
+    R = np.stack([rpy_matrix(rng.uniform(-1, 1, 3)) for _ in range(T)])
+    o = rng.normal(0, 0.2, (T, 3))
+    local = np.array([xyz for _, xyz in palm])
+    pos = np.einsum("tij,kj->tki", R, local) + o[:, None]
+    pos = np.concatenate([pos, np.zeros((T, 1, 3))], axis=1)
+    pos[0, :2] = np.nan  # frame 0: two palm markers only -> frame 1's pose
+    pos[3, 1:3] = np.nan  # frame 3: two palm markers only -> frame 2's pose
+    pos[4, 3] = np.nan  # frame 4: three are enough
+    trial = MarkerTrial(pos, (*(lab for lab, _ in palm), "INDEX_TIP"), 60.0, "right")
+    R0, o0, q0 = registered_start(trial, kin)
+    source = [1, 1, 2, 2, 4, 5]
+    np.testing.assert_allclose(R0, R[source], atol=1e-9)
+    np.testing.assert_allclose(o0, o[source], atol=1e-9)
+    assert set(q0) == set(DIGITS)
+    for d in DIGITS:
+        assert q0[d].shape == (T, len(anth.DIGIT_JOINTS[d])) and not q0[d].any()
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_closed_form_posture_is_exact_on_the_simulators_markers(side):
+    """Protects ``posture.closed_form_posture`` on its own (the IK's start; the IK hides its
+    errors by converging anyway; survivors of ``make mutation``): on noise-free markers of the
+    independently written simulator it gives the true palm pose and every true joint angle."""
+    from handmodel.posture import closed_form_posture
+
+    sim = simulate_cohort(1, 3, side, SPEC, CLEAN)[0]
+    R, o, q = closed_form_posture(sim.trial, sim.truth)
+    np.testing.assert_allclose(R, sim.palm_rotation, atol=1e-8)
+    np.testing.assert_allclose(o, sim.palm_origin_m, atol=1e-9)
+    for d in DIGITS:
+        true_q = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+        np.testing.assert_allclose(q[d], true_q, atol=1e-8, err_msg=d)
+
+
+def test_fill_rigid_puts_a_missing_point_back_where_the_rigid_set_has_it():
+    """Protects ``landmarks.fill_rigid`` and its Kabsch fit (the translation's sign, a survivor
+    of ``make mutation``): a rigid set moved through random poses, one point missing in some
+    frames, gets that point back at its true place."""
+    from handmodel.kinematics import rpy_matrix
+    from handmodel.landmarks import fill_rigid
+
+    rng = _rng(9)
+    shape = rng.normal(0, 0.04, (4, 3))
+    R = np.stack([rpy_matrix(rng.uniform(-1, 1, 3)) for _ in range(8)])
+    o = rng.normal(0, 0.3, (8, 3))
+    truth = np.einsum("tij,kj->tki", R, shape) + o[:, None]
+    gappy = truth.copy()
+    gappy[[1, 4, 6], 2] = np.nan
+    gappy[5, 0] = np.nan
+    np.testing.assert_allclose(fill_rigid(gappy), truth, atol=1e-9)

@@ -308,3 +308,66 @@ def test_cli_refuses_to_overwrite(tmp_path, capsys):
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
     assert _synth(tmp_path, "--seed", "9", "--force") == 0
     assert (tmp_path / "S01.truth.json").read_bytes() != before["S01.truth.json"]
+
+
+# ------------------------------------------------------------------ the marker model, one hinge
+@pytest.mark.parametrize(("k", "c"), [(0.0, 0.0), (0.003, 0.0), (0.0, 0.05)])
+def test_one_hinge_marker_in_closed_form(k, c):
+    """Protects synth's marker model on one joint, one artefact at a time: a finger flexed by
+    f about the palm's y at the MCP has its marker at depth d (1 - c (f - f0)) along
+    (sin f/2, 0, cos f/2) and slid k (f - f0) along (cos f/2, 0, -sin f/2) (hand-derived)."""
+    p = HandParameters.from_buchholz(0.19, 0.085).index
+    p = dataclasses.replace(p, base_in_palm_m=(0.08, 0.0, 0.0))
+    f = np.linspace(-0.3, 1.4, 9)
+    q = np.stack([np.zeros_like(f), f, np.zeros_like(f), np.zeros_like(f)], axis=1)
+    centres, frames = digit_fk("index", p, q)
+    depths, f0 = np.array([0.01, 0.009, 0.008]), np.array([0.08, 0.0, 0.0])
+    m = synth.joint_markers(centres, frames, depths, f0, np.full(3, k), c)[:, 0]
+    h = f / 2
+    depth = 0.01 * (1 - c * (f - 0.08))
+    slide = k * (f - 0.08)
+    want = (
+        np.array([0.08, 0.0, 0.0])
+        + depth[:, None] * np.stack([np.sin(h), 0 * h, np.cos(h)], axis=1)
+        + slide[:, None] * np.stack([np.cos(h), 0 * h, -np.sin(h)], axis=1)
+    )
+    np.testing.assert_allclose(m, want, atol=1e-12)
+    flexion = synth.joint_frames(frames)[2]
+    np.testing.assert_allclose(flexion, np.stack([f, 0 * f, 0 * f], axis=1), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_every_digit_can_reach_the_ball(seed):
+    """Protects ``synth.ball_centre`` (its closest approach, a survivor of ``make mutation``):
+    along its grasp path every digit's fingertip comes at least 0.9 mm inside the contact
+    sphere (the placement aims 1 mm inside), computed here along a finer path."""
+    spec = GraspSpec()
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    truth = synth.sample_subject(np.random.default_rng(seed), "S", ("right", "left")[seed % 2])
+    ball = synth.ball_centre(truth, radius)
+    s = np.linspace(0.0, 1.0, 2001)[:, None]
+    for d in anth.DIGITS:
+        q = np.array(synth._EXTENSION[d]) + s * np.array(synth._SYNERGY[d])
+        tips = digit_fk(d, truth.digit(d), q, truth.mirror_sign)[0][:, -1]
+        assert np.linalg.norm(tips - ball, axis=1).min() < radius - 0.0009, d
+
+
+def test_same_seed_same_calibration_trials():
+    """Protects the seeding of the calibration trials (``simulate_study``, a survivor of
+    ``make mutation``): the same seed gives the same calibration markers, another seed others."""
+    spec = GraspSpec(duration_s=0.5)
+    a, b, c = (synth.simulate_study(1, s, "right", spec)[0][1] for s in (4, 4, 5))
+    np.testing.assert_array_equal(a.trial.positions_m, b.trial.positions_m)
+    assert a.trial.positions_m.shape == c.trial.positions_m.shape
+    assert not np.array_equal(a.trial.positions_m, c.trial.positions_m, equal_nan=True)
+
+
+def test_only_index_and_little_mcps_share_their_height():
+    """Protects ``synth.sample_subject``'s MCP heights (a survivor of ``make mutation``): the
+    index and little MCPs share z (the palm frame's definition), the middle's is 0, and the
+    ring's is its own (about -2 mm), in every subject."""
+    for seed in range(8):
+        p = synth.sample_subject(np.random.default_rng(seed), "S")
+        z = {d: p.digit(d).base_in_palm_m[2] for d in anth.DIGITS}
+        assert z["index"] == z["little"] and z["middle"] == 0.0
+        assert z["ring"] != z["index"] and -0.006 < z["ring"] < 0.002
