@@ -69,18 +69,27 @@ def _deg(lo: float, hi: float) -> tuple[float, float]:
 # Wrist and thumb MCP/IP: Eaton Hand clinical norms; finger MCP/PIP/DIP and thumb CMC/MCP:
 # the SANTOS ranges of motion (Pena-Pitarch et al. 2005, OpenRAVE header), with the clinical
 # MCP hyperextension (Eaton: 0-45); PIP 0-100 (SANTOS and Eaton: no hyperextension); thumb
-# CMC and MCP adduction 0, abduction 60 (SANTOS). Finger MCP abduction/adduction as SANTOS
-# reads for each finger: the index and middle abduct toward the thumb (positive), the ring and
-# little abduct away from it (little: abduction 19 ulnar, adduction 33 radial). Forearm and
+# CMC and MCP adduction 0, abduction 60 (SANTOS), the CMC with the stated margin below. Finger
+# MCP abduction/adduction as SANTOS reads for each finger: the index and middle abduct toward
+# the thumb (positive), the ring and little abduct away from it (little: abduction 19 ulnar,
+# adduction 33 radial). Forearm and
 # thumb CMC axial rotation have no published range here and are wide enough for opposition.
 # Positive angles: flexion toward the palm, radial deviation / abduction of a finger toward
 # the thumb, wrist supination, thumb CMC abduction away from the palm.
+THUMB_CMC_ADDUCTION_MARGIN_RAD = math.radians(10)
+"""Adduction allowed beyond SANTOS's 0 at the thumb's CMC (the one limit that is not its
+source's). The joint's zero is the subject's fitted rest orientation (the thumb metacarpal of
+its most extended postures), not SANTOS's reference posture, so a bound at exactly 0 cuts off
+true postures adducted of that rest: MyoHand's own CMC flexion passes it, and an IK bound
+active there leaves noisy frames unconverged (tests/test_myohand_oracle.py,
+tests/test_ik_convergence.py)."""
+
 JOINT_LIMITS_RAD: dict[str, tuple[float, float]] = {
     "wrist_flex": _deg(-70, 75),
     "wrist_dev": _deg(-35, 20),
     "wrist_rot": _deg(-80, 85),
     "thumb_cmc_flex": _deg(-25, 35),
-    "thumb_cmc_abd": _deg(0, 60),
+    "thumb_cmc_abd": (math.radians(0) - THUMB_CMC_ADDUCTION_MARGIN_RAD, math.radians(60)),
     "thumb_cmc_rot": _deg(-45, 60),
     "thumb_mcp_flex": _deg(-10, 55),
     "thumb_mcp_abd": _deg(0, 60),

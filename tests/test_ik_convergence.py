@@ -24,13 +24,6 @@ from handmodel.scaling import keypoint_hand
 
 DATA = Path(__file__).parent / "data" / "caliscope_left_frames" / "xyz_frames_10_29_left.csv"
 
-_SANTOS_CMC = (
-    "since thumb_cmc_abd's lower limit is SANTOS's 0 (issue 15, "
-    "tests/test_published.py), the IK bound is active in this fixture and 300 more "
-    "iterations still lower a frame's cost by > 0.1 % (passes with the old -10 deg); "
-    "for the owners of myohand/ik to decide"
-)
-
 
 @pytest.fixture(scope="module")
 def frames():
@@ -44,7 +37,6 @@ def _start(prob, trial, hand):
     return q0, R0, o0
 
 
-@pytest.mark.xfail(strict=True, reason=_SANTOS_CMC)
 def test_the_defaults_converge_where_gauss_newton_needs_more_than_30_iterations(frames):
     trial, hand = frames
     prob = _Problem(trial, MarkerKinematics(hand), IKOptions())

@@ -28,12 +28,6 @@ from handmodel.synth import GraspSpec, SkinArtefacts
 NONE = SkinArtefacts.none()
 SPEC = GraspSpec(duration_s=3.0, cycles=1)
 
-_SANTOS_CMC = (
-    "since thumb_cmc_abd's lower limit is SANTOS's 0 (issue 15, "
-    "tests/test_published.py), the IK bound stops our thumb CMC short of MyoHand's "
-    "motion (passes with the old -10 deg); for the owners of myohand/ik to decide"
-)
-
 
 @pytest.fixture(scope="module")
 def clean():
@@ -120,7 +114,7 @@ def test_oracle_reproduces_myohand_markers_at_rest(clean, side):
     "joint",
     [
         "mp_flexion_r",
-        pytest.param("cmc_flexion_r", marks=pytest.mark.xfail(strict=True, reason=_SANTOS_CMC)),
+        "cmc_flexion_r",
     ],
 )
 def test_oracle_follows_myohand_where_our_joints_contain_its_motion(clean, joint):

@@ -68,6 +68,12 @@ _SOURCED_LIMITS_DEG = {
 UNSOURCED = {"wrist_rot", "thumb_cmc_rot"}
 
 
+# The one limit the package widens beyond its source, by how much (degrees), and why: the
+# thumb CMC's zero is the fitted rest orientation, not SANTOS's reference posture
+# (anthropometry.THUMB_CMC_ADDUCTION_MARGIN_RAD). Typed here, not read from the package.
+_WIDENED_DEG = {"thumb_cmc_abd": (-10, 0)}
+
+
 def _limit_params():
     return [
         pytest.param(name, lo, hi, source, id=name)
@@ -180,8 +186,10 @@ def rendered() -> dict:
 @pytest.mark.parametrize(("name", "lo", "hi", "source"), _limit_params())
 def test_joint_limits_are_the_published_ones(rendered, name, lo, hi, source):
     """Protects each published range of motion: the package's table, the URDF of both sides
-    and the Pinocchio model all carry it (``source`` names the publication)."""
-    want = (math.radians(lo), math.radians(hi))
+    and the Pinocchio model all carry it (``source`` names the publication), widened only
+    where ``_WIDENED_DEG`` says."""
+    dlo, dhi = _WIDENED_DEG.get(name, (0, 0))
+    want = (math.radians(lo + dlo), math.radians(hi + dhi))
     assert anth.JOINT_LIMITS_RAD[name] == pytest.approx(want, abs=1e-12), source
     for side, (limits, bounds) in rendered.items():
         assert limits[name] == pytest.approx(want, abs=1e-9), (side, source)
