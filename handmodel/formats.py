@@ -160,6 +160,7 @@ def _to_trial(
         source=path,
         subject=raw.subject if raw.subject is not None else _split_prefix(raw.labels),
         markerset=markerset,
+        copy=False,  # the reader's array is handed over (copied only if not contiguous)
     )
     return trial, unit
 
@@ -432,6 +433,7 @@ def _read_trc_raw(path: Path) -> _Raw:
             path,
             xyz_describer(labels, 2, ("Frame#", "Time")),
             min(n_frames, _frames_bound(path, n_values)),
+            lead=2,
         )
         pending: tuple[int, str] | None = None  # the last non-empty line, parsed one late
         for line in lines:
@@ -449,10 +451,8 @@ def _read_trc_raw(path: Path) -> _Raw:
             f"{sink.n_rows} were read)",
             path,
         )
-    data, _ = sink.array()
-    positions = data[:, 2:].reshape(len(data), n_markers, 3)
-    del data
-    return _Raw(positions, labels, rate_hz, unit)
+    _, xyz, _ = sink.split()  # the positions, contiguous: the trial keeps this very array
+    return _Raw(xyz.reshape(len(xyz), n_markers, 3), labels, rate_hz, unit)
 
 
 def _add_trc_row(sink: RowSink, pending: tuple[int, str], n_values: int, path: Path, short: str):
@@ -568,7 +568,7 @@ def _read_csv_raw(path: Path) -> _Raw:
                 )
             labels.append(base)
         n_values = len(header)
-        sink = RowSink(n_values, path, xyz_describer(labels, 2, ("frame", "time")))
+        sink = RowSink(n_values, path, xyz_describer(labels, 2, ("frame", "time")), lead=2)
         pending: tuple[int, list[str]] | None = None
         for record in records:
             if pending is not None:
@@ -579,11 +579,9 @@ def _read_csv_raw(path: Path) -> _Raw:
             _add_csv_row(sink, pending, n_values, path, cut)
     if sink.n_rows < 2:
         raise TrialError("needs at least two rows to tell the sampling rate from the time", path)
-    data, _ = sink.array()
-    rate_hz = _rate_from_times(data[:, 1], path)
-    positions = data[:, 2:].reshape(len(data), len(labels), 3)
-    del data
-    return _Raw(positions, labels, rate_hz, None)
+    head, xyz, _ = sink.split()  # the positions, contiguous: the trial keeps this very array
+    rate_hz = _rate_from_times(head[:, 1], path)
+    return _Raw(xyz.reshape(len(xyz), len(labels), 3), labels, rate_hz, None)
 
 
 def _add_csv_row(sink: RowSink, record: tuple[int, list[str]], n_values: int, path, short):

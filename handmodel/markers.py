@@ -14,7 +14,7 @@ import dataclasses
 import math
 import sys
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -85,7 +85,7 @@ class MarkerTrial:
 
     Attributes:
         positions_m: frames x markers x 3 positions in metres, NaN where a marker is occluded;
-            stored as a read-only float64 copy.
+            stored as a read-only float64 copy (see ``copy``).
         labels: canonical upper-case marker labels, one per marker column.
         rate_hz: sampling rate.
         side: ``"right"``, ``"left"`` or None if unknown.
@@ -103,12 +103,23 @@ class MarkerTrial:
     source: Path | None = None
     subject: str | None = None
     markerset: MarkerSet | None = field(default=None, repr=False)
+    copy: InitVar[bool] = True
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, copy: bool) -> None:
         source = None if self.source is None else Path(self.source)
         object.__setattr__(self, "source", source)
+        given = self.positions_m
         try:
-            positions = np.array(self.positions_m, dtype=np.float64, copy=True)
+            if (
+                not copy
+                and isinstance(given, np.ndarray)
+                and type(given) is np.ndarray
+                and given.dtype == np.float64
+                and given.flags.c_contiguous
+            ):
+                positions = given  # handed over: no second copy of a long trial
+            else:
+                positions = np.array(given, dtype=np.float64, copy=True)
         except (TypeError, ValueError) as exc:
             raise TrialError(f"marker positions are not a numeric array ({exc})", source) from None
         if positions.ndim != 3 or positions.shape[2] != 3:
@@ -270,13 +281,21 @@ class MarkerTrial:
             labels=tuple(self.labels[i] for i in idx),
         )
 
-    def slice_frames(self, start: int | None = None, stop: int | None = None) -> MarkerTrial:
-        """A trial with frames ``start:stop`` (Python slice semantics)."""
-        return dataclasses.replace(self, positions_m=self.positions_m[start:stop])
+    def slice_frames(
+        self, start: int | None = None, stop: int | None = None, copy: bool = True
+    ) -> MarkerTrial:
+        """A trial with frames ``start:stop`` (Python slice semantics).
 
-    def with_positions(self, positions_m: np.ndarray) -> MarkerTrial:
-        """The same trial with other positions (same markers; the frame count may differ)."""
-        return dataclasses.replace(self, positions_m=positions_m)
+        ``copy=False`` shares this trial's (read-only) positions instead of copying them.
+        """
+        return dataclasses.replace(self, positions_m=self.positions_m[start:stop], copy=copy)
+
+    def with_positions(self, positions_m: np.ndarray, copy: bool = True) -> MarkerTrial:
+        """The same trial with other positions (same markers; the frame count may differ).
+
+        ``copy=False`` hands the array over (see the class's ``copy``).
+        """
+        return dataclasses.replace(self, positions_m=positions_m, copy=copy)
 
 
 _MAX_MARKERSET_BYTES = 1 << 20

@@ -214,11 +214,16 @@ def plain_line(line: str) -> bool:
 class RowSink:
     """Rows of numbers collected in fixed-size numpy chunks (memory = the numbers, not text).
 
+    The first ``lead`` columns of each row (frame number, time) are kept apart from the
+    rest, so that :meth:`split` hands back the rest as one C-contiguous array (the positions
+    of a trial, reshaped to frames x markers x 3 without a copy).
+
     Args:
         n_values: numbers per row.
         path: the file, for errors.
         describe: ``describe(column, line_no, row_index)`` says where a cell is.
         capacity_hint: rows to expect (a header's frame count), used for the first chunk only.
+        lead: leading columns kept apart (see above).
     """
 
     def __init__(
@@ -227,21 +232,30 @@ class RowSink:
         path: Path,
         describe: Callable[[int, int, int], str],
         capacity_hint: int | None = None,
+        lead: int = 0,
     ):
         self.n_values = n_values
         self.path = path
         self.describe = describe
+        self.lead = max(0, min(int(lead), n_values))
         # The whole declared length at once (no copy when the rows are put together), but no
         # more than 256 MB for a header that lies (np.empty costs no memory until written).
         most = max(_CHUNK_ROWS, (1 << 28) // (8 * max(1, n_values)))
         first = _CHUNK_ROWS if not capacity_hint else max(1, min(capacity_hint, most))
-        self._chunks: list[np.ndarray] = [np.empty((first, n_values))]
-        self._lines: list[np.ndarray] = [np.empty(first, dtype=np.int64)]
+        self._heads: list[np.ndarray] = []  # chunks of the leading columns
+        self._chunks: list[np.ndarray] = []  # chunks of the other columns
+        self._lines: list[np.ndarray] = []
+        self._new_chunk(first)
         self._fill = 0
         self._rows = 0
         self._block: list[str] = []
         self._block_lines: list[int] = []
         self._block_sep: str | None = None
+
+    def _new_chunk(self, rows: int) -> None:
+        self._heads.append(np.empty((rows, self.lead)))
+        self._chunks.append(np.empty((rows, self.n_values - self.lead)))
+        self._lines.append(np.empty(rows, dtype=np.int64))
 
     @property
     def n_rows(self) -> int:
@@ -278,24 +292,22 @@ class RowSink:
             for line, line_no in zip(block, numbers):
                 self._add(line.split(sep), line_no, False)
             return
-        start = 0
+        start, lead = 0, self.lead
         while start < len(values):
-            chunk = self._room()
-            take = min(len(values) - start, len(chunk) - self._fill)
-            chunk[self._fill : self._fill + take] = values[start : start + take]
-            self._lines[-1][self._fill : self._fill + take] = numbers[start : start + take]
+            self._room()
+            fill = self._fill
+            take = min(len(values) - start, len(self._chunks[-1]) - fill)
+            self._heads[-1][fill : fill + take] = values[start : start + take, :lead]
+            self._chunks[-1][fill : fill + take] = values[start : start + take, lead:]
+            self._lines[-1][fill : fill + take] = numbers[start : start + take]
             self._fill += take
             self._rows += take
             start += take
 
-    def _room(self) -> np.ndarray:
-        chunk = self._chunks[-1]
-        if self._fill == len(chunk):
-            chunk = np.empty((max(_CHUNK_ROWS, len(chunk)), self.n_values))
-            self._chunks.append(chunk)
-            self._lines.append(np.empty(len(chunk), dtype=np.int64))
+    def _room(self) -> None:
+        if self._fill == len(self._chunks[-1]):
+            self._new_chunk(max(_CHUNK_ROWS, len(self._chunks[-1])))
             self._fill = 0
-        return chunk
 
     def add(self, fields: list[str], line_no: int, plain: bool) -> None:
         """Parse one row's cells (exactly ``n_values`` of them) and store it."""
@@ -314,28 +326,48 @@ class RowSink:
                 )
                 for col, text in enumerate(fields)
             ]
-        chunk = self._room()
-        chunk[self._fill] = values
-        if np.isinf(chunk[self._fill]).any():  # 1e999 or 400 digits parse to inf
-            col = int(np.flatnonzero(np.isinf(chunk[self._fill]))[0])
+        row_values = np.array(values, dtype=np.float64)
+        if np.isinf(row_values).any():  # 1e999 or 400 digits parse to inf
+            col = int(np.flatnonzero(np.isinf(row_values))[0])
             where = self.describe(col, line_no, self._rows)
             raise TrialError(
                 f"{where}: {shown(fields[col])} is out of the range of a number", self.path
             )
+        self._room()
+        self._heads[-1][self._fill] = row_values[: self.lead]
+        self._chunks[-1][self._fill] = row_values[self.lead :]
         self._lines[-1][self._fill] = line_no
         self._fill += 1
         self._rows += 1
 
+    def split(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The leading columns (rows x lead), the other columns (rows x (n_values - lead), one
+        C-contiguous array) and the line number of each row; frees the chunks.
+
+        The rows are put together without holding them twice: the result is allocated empty
+        (its pages cost memory only once written) and each chunk is freed once copied.
+        """
+        self._flush()
+        parts = []
+        for chunks in (self._heads, self._chunks, self._lines):
+            chunks[-1] = chunks[-1][: self._fill]
+            if len(chunks) == 1:
+                parts.append(chunks.pop())
+                continue
+            out = np.empty((sum(len(c) for c in chunks), *chunks[0].shape[1:]), chunks[0].dtype)
+            at = 0
+            while chunks:
+                chunk = chunks.pop(0)
+                out[at : at + len(chunk)] = chunk
+                at += len(chunk)
+                del chunk
+            parts.append(out)
+        return parts[0], parts[1], parts[2]
+
     def array(self) -> tuple[np.ndarray, np.ndarray]:
         """All rows (rows x n_values) and the line number of each row; frees the chunks."""
-        self._flush()
-        self._chunks[-1] = self._chunks[-1][: self._fill]
-        self._lines[-1] = self._lines[-1][: self._fill]
-        if len(self._chunks) == 1:
-            data, lines = self._chunks[0], self._lines[0]
-        else:
-            data, lines = np.concatenate(self._chunks), np.concatenate(self._lines)
-        self._chunks, self._lines = [], []
+        head, rest, lines = self.split()
+        data = np.concatenate([head, rest], axis=1) if self.lead else rest
         return data, lines
 
 
