@@ -257,7 +257,7 @@ def cmd_evaluate(args) -> int:
     params, _ = _load_params(Path(args.model))
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
-    truth = synth.load_truth(args.trial)
+    truth = synth.load_truth(args.trial, arrays=False)  # the true hand only
     ev = evaluate(
         trial,
         params,
@@ -265,6 +265,7 @@ def cmd_evaluate(args) -> int:
         args.hand_breadth,
         truth=None if truth is None else truth[0],
         trial_name=Path(args.trial).name,
+        keep_postures=False,  # the table and the JSON need no posture: bounded memory
     )
     size = ev.baseline_size
     print(f"subject {ev.subject}, trial {ev.trial}: fingertip error, mean (SD) mm")

@@ -81,7 +81,10 @@ class ErrorSummary:
         tip_left_out_error_mm: (T, 5) per frame.
         coupling: per digit the ``(a, b)`` of ``distal = a + b * proximal`` used.
         marker_residual_mm: per marker label the median residual (all-marker IK).
-        posture: the all-marker posture; ``strict_posture`` the tip-left-out one.
+        posture: the all-marker posture; ``strict_posture`` the tip-left-out one (None, as
+            ``predicted_tips_m``, when the evaluation did not keep them: a long trial).
+        frames_not_converged: frames in which the all-marker IK did not converge.
+        clipped_frames: per joint, frames of the all-marker IK at a joint limit.
     """
 
     name: str
@@ -97,6 +100,8 @@ class ErrorSummary:
     marker_residual_mm: dict[str, float] = field(default_factory=dict)
     posture: Posture | None = field(default=None, repr=False)
     strict_posture: Posture | None = field(default=None, repr=False)
+    frames_not_converged: int | None = None
+    clipped_frames: dict[str, int] = field(default_factory=dict)
 
     @property
     def tip_left_out_grand_mean_mm(self) -> float:
@@ -118,8 +123,8 @@ class ErrorSummary:
                 "coupling": {d: list(ab) for d, ab in self.coupling.items()},
             }
         out["marker_residual_median_mm"] = self.marker_residual_mm
-        if self.posture is not None and self.posture.converged is not None:
-            out["frames_not_converged"] = int((~self.posture.converged).sum())
+        if self.frames_not_converged is not None:
+            out["frames_not_converged"] = self.frames_not_converged
         return out
 
 
@@ -132,7 +137,8 @@ class Evaluation:
         trial: trial name.
         model, baseline, oracle: the three error summaries (oracle None without a truth).
         baseline_size: how the baseline's hand length and breadth were obtained.
-        posture: the evaluated model's all-marker IK posture (what the viewer shows).
+        posture: the evaluated model's all-marker IK posture (what the viewer shows); None
+            when the evaluation did not keep the postures (``keep_postures``).
         baseline_params: the Buchholz/SANTOS hand of the baseline row.
         clipped_frames: per joint, frames at a joint limit (the IK's bounds).
     """
@@ -143,7 +149,7 @@ class Evaluation:
     baseline: ErrorSummary
     oracle: ErrorSummary | None
     baseline_size: dict
-    posture: Posture = field(repr=False)
+    posture: Posture | None = field(repr=False)
     baseline_params: HandParameters | None = field(default=None, repr=False)
     clipped_frames: dict[str, int] = field(default_factory=dict)
 
@@ -210,14 +216,27 @@ def measured_coupling(posture: Posture) -> dict[str, tuple[float, float]]:
     Least squares over the frames where the digit was measured and the IK converged; a digit
     whose proximal joint barely moves gets the published ratio 2/3 through the origin.
     """
-    out = {}
     ok_frames = posture.converged if posture.converged is not None else True
+    return _coupling(_coupled_angles(posture), posture.valid & np.asarray(ok_frames)[..., None])
+
+
+def _coupled_angles(posture: Posture) -> np.ndarray:
+    """(T, 5, 2) per digit the distal (coupled) and the proximal (driving) joint angle."""
+    out = np.empty((posture.q.shape[0], len(anth.DIGITS), 2))
     for k, d in enumerate(anth.DIGITS):
         j, drv = COUPLED_JOINT["thumb" if d == "thumb" else "finger"]
         names = anth.DIGIT_JOINTS[d]
-        qd = posture.q[:, posture.joint_names.index(names[j])]
-        qp = posture.q[:, posture.joint_names.index(names[drv])]
-        ok = posture.valid[:, k] & ok_frames
+        out[:, k, 0] = posture.q[:, posture.joint_names.index(names[j])]
+        out[:, k, 1] = posture.q[:, posture.joint_names.index(names[drv])]
+    return out
+
+
+def _coupling(angles: np.ndarray, ok_all: np.ndarray) -> dict[str, tuple[float, float]]:
+    """:func:`measured_coupling` from (T, 5, 2) coupled angles and (T, 5) usable frames."""
+    out = {}
+    for k, d in enumerate(anth.DIGITS):
+        qd, qp = angles[:, k, 0], angles[:, k, 1]
+        ok = ok_all[:, k]
         if ok.sum() < 3 or np.ptp(qp[ok]) < np.radians(10):
             out[d] = (0.0, 2.0 / 3.0)
             continue
@@ -227,6 +246,23 @@ def measured_coupling(posture: Posture) -> dict[str, tuple[float, float]]:
     return out
 
 
+CHUNK_FRAMES = 4096
+"""Frames per IK run of an evaluation that does not keep its postures (a multiple of the
+IK's 32-frame streams; bounds the memory of a long trial)."""
+
+
+def _frame_chunks(n_frames: int, keep_postures: bool) -> list[tuple[int, int]]:
+    """The frame ranges the IK runs on: the whole trial when the postures are kept or the
+    trial is short, else blocks of :data:`CHUNK_FRAMES` (a short last one joins its
+    neighbour, so every block has whole streams of 32 frames)."""
+    if keep_postures or n_frames <= CHUNK_FRAMES:
+        return [(0, n_frames)]
+    starts = list(range(0, n_frames, CHUNK_FRAMES))
+    if n_frames - starts[-1] < CHUNK_FRAMES // 2:
+        starts.pop()
+    return [(a, b) for a, b in zip(starts, [*starts[1:], n_frames])]
+
+
 def evaluate_hand(
     trial: MarkerTrial,
     params: HandParameters,
@@ -234,6 +270,7 @@ def evaluate_hand(
     markers: MarkerModel | None = None,
     coupling: str | float = "measured",
     options: IKOptions | None = None,
+    keep_postures: bool = True,
 ) -> ErrorSummary:
     """Fingertip errors of one hand on a trial, both definitions (module doc).
 
@@ -241,19 +278,51 @@ def evaluate_hand(
         trial: the markers.
         params: the hand.
         name: the row ("model", "baseline", "oracle").
-        markers: its marker model (default: the hand's own).
+        markers: its marker model (default: its own).
         coupling: "measured", or a fixed DIP/PIP (IP/MCP) ratio.
         options: IK options (the defaults otherwise).
+        keep_postures: keep both IK postures (and the predicted tips) in the summary. False
+            runs the IK on blocks of :data:`CHUNK_FRAMES` frames of a long trial and keeps
+            only the errors per frame and digit (bounded memory); a trial of at most that
+            many frames gives the same numbers either way.
     """
     options = options or IKOptions()
-    post = estimate_posture(trial, params, anth.JOINT_NAMES, options, markers)
-    cols = _tip_columns(post)
-    err = post.residuals_m[:, cols] * 1000.0
-    err = np.where(post.valid, err, np.nan)
+    T = trial.n_frames
+    chunks = _frame_chunks(T, keep_postures)
+
+    def part(a: int, b: int) -> MarkerTrial:
+        return trial if (a, b) == (0, T) else trial.slice_frames(a, b, copy=False)
+
+    err = np.full((T, len(anth.DIGITS)), np.nan)
+    valid = np.zeros((T, len(anth.DIGITS)), dtype=bool)
+    usable = np.zeros((T, len(anth.DIGITS)), dtype=bool)  # measured and converged
+    angles = np.empty((T, len(anth.DIGITS), 2))
+    residuals = None
+    n_not_converged: int | None = None
+    clipped = dict.fromkeys(anth.JOINT_NAMES, 0)
+    post = None
+    for a, b in chunks:
+        post = estimate_posture(part(a, b), params, anth.JOINT_NAMES, options, markers)
+        cols = _tip_columns(post)
+        if residuals is None:
+            labels, residuals = post.model_labels, np.empty((T, len(post.model_labels)))
+        err[a:b] = np.where(post.valid, post.residuals_m[:, cols] * 1000.0, np.nan)
+        valid[a:b] = post.valid
+        ok_frames = post.converged if post.converged is not None else True
+        usable[a:b] = post.valid & np.asarray(ok_frames)[..., None]
+        angles[a:b] = _coupled_angles(post)
+        residuals[a:b] = post.residuals_m
+        if post.converged is not None:
+            n_not_converged = (n_not_converged or 0) + int((~post.converged).sum())
+        for joint, n in post.clipped.items():
+            clipped[joint] += n
+        if not keep_postures:
+            post = None
     if coupling == "measured":
-        ab = measured_coupling(post)
+        ab = _coupling(angles, usable)
     else:
         ab = {d: (0.0, float(coupling)) for d in anth.DIGITS}
+    del angles, usable
     tips = tuple(anth.digit_markers(d)[3] for d in anth.DIGITS)
     strict_opt = IKOptions(
         loss=options.loss, scale_m=options.scale_m, max_iterations=options.max_iterations,
@@ -261,15 +330,21 @@ def evaluate_hand(
         weights=options.weights, exclude=tuple(options.exclude) + tips, coupling=ab,
         stream_frames=options.stream_frames, stream_iterations=options.stream_iterations,
     )  # fmt: skip
-    strict = estimate_posture(trial, params, anth.JOINT_NAMES, strict_opt, markers)
-    serr = np.where(post.valid, strict.residuals_m[:, cols] * 1000.0, np.nan)
+    serr = np.full((T, len(anth.DIGITS)), np.nan)
+    strict = None
+    for a, b in chunks:
+        strict = estimate_posture(part(a, b), params, anth.JOINT_NAMES, strict_opt, markers)
+        serr[a:b] = np.where(valid[a:b], strict.residuals_m[:, _tip_columns(strict)] * 1000.0,
+                             np.nan)  # fmt: skip
+        if not keep_postures:
+            strict = None
     digits = {d: DigitError.of(err[:, k]) for k, d in enumerate(anth.DIGITS)}
     means = [digits[d].mean_mm for d in anth.DIGITS]
     residual = {
-        lab: float(np.nanmedian(post.residuals_m[:, m]) * 1000.0)
-        if np.isfinite(post.residuals_m[:, m]).any()
+        lab: float(np.nanmedian(residuals[:, m]) * 1000.0)
+        if np.isfinite(residuals[:, m]).any()
         else math.nan
-        for m, lab in enumerate(post.model_labels)
+        for m, lab in enumerate(labels)
     }
     return ErrorSummary(
         name=name,
@@ -278,13 +353,15 @@ def evaluate_hand(
         grand_mean_mm=float(np.mean(means)),
         grand_mean_fingers_mm=float(np.mean(means[1:])),
         error_mm=err,
-        predicted_tips_m=post.model_markers_in_palm_m[:, cols],
+        predicted_tips_m=None if post is None else post.model_markers_in_palm_m[:, cols],
         tip_left_out={d: DigitError.of(serr[:, k]) for k, d in enumerate(anth.DIGITS)},
         tip_left_out_error_mm=serr,
         coupling=ab,
         marker_residual_mm=residual,
         posture=post,
         strict_posture=strict,
+        frames_not_converged=n_not_converged,
+        clipped_frames={j: n for j, n in clipped.items() if n},
     )
 
 
@@ -298,6 +375,7 @@ def evaluate(
     trial_name: str | None = None,
     truth_markers: MarkerModel | None = None,
     coupling: str | float = "measured",
+    keep_postures: bool = True,
 ) -> Evaluation:
     """Fingertip error of a hand on a trial, with the baseline and the oracle.
 
@@ -311,8 +389,12 @@ def evaluate(
         truth_markers: the simulator's marker model of the truth (default: the truth's own,
             e.g. its explicit ``markers``); see :func:`oracle_markers`.
         coupling: the tip-left-out definition's distal-joint coupling ("measured" or a ratio).
+        keep_postures: keep the IK postures (see :func:`evaluate_hand`); False bounds the
+            memory of a long trial (the numbers are the same on a trial of at most
+            :data:`CHUNK_FRAMES` frames) and leaves ``posture`` None.
     """
-    model = evaluate_hand(trial, params, "model", coupling=coupling)
+    keep = keep_postures
+    model = evaluate_hand(trial, params, "model", coupling=coupling, keep_postures=keep)
     if hand_length_m is None or hand_breadth_m is None:
         hand_length_m = hand_length_m or params.hand_length_m
         hand_breadth_m = hand_breadth_m or params.hand_breadth_m
@@ -326,10 +408,12 @@ def evaluate(
     baseline_params = HandParameters.from_buchholz(
         hand_length_m, hand_breadth_m, side=params.side, subject=params.subject
     )
-    baseline = evaluate_hand(trial, baseline_params, "baseline", coupling=coupling)
+    baseline = evaluate_hand(trial, baseline_params, "baseline", coupling=coupling,
+                             keep_postures=keep)  # fmt: skip
     oracle = None
     if truth is not None:
-        oracle = evaluate_hand(trial, truth, "oracle", truth_markers, coupling=coupling)
+        oracle = evaluate_hand(trial, truth, "oracle", truth_markers, coupling=coupling,
+                               keep_postures=keep)  # fmt: skip
     name = trial_name or (trial.source.name if trial.source is not None else "trial")
     return Evaluation(
         subject=params.subject,
@@ -340,7 +424,7 @@ def evaluate(
         baseline_size=size,
         baseline_params=baseline_params,
         posture=model.posture,
-        clipped_frames=model.posture.clipped,
+        clipped_frames=model.clipped_frames,
     )
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import time
 import warnings
@@ -38,6 +39,8 @@ from .outliers import screened_fit
 from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters, size_from_digits
 
 METHODS = ("refined", "esm")
+FRAME_BUDGET = 20_000
+"""Default :attr:`FitOptions.frame_budget`: most frames a fit uses (docs/method.md)."""
 POINTS = ("markers", "centres")  # skin markers over the joints, or joint centres (keypoints)
 # Stated priors of the refined method's skin model (see docs/method.md).
 PRIOR_DEPTH_SD_M = 0.0015  # marker depth around the nominal anthropometric depth
@@ -90,6 +93,10 @@ class FitOptions:
             says its points are joint centres is fitted as "centres" in any case.
         bootstrap: block-bootstrap replicates for the 95 % interval of every length
             (:mod:`handmodel.bootstrap`); 0 for none.
+        frame_budget: most frames a fit uses (bounds its memory and time on long trials): a
+            longer trial is thinned to every k-th frame (the smallest k that fits, times kept:
+            the rate becomes rate / k) and the fit says so in its warnings; a trial of at most
+            this many frames is fitted exactly as it is. 0: no budget.
     """
 
     method: str = "refined"
@@ -109,10 +116,13 @@ class FitOptions:
     nail_height_ratio: float = 0.75
     points: str = "markers"
     bootstrap: int = 0
+    frame_budget: int = FRAME_BUDGET
 
     def __post_init__(self) -> None:
         if self.points not in POINTS or self.bootstrap < 0:
             raise FitError(f"points must be one of {', '.join(POINTS)} and bootstrap >= 0")
+        if self.frame_budget != 0 and self.frame_budget < 100:
+            raise FitError(f"frame_budget must be 0 or at least 100, not {self.frame_budget}")
         if self.method not in METHODS:
             raise FitError(
                 f"unknown fit method {self.method!r}; choose one of {', '.join(METHODS)}"
@@ -471,7 +481,50 @@ def combine_trials(trials: list[MarkerTrial]) -> MarkerTrial:
                        first.subject, first.markerset)  # fmt: skip
 
 
+def thin_frames(trial: MarkerTrial, budget: int) -> tuple[MarkerTrial, str]:
+    """A trial of at most ``budget`` frames: every k-th frame (the smallest such k) at the rate
+    ``rate_hz / k``, so every kept frame keeps its time; and a note saying so. A trial within
+    the budget (or a budget of 0) comes back as it is, with an empty note."""
+    n = trial.n_frames
+    if not budget or n <= budget:
+        return trial, ""
+    k = -(-n // budget)
+    thinned = dataclasses.replace(
+        trial, positions_m=np.ascontiguousarray(trial.positions_m[::k]), rate_hz=trial.rate_hz / k,
+        copy=False,
+    )  # fmt: skip
+    note = (
+        f"the trial has {n} frames, more than the fit's frame budget of {budget}: the fit used "
+        f"one frame in {k} ({thinned.n_frames} frames at {thinned.rate_hz:g} Hz)"
+    )
+    return thinned, note
+
+
+def _with_note(result: FitResult, note: str) -> FitResult:
+    esm = None if result.esm is None else _with_note(result.esm, note)
+    return dataclasses.replace(result, warnings=(note, *result.warnings), esm=esm)
+
+
+def _frame_budget(fit):
+    """Decorate ``fit_trial``: a trial longer than ``options.frame_budget`` is thinned first
+    (:func:`thin_frames`) and the result says so in its warnings."""
+
+    @functools.wraps(fit)
+    def wrapper(trial, subject=None, side=None, options=None, progress=None):
+        budget = (options or FitOptions()).frame_budget
+        if isinstance(trial, (list, tuple)) and len(trial) > 1:
+            trial = combine_trials(list(trial))
+        one = trial[0] if isinstance(trial, (list, tuple)) and trial else trial
+        if not isinstance(one, MarkerTrial) or not budget or one.n_frames <= budget:
+            return fit(trial, subject, side, options, progress)  # as it is
+        thinned, note = thin_frames(one, budget)
+        return _with_note(fit(thinned, subject, side, options, progress), note)
+
+    return wrapper
+
+
 @screened_fit  # outlier frames dropped and reported (handmodel.outliers)
+@_frame_budget  # long trials thinned to the frame budget (FitOptions.frame_budget)
 def fit_trial(
     trial: MarkerTrial | list[MarkerTrial],
     subject: str | None = None,

@@ -742,7 +742,8 @@ def validate_trial(
         track = trial.marker(label)
         track = track[np.all(np.isfinite(track), axis=1)]
         if len(track) >= min_frames:
-            still[label] = (not np.ptp(track, axis=0).any(), track[0], len(track))
+            # the first position copied: a view would keep every marker's track alive
+            still[label] = (not np.ptp(track, axis=0).any(), track[0].copy(), len(track))
     if not all(s for s, _, _ in still.values()):
         for label, (constant, first, n_seen) in still.items():
             if not constant:

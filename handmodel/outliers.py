@@ -105,20 +105,41 @@ class OutlierReport:
         return tuple(out)
 
 
+CHUNK_FRAMES = 2048
+"""Frames per block of the outlier tests (with a halo of 3 frames for the running median, so
+every frame's numbers are those of one pass over the whole trial; bounds their memory)."""
+
+
+def _pair_distances(x: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """(P, T) distances of the marker pairs in each frame of x (T, M, 3)."""
+    out = np.empty((len(pairs), x.shape[0]))
+    for p, (a, b) in enumerate(pairs):
+        out[p] = np.linalg.norm(x[:, a] - x[:, b], axis=1)
+    return out
+
+
 def _bad_lengths(
-    x: np.ndarray, index: dict[str, int], limits: OutlierLimits, dep: np.ndarray
+    x: np.ndarray,
+    dist: np.ndarray,
+    medians: dict[tuple[int, int], tuple[int, float]],
+    limits: OutlierLimits,
+    dep: np.ndarray,
 ) -> np.ndarray:
-    """(T, M) True where a marker's rigid distances are off (``dep``: see _departures)."""
+    """(T, M) True where a marker's rigid distances are off.
+
+    Args:
+        x: (T, M, 3) positions, NaN gaps.
+        dist: (P, T) the pair distances of :func:`_pair_distances`.
+        medians: per usable pair ``(a, b)`` its row in ``dist`` and its median over the whole
+            trial (pairs with fewer than 3 distances are not usable).
+        dep: (T, M) the departures of :func:`_departures`.
+    """
     n_frames, n_markers = x.shape[:2]
-    pairs = [(index[a], index[b]) for a, b in rigid_pairs() if a in index and b in index]
     bad_pair = {}
-    for a, b in pairs:
-        d = np.linalg.norm(x[:, a] - x[:, b], axis=1)
-        if np.isfinite(d).sum() < 3:
-            continue
-        med = float(np.nanmedian(d))
+    for (a, b), (row, med) in medians.items():
+        limit = limits.length_m + limits.length_fraction * med
         with np.errstate(invalid="ignore"):
-            bad_pair[(a, b)] = np.abs(d - med) > limits.length_m + limits.length_fraction * med
+            bad_pair[(a, b)] = np.abs(dist[row] - med) > limit
     n_pairs = np.zeros((n_frames, n_markers), int)
     n_bad = np.zeros((n_frames, n_markers), int)
     for (a, b), bad in bad_pair.items():
@@ -137,22 +158,40 @@ def _bad_lengths(
     return flagged
 
 
-def _departures(x: np.ndarray) -> np.ndarray:
-    """(T, M) distance of each position from its marker's running median over 7 frames.
+def _departures(
+    x: np.ndarray, start: int = 0, stop: int | None = None, n_trial: int | None = None
+) -> np.ndarray:
+    """(stop - start, M) distance of each position of frames ``start:stop`` of x (T, M, 3)
+    from its marker's running median over 7 frames; zeros for a trial (``n_trial`` frames,
+    default T) shorter than that.
 
-    The median follows any smooth motion and ignores runs of up to 3 wild frames.
+    The median follows any smooth motion and ignores runs of up to 3 wild frames. Only the
+    frames ``start - 3`` to ``stop + 3`` of x are read, those beyond its ends taken as its
+    first and last frame: x is the whole trial, or a block of it that holds this 3-frame
+    halo wherever the trial goes on (then every number is that of the whole trial).
     """
     n = x.shape[0]
+    stop = n if stop is None else stop
     half = _WINDOW // 2
-    if n < _WINDOW:
-        return np.zeros(x.shape[:2])
-    padded = np.concatenate([x[:1].repeat(half, 0), x, x[-1:].repeat(half, 0)], axis=0)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, _WINDOW, axis=0)  # T, M, 3, W
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
-        median = np.nanmedian(windows, axis=-1)
+    if (n if n_trial is None else n_trial) < _WINDOW:
+        return np.zeros((stop - start, x.shape[1]))
+    rows = np.clip(np.arange(start - half, stop + half), 0, n - 1)  # edge frames repeated
+    windows = np.sort(np.lib.stride_tricks.sliding_window_view(x[rows], _WINDOW, axis=0))
+    median = _sorted_nanmedian(windows)  # (t, M, 3)
     with np.errstate(invalid="ignore"):
-        return np.nan_to_num(np.linalg.norm(x - median, axis=-1), nan=0.0)
+        return np.nan_to_num(np.linalg.norm(x[start:stop] - median, axis=-1), nan=0.0)
+
+
+def _sorted_nanmedian(windows: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(windows, axis=-1)`` of windows sorted along their last axis (NaNs last),
+    without its copies: the middle value, or the mean of the two middle values; NaN for a
+    window of gaps only."""
+    count = np.sum(~np.isnan(windows), axis=-1, keepdims=True)
+    low = np.take_along_axis(windows, np.maximum((count - 1) // 2, 0), axis=-1)[..., 0]
+    high = np.take_along_axis(windows, np.maximum(count // 2, 0), axis=-1)[..., 0]
+    median = np.where(low == high, low, (low + high) / 2.0)
+    median[count[..., 0] == 0] = np.nan
+    return median
 
 
 def _spikes(dep: np.ndarray, rate_hz: float, limits: OutlierLimits) -> np.ndarray:
@@ -172,27 +211,66 @@ def _far(x: np.ndarray, hand: list[int], limits: OutlierLimits) -> np.ndarray:
     return out
 
 
-def find_outliers(
-    trial: MarkerTrial, limits: OutlierLimits | None = None, name: str | None = None
-) -> OutlierReport:
-    """The outlier frames of every marker of a trial (see the module's docstring)."""
-    limits = limits or OutlierLimits()
-    x = np.asarray(trial.positions_m, float)
+def _finite(x: np.ndarray) -> np.ndarray:
+    """A float copy of positions with every partly non-finite position NaN."""
+    x = np.asarray(x, float)
     with np.errstate(invalid="ignore", over="ignore"):
-        x = np.where(np.isfinite(x).all(axis=-1, keepdims=True), x, np.nan)
+        return np.where(np.isfinite(x).all(axis=-1, keepdims=True), x, np.nan)
+
+
+def find_outliers(
+    trial: MarkerTrial,
+    limits: OutlierLimits | None = None,
+    name: str | None = None,
+    chunk_frames: int = CHUNK_FRAMES,
+) -> OutlierReport:
+    """The outlier frames of every marker of a trial (see the module's docstring).
+
+    The trial is read in blocks of ``chunk_frames`` frames (the result does not depend on it;
+    only the memory does).
+    """
+    limits = limits or OutlierLimits()
+    pos = trial.positions_m
+    n_frames = pos.shape[0]
+    step = max(int(chunk_frames), _WINDOW)
+    blocks = [(a, min(a + step, n_frames)) for a in range(0, n_frames, step)]
     index = {label: i for i, label in enumerate(trial.labels)}
     hand = [index[m] for m in anth.REQUIRED_MARKERS if m in index]
-    far = _far(x, hand, limits)
-    x_far = np.where(far[..., None], np.nan, x)  # wild values would spoil the other tests
-    dep = _departures(x_far)
-    bad = far | _bad_lengths(x_far, index, limits, dep) | _spikes(dep, trial.rate_hz, limits)
+    pairs = [(index[a], index[b]) for a, b in rigid_pairs() if a in index and b in index]
+    # first pass: places no hand reaches, and the rigid distances of the rest (whole trial)
+    far = np.zeros(pos.shape[:2], bool)
+    dist = np.empty((len(pairs), n_frames))
+    for a, b in blocks:
+        x = _finite(pos[a:b])
+        far[a:b] = _far(x, hand, limits)
+        dist[:, a:b] = _pair_distances(np.where(far[a:b, :, None], np.nan, x), pairs)
+    medians = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for row, pair in enumerate(pairs):
+            if np.isfinite(dist[row]).sum() >= 3:
+                medians[pair] = (row, float(np.nanmedian(dist[row])))
+    # second pass: spikes and lengths, per block with the running median's halo
+    half = _WINDOW // 2
+    bad = np.zeros(pos.shape[:2], bool)
+    for a, b in blocks:
+        lo, hi = max(0, a - half), min(n_frames, b + half)
+        # wild values would spoil the other tests
+        x_far = np.where(far[lo:hi, :, None], np.nan, _finite(pos[lo:hi]))
+        dep = _departures(x_far, a - lo, b - lo, n_frames)
+        core = x_far[a - lo : b - lo]
+        bad[a:b] = (
+            far[a:b]
+            | _bad_lengths(core, dist[:, a:b], medians, limits, dep)
+            | _spikes(dep, trial.rate_hz, limits)
+        )
     frames = {
         label: tuple(int(i) for i in np.flatnonzero(bad[:, k]))
         for k, label in enumerate(trial.labels)
         if bad[:, k].any()
     }
     source = name or (str(trial.source) if trial.source is not None else "the trial")
-    return OutlierReport(source, frames, x.shape[0])
+    return OutlierReport(source, frames, n_frames)
 
 
 def drop_outliers(
@@ -213,10 +291,10 @@ def drop_outliers(
     report = find_outliers(trial, limits)
     if not report.frames:
         return trial, ()
-    x = np.array(trial.positions_m, float)
+    x = np.array(trial.positions_m, float)  # the one copy: the caller keeps the original
     for label, frames in report.frames.items():
         x[list(frames), trial.labels.index(label)] = np.nan
-    return trial.with_positions(x), report.warnings()
+    return trial.with_positions(x, copy=False), report.warnings()
 
 
 def absurd_links(

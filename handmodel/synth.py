@@ -547,17 +547,22 @@ def write_simulated(sim: SimulatedTrial, path: str | Path, force: bool = False) 
     return [path, json_path, npz_path]
 
 
-def load_truth(trial_path: str | Path) -> tuple[HandParameters, dict[str, np.ndarray]] | None:
-    """The ground truth beside a trial, or None when there is none."""
+def load_truth(
+    trial_path: str | Path, arrays: bool = True
+) -> tuple[HandParameters, dict[str, np.ndarray]] | None:
+    """The ground truth beside a trial, or None when there is none; ``arrays=False`` leaves
+    the per-frame arrays of the ``.npz`` unread (an empty dict)."""
     json_path, npz_path = truth_paths(trial_path)
     if not json_path.exists():
         return None
     truth = HandParameters.load(json_path)
-    arrays: dict[str, np.ndarray] = {}
+    if not arrays:
+        return truth, {}
+    data: dict[str, np.ndarray] = {}
     if npz_path.exists():
         with np.load(npz_path) as z:
-            arrays = {k: z[k] for k in z.files}
-    return truth, arrays
+            data = {k: z[k] for k in z.files}
+    return truth, data
 
 
 def keypoint_trial(sim: SimulatedTrial, noise_m: float = 0.0, seed: int = 0) -> MarkerTrial:
