@@ -29,22 +29,23 @@ REPO = Path(__file__).resolve().parents[1]
 LIMIT_MB = 400.0
 
 
-def _child_peak_mb(args: list[str], cwd: Path) -> tuple[float, float, int, str]:
-    """Run one child alone; its peak RSS (MB), wall time (s), exit code and last stderr line."""
+def _child_peak_mb(args: list[str], cwd: Path) -> tuple[float, float, float, int, str]:
+    """Run one child alone; its peak RSS (MB), wall time (s), CPU time (s, user + system),
+    exit code and last stderr line."""
     code = (
         "import resource, subprocess, sys, time\n"
         "t = time.perf_counter()\n"
         "p = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n"
         "dt = time.perf_counter() - t\n"
-        "kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
+        "use = resource.getrusage(resource.RUSAGE_CHILDREN)\n"
         "err = (p.stderr.strip().splitlines() or [''])[-1]\n"
-        "print(kb, dt, p.returncode, err, sep='\\t')\n"
+        "print(use.ru_maxrss, dt, use.ru_utime + use.ru_stime, p.returncode, err, sep='\\t')\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=cwd, check=True
     ).stdout.strip()
-    kb, dt, rc, err = ([*out.split("\t"), ""])[:4]
-    return int(kb) / 1024.0, float(dt), int(rc), err
+    kb, dt, cpu, rc, err = ([*out.split("\t"), ""])[:5]
+    return int(kb) / 1024.0, float(dt), float(cpu), int(rc), err
 
 
 def _make_trial(work: Path, frames: int) -> Path:
@@ -84,22 +85,24 @@ def _profile(step: str, trc: Path, model: Path | None) -> str:
     from handmodel.formats import load_trial
 
     trial = load_trial(trc)
-    if step == "fit":
-        from handmodel.fit import fit_trial
+    if step == "fit":  # as `handmodel fit` does it (30 bootstrap replicates)
+        from handmodel.fit import FitOptions, fit_trial
 
-        fit_trial([trial], subject="S01")
-    else:
+        fit_trial([trial], subject="S01", options=FitOptions(bootstrap=30))
+    else:  # as `handmodel evaluate` does it
         from handmodel import synth
         from handmodel.cli import _load_params
         from handmodel.evaluation import evaluate
 
-        truth = synth.load_truth(trc)
-        evaluate(trial, _load_params(model), truth=None if truth is None else truth[0],
-                 trial_name=trc.name)
+        truth = synth.load_truth(trc, arrays=False)
+        evaluate(trial, _load_params(model)[0], truth=None if truth is None else truth[0],
+                 trial_name=trc.name, keep_postures=False)
     done.set()
     watcher.join()
     peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
-    lines = [f"{step}: tracemalloc peak {peak_mb:.0f} MB; at the largest snapshot "
+    size_mb = trial.positions_m.nbytes / 1e6
+    lines = [f"{step}: tracemalloc peak {peak_mb:.0f} MB ({peak_mb / size_mb:.1f} x the "
+             f"positions, {size_mb:.0f} MB); at the largest snapshot "
              f"({best['mb']:.0f} MB) the biggest live allocations were made at:"]
     if best["snap"] is None:
         return "\n".join(lines)
@@ -135,12 +138,14 @@ def main(argv: list[str] | None = None) -> int:
         print(_profile(step, Path(trc), Path(model) if model != "-" else None))
         return 0
 
+    load0 = _load()
     with tempfile.TemporaryDirectory(prefix="hm_bench_memory_") as tmp:
         work = Path(tmp)
         t0 = time.perf_counter()
         trc = _make_trial(work, args.frames)
         size_mb = trc.stat().st_size / 1e6
-        print(f"trial {trc.name}: {size_mb:.0f} MB, made in {time.perf_counter() - t0:.0f} s")
+        print(f"trial {trc.name}: {size_mb:.0f} MB, made in {time.perf_counter() - t0:.0f} s",
+              flush=True)  # fmt: skip
         py = sys.executable
         rows = []
         where: list[str] = []
@@ -152,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             work,
         )
         rows.append(("load_trial", *load))
-        print(rows[-1])
+        print(rows[-1], flush=True)
         if not args.skip_fit:
             model_dir = work / "models"
             fit = _child_peak_mb(
@@ -161,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
                 work,
             )
             rows.append(("handmodel fit", *fit))
-            print(rows[-1])
+            print(rows[-1], flush=True)
             urdf = model_dir / "S01.urdf"
             if urdf.exists():
                 ev = _child_peak_mb(
@@ -170,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
                     work,
                 )
                 rows.append(("handmodel evaluate", *ev))
-                print(rows[-1])
+                print(rows[-1], flush=True)
             if args.where:
                 for name, mb, *_ in rows:
                     step = name.replace("handmodel ", "")
@@ -181,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
                             capture_output=True, text=True, cwd=work,
                         )
                         where.append(report.stdout.strip() or report.stderr.strip()[-500:])
-                        print(where[-1])
+                        print(where[-1], flush=True)
 
     lines = [
         "# Peak memory on a long trial",
@@ -194,12 +199,14 @@ def main(argv: list[str] | None = None) -> int:
         "imports included), measured with `resource.getrusage(RUSAGE_CHILDREN)` of a fresh "
         f"child per row. Target (issue 14): under {LIMIT_MB:.0f} MB.",
         "",
-        "| step | peak RSS (MB) | wall time (s) | exit | under 400 MB |",
-        "|---|---:|---:|---:|---|",
+        f"Load average (1, 5, 15 min) at the start: {load0}; at the end: {_load()}.",
+        "",
+        "| step | peak RSS (MB) | wall time (s) | CPU time (s) | exit | under 400 MB |",
+        "|---|---:|---:|---:|---:|---|",
     ]
-    for name, mb, dt, rc, err in rows:
+    for name, mb, dt, cpu, rc, err in rows:
         ok = "yes" if mb < LIMIT_MB else "**no**"
-        lines.append(f"| {name} | {mb:.0f} | {dt:.1f} | {rc} | {ok} |")
+        lines.append(f"| {name} | {mb:.0f} | {dt:.1f} | {cpu:.1f} | {rc} | {ok} |")
         if rc != 0:
             lines.append(f"|  | error: {err[:120]} | | | |")
     if where:
@@ -213,6 +220,12 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
     return 0
+
+
+def _load() -> str:
+    import os
+
+    return ", ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
 def _cores() -> int:
