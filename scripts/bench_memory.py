@@ -122,6 +122,39 @@ def _profile(step: str, trc: Path, model: Path | None) -> str:
     return "\n".join(lines)
 
 
+def budget_accuracy(
+    seconds: float = 60.0, rate_hz: float = 120.0, thin: int = 10, subjects: int = 3
+) -> list[str]:
+    """What the fit's frame budget costs: phalanx-length RMS error vs the truth of the fit of
+    every frame and of one frame in ``thin`` (the thinning a 200k-frame trial gets), on
+    simulated grasps of ``seconds`` (seeded, ``handmodel synth``'s simulator)."""
+    from handmodel import anthropometry as anth
+    from handmodel.fit import FitOptions, fit_trial
+    from handmodel.synth import GraspSpec, simulate_cohort
+
+    spec = GraspSpec(duration_s=seconds, rate_hz=rate_hz, cycles=max(1, round(seconds / 3)))
+    lines = [f"| subject | frames | RMSE all frames (mm) | RMSE 1 in {thin} (mm) | "
+             "CPU all (s) | CPU thinned (s) |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    sums = [0.0, 0.0]
+    for sim in simulate_cohort(subjects, seed=7, spec=spec):
+        n = sim.trial.n_frames
+        errs, cpus = [], []
+        for budget in (0, -(-n // thin)):
+            c0 = time.process_time()
+            fit = fit_trial(sim.trial, options=FitOptions(frame_budget=budget))
+            cpus.append(time.process_time() - c0)
+            e = [a - b for d in anth.DIGITS for a, b in zip(
+                fit.params.digit(d).lengths_m, sim.truth.digit(d).lengths_m)]  # fmt: skip
+            errs.append(1e3 * float(sum(v * v for v in e) / len(e)) ** 0.5)
+        sums = [sums[0] + errs[0] ** 2, sums[1] + errs[1] ** 2]
+        lines.append(f"| {sim.truth.subject} | {n} | {errs[0]:.3f} | {errs[1]:.3f} | "
+                     f"{cpus[0]:.1f} | {cpus[1]:.1f} |")  # fmt: skip
+        print(lines[-1], flush=True)
+    k = subjects
+    lines.append(f"| all | | {(sums[0] / k) ** 0.5:.3f} | {(sums[1] / k) ** 0.5:.3f} | | |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200_000)
@@ -132,7 +165,15 @@ def main(argv: list[str] | None = None) -> int:
         help="for a step over the limit, also report where its memory goes (tracemalloc)",
     )
     ap.add_argument("--profile", nargs=3, metavar=("STEP", "TRC", "MODEL"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--budget-accuracy", action="store_true",
+        help="only measure what the fit's frame budget costs in accuracy (60 s trials, "
+        "every frame vs one in 10) and print a Markdown table",
+    )  # fmt: skip
     args = ap.parse_args(argv)
+    if args.budget_accuracy:
+        print("\n".join(budget_accuracy()))
+        return 0
     if args.profile:
         step, trc, model = args.profile
         print(_profile(step, Path(trc), Path(model) if model != "-" else None))

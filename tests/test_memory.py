@@ -164,3 +164,29 @@ def test_a_fit_over_the_frame_budget_fits_the_thinned_trial_and_says_so():
         np.testing.assert_allclose(
             result.params.digit(d).lengths_m, sim.truth.digit(d).lengths_m, atol=0.004
         )
+
+
+def test_the_evaluation_in_blocks_is_that_of_the_whole_trial(monkeypatch):
+    from handmodel import evaluation as E
+    from handmodel.ik import IKOptions
+    from handmodel.synth import GraspSpec, simulate_cohort
+
+    sim = simulate_cohort(1, seed=5, spec=GraspSpec(duration_s=11.0, rate_hz=100.0))[0]
+    options = IKOptions(stream_frames=8)  # streams of 8 frames in the whole and in a block
+    whole = E.evaluate_hand(sim.trial, sim.truth, "oracle", options=options)
+    same = E.evaluate_hand(sim.trial, sim.truth, "oracle", options=options, keep_postures=False)
+    assert same.to_dict() == whole.to_dict()  # one block: the very same computation
+    assert same.posture is None and same.clipped_frames == whole.posture.clipped
+    monkeypatch.setattr(E, "CHUNK_FRAMES", 512)
+    assert E._frame_chunks(sim.trial.n_frames, False) == [(0, 512), (512, 1100)]
+    blocks = E.evaluate_hand(sim.trial, sim.truth, "oracle", options=options, keep_postures=False)
+    for a, b in ((whole.error_mm, blocks.error_mm),
+                 (whole.tip_left_out_error_mm, blocks.tip_left_out_error_mm)):  # fmt: skip
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        # within the IK's own convergence tolerance (IKOptions.tolerance, 1 um): the IK's
+        # closed-form starts of frames with gaps and of its retried frames look back to
+        # earlier frames of the same run, which a block cuts short
+        np.testing.assert_allclose(a, b, rtol=0, atol=options.tolerance * 1e3)
+    same_frames = whole.error_mm == blocks.error_mm  # the tip-left-out IK has its coupling
+    assert np.mean(same_frames[np.isfinite(whole.error_mm)]) > 0.95  # from all these frames
+    assert blocks.frames_not_converged == whole.frames_not_converged
