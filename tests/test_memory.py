@@ -178,15 +178,21 @@ def test_the_evaluation_in_blocks_is_that_of_the_whole_trial(monkeypatch):
     assert same.to_dict() == whole.to_dict()  # one block: the very same computation
     assert same.posture is None and same.clipped_frames == whole.posture.clipped
     monkeypatch.setattr(E, "CHUNK_FRAMES", 512)
+    monkeypatch.setattr(E, "WHOLE_FRAMES", 512)
     assert E._frame_chunks(sim.trial.n_frames, False) == [(0, 512), (512, 1100)]
     blocks = E.evaluate_hand(sim.trial, sim.truth, "oracle", options=options, keep_postures=False)
-    for a, b in ((whole.error_mm, blocks.error_mm),
-                 (whole.tip_left_out_error_mm, blocks.tip_left_out_error_mm)):  # fmt: skip
-        assert np.array_equal(np.isnan(a), np.isnan(b))
-        # within the IK's own convergence tolerance (IKOptions.tolerance, 1 um): the IK's
-        # closed-form starts of frames with gaps and of its retried frames look back to
-        # earlier frames of the same run, which a block cuts short
-        np.testing.assert_allclose(a, b, rtol=0, atol=options.tolerance * 1e3)
-    same_frames = whole.error_mm == blocks.error_mm  # the tip-left-out IK has its coupling
-    assert np.mean(same_frames[np.isfinite(whole.error_mm)]) > 0.95  # from all these frames
+    assert blocks.error_mm is None and blocks.posture is None  # nothing per frame kept
     assert blocks.frames_not_converged == whole.frames_not_converged
+    assert blocks.coupling == pytest.approx(whole.coupling, abs=1e-9)
+    # within the IK's own convergence tolerance (IKOptions.tolerance, 1 um): the IK's
+    # closed-form starts of frames with gaps and of its retried frames look back to earlier
+    # frames of the same run, which a block cuts short
+    tol = options.tolerance * 1e3
+    for which in ("digits", "tip_left_out"):
+        for d in anth.DIGITS:
+            a, b = getattr(whole, which)[d], getattr(blocks, which)[d]
+            assert a.n == b.n
+            for f in ("mean_mm", "sd_mm", "median_mm", "p95_mm"):
+                assert getattr(b, f) == pytest.approx(getattr(a, f), abs=tol)
+    for label, value in whole.marker_residual_mm.items():
+        assert blocks.marker_residual_mm[label] == pytest.approx(value, abs=tol, nan_ok=True)
