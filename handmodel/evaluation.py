@@ -83,7 +83,8 @@ class ErrorSummary:
         coupling: per digit the ``(a, b)`` of ``distal = a + b * proximal`` used.
         marker_residual_mm: per marker label the median residual (all-marker IK).
         posture: the all-marker posture; ``strict_posture`` the tip-left-out one (None, as
-            ``predicted_tips_m``, when the evaluation did not keep them: a long trial).
+            ``predicted_tips_m`` and the per-frame errors, when the evaluation did not keep
+            them, ``keep_postures=False``).
         frames_not_converged: frames in which the all-marker IK did not converge.
         clipped_frames: per joint, frames of the all-marker IK at a joint limit.
     """
@@ -247,16 +248,18 @@ def _coupling(angles: np.ndarray, ok_all: np.ndarray) -> dict[str, tuple[float, 
     return out
 
 
-CHUNK_FRAMES = 4096
-"""Frames per IK run of an evaluation that does not keep its postures (a multiple of the
-IK's 32-frame streams; bounds the memory of a long trial)."""
+CHUNK_FRAMES = 2048
+"""Frames per IK run of an evaluation that does not keep its postures, on a trial longer
+than :data:`WHOLE_FRAMES` (a multiple of the IK's 32-frame streams; bounds the memory)."""
+WHOLE_FRAMES = 8192
+"""A trial of at most this many frames is evaluated in one IK run in any case."""
 
 
 def _frame_chunks(n_frames: int, keep_postures: bool) -> list[tuple[int, int]]:
     """The frame ranges the IK runs on: the whole trial when the postures are kept or the
     trial is short, else blocks of :data:`CHUNK_FRAMES` (a short last one joins its
     neighbour, so every block has whole streams of 32 frames)."""
-    if keep_postures or n_frames <= CHUNK_FRAMES:
+    if keep_postures or n_frames <= max(WHOLE_FRAMES, CHUNK_FRAMES):
         return [(0, n_frames)]
     starts = list(range(0, n_frames, CHUNK_FRAMES))
     if n_frames - starts[-1] < CHUNK_FRAMES // 2:
@@ -282,10 +285,10 @@ def evaluate_hand(
         markers: its marker model (default: its own).
         coupling: "measured", or a fixed DIP/PIP (IP/MCP) ratio.
         options: IK options (the defaults otherwise).
-        keep_postures: keep both IK postures (and the predicted tips) in the summary. False
-            runs the IK on blocks of :data:`CHUNK_FRAMES` frames of a long trial and keeps
-            only the errors per frame and digit (bounded memory); a trial of at most that
-            many frames gives the same numbers either way.
+        keep_postures: keep both IK postures, the predicted tips and the errors per frame in
+            the summary. False keeps only the statistics and runs the IK on blocks of
+            :data:`CHUNK_FRAMES` frames of a trial longer than :data:`WHOLE_FRAMES` (bounded
+            memory); a trial of at most that many frames gives the same numbers either way.
     """
     options = options or IKOptions()
     T = trial.n_frames
@@ -353,10 +356,10 @@ def evaluate_hand(
         digits=digits,
         grand_mean_mm=float(np.mean(means)),
         grand_mean_fingers_mm=float(np.mean(means[1:])),
-        error_mm=err,
+        error_mm=err if keep_postures else None,
         predicted_tips_m=None if post is None else post.model_markers_in_palm_m[:, cols],
         tip_left_out={d: DigitError.of(serr[:, k]) for k, d in enumerate(anth.DIGITS)},
-        tip_left_out_error_mm=serr,
+        tip_left_out_error_mm=serr if keep_postures else None,
         coupling=ab,
         marker_residual_mm=residual,
         posture=post,
@@ -392,7 +395,7 @@ def evaluate(
         coupling: the tip-left-out definition's distal-joint coupling ("measured" or a ratio).
         keep_postures: keep the IK postures (see :func:`evaluate_hand`); False bounds the
             memory of a long trial (the numbers are the same on a trial of at most
-            :data:`CHUNK_FRAMES` frames) and leaves ``posture`` None.
+            :data:`WHOLE_FRAMES` frames) and leaves ``posture`` None.
     """
     keep = keep_postures
     model = evaluate_hand(trial, params, "model", coupling=coupling, keep_postures=keep)

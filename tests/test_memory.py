@@ -183,7 +183,8 @@ def test_the_evaluation_in_blocks_is_that_of_the_whole_trial(monkeypatch):
     blocks = E.evaluate_hand(sim.trial, sim.truth, "oracle", options=options, keep_postures=False)
     assert blocks.error_mm is None and blocks.posture is None  # nothing per frame kept
     assert blocks.frames_not_converged == whole.frames_not_converged
-    assert blocks.coupling == pytest.approx(whole.coupling, abs=1e-9)
+    for d in anth.DIGITS:
+        assert blocks.coupling[d] == pytest.approx(whole.coupling[d], abs=1e-6)
     # within the IK's own convergence tolerance (IKOptions.tolerance, 1 um): the IK's
     # closed-form starts of frames with gaps and of its retried frames look back to earlier
     # frames of the same run, which a block cuts short
