@@ -110,7 +110,13 @@ def test_oracle_reproduces_myohand_markers_at_rest(clean, side):
     np.testing.assert_allclose(post.q, true_q, atol=np.radians(0.5))
 
 
-@pytest.mark.parametrize("joint", ["mp_flexion_r", "cmc_flexion_r"])
+@pytest.mark.parametrize(
+    "joint",
+    [
+        "mp_flexion_r",
+        "cmc_flexion_r",
+    ],
+)
 def test_oracle_follows_myohand_where_our_joints_contain_its_motion(clean, joint):
     """A motion of MyoHand's thumb MP (our MCP flexion) or CMC flexion (our CMC's three
     angles) from rest to full grip: the oracle's IK reproduces all 21 markers within 0.1 mm

@@ -67,28 +67,18 @@ _SOURCED_LIMITS_DEG = {
 # anthropometry.py: "wide enough for opposition"). They are not pinned here.
 UNSOURCED = {"wrist_rot", "thumb_cmc_rot"}
 
-# Where the package's limits differ from the source it cites (anthropometry.JOINT_LIMITS_RAD's
-# comment): strict xfails, so that a fix of the table turns them into failures to remove.
-_DEVIATIONS = {
-    "thumb_cmc_abd": "the package allows 10 deg of adduction; SANTOS gives 0",
-    "thumb_mcp_abd": "the package allows 15 deg of adduction; SANTOS gives 0",
-    "little_mcp_abd": "the package has (-33, 19): SANTOS's adduction 33 / abduction 19 swapped "
-    "with respect to the reading used for the ring finger",
-    **{
-        f"{f}_pip_flex": "the package allows 5 deg of PIP hyperextension; SANTOS and Eaton give 0"
-        for f in DIGITS[1:]
-    },
-}
+
+# The one limit the package widens beyond its source, by how much (degrees), and why: the
+# thumb CMC's zero is the fitted rest orientation, not SANTOS's reference posture
+# (anthropometry.THUMB_CMC_ADDUCTION_MARGIN_RAD). Typed here, not read from the package.
+_WIDENED_DEG = {"thumb_cmc_abd": (-10, 0)}
 
 
 def _limit_params():
-    out = []
-    for name, (lo, hi, source) in _SOURCED_LIMITS_DEG.items():
-        marks = ()
-        if name in _DEVIATIONS:
-            marks = pytest.mark.xfail(strict=True, reason=_DEVIATIONS[name])
-        out.append(pytest.param(name, lo, hi, source, marks=marks, id=name))
-    return out
+    return [
+        pytest.param(name, lo, hi, source, id=name)
+        for name, (lo, hi, source) in _SOURCED_LIMITS_DEG.items()
+    ]
 
 
 # The paper (Yang et al.), Table 2: fingertip position error, mean (SD) mm, and the grand means
@@ -196,8 +186,10 @@ def rendered() -> dict:
 @pytest.mark.parametrize(("name", "lo", "hi", "source"), _limit_params())
 def test_joint_limits_are_the_published_ones(rendered, name, lo, hi, source):
     """Protects each published range of motion: the package's table, the URDF of both sides
-    and the Pinocchio model all carry it (``source`` names the publication)."""
-    want = (math.radians(lo), math.radians(hi))
+    and the Pinocchio model all carry it (``source`` names the publication), widened only
+    where ``_WIDENED_DEG`` says."""
+    dlo, dhi = _WIDENED_DEG.get(name, (0, 0))
+    want = (math.radians(lo + dlo), math.radians(hi + dhi))
     assert anth.JOINT_LIMITS_RAD[name] == pytest.approx(want, abs=1e-12), source
     for side, (limits, bounds) in rendered.items():
         assert limits[name] == pytest.approx(want, abs=1e-9), (side, source)
