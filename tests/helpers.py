@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+
+from handmodel import anthropometry as anth
 
 
 def assert_one_line(exc: pytest.ExceptionInfo, *parts: str) -> str:
@@ -12,3 +15,19 @@ def assert_one_line(exc: pytest.ExceptionInfo, *parts: str) -> str:
     for part in parts:
         assert part in text, f"{part!r} not in {text!r}"
     return text
+
+
+def assert_digit_jacobians_match_differences(kin, rng: np.random.Generator) -> None:
+    """Every digit's analytic marker Jacobian of ``kin`` (a MarkerKinematics) equals central
+    differences of its marker positions at random postures, and the markers do move."""
+    for d in anth.DIGITS:
+        n = len(anth.DIGIT_JOINTS[d])
+        q = rng.uniform(-0.1, 0.9, (6, n))
+        _, J = kin.digit_positions_and_jacobian(d, q)
+        h = 1e-6
+        fd = np.stack(
+            [(kin.digit_positions(d, q + h * e) - kin.digit_positions(d, q - h * e)) / (2 * h)
+             for e in np.eye(n)], axis=-1,
+        )  # fmt: skip
+        np.testing.assert_allclose(J, fd, atol=1e-8, err_msg=d)
+        assert np.abs(fd).max() > 0.03

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import assert_one_line
+from helpers import assert_digit_jacobians_match_differences, assert_one_line
 
 from handmodel import anthropometry as anth
 from handmodel import synth
@@ -108,18 +108,7 @@ def test_jacobian_matches_finite_differences(side):
                 "bend_ref_rad": [0.1, 0.2, 0.05]} for d in anth.DIGITS}  # fmt: skip
     rng = np.random.default_rng(1)
     for markers in (None, MarkerModel.from_parameters(truth).with_skin_terms(skin)):
-        kin = MarkerKinematics(truth, markers)
-        for d in anth.DIGITS:
-            n = len(anth.DIGIT_JOINTS[d])
-            q = rng.uniform(-0.1, 0.9, (6, n))
-            _, J = kin.digit_positions_and_jacobian(d, q)
-            h = 1e-6
-            fd = np.stack(
-                [(kin.digit_positions(d, q + h * e) - kin.digit_positions(d, q - h * e)) / (2 * h)
-                 for e in np.eye(n)], axis=-1,
-            )  # fmt: skip
-            np.testing.assert_allclose(J, fd, atol=1e-8, err_msg=d)
-            assert np.abs(fd).max() > 0.03
+        assert_digit_jacobians_match_differences(MarkerKinematics(truth, markers), rng)
 
 
 @pytest.mark.parametrize("side", ["right", "left"])

@@ -13,6 +13,7 @@ import inspect
 import mujoco  # mujoco and myo-sim are in the test extra
 import numpy as np
 import pytest
+from helpers import assert_digit_jacobians_match_differences
 
 import handmodel.fit
 import handmodel.landmarks
@@ -215,18 +216,7 @@ def test_blend_marker_turns_by_its_weight_of_the_joint(side):
 def test_blend_marker_jacobian_matches_finite_differences(side):
     hand, markers = _blend_hand(side, 0.4)
     kin = MarkerKinematics(hand, markers)
-    rng = np.random.default_rng(1)
-    for d in anth.DIGITS:
-        n = len(anth.DIGIT_JOINTS[d])
-        q = rng.uniform(-0.1, 0.9, (6, n))
-        _, J = kin.digit_positions_and_jacobian(d, q)
-        h = 1e-6
-        fd = np.stack(
-            [(kin.digit_positions(d, q + h * e) - kin.digit_positions(d, q - h * e)) / (2 * h)
-             for e in np.eye(n)], axis=-1,
-        )  # fmt: skip
-        np.testing.assert_allclose(J, fd, atol=1e-8, err_msg=d)
-        assert np.abs(fd).max() > 0.03
+    assert_digit_jacobians_match_differences(kin, np.random.default_rng(1))
 
 
 def test_blend_marker_round_trip_and_validation():
