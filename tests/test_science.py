@@ -953,3 +953,83 @@ def test_fill_rigid_puts_a_missing_point_back_where_the_rigid_set_has_it():
     gappy[[1, 4, 6], 2] = np.nan
     gappy[5, 0] = np.nan
     np.testing.assert_allclose(fill_rigid(gappy), truth, atol=1e-9)
+
+
+# ---------------------------------------------------------------------- fit.py's sampled survivors
+@pytest.fixture(scope="module")
+def short_esm_fit():
+    """A quick ESM fit of a 3 s simulated grasp (seed 3) and the trial it came from."""
+    truth = HandParameters.from_buchholz(0.19, 0.085, side="right", subject="S")
+    sim = simulate_grasp(truth, np.random.default_rng(3), GraspSpec(duration_s=3.0))
+    return fit_trial(sim.trial, options=FitOptions(method="esm", seed=0)), sim.trial
+
+
+def test_a_fit_names_its_method_as_the_source_and_its_table_flags_only_skin_models(
+    short_esm_fit,
+):
+    """Protects ``fit._assemble``'s ``source`` (``fit:<method>``, what a parameters file says
+    made it) and ``FitResult.table``'s skin-model flag: an ESM fit has no skin model, so every
+    digit's depths row ends at its unit (sampled survivors of ``make mutation``)."""
+    result, _ = short_esm_fit
+    assert result.params.source == "fit:esm"
+    rows = [r for r in result.table().splitlines() if r.split()[:1] == ["depths"]]
+    assert len(rows) == len(DIGITS)
+    assert all(r.endswith(" mm") for r in rows), rows
+
+
+def test_bend_range_is_the_5_to_95_percentile_spread_of_the_summed_bends():
+    """Protects ``fit._bend_range`` (what decides whether a digit moved enough to identify its
+    depths): a planar chain whose three joints bend by theta / 3 each, theta known per frame."""
+    from handmodel.fit import _bend_range
+
+    theta = np.linspace(0.0, 2.0, 101)
+    step = theta[:, None] / 3 * np.arange(3)[None]  # each segment's heading
+    seg = np.stack([np.cos(step), np.sin(step), np.zeros_like(step)], axis=-1) * 0.03
+    chain = np.concatenate([np.zeros((len(theta), 1, 3)), np.cumsum(seg, axis=1)], axis=1)
+    # segment headings 0, theta/3, 2 theta/3: two joints bend, theta/3 each
+    total = 2 * theta / 3
+    want = np.percentile(total, 95) - np.percentile(total, 5)
+    assert _bend_range(chain) == pytest.approx(want, abs=1e-9)
+
+
+def test_least_squares_jacobian_never_steps_past_the_upper_bound():
+    """Protects ``fit._least_squares``'s one-sided differences: at the upper bound the step
+    goes backward, so the cost is never evaluated outside the box (a sampled survivor)."""
+    from handmodel.fit import _least_squares
+
+    lower, upper = np.zeros(3), np.full(3, 0.01)
+    seen = []
+
+    class Cost:
+        def residuals(self, xs):
+            xs = np.atleast_2d(xs)
+            seen.append(xs.max())
+            return np.concatenate([xs - 0.02, 1e-3 * xs], axis=1)  # pulls every x up
+
+    x, _ = _least_squares(Cost(), upper.copy(), lower, upper)
+    assert max(seen) <= upper.max() + 1e-12
+    np.testing.assert_allclose(x, upper, atol=1e-6)
+
+
+def test_fit_options_accept_the_documented_minimum_generations():
+    """Protects ``FitOptions``' check: 5 generations are allowed, 4 are not (a survivor)."""
+    FitOptions(max_iterations=5)
+    with pytest.raises(handmodel.FitError):
+        FitOptions(max_iterations=4)
+
+
+def test_cost_subset_keeps_every_frame_when_there_are_fewer_than_asked(short_esm_fit):
+    """Protects ``_DigitCost.subset``: a budget at or above the frames (or 0) keeps them all,
+    unrepeated; a smaller one keeps that many, evenly spread (a sampled survivor)."""
+    from handmodel.fit import _DigitCost, _prepare
+
+    _, trial = short_esm_fit
+    chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}
+    prep = _prepare(trial.marker(anth.WRIST_MARKER), chains, 1, anth.NOMINAL_WRIST_DEPTH_M)
+    cost = _DigitCost("index", prep, "esm", 1.0, 0.75)
+    n = cost.markers.shape[0]
+    for budget in (0, n, n + 7):
+        np.testing.assert_array_equal(cost.subset(budget).markers, cost.markers)
+    sub = cost.subset(10).markers
+    assert sub.shape[0] == 10
+    np.testing.assert_array_equal(sub[[0, -1]], cost.markers[[0, -1]])
