@@ -31,3 +31,16 @@ def assert_digit_jacobians_match_differences(kin, rng: np.random.Generator) -> N
         )  # fmt: skip
         np.testing.assert_allclose(J, fd, atol=1e-8, err_msg=d)
         assert np.abs(fd).max() > 0.03
+
+
+def index_abduction_past_a_limit(truth, true_rad: np.ndarray, limit_rad: float):
+    """A copy of ``truth`` whose index rest orientation is turned by ``delta`` about its
+    abduction axis so that about half of the frames' true abductions ``true_rad``, shifted by
+    ``delta``, pass ``limit_rad``; returns ``(params, measured abduction, delta)``."""
+    values = np.unique(np.round(true_rad, 9))
+    assert values.size > 10
+    cut = 0.5 * (values[values.size // 2] + values[values.size // 2 + 1])
+    delta = limit_rad - cut  # frames on the far side of ``cut`` end up past the limit
+    s = truth.mirror_sign
+    params = truth.with_digit("index", rest_rpy_rad=(0.0, 0.0, -s * delta))
+    return params, true_rad + delta, delta

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import index_abduction_past_a_limit
 
 from handmodel import anthropometry as anth
 from handmodel import synth
@@ -137,14 +138,8 @@ def test_angles_beyond_the_limits_are_clipped_and_counted(case):
     name = "index_mcp_abd"
     lo, hi = anth.JOINT_LIMITS_RAD[name]
     true = true_q[:, model.q_index(name)]
-    values = np.unique(np.round(true, 9))
-    assert values.size > 10
-    cut = 0.5 * (values[values.size // 2] + values[values.size // 2 + 1])
-    delta = hi - cut  # frames with a true abduction above ``cut`` end up beyond the limit
-    s = sim.truth.mirror_sign
-    params = sim.truth.with_digit("index", rest_rpy_rad=(0.0, 0.0, -s * delta))
+    params, measured, _ = index_abduction_past_a_limit(sim.truth, true, hi)
     post = estimate_posture(sim.trial, params, model.joint_names)
-    measured = true + delta
     beyond = int(np.sum(measured > hi))
     assert 0 < beyond < sim.trial.n_frames
     # besides the thumb's MCP abduction, which the simulation holds at its limit (0)

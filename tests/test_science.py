@@ -16,6 +16,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from helpers import index_abduction_past_a_limit
 
 import handmodel
 from handmodel import anthropometry as anth
@@ -229,14 +230,8 @@ def test_angles_below_the_lower_limit_are_clipped_and_counted(clean):
     lo = model.lower[i]
     assert lo == pytest.approx(math.radians(-13), abs=1e-9)  # SANTOS (tests/test_published.py)
     true = clean.q[:, clean.joint_names.index(name)]
-    values = np.unique(np.round(true, 9))
-    assert values.size > 10
-    cut = 0.5 * (values[values.size // 2] + values[values.size // 2 + 1])
-    delta = lo - cut  # frames with a true abduction below ``cut`` end up below the limit
-    s = clean.truth.mirror_sign
-    params = clean.truth.with_digit("index", rest_rpy_rad=(0.0, 0.0, -s * delta))
+    params, measured, _ = index_abduction_past_a_limit(clean.truth, true, lo)
     post = estimate_posture(clean.trial, params, model.joint_names)
-    measured = true + delta
     below = int(np.sum(measured < lo))
     assert 0 < below < clean.trial.n_frames
     # the simulated thumb rests at MCP abduction 0, SANTOS's adduction limit (every frame)
