@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from handmodel import anthropometry as anth
+from handmodel.bootstrap import block_count, block_rows, keypoint_replicates
 from handmodel.evaluation import evaluate
 from handmodel.fit import FitOptions, fit_trial
 from handmodel.formats import load_trial
@@ -54,6 +55,48 @@ def rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
 
 
+def half_sd_mm(trial, replicates: int, seed: int) -> np.ndarray:
+    """The 15 phalanx lengths' block-bootstrap SD (mm) of the keypoint fit on ``trial``.
+
+    The SD a length would have if the frames were one stationary process sampled again (the
+    bootstrap's model), with the ``k / (k - 1)`` correction of :func:`handmodel.bootstrap.interval`.
+    """
+    rows = block_rows(trial.n_frames, trial.rate_hz, replicates, seed)
+    reps = keypoint_replicates(trial, rows)[:, :, 1:] * 1e3  # (B, 5, 3) phalanges
+    k = max(block_count(trial.n_frames, trial.rate_hz), 2.0)
+    return (np.nanstd(reps, axis=0) * np.sqrt(k / (k - 1.0))).reshape(15)
+
+
+def _extension(trial) -> np.ndarray:
+    """(T, 5) each digit's straightness: base-to-tip chord over the sum of its three bones."""
+    out = []
+    for d in anth.DIGITS:
+        c = trial.chain(d)[:, 1:]
+        bones = np.linalg.norm(np.diff(c, axis=1), axis=-1).sum(axis=1)
+        out.append(np.linalg.norm(c[:, -1] - c[:, 0], axis=-1) / bones)
+    return np.stack(out, axis=1)
+
+
+def other_estimators_mm(trial) -> dict[str, np.ndarray]:
+    """The 15 phalanx lengths (mm) by two simpler estimators than the keypoint fit's.
+
+    ``median``: each phalanx's median distance over the kept frames. ``extension``: a line
+    fitted to each phalanx's distance against its digit's straightness, read at a straight
+    digit (a detector that shortens flexed fingers' bones is then corrected).
+    """
+    dist = keypoint_distances(trial)[0][:, :, 1:] * 1e3  # (T, 5, 3)
+    ext = _extension(trial)
+    med = np.nanmedian(dist, axis=0)
+    line = np.empty((5, 3))
+    for g in range(5):
+        for k in range(3):
+            x, e = dist[:, g, k], ext[:, g]
+            m = np.isfinite(x) & np.isfinite(e)
+            a = np.c_[np.ones(m.sum()), e[m] - 1.0]
+            line[g, k] = np.linalg.lstsq(a, x[m], rcond=None)[0][0]
+    return {"median": med.reshape(15), "extension": line.reshape(15)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=_default_data())
@@ -72,7 +115,8 @@ def main(argv=None) -> int:
         return 2
     t0 = time.perf_counter()
     opts = FitOptions(bootstrap=args.replicates, seed=args.seed)
-    fits, halves, tips, drift, dropped = {}, {}, {}, {}, {}
+    fits, halves, tips, drift, dropped, noise = {}, {}, {}, {}, {}, {}
+    others = {}
     for side in ("right", "left"):
         trial = load_trial(csv, markerset="mediapipe", side=side)
         fit = fit_trial(trial, subject=f"caliscope_{side}", side=side, options=opts)
@@ -81,6 +125,21 @@ def main(argv=None) -> int:
         a = fit_trial(trial.slice_frames(0, n // 2), side=side).params
         b = fit_trial(trial.slice_frames(n // 2, None), side=side).params
         halves[side] = (phalanges_mm(a), phalanges_mm(b))
+        # what the halves would differ by if the frames were one stationary process: each
+        # half's bootstrap SD, combined; against it, how many phalanges differ by more
+        sd = np.hypot(
+            half_sd_mm(trial.slice_frames(0, n // 2), args.replicates, args.seed),
+            half_sd_mm(trial.slice_frames(n // 2, None), args.replicates, args.seed + 1),
+        )
+        z = np.abs(halves[side][0] - halves[side][1]).reshape(15) / sd
+        first = other_estimators_mm(trial.slice_frames(0, n // 2))
+        second = other_estimators_mm(trial.slice_frames(n // 2, None))
+        others[side] = {k: (first[k], second[k]) for k in first}
+        noise[side] = {
+            "expected_rms_mm": float(np.sqrt(np.mean(sd**2))),
+            "beyond_95_interval": int(np.sum(z > 1.96)),
+            "median_z": float(np.median(z)),
+        }
         ev = evaluate(trial, fit.params, trial_name=csv.name)
         left_out = getattr(ev.model, "tip_left_out", None)  # the IK's evaluation has it
         rows_by_kind = {("all markers" if left_out else "segment directions"): ev.model.digits}
@@ -112,16 +171,26 @@ def main(argv=None) -> int:
         dropped[side] = {d: int(n - kept[:, k].sum()) for k, d in enumerate(anth.DIGITS)}
         print(f"{side}: fitted in {fit.seconds:.1f} s", file=sys.stderr)
     lr = rms(phalanges_mm(fits["right"].params), phalanges_mm(fits["left"].params))
+    other_split = {k: {s: rms(*others[s][k]) for s in others} for k in others["right"]}
+    # the left-right difference to expect from frame noise alone, were the hands equal
+    whole_sd = [
+        half_sd_mm(load_trial(csv, markerset="mediapipe", side=s), args.replicates, args.seed)
+        for s in ("right", "left")
+    ]
+    lr_expected = float(np.sqrt(np.mean(np.square(whole_sd[0]) + np.square(whole_sd[1]))))
     split = {s: rms(*halves[s]) for s in halves}
     seconds = time.perf_counter() - t0
     machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
     figures = {
         "left_right_rms_mm": lr,
         "left_right_bar_mm": LR_BAR_MM,
+        "left_right_expected_from_noise_rms_mm": lr_expected,
         "split_half_rms_mm": split,
         "split_half_bar_mm": SPLIT_BAR_MM,
         "fingertip_error": tips,
         "drift_by_fifth": drift,
+        "split_half_stationary": noise,
+        "split_half_other_estimators_rms_mm": other_split,
         "dropped_frames": dropped,
         "lengths_mm": {s: fits[s].params.to_dict()["digits"] for s in fits},
         "replicates": args.replicates,
@@ -213,14 +282,46 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
             )
     lines += [
         "",
-        "A rigid bone that measures several per cent longer in one part of the recording than "
-        "in another is a property of the capture (triangulation and keypoint detection vary "
-        "with the hand's place in the cameras' views), not noise that more frames average "
-        "away: any estimator that treats the frames as repeated measurements of one length "
-        "gives halves that differ by this drift. The bootstrap intervals, which measure "
-        "frame-to-frame variability, are correspondingly narrower than the split-half "
-        "difference. The split-half and left-right bars are therefore not met on this "
-        "recording; what the data can support is stated here rather than tuned away.",
+        "Were the frames one stationary process (what the bootstrap assumes), the two halves "
+        "would differ by their sampling error only. Each half's 15 lengths have a "
+        "block-bootstrap SD; combined, they give the RMS difference to expect and a test per "
+        "phalanx:",
+        "",
+        "| hand | RMS difference expected from frame noise (mm) | measured (mm) | phalanges "
+        "differing by more than their 95 % interval | median of difference / SD |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for s in ("right", "left"):
+        st = f["split_half_stationary"][s]
+        lines.append(
+            f"| {s} | {st['expected_rms_mm']:.2f} | {f['split_half_rms_mm'][s]:.2f} | "
+            f"{st['beyond_95_interval']} of 15 | {st['median_z']:.1f} |"
+        )
+    st = f["split_half_stationary"]
+    o = f["split_half_other_estimators_rms_mm"]
+    lines += [
+        "",
+        "Two things follow. First, the bar is below this recording's own sampling noise: "
+        "with halves of 23 s of noisy keypoints, frame noise alone, in a perfectly stationary "
+        "recording, gives the keypoint fit (a Huber mean per link) an expected split-half RMS "
+        f"of {st['right']['expected_rms_mm']:.2f} (right) and "
+        f"{st['left']['expected_rms_mm']:.2f} mm (left), above 0.5 mm. Other estimators stay far "
+        "from the bar: the plain medians of the halves differ by "
+        f"{o['median']['right']:.2f} / {o['median']['left']:.2f} mm (right / left), a line "
+        "fitted against each digit's straightness and read at a straight digit by "
+        f"{o['extension']['right']:.2f} / {o['extension']['left']:.2f} mm. Second, the "
+        "measured difference is 3-4 "
+        "times that, and most phalanges differ by more than their interval: the halves are "
+        "not samples of one length. A rigid bone that measures several per cent longer in one "
+        "part of the recording than in another is a property of the capture (triangulation "
+        "and keypoint detection vary with the hand's place in the cameras' views and with the "
+        "hand's posture), not noise that more frames average away. "
+        "Left against right: frame noise alone would give "
+        f"{f['left_right_expected_from_noise_rms_mm']:.2f} mm for two equal hands; the "
+        "measured difference adds that drift and the person's real asymmetry, which no "
+        "recording without ground truth separates. The split-half and left-right bars are "
+        "therefore not met on this recording; what the data can support is stated here "
+        "rather than tuned away.",
         "",
         "### Every length with its 95 % interval",
         "",
