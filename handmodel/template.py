@@ -237,9 +237,10 @@ def check_urdf(text: str, params: HandParameters, where: str = "the URDF") -> No
             if len(a) != len(b) or max((abs(x - y) for x, y in zip(a, b)), default=0.0) > tol:
                 fmt = ", ".join(f"{v * scale:.3f}" for v in a[:3])
                 exp = ", ".join(f"{v * scale:.3f}" for v in b)
+                u = f" {unit}" if unit else ""  # an axis has no unit
                 raise ModelError(
                     f"{where}: joint {name} disagrees with the URDF's embedded parameters "
-                    f"({key} {fmt} {unit}, the parameters give {exp} {unit})".replace(" )", ")")
+                    f"({key} {fmt}{u}, the parameters give {exp}{u})"
                 )
 
 

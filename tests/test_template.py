@@ -242,3 +242,123 @@ def test_template_is_inside_the_package():
     assert path.name == "hand.urdf.xacro" and path.is_file()
     for macro in ("common.xacro", "finger.xacro", "thumb.xacro", "wrist.xacro"):
         assert (path.parent / macro).is_file()
+
+
+# ------------------------------------------------------------- a URDF checked against itself
+@pytest.fixture(scope="module")
+def rendered() -> tuple[HandParameters, str]:
+    p = HandParameters.from_buchholz(0.19, 0.085)
+    return p, render_urdf(p)
+
+
+def _joint_block(text: str, name: str) -> str:
+    return re.search(rf'<joint name="{name}".*?</joint>', text, re.S).group(0)
+
+
+def _nums(values: str, scale: float = 1.0) -> str:
+    """Numbers of an attribute as the error message prints them (3 decimals, in its unit)."""
+    return ", ".join(f"{float(v) * scale:.3f}" for v in values.split())
+
+
+def _load(tmp_path: Path, text: str) -> tuple[Path, str]:
+    from handmodel.template import load_model_urdf
+
+    path = tmp_path / "S01.urdf"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ModelError) as info:
+        load_model_urdf(path)
+    return path, str(info.value)
+
+
+def test_a_urdf_that_is_not_well_formed_names_the_file_and_the_line(tmp_path, rendered):
+    """Protects the parse error of ``load_model_urdf`` / ``check_urdf``: the file and the
+    line of the damage (the line the junk was put on), or the root element of a non-URDF."""
+    from handmodel.template import check_urdf
+
+    params, text = rendered
+    lines = text.splitlines()
+    lines.insert(6, "<joint <")  # line 7
+    path, message = _load(tmp_path, "\n".join(lines))
+    assert message == f"{path}: is not a well-formed URDF (line 7)"
+    with pytest.raises(ModelError) as info:
+        check_urdf("\n".join(lines), params, "upload.urdf")
+    assert str(info.value) == "upload.urdf: is not a well-formed URDF (line 7)"
+    path, message = _load(tmp_path, "<?xml version='1.0'?>\n<sdf version='1.6'/>\n")
+    assert message == f"{path}: is not a URDF (its root element is <sdf>)"
+
+
+def test_a_joint_on_other_links_is_named_with_both_links(tmp_path, rendered):
+    """Protects the structure check (parent and child links of every joint)."""
+    _, text = rendered
+    block = _joint_block(text, "index_pip_flex")
+    parent = ET.fromstring(block).find("parent").get("link")
+    child = ET.fromstring(block).find("child").get("link")
+    assert (parent, child) == ("index_proximal", "index_middle")
+    moved = block.replace(f'<parent link="{parent}"/>', '<parent link="palm"/>')
+    path, message = _load(tmp_path, text.replace(block, moved))
+    assert message == (f"{path}: joint index_pip_flex: its parent is 'palm', the embedded "
+                       "parameters say 'index_proximal'")  # fmt: skip
+    moved = block.replace(f'<child link="{child}"/>', '<child link="index_distal"/>')
+    path, message = _load(tmp_path, text.replace(block, moved))
+    assert message == (f"{path}: joint index_pip_flex: its child is 'index_distal', the "
+                       "embedded parameters say 'index_middle'")  # fmt: skip
+    retyped = block.replace('type="revolute"', 'type="fixed"')
+    path, message = _load(tmp_path, text.replace(block, retyped))
+    assert message == (f"{path}: joint index_pip_flex: its type is 'fixed', the embedded "
+                       "parameters say 'revolute'")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("joint", "tag", "attr", "value", "key", "scale", "unit"),
+    [
+        ("index_pip_flex", "origin", "xyz", "0.09655 0 0", "xyz", 1e3, " mm"),
+        ("ring_mcp_abd", "origin", "rpy", "0 0.2 0", "rpy", 1.0, " rad"),
+        ("middle_mcp_flex", "axis", "xyz", "1 0 0", "axis", 1.0, ""),
+        ("thumb_ip_flex", "limit", "upper", "3.0", "upper", 1.0, " rad"),
+        ("little_dip_flex", "limit", "lower", "-0.5", "lower", 1.0, " rad"),
+    ],
+)
+def test_a_joint_that_disagrees_with_the_parameters_is_named_with_both_values(
+    tmp_path, rendered, joint, tag, attr, value, key, scale, unit
+):
+    """Protects the geometry check: the file, the joint, the attribute, the file's value and
+    the value the embedded parameters give, in the attribute's unit (mm, rad, none)."""
+    _, text = rendered
+    block = _joint_block(text, joint)
+    el = ET.fromstring(block).find(tag)
+    old = el.get(attr)
+    edited = re.sub(rf'(<{tag}\b[^>]*\b{attr}=")[^"]*"', rf'\g<1>{value}"', block, count=1)
+    assert edited != block
+    path, message = _load(tmp_path, text.replace(block, edited))
+    assert message == (
+        f"{path}: joint {joint} disagrees with the URDF's embedded parameters "
+        f"({key} {_nums(value, scale)}{unit}, the parameters give {_nums(old, scale)}{unit})"
+    )
+
+
+def test_missing_joints_are_named_the_first_five_then_dots(tmp_path, rendered):
+    """Protects the list of missing joints: all of them up to five, else five and " ..."."""
+    _, text = rendered
+    names = [j.get("name") for j in ET.fromstring(text).iter("joint")]  # document order
+    cut = text.replace(_joint_block(text, "ring_dip_flex"), "")
+    path, message = _load(tmp_path, cut)
+    assert message == f"{path}: misses joint(s) ring_dip_flex of the hand"
+    gone = [n for n in names if "little" in n.lower()]  # 5 joints and 4 marker frames
+    assert len(gone) == 9
+    for n in gone:
+        text = text.replace(_joint_block(text, n), "")
+    path, message = _load(tmp_path, text)
+    assert message == f"{path}: misses joint(s) {', '.join(gone[:5])} ... of the hand"
+
+
+def test_corrupt_embedded_parameters_name_the_file(tmp_path, rendered):
+    """Protects the embedded parameters' errors of ``load_model_urdf``: the file named."""
+    from handmodel.template import PARAMETERS_COMMENT
+
+    _, text = rendered
+    path, message = _load(tmp_path, text.replace('"side":"right"', '"side":"up"', 1))
+    assert message == (f"{path}: its embedded parameters are invalid (side: must be 'right' "
+                       "or 'left', got 'up')")  # fmt: skip
+    path, message = _load(tmp_path, text.replace(PARAMETERS_COMMENT, "a comment:", 1))
+    assert message == (f"{path}: carries no handmodel parameters (was it written by "
+                       "handmodel?)")  # fmt: skip
