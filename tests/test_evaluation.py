@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -124,3 +125,140 @@ def test_format_table_shows_the_numbers(noisy_eval):
         assert means == pytest.approx([block["digits"][d]["mean_mm"] for d in anth.DIGITS],
                                       abs=0.005)  # fmt: skip
     assert len(format_table({**data, "oracle": None}).splitlines()) == 6
+
+
+# ------------------------------------------------------------------ statistics and JSON
+def test_digit_error_statistics_are_the_closed_form():
+    """Protects ``DigitError.of``: NaN frames dropped; mean, population SD, median and the
+    95th percentile (linear interpolation) of 1, 2, ..., 20 mm in closed form."""
+    from handmodel.evaluation import DigitError
+
+    e = np.concatenate([[np.nan], np.arange(1.0, 21.0), [np.nan, np.inf]])
+    got = DigitError.of(e)
+    n = 20
+    assert got.n == n and isinstance(got.n, int)
+    assert got.mean_mm == pytest.approx((n + 1) / 2)
+    assert got.sd_mm == pytest.approx(np.sqrt((n * n - 1) / 12))  # discrete uniform
+    assert got.median_mm == pytest.approx(10.5)
+    rank = 0.95 * (n - 1)  # 18.05: between the 19th and the 20th value
+    assert got.p95_mm == pytest.approx(19 + (rank - 18))
+    assert all(isinstance(v, float) for v in (got.mean_mm, got.sd_mm, got.median_mm,
+                                               got.p95_mm))  # fmt: skip
+    empty = DigitError.of(np.full(4, np.nan))
+    assert empty.n == 0 and all(np.isnan(v) for v in (empty.mean_mm, empty.sd_mm,
+                                                      empty.median_mm, empty.p95_mm))  # fmt: skip
+
+
+def _summary(frames_not_converged):
+    from handmodel.evaluation import DigitError, ErrorSummary
+
+    cells = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(anth.DIGITS, (9, 1, 2, 3, 4))}
+    strict = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(anth.DIGITS, (10, 2, 4, 6, 8))}
+    return ErrorSummary(
+        name="model", source="fit:refined", digits=cells, grand_mean_mm=3.8,
+        grand_mean_fingers_mm=2.5, error_mm=None, predicted_tips_m=None, tip_left_out=strict,
+        coupling={d: (0.0, 0.5) for d in anth.DIGITS}, marker_residual_mm={"WRIST": 1.0},
+        frames_not_converged=frames_not_converged,
+    )  # fmt: skip
+
+
+def test_tip_left_out_grand_means_in_the_json():
+    """Protects the tip-left-out grand means of the JSON: of the five digit means (10, 2, 4,
+    6, 8 mm: 6 mm) and of the fingers II-V only (5 mm), and the count of frames that did not
+    converge, written when known (0 included) and left out when not."""
+    data = _summary(0).to_dict()
+    assert data["tip_left_out"]["grand_mean_mm"] == pytest.approx(6.0)
+    assert data["tip_left_out"]["grand_mean_fingers_mm"] == pytest.approx(5.0)
+    assert data["tip_left_out"]["coupling"]["ring"] == [0.0, 0.5]
+    assert data["frames_not_converged"] == 0
+    assert _summary(3).to_dict()["frames_not_converged"] == 3
+    assert "frames_not_converged" not in _summary(None).to_dict()
+
+
+# ------------------------------------------------------------------ the measured coupling
+def _posture(converged):
+    """A posture whose distal joints follow known lines of their proximal ones (radians)."""
+    from handmodel.posture import Posture
+
+    rng = np.random.default_rng(7)
+    T = 40
+    names = tuple(reversed(anth.JOINT_NAMES))  # the order of q is the posture's own
+    q = rng.uniform(-0.3, 0.3, (T, len(names)))
+    col = {n: k for k, n in enumerate(names)}
+    valid = np.ones((T, 5), dtype=bool)
+    prox = np.linspace(-0.2, 0.8, T)
+    lines = {"middle": (0.1, 0.5), "ring": (-0.05, 0.8), "little": (0.0, 0.6)}
+    for f, (a, b) in lines.items():
+        q[:, col[f"{f}_pip_flex"]] = prox
+        q[:, col[f"{f}_dip_flex"]] = a + b * prox
+    q[:, col["thumb_mcp_flex"]] = np.linspace(0.0, np.radians(9.0), T)  # barely moves
+    valid[2:, 1] = False  # the index measured in two frames only
+    valid[10:14, 2] = False  # the middle finger not measured in four frames ...
+    q[10:14, col["middle_dip_flex"]] = 1.5  # ... where its angles are off the line
+    if converged is not None:
+        q[20:23, col["ring_dip_flex"]] = -0.4  # the IK did not converge in frames 20-22
+    return Posture(names, q, valid, {}, None, None, None, None, None, converged=converged), lines
+
+
+def test_measured_coupling_fits_the_line_over_measured_converged_frames():
+    """Protects ``measured_coupling``: per digit the line ``distal = a + b * proximal`` (DIP
+    from PIP, the thumb's IP from its MCP flexion) over the frames where the digit was
+    measured and the IK converged; the published 2/3 through the origin for a digit with
+    fewer than 3 such frames or a proximal range below 10 degrees; every digit present."""
+    from handmodel.evaluation import measured_coupling
+
+    converged = np.ones(40, dtype=bool)
+    converged[20:23] = False
+    posture, lines = _posture(converged)
+    got = measured_coupling(posture)
+    assert list(got) == list(anth.DIGITS)
+    assert got["thumb"] == (0.0, pytest.approx(2 / 3))
+    assert got["index"] == (0.0, pytest.approx(2 / 3))
+    for f, ab in lines.items():
+        assert got[f] == pytest.approx(ab, abs=1e-12), f
+    # without convergence flags every measured frame counts: frames 20-22 pull the ring's line
+    posture, _ = _posture(None)
+    q = posture.q.copy()
+    q[20:23, posture.joint_names.index("ring_dip_flex")] = -0.4
+    posture = dataclasses.replace(posture, q=q)
+    pip = q[:, posture.joint_names.index("ring_pip_flex")]
+    dip = q[:, posture.joint_names.index("ring_dip_flex")]
+    b, a = np.polyfit(pip, dip, 1)
+    assert measured_coupling(posture)["ring"] == pytest.approx((a, b), abs=1e-12)
+    assert measured_coupling(posture)["middle"] == pytest.approx(lines["middle"], abs=1e-12)
+
+
+# ------------------------------------------------------------------ long trials, IK options
+def test_frame_blocks_of_a_long_trial():
+    """Protects the blocks of an evaluation without postures: the whole trial up to
+    ``WHOLE_FRAMES`` frames (or with postures), else blocks of ``CHUNK_FRAMES`` whose short
+    last one (under half a block) joins its neighbour."""
+    from handmodel.evaluation import CHUNK_FRAMES, WHOLE_FRAMES, _frame_chunks
+
+    assert (CHUNK_FRAMES, WHOLE_FRAMES) == (2048, 8192)
+    for n in (1, 500, 8192):
+        assert _frame_chunks(n, False) == [(0, n)]
+    assert _frame_chunks(50_000, True) == [(0, 50_000)]
+    assert _frame_chunks(8193, False) == [(0, 2048), (2048, 4096), (4096, 6144), (6144, 8193)]
+    assert _frame_chunks(9216, False) == [(0, 2048), (2048, 4096), (4096, 6144), (6144, 8192),
+                                          (8192, 9216)]  # fmt: skip
+
+
+def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
+    """Protects the options of the tip-left-out IK: the caller's (every field), its fingertip
+    markers excluded and the measured coupling, as when the IK is run directly with them."""
+    from handmodel.evaluation import evaluate_hand
+    from handmodel.ik import IKOptions
+    from handmodel.posture import estimate_posture
+
+    trial = clean.trial.slice_frames(0, 60)
+    base = {"loss": "huber", "scale_m": 0.004, "max_iterations": 2, "tolerance": 1e-5,
+            "cost_tolerance": 1e-4, "weights": {"INDEX_PIP": 2.0}, "exclude": ("RING_DIP",),
+            "stream_frames": 4, "stream_iterations": 1}  # fmt: skip
+    summary = evaluate_hand(trial, clean.truth, "model", options=IKOptions(**base))
+    tips = tuple(f"{d.upper()}_TIP" for d in anth.DIGITS)
+    direct = estimate_posture(trial, clean.truth, anth.JOINT_NAMES, IKOptions(
+        **{**base, "exclude": ("RING_DIP", *tips)}, coupling=summary.coupling))  # fmt: skip
+    np.testing.assert_array_equal(summary.strict_posture.q, direct.q)
+    np.testing.assert_array_equal(summary.strict_posture.converged, direct.converged)
+    assert not direct.converged.all()  # two iterations: the options matter

@@ -150,6 +150,21 @@ def test_wrong_structure_is_a_parameter_error(right_params, mutate):
         HandParameters.from_dict(data)
 
 
+def test_a_malformed_value_is_named_as_such(right_params):
+    """Protects the message of a value of the wrong type that no field check names (here the
+    intervals of a digit given as a number): the field "parameters" and Python's reason."""
+    data = right_params.to_dict()
+    data["digits"]["ring"]["links_ci95_m"] = 5
+    try:
+        len(5)
+    except TypeError as exc:
+        reason = str(exc)  # "object of type 'int' has no len()"
+    with pytest.raises(ParameterError) as info:
+        HandParameters.from_dict(data)
+    assert info.value.field == "parameters"
+    assert str(info.value) == f"parameters: malformed value ({reason})"
+
+
 # ---------------------------------------------------------------------- Buchholz
 @pytest.mark.parametrize("hl, hb", [(0.19, 0.085), (0.1725, 0.0785), (0.2013, 0.0917)])
 def test_from_buchholz_metadata_and_priors(hl, hb):
