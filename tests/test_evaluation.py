@@ -12,6 +12,7 @@ from handmodel import anthropometry as anth
 from handmodel import synth
 from handmodel.evaluation import evaluate, format_table, oracle_markers
 from handmodel.fit import fit_trial
+from handmodel.parameters import HandParameters
 from handmodel.synth import GraspSpec, SkinArtefacts
 
 SPEC = GraspSpec(duration_s=3.0)
@@ -251,13 +252,14 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
     from handmodel.ik import IKOptions
     from handmodel.posture import estimate_posture
 
-    trial = clean.trial.slice_frames(0, 60)
-    base = {"loss": "huber", "scale_m": 0.004, "max_iterations": 2, "tolerance": 1e-5,
+    trial = clean.trial  # 180 frames: streams of one frame differ from the default's three
+    hand = HandParameters.from_buchholz(clean.truth.hand_length_m, clean.truth.hand_breadth_m)
+    base = {"loss": "huber", "scale_m": 0.001, "max_iterations": 2, "tolerance": 1e-3,
             "cost_tolerance": 1e-4, "weights": {"INDEX_PIP": 2.0}, "exclude": ("RING_DIP",),
-            "stream_frames": 4, "stream_iterations": 1}  # fmt: skip
-    summary = evaluate_hand(trial, clean.truth, "model", options=IKOptions(**base))
+            "stream_frames": 1, "stream_iterations": 1}  # fmt: skip
+    summary = evaluate_hand(trial, hand, "model", options=IKOptions(**base))
     tips = tuple(f"{d.upper()}_TIP" for d in anth.DIGITS)
-    direct = estimate_posture(trial, clean.truth, anth.JOINT_NAMES, IKOptions(
+    direct = estimate_posture(trial, hand, anth.JOINT_NAMES, IKOptions(
         **{**base, "exclude": ("RING_DIP", *tips)}, coupling=summary.coupling))  # fmt: skip
     np.testing.assert_array_equal(summary.strict_posture.q, direct.q)
     np.testing.assert_array_equal(summary.strict_posture.converged, direct.converged)
