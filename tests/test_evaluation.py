@@ -254,7 +254,7 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
 
     trial = clean.trial  # 180 frames: streams of one frame differ from the default's three
     hand = HandParameters.from_buchholz(clean.truth.hand_length_m, clean.truth.hand_breadth_m)
-    base = {"loss": "huber", "scale_m": 0.001, "max_iterations": 2, "tolerance": 1e-3,
+    base = {"loss": "huber", "scale_m": 0.001, "max_iterations": 8, "tolerance": 1e-2,
             "cost_tolerance": 1e-4, "weights": {"INDEX_PIP": 2.0}, "exclude": ("RING_DIP",),
             "stream_frames": 1, "stream_iterations": 1}  # fmt: skip
     summary = evaluate_hand(trial, hand, "model", options=IKOptions(**base))
@@ -263,4 +263,4 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
         **{**base, "exclude": ("RING_DIP", *tips)}, coupling=summary.coupling))  # fmt: skip
     np.testing.assert_array_equal(summary.strict_posture.q, direct.q)
     np.testing.assert_array_equal(summary.strict_posture.converged, direct.converged)
-    assert not direct.converged.all()  # two iterations: the options matter
+    assert not direct.converged.all()  # eight iterations: the options matter
