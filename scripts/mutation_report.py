@@ -41,6 +41,7 @@ _EMPTY = "numpy's mean and SD of an empty array are NaN too (with a RuntimeWarni
 _UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI)"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
+    # template, evaluation, parameters, kinematics
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,
@@ -50,9 +51,18 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.kinematics.x_digit_fk__mutmut_51": "q / s equals q * s for the only sides, s = +-1",
     "handmodel.evaluation.x__summary__mutmut_30": _EMPTY,
     "handmodel.evaluation.x__summary__mutmut_33": _EMPTY,
+    "handmodel.evaluation.x_evaluate_hand__mutmut_18": "MarkerTrial copies its positions only "
+    "when copy is true: None is false like False, the same shared slice",
     "handmodel.parameters.xǁHandParametersǁload__mutmut_4": _UTF8,
+    "handmodel.parameters.xǁHandParametersǁload__mutmut_32": "a ParameterError reads 'field: "
+    "message', so split(': ', 1) has two parts and [+1] is [-1]",
     "handmodel.template.x__read_urdf__mutmut_7": _UTF8,
     "handmodel.template.x__read_urdf__mutmut_9": "'UTF-8' and 'utf-8' name the same codec",
+    "handmodel.template.x__embedded_parameters__mutmut_20": "unreachable: from_dict turns every "
+    "KeyError, TypeError and ValueError of a JSON document into a ParameterError, caught above",
+    "handmodel.template.x_check_urdf__mutmut_11": "the rendered URDF's name is shown only if "
+    "render_urdf's own text does not parse or has a non-numeric number, which it never has",
+    # end of template, evaluation, parameters, kinematics
     "handmodel.ik.x_ik_table__mutmut_33": "numpy's astype(None) is astype(float64)",
     "handmodel.markermodel.xǁMarkerKinematicsǁdigit_positions__mutmut_3": "jacobian=None is "
     "falsy like False: the same branches",
