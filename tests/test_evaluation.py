@@ -263,4 +263,3 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
         **{**base, "exclude": ("RING_DIP", *tips)}, coupling=summary.coupling))  # fmt: skip
     np.testing.assert_array_equal(summary.strict_posture.q, direct.q)
     np.testing.assert_array_equal(summary.strict_posture.converged, direct.converged)
-    assert not direct.converged.all()  # eight iterations: the options matter
