@@ -254,7 +254,7 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
 
     trial = clean.trial  # 180 frames: streams of one frame differ from the default's three
     hand = HandParameters.from_buchholz(clean.truth.hand_length_m, clean.truth.hand_breadth_m)
-    base = {"loss": "huber", "scale_m": 0.001, "max_iterations": 8, "tolerance": 1e-2,
+    base = {"loss": "huber", "scale_m": 0.001, "max_iterations": 8, "tolerance": 3e-3,
             "cost_tolerance": 1e-4, "weights": {"INDEX_PIP": 2.0}, "exclude": ("RING_DIP",),
             "stream_frames": 1, "stream_iterations": 1}  # fmt: skip
     summary = evaluate_hand(trial, hand, "model", options=IKOptions(**base))
