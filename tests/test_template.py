@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import math
 import re
 import subprocess
@@ -115,6 +116,22 @@ def test_subject_is_escaped(right_params):
         assert "--" not in comment
     assert parameters_from_urdf(text).subject == subject
     assert parameters_from_urdf(text) == p
+
+
+def test_the_urdf_opens_with_its_subject_and_parameters(left_params):
+    """Protects the head of a written URDF: the robot named ``handmodel_`` and the subject
+    (other characters than letters, digits and _ as _), then a comment naming the subject,
+    side, units and frames, then the embedded parameters, before any element."""
+    p = left_params.replace(subject="S01 left-hand")
+    lines = render_urdf(p).splitlines()
+    assert lines[0] == '<?xml version="1.0" ?>'
+    assert lines[1] == '<robot name="handmodel_S01_left_hand">'
+    assert lines[2] == ("  <!-- handmodel hand of subject S01 left-hand (left); units m, rad, kg; "
+                        "frames: DESIGN.md (REP-103) -->")  # fmt: skip
+    head, payload = lines[3][:29], lines[3][29:]
+    assert head == "  <!-- handmodel-parameters: " and payload.endswith(" -->")
+    assert json.loads(payload[: -len(" -->")]) == json.loads(json.dumps(p.to_dict()))
+    assert lines[4].startswith("  <") and not lines[4].startswith("  <!--")  # an element
 
 
 def test_parameters_round_trip_through_urdf(tmp_path, left_params):
