@@ -76,7 +76,32 @@ def test_valid_parameters_accepted(right_params):
     assert p.index.name == "index"
 
 
+def test_a_digit_takes_the_name_of_its_place(right_params):
+    """Protects the naming of digits: a DigitParameters built without a name takes the name
+    of the field it is given as, so that its later errors name that digit."""
+    ring = right_params.ring
+    unnamed = DigitParameters(ring.base_in_palm_m, ring.lengths_m, ring.marker_depths_m)
+    assert unnamed.name == "digit"
+    p = right_params.replace(ring=unnamed)
+    assert p.ring.name == "ring" and p.ring == ring
+    err = _raises_on("ring.lengths_m", p.with_digit, "ring", lengths_m=(0.03, -0.02, 0.02))
+    assert str(err) == ("ring.lengths_m: -20.00 mm is outside the plausible range 5-90 mm "
+                        "(values are in metres)")  # fmt: skip
+
+
 # ---------------------------------------------------------------------- JSON
+def test_the_intervals_of_the_links_survive_json(right_params):
+    """Protects the optional 95 % intervals of the four links in the JSON (they take no part
+    in ==, so the round trip above does not see them)."""
+    ci = ((0.090, 0.094), (0.044, 0.047), (0.025, 0.028), (0.018, 0.021))
+    p = right_params.with_digit("index", links_ci95_m=ci)
+    data = json.loads(p.to_json())
+    assert data["digits"]["index"]["links_ci95_m"] == [list(pair) for pair in ci]
+    assert "links_ci95_m" not in data["digits"]["ring"]
+    q = HandParameters.from_json(p.to_json())
+    assert q.index.links_ci95_m == ci and q.ring.links_ci95_m is None
+
+
 def _awkward(params: HandParameters) -> HandParameters:
     """A hand with numbers that do not print short (0.1 + 0.2 style)."""
     return params.with_digit("index", lengths_m=(0.1 / 3 + 0.01, 0.1 + 0.2 - 0.27, 1 / 47)).replace(
