@@ -49,6 +49,8 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.kinematics.x_digit_fk__mutmut_33": "base_in_palm_m is a validated tuple of floats",
     "handmodel.kinematics.x_digit_fk__mutmut_35": "base_in_palm_m is a validated tuple of floats",
     "handmodel.kinematics.x_digit_fk__mutmut_51": "q / s equals q * s for the only sides, s = +-1",
+    "handmodel.kinematics.x_digit_fk__mutmut_63": "tip_in_distal_m is a tuple of floats (a sqrt, "
+    "0.0 and the validated tip height)",
     "handmodel.evaluation.x__summary__mutmut_30": _EMPTY,
     "handmodel.evaluation.x__summary__mutmut_33": _EMPTY,
     "handmodel.evaluation.x_evaluate_hand__mutmut_18": "MarkerTrial copies its positions only "
@@ -60,6 +62,8 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.template.x__read_urdf__mutmut_9": "'UTF-8' and 'utf-8' name the same codec",
     "handmodel.template.x__embedded_parameters__mutmut_20": "unreachable: from_dict turns every "
     "KeyError, TypeError and ValueError of a JSON document into a ParameterError, caught above",
+    "handmodel.template.x__format_numbers__mutmut_5": "no element of the template has a numeric "
+    "and a non-numeric attribute: stopping at a non-numeric one skips no number",
     "handmodel.template.x_check_urdf__mutmut_11": "the rendered URDF's name is shown only if "
     "render_urdf's own text does not parse or has a non-numeric number, which it never has",
     # end of template, evaluation, parameters, kinematics
