@@ -333,13 +333,15 @@ def test_a_joint_on_other_links_is_named_with_both_links(tmp_path, rendered):
         ("middle_mcp_flex", "axis", "xyz", "1 0 0", "axis", 1.0, ""),
         ("thumb_ip_flex", "limit", "upper", "3.0", "upper", 1.0, " rad"),
         ("little_dip_flex", "limit", "lower", "-0.5", "lower", 1.0, " rad"),
+        ("ring_pip_flex", "origin", "xyz", "0.03 0 0 7", "xyz", 1e3, " mm"),  # 4 numbers
     ],
 )
 def test_a_joint_that_disagrees_with_the_parameters_is_named_with_both_values(
     tmp_path, rendered, joint, tag, attr, value, key, scale, unit
 ):
-    """Protects the geometry check: the file, the joint, the attribute, the file's value and
-    the value the embedded parameters give, in the attribute's unit (mm, rad, none)."""
+    """Protects the geometry check: the file, the joint, the attribute, the file's value (its
+    first three numbers) and the value the embedded parameters give, in the attribute's unit
+    (mm, rad, none)."""
     _, text = rendered
     block = _joint_block(text, joint)
     el = ET.fromstring(block).find(tag)
@@ -349,7 +351,8 @@ def test_a_joint_that_disagrees_with_the_parameters_is_named_with_both_values(
     path, message = _load(tmp_path, text.replace(block, edited))
     assert message == (
         f"{path}: joint {joint} disagrees with the URDF's embedded parameters "
-        f"({key} {_nums(value, scale)}{unit}, the parameters give {_nums(old, scale)}{unit})"
+        f"({key} {_nums(' '.join(value.split()[:3]), scale)}{unit}, the parameters give "
+        f"{_nums(old, scale)}{unit})"
     )
 
 
