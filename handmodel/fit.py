@@ -291,6 +291,10 @@ def _bend_range(chain: np.ndarray) -> float:
     return float(np.percentile(bend, 95) - np.percentile(bend, 5))
 
 
+POLISH_MAX_EVALUATIONS = 30
+"""Cap on the cost evaluations (scipy's ``max_nfev``) of one least-squares pass: the passes
+polish a solution already in its basin, and the cap bounds the fit's time (issue 13)."""
+
 CHUNK_FRAMES = 20_000
 """Frames per chunk of the per-frame computations over every frame (bounds their memory)."""
 
@@ -452,7 +456,7 @@ def _least_squares(cost: _DigitCost, x0, lower, upper):
 
     x0 = np.clip(x0, lower + 1e-9, upper - 1e-9)
     res = least_squares(fun, x0, jac=jac, bounds=(lower, upper), method="trf", x_scale=0.001,
-                        xtol=1e-6, ftol=1e-8, max_nfev=30)  # fmt: skip
+                        xtol=1e-6, ftol=1e-8, max_nfev=POLISH_MAX_EVALUATIONS)  # fmt: skip
     return res.x, float(2 * res.cost)
 
 

@@ -41,6 +41,9 @@ _EMPTY = "numpy's mean and SD of an empty array are NaN too (with a RuntimeWarni
 _UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI)"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
+    # fit
+    "handmodel.fit.x__thumb_rest_rpy__mutmut_53": "z_palm reaches joint_bends only through "
+    "_palm_side's unit(z - (z . a) a): any positive multiple of (0, 0, 1) gives the same bends",
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,

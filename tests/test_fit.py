@@ -111,6 +111,12 @@ def test_still_hand_is_reported_not_silently_fitted():
         np.testing.assert_allclose(
             result.params.digit(d).marker_depths_m, anth.NOMINAL_MARKER_DEPTH_M[d]
         )
+        # the flagged links still report what was fitted: the lengths the hand carries
+        links = result.digits[d].links
+        np.testing.assert_allclose(
+            [lk.length_m for lk in links[1:]], result.params.digit(d).lengths_m, rtol=1e-12
+        )
+        assert all("too little motion" in lk.note for lk in links)
 
 
 def test_wrist_links_are_flagged_as_weakly_constrained():
@@ -119,7 +125,11 @@ def test_wrist_links_are_flagged_as_weakly_constrained():
     for fit in result.digits.values():
         assert not fit.links[0].constrained and "wrist depth" in fit.links[0].note
         assert all(link.constrained for link in fit.links[1:])
-    assert "weak:" in result.table()
+    table = result.table()
+    assert "weak:" in table
+    header = table.splitlines()[0].split()
+    assert header == ["digit", "link", "length", "mm", "95%", "CI", "mm", "SD", "mm", "frames",
+                      "note"]  # fmt: skip
 
 
 def test_same_seed_same_parameters_and_side_inference():
@@ -209,3 +219,50 @@ def test_marker_offsets_along_the_digit_are_estimated_with_the_along_option():
         errors[sd] = phalanx_errors_mm(params, grasp.truth)[[anth.DIGITS.index(d) for d in fingers]]
     assert errors[0.0][:, 0].min() > 1.5, errors[0.0]
     assert np.abs(errors[0.002]).max() < 0.8, errors[0.002]
+
+
+def test_the_reported_cost_is_cost_1_of_the_reported_link_spread():
+    """The paper's cost (1) for the ESM is the sum over frames and links of the squared
+    deviation of each link's length from its mean: the frames times the sum of the reported
+    per-link variances (population SD over the same frames)."""
+    sim = simulate_cohort(1, seed=6, spec=SHORT)[0]
+    esm = fit_trial(sim.trial, options=FitOptions(method="esm"))
+    for d, fit in esm.digits.items():
+        spread = fit.n_frames * sum(lk.sd_m**2 for lk in fit.links)
+        assert fit.cost_m2 > 0
+        np.testing.assert_allclose(fit.cost_m2, spread, rtol=1e-9, err_msg=d)
+
+
+def test_the_per_frame_geometry_is_computed_in_bounded_chunks_of_frames(monkeypatch):
+    """Chunked over frames, the centres of every frame are those of one pass over the whole
+    trial, and no call sees more frames than the chunk allows (the memory bound)."""
+    import handmodel.fit as fit_mod
+
+    sim = simulate_cohort(1, seed=2, spec=SHORT, skin=SkinArtefacts(gaps=False))[0]
+    whole = fit_trial(sim.trial, options=FitOptions(method="esm", max_frames=10_000))
+    seen = []
+    real = fit_mod.centres_from_markers
+
+    def spy(digit, markers, *args, **kwargs):
+        seen.append(markers.shape[-3])  # frames of this call
+        return real(digit, markers, *args, **kwargs)
+
+    monkeypatch.setattr(fit_mod, "CHUNK_FRAMES", 37)
+    monkeypatch.setattr(fit_mod, "centres_from_markers", spy)
+    chunked = fit_trial(sim.trial, options=FitOptions(method="esm", max_frames=10_000))
+    assert sim.trial.n_frames > 37 and max(seen) <= 37
+    assert chunked.params.to_json() == whole.params.to_json()
+
+
+def test_a_least_squares_pass_evaluates_the_cost_at_most_its_cap():
+    """Each refined digit is one least-squares pass: at most POLISH_MAX_EVALUATIONS residual
+    evaluations, each with at most one forward-difference Jacobian (one row per parameter and
+    one at the point), counted by the cost itself. Subject 3's little finger needs more than
+    the cap when uncapped (490 rows measured), so the bound is reached, not idle."""
+    from handmodel.fit import POLISH_MAX_EVALUATIONS
+
+    sim = simulate_cohort(1, seed=3, spec=SHORT)[0]
+    result = fit_trial(sim.trial)
+    for d, fit in result.digits.items():
+        rows_per_evaluation = 1 + (1 + fit.x.size)  # the residual, the Jacobian's rows
+        assert fit.evaluations <= POLISH_MAX_EVALUATIONS * rows_per_evaluation, d
