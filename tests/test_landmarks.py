@@ -47,3 +47,61 @@ def test_markers_off_the_bisector_are_inverted_exactly(along_mm):
     if np.any(along):
         naive = centres_from_markers("index", markers, depths, z, iterations=30)
         assert np.abs(naive - centres).max() > 0.8 * np.abs(along).max()
+
+
+# ---------------------------------------------------------------- sampled survivors (issue 15)
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    """A random proper rotation (QR of a Gaussian matrix, signs fixed)."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def test_fill_rigid_fills_gaps_from_a_single_complete_frame():
+    """Protects ``fill_rigid``'s minimum of one complete frame (a sampled survivor of ``make
+    mutation``): one complete frame is shape enough; the missing points of the other frames
+    come back where the rigid set has them."""
+    from handmodel.landmarks import fill_rigid
+
+    rng = np.random.default_rng(3)
+    shape = rng.normal(0, 0.04, (4, 3))
+    R = np.stack([_rotation(rng) for _ in range(5)])
+    o = rng.normal(0, 0.3, (5, 3))
+    truth = np.einsum("tij,kj->tki", R, shape) + o[:, None]
+    gappy = truth.copy()
+    for t, k in ((1, 0), (2, 3), (3, 1), (4, 2)):  # frame 0 is the only complete one
+        gappy[t, k] = np.nan
+    np.testing.assert_allclose(fill_rigid(gappy), truth, atol=1e-9)
+
+
+def test_the_thumbs_flexion_axis_needs_its_reference_axis():
+    """Protects ``flexion_axis``'s message for a thumb without its sign reference."""
+    from handmodel.landmarks import flexion_axis
+
+    pts = np.array([[0.0, 0, 0], [0.04, 0.02, 0], [0.07, 0.03, 0.001], [0.09, 0.03, 0.002]])
+    with pytest.raises(ValueError, match="the thumb needs a reference axis"):
+        flexion_axis("thumb", pts, np.array([0.0, 0.0, 1.0]))
+
+
+def test_the_thumbs_flexion_axis_is_the_signed_plane_normal_and_nan_without_its_points():
+    """Protects ``flexion_axis`` for the thumb (a sampled survivor: the NaN of a frame with a
+    missing point): points in a known plane give its unit normal, signed toward the reference
+    axis; a frame missing a point has no axis (NaN), not a normal of the zero-filled rest."""
+    from handmodel.landmarks import flexion_axis
+
+    rng = np.random.default_rng(4)
+    T = 6
+    normal = np.stack([_rotation(rng)[:, 2] for _ in range(T)])  # (T, 3)
+    e1 = np.stack([np.cross(n, rng.normal(size=3)) for n in normal])
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(normal, e1)
+    a, b = rng.uniform(-0.05, 0.05, (2, T, 4, 1))
+    pts = a * e1[:, None] + b * e2[:, None] + rng.normal(0, 0.1, (T, 1, 3))
+    ref = np.where(rng.uniform(size=(T, 1)) < 0.5, -1.0, 1.0) * normal  # the sign to agree
+    ref = ref + 0.3 * e1  # oblique to the normal, on the same side
+    pts[2, 1] = np.nan
+    axis = flexion_axis("thumb", pts, np.broadcast_to([0.0, 0.0, 1.0], (T, 3)), ref)
+    want = np.sign(np.sum(ref * normal, axis=1))[:, None] * normal
+    good = np.arange(T) != 2
+    np.testing.assert_allclose(axis[good], want[good], atol=1e-9)
+    assert np.isnan(axis[2]).all()

@@ -147,3 +147,110 @@ def test_angles_beyond_the_limits_are_clipped_and_counted(case):
     got = post.q[:, model.q_index(name)]
     np.testing.assert_allclose(got, np.minimum(measured, hi), atol=1e-6)
     assert got.max() <= hi and got.min() >= lo
+
+
+# ---------------------------------------------------------------- sampled survivors (issue 15)
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    """A random proper rotation (QR of a Gaussian matrix, signs fixed)."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def test_closed_form_gaps_hold_the_last_palm_and_angles():
+    """Protects ``closed_form_posture``'s holds (the IK's start; a sampled survivor of ``make
+    mutation`` dropped the digits' forward fill): a digit without its markers keeps the true
+    angles of the frame before the gap, frames without the WRIST marker keep the palm pose
+    (and every digit's angles) of the frame before, the leading ones the first good frame's."""
+    from handmodel.posture import closed_form_posture
+
+    sim = synth.simulate_cohort(1, 3, "right", SPEC, SkinArtefacts.none())[0]
+    pos = np.array(sim.trial.positions_m)
+    pos[40:50, sim.trial.index("RING_DIP")] = np.nan
+    pos[0:3, sim.trial.index("WRIST")] = np.nan
+    pos[100:104, sim.trial.index("WRIST")] = np.nan
+    R, o, q = closed_form_posture(sim.trial.with_positions(pos), sim.truth)
+    src = np.arange(sim.trial.n_frames)
+    src[0:3], src[100:104] = 3, 99
+    np.testing.assert_allclose(R, sim.palm_rotation[src], atol=1e-8)
+    np.testing.assert_allclose(o, sim.palm_origin_m[src], atol=1e-9)
+    for d in anth.DIGITS:
+        true_q = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+        want = true_q[src]
+        if d == "ring":
+            want[40:50] = true_q[39]
+        np.testing.assert_allclose(q[d][3:], want[3:], atol=1e-8, err_msg=d)
+    ring = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS["ring"]]]
+    assert np.abs(ring[39] - ring[0]).max() > 0.1  # frame 0's angles would be told apart
+
+
+def test_without_any_palm_frame_the_closed_form_starts_at_the_markers_centroid():
+    """Protects ``closed_form_posture`` without a WRIST marker in any frame (a sampled
+    survivor): the start is the identity at the centroid of every marker seen, finite, so
+    the IK can move it."""
+    from handmodel.posture import closed_form_posture
+
+    sim = synth.simulate_cohort(1, 3, "right", GraspSpec(duration_s=0.5), SkinArtefacts.none())[0]
+    pos = np.array(sim.trial.positions_m)
+    pos[:, sim.trial.index("WRIST")] = np.nan
+    R, o, _ = closed_form_posture(sim.trial.with_positions(pos), sim.truth)
+    seen = pos[np.isfinite(pos).all(axis=2)]  # (N, 3) every measured point
+    np.testing.assert_array_equal(R, np.broadcast_to(np.eye(3), R.shape))
+    np.testing.assert_allclose(o, np.broadcast_to(seen.sum(axis=0) / len(seen), o.shape))
+
+
+def test_each_frames_closed_form_thumb_angles_are_its_own():
+    """Protects ``posture._thumb_initial``'s per-frame test for a straight thumb (a sampled
+    survivor took the norm across frames): a nearly straight thumb (no plane to its chain)
+    gets the same angles alone as beside a bent one, and the bent one its true angles."""
+    from handmodel.kinematics import digit_fk
+    from handmodel.parameters import HandParameters
+    from handmodel.posture import _thumb_angles
+
+    p = HandParameters.from_buchholz(0.19, 0.085).digit("thumb")
+    q = np.array([[0.3, 0.2, 0.4, 2e-8, 0.0, 0.0], [0.2, 0.1, -0.2, 0.5, 0.0, 0.6]])
+    c, _ = digit_fk("thumb", p, q, 1)
+    d = np.diff(c, axis=-2)
+    u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    both = _thumb_angles(u, p, 1)
+    np.testing.assert_allclose(both[0], _thumb_angles(u[:1], p, 1)[0], atol=1e-9)
+    np.testing.assert_allclose(both[1], _thumb_angles(u[1:], p, 1)[0], atol=1e-9)
+    np.testing.assert_allclose(both[1], q[1], atol=1e-9)
+    np.testing.assert_allclose(both[0, :2], q[0, :2], atol=1e-9)  # the metacarpal's direction
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_wrist_angles_do_not_depend_on_the_lab_frame(side):
+    """Protects ``wrist_angles``' forearm frame (a sampled survivor stacked its axes as rows):
+    the URDF's wrist angles come back from forearm markers and palm axes turned and moved by
+    a random rigid motion of the lab per frame."""
+    from handmodel.markers import MarkerTrial
+    from handmodel.parameters import HandParameters
+    from handmodel.posture import wrist_angles
+
+    params = HandParameters.from_buchholz(0.19, 0.085, side=side)
+    model = HandModel.from_parameters(params)
+    rng = np.random.default_rng(5)
+    n = 12
+    q = np.zeros((n, model.nq))
+    for name in anth.WRIST_JOINTS:
+        lo, hi = anth.JOINT_LIMITS_RAD[name]
+        q[:, model.q_index(name)] = rng.uniform(0.8 * lo, 0.8 * hi, n)
+    s = params.mirror_sign
+    in_forearm = {  # fixed in the forearm (URDF root) frame
+        "WRIST_RAD": np.array([-0.01, s * 0.025, 0.0]),
+        "WRIST_ULN": np.array([-0.01, -s * 0.025, 0.0]),
+        "FOREARM": np.array([-0.15, 0.0, 0.0]),
+    }
+    G = np.stack([_rotation(rng) for _ in range(n)])  # the forearm in the lab
+    t = rng.normal(0, 0.5, (n, 3))
+    palm_in_forearm = np.stack([model.frame_in_palm(qi, "forearm")[:3, :3].T for qi in q])
+    labels = tuple(anth.REQUIRED_MARKERS) + anth.FOREARM_MARKERS
+    positions = np.zeros((n, len(labels), 3))
+    positions[:, : len(anth.REQUIRED_MARKERS)] = rng.normal(0, 0.05, (n, 21, 3))
+    for name in anth.FOREARM_MARKERS:
+        positions[:, labels.index(name)] = np.einsum("tij,j->ti", G, in_forearm[name]) + t
+    trial = MarkerTrial(positions, labels, 60.0, side)
+    angles = wrist_angles(trial, np.einsum("tij,tjk->tik", G, palm_in_forearm), s)
+    for name in anth.WRIST_JOINTS:
+        np.testing.assert_allclose(angles[name], q[:, model.q_index(name)], atol=1e-9)
