@@ -41,6 +41,19 @@ _EMPTY = "numpy's mean and SD of an empty array are NaN too (with a RuntimeWarni
 _UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI)"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
+    # landmarks, posture, formats, synth
+    "handmodel.landmarks.x_centres_from_markers__mutmut_6": "depths enter only as depths * n "
+    "and depths + compression * bend with float64 arrays: int, bool, list or float32 depths "
+    "give the same float64 values",
+    "handmodel.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
+    "q is left as it was, so every later iteration repeats the same rejected step: the same q",
+    "handmodel.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
+    "times increase strictly, so the span is > 0 (the reader needs two rows first)",
+    "handmodel.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
+    "the time i / rate_hz is finite except for rates below ~1e-300 Hz, whose inf no reader "
+    "accepts in either case",
+    "handmodel.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
+    "contraction",
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,

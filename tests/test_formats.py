@@ -476,3 +476,57 @@ def test_write_unknown_suffix(tmp_path, trial):
         write_trial(trial, tmp_path / "out.mat")
     assert_one_line(exc, "out.mat", ".mat")
     assert list(tmp_path.iterdir()) == []
+
+
+# Sampled survivors of `make mutation` (issue 15) -------------------------------------------
+
+
+@pytest.mark.parametrize("writer", [write_trc, write_csv, write_c3d])
+def test_each_writer_refuses_to_overwrite_by_default(tmp_path, trial, writer):
+    """Protects the writers' ``force=False`` default (a sampled survivor made write_trc's
+    True): called without ``force`` a writer refuses an existing file and leaves it as it was."""
+    path = tmp_path / f"out.{writer.__name__.split('_')[1]}"
+    writer(trial, path)
+    before = path.read_bytes()
+    with pytest.raises(OutputExistsError) as exc:
+        writer(trial.slice_frames(0, 12), path)
+    assert_one_line(exc, path.name, "--force")
+    assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    "suffix, column, name",
+    [(".csv", 0, "frame"), (".csv", 1, "time"), (".trc", 0, "Frame#"), (".trc", 1, "Time")],
+)
+def test_a_bad_leading_cell_is_named_by_its_column_as_the_file_names_it(
+    tmp_path, trial, suffix, column, name
+):
+    """Protects the readers' names of their leading columns in a message (a sampled survivor
+    upper-cased the CSV's ``frame``): a cell that is not a number names the file, the line,
+    the frame and the column under the header's own name."""
+    sep = "," if suffix == ".csv" else "\t"
+    path = write_trial(trial, tmp_path / f"bad{suffix}")
+    lines = path.read_text().split("\n")
+    row = 3 if suffix == ".csv" else 8  # the third frame (index 2) of either layout
+    fields = lines[row].split(sep)
+    fields[column] = "x7"
+    lines[row] = sep.join(fields)
+    path.write_text("\n".join(lines))
+    with pytest.raises(TrialError) as exc:
+        load_trial(path, units="m" if suffix == ".csv" else None)
+    assert_one_line(exc, path.name, f"line {row + 1}", "frame index 2", f"the {name} column")
+
+
+def test_a_vicon_subject_is_everything_before_the_last_colon(tmp_path, trial):
+    """Protects ``formats._split_prefix`` (a sampled survivor split at the first colon): the
+    labels ``Lab:P07:WRIST`` ... give the subject ``Lab:P07`` and the labels ``WRIST`` ...,
+    so that subject, colon and label give back the file's label."""
+    path = write_csv(trial, tmp_path / "vicon.csv")
+    lines = path.read_text().split("\n")
+    head = lines[0].split(",")
+    lines[0] = ",".join(head[:2] + [f"Lab:P07:{h}" for h in head[2:]])
+    path.write_text("\n".join(lines))
+    got = load_trial(path, units="m")
+    assert got.subject == "Lab:P07"
+    assert got.labels == REQUIRED_MARKERS
+    np.testing.assert_allclose(got.positions_m, trial.positions_m, atol=1e-9)

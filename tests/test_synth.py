@@ -371,3 +371,29 @@ def test_only_index_and_little_mcps_share_their_height():
         z = {d: p.digit(d).base_in_palm_m[2] for d in anth.DIGITS}
         assert z["index"] == z["little"] and z["middle"] == 0.0
         assert z["ring"] != z["index"] and -0.006 < z["ring"] < 0.002
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_contact_scale_is_the_first_touch_of_the_contact_sphere(side):
+    """Protects ``synth._contact_scale`` (sampled survivors of ``make mutation``: its bisection
+    and its answer for a tip already inside): along each digit's grasp path the fingertip is
+    outside the contact sphere before the returned scale and on it there, to a nanometre
+    (forward kinematics here); a sphere around the open hand's fingertip is touched at 0."""
+    spec = GraspSpec()
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    truth = synth.sample_subject(np.random.default_rng(2), "S", side)
+    ball = synth.ball_centre(truth, radius)
+    s = truth.mirror_sign
+
+    def tip(d, scale):
+        q = np.array(synth._EXTENSION[d]) + np.multiply.outer(scale, synth._SYNERGY[d])
+        return digit_fk(d, truth.digit(d), q, s)[0][..., -1, :]
+
+    for d in anth.DIGITS:
+        found = synth._contact_scale(d, truth.digit(d), s, ball, radius)
+        assert 0.0 < found < 1.0, d
+        assert np.linalg.norm(tip(d, found) - ball) == pytest.approx(radius, abs=1e-9), d
+        before = np.linspace(0.0, found, 500, endpoint=False)
+        assert (np.linalg.norm(tip(d, before) - ball, axis=-1) > radius).all(), d
+        open_tip = tip(d, 0.0)
+        assert synth._contact_scale(d, truth.digit(d), s, open_tip + 0.001, 0.01) == 0.0, d
