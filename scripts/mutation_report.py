@@ -49,6 +49,8 @@ EQUIVALENT: dict[str, str] = {
     "q is left as it was, so every later iteration repeats the same rejected step: the same q",
     "handmodel.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
     "times increase strictly, so the span is > 0 (the reader needs two rows first)",
+    "handmodel.formats.x__rate_from_times__mutmut_39": "in that branch some step is <= 0 (a "
+    "span <= 0 needs one), so steps <= 1 and steps <= 0 both hold somewhere",
     "handmodel.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
     "the time i / rate_hz is finite except for rates below ~1e-300 Hz, whose inf no reader "
     "accepts in either case",

@@ -591,3 +591,100 @@ def test_cli_takes_builtin_marker_sets_and_a_rate(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "\n" not in err and "mediapipe" in err
     assert not out.exists()
+
+
+# Every refusal of the handmodel CSV and TRC readers (sampled survivors of `make mutation`) ---
+
+
+def _edit_lines(edit):
+    def apply(text: str) -> str:
+        lines = text.split("\n")
+        edit(lines)
+        return "\n".join(lines)
+
+    return apply
+
+
+def _set_line(i: int, make):
+    return _edit_lines(lambda lines: lines.__setitem__(i, make(lines[i])))
+
+
+def _set_trc_header(key: str, value: str):
+    def edit(lines):
+        values = lines[2].split("\t")
+        values[lines[1].split("\t").index(key)] = value
+        lines[2] = "\t".join(values)
+
+    return _edit_lines(edit)
+
+
+def _set_csv_time(i: int, value: str):
+    return _set_line(i, lambda line: ",".join([line.split(",")[0], value, *line.split(",")[2:]]))
+
+
+# (case, edit of a good 12-frame, 21-marker file's text, the message after the file's name)
+CSV_REFUSALS = [
+    ("empty", lambda t: "", "is empty"),
+    ("header", lambda t: t.replace("frame,time", "index,time", 1),
+     "is not a handmodel CSV file (the header must start with frame,time)"),
+    ("columns", _set_line(0, lambda h: h + ",EXTRA_X"),
+     "has 64 coordinate columns, not a multiple of three (LABEL_X,_Y,_Z)"),
+    ("triple", lambda t: t.replace("WRIST_Y", "THUMB_Y", 1),
+     "columns 'WRIST_X, THUMB_Y, WRIST_Z' are not LABEL_X, LABEL_Y, LABEL_Z of one marker"),
+    ("one row", lambda t: "\n".join(t.split("\n")[:2]) + "\n",
+     "needs at least two rows to tell the sampling rate from the time"),
+    ("no time", _set_csv_time(2, ""),
+     "has a missing value in the time column at frame index 1 (0-based)"),
+    ("time back", _set_csv_time(3, "0.0"),
+     "has a time column that does not increase (at frame index 2, 0-based)"),
+    ("uneven", _set_csv_time(4, "0.06"),
+     "has unevenly spaced times (dropped frames? first at frame index 3, 0-based)"),
+    ("long row", _set_line(3, lambda r: r + ",1.0"),
+     "line 4 has 66 fields, more than the 65 expected"),
+    ("short row", _set_line(3, lambda r: ",".join(r.split(",")[:10])),
+     "line 4 has 10 of 65 fields"),
+    ("cut", lambda t: t.rstrip("\n").rsplit(",", 55)[0],
+     "is truncated (its last line 13 has 10 of 65 fields)"),
+]  # fmt: skip
+TRC_REFUSALS = [
+    ("four lines", lambda t: "\n".join(t.split("\n")[:4]),
+     "is a truncated TRC file (the TRC header needs five lines)"),
+    ("no rate", _set_line(1, lambda k: k.replace("DataRate", "Rate", 1)),
+     "has a TRC header without DataRate on line 2"),
+    ("rate word", _set_trc_header("DataRate", "fast"), "line 3, DataRate: 'fast' is not a number"),
+    ("rate empty", _set_trc_header("DataRate", ""), "line 3 has no value for DataRate"),
+    ("rate 0", _set_trc_header("DataRate", "0"), "has an invalid DataRate of 0 Hz on line 3"),
+    ("markers -2", _set_trc_header("NumMarkers", "-2"), "line 3 has an invalid NumMarkers '-2'"),
+    ("markers 22", _set_trc_header("NumMarkers", "22"), "declares 22 markers but line 4 names 21"),
+    ("frames 13", _set_trc_header("NumFrames", "13"),
+     "is a truncated TRC file (the header declares 13 frames, 12 were read)"),
+    ("axes", _set_line(4, lambda a: "\t\tA1\tB1"),
+     "is not a TRC file (line 5 does not name the axes X1 Y1 Z1 ...)"),
+    ("Frame#", _set_line(3, lambda h: h.replace("Frame#", "Index", 1)),
+     "is not a TRC file (line 4 does not start with Frame#)"),
+    ("long row", _set_line(8, lambda r: r + "\t1.0"),
+     "line 9 has 66 fields, more than the 65 expected"),
+    ("cut", lambda t: t.rstrip("\n").rsplit("\t", 55)[0],
+     "is truncated (its last line 18 has 10 of 65 fields)"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "suffix, edit, message",
+    [(".csv", e, m) for _, e, m in CSV_REFUSALS] + [(".trc", e, m) for _, e, m in TRC_REFUSALS],
+    ids=[f"csv-{c}" for c, _, _ in CSV_REFUSALS] + [f"trc-{c}" for c, _, _ in TRC_REFUSALS],
+)
+def test_every_refusal_of_the_csv_and_trc_readers_says_what_is_wrong(
+    tmp_path, suffix, edit, message
+):
+    """Protects the messages of the handmodel CSV and TRC readers (several were sampled
+    survivors of ``make mutation``): each bad file ends in one sentence, the file's name then
+    what is wrong with it, and where (line, frame index, header key, column)."""
+    writer = write_csv if suffix == ".csv" else write_trc
+    good = writer(_trial(), tmp_path / f"good{suffix}").read_text()
+    path = tmp_path / f"bad{suffix}"
+    path.write_text(edit(good), encoding="utf-8")
+    with pytest.raises(TrialError) as exc:
+        load_trial(path, units="m" if suffix == ".csv" else None)
+    text = assert_one_line(exc, f"bad{suffix}")
+    assert text.endswith(f"bad{suffix}: {message}"), text
