@@ -47,6 +47,13 @@ EQUIVALENT: dict[str, str] = {
     "give the same float64 values",
     "handmodel.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
     "q is left as it was, so every later iteration repeats the same rejected step: the same q",
+    "handmodel.posture.x__thumb_initial__mutmut_11": "einsum subscripts in upper case: the same "
+    "contraction",
+    "handmodel.posture.x__thumb_initial__mutmut_57": "axis=+1 of a (T, 3) array is axis=-1",
+    "handmodel.synth.x_lab_drift__mutmut_36": "t is the trial's 1-D time axis (both callers; "
+    "ang[:, k] needs it): stacking 1-D arrays on axis +1 is axis -1",
+    "handmodel.synth.x_measured__mutmut_26": "numpy's Generator.choice takes replace=None as "
+    "False: the same draws (checked for 200 seeds)",
     "handmodel.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
     "times increase strictly, so the span is > 0 (the reader needs two rows first)",
     "handmodel.formats.x__rate_from_times__mutmut_39": "in that branch some step is <= 0 (a "

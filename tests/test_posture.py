@@ -254,3 +254,24 @@ def test_wrist_angles_do_not_depend_on_the_lab_frame(side):
     angles = wrist_angles(trial, np.einsum("tij,tjk->tik", G, palm_in_forearm), s)
     for name in anth.WRIST_JOINTS:
         np.testing.assert_allclose(angles[name], q[:, model.q_index(name)], atol=1e-9)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_closed_form_thumb_angles_are_exact_off_the_plane(side):
+    """Protects ``posture._thumb_angles``' Gauss-Newton refinement (the simulated thumb keeps
+    its MCP abduction at 0, where the closed-form start is already exact): thumbs with MCP
+    abduction up to 0.3 rad get every true angle back from their segment directions (forward
+    kinematics here)."""
+    from handmodel.kinematics import digit_fk
+    from handmodel.parameters import HandParameters
+    from handmodel.posture import _thumb_angles
+
+    hand = HandParameters.from_buchholz(0.19, 0.085, side=side)
+    p, s = hand.digit("thumb"), hand.mirror_sign
+    rng = np.random.default_rng(6)
+    lo, hi = np.array([[-0.2, 0.0, -0.5, 0.1, 0.0, 0.1], [0.6, 0.8, 0.5, 0.9, 0.3, 1.0]])
+    q = rng.uniform(lo, hi, (40, 6))
+    c, _ = digit_fk("thumb", p, q, s)
+    d = np.diff(c, axis=-2)
+    got = _thumb_angles(d / np.linalg.norm(d, axis=-1, keepdims=True), p, s)
+    np.testing.assert_allclose(got, q, atol=1e-9)
