@@ -105,3 +105,24 @@ def test_the_thumbs_flexion_axis_is_the_signed_plane_normal_and_nan_without_its_
     good = np.arange(T) != 2
     np.testing.assert_allclose(axis[good], want[good], atol=1e-9)
     assert np.isnan(axis[2]).all()
+
+
+def test_a_straight_digit_bends_by_zero_at_every_joint_not_nan():
+    """Protects ``joint_bends``' clip of the cosine to [-1, 1] (a sampled survivor of ``make
+    mutation`` widened it): unit vectors' dot products exceed 1 by round-off in about one
+    direction in five, and a straight digit (every segment along the palm-side direction)
+    must still bend by 0, not NaN."""
+    from handmodel.landmarks import joint_bends, unit
+
+    rng = np.random.default_rng(7)
+    heading = rng.uniform(-0.4, 0.4, 200)  # straight fingers in the palm plane (z up)
+    step = np.stack([np.cos(heading), np.sin(heading), np.zeros_like(heading)], axis=-1)
+    pts = np.arange(4)[None, :, None] * rng.uniform(0.01, 0.05, (200, 1, 1)) * step[:, None]
+    pts = pts + rng.normal(0, 0.05, (200, 1, 3)) * [1, 1, 0]
+    z = np.broadcast_to([0.0, 0.0, 1.0], (200, 3))
+    axis = unit(np.cross(z, step))
+    u = unit(np.diff(pts, axis=1))
+    assert (np.einsum("tki,tki->tk", u[:, 1:], u[:, :-1]) > 1).any()  # the round-off is there
+    bends = joint_bends(pts, axis, z)
+    assert np.isfinite(bends).all()
+    np.testing.assert_allclose(bends, 0.0, atol=1e-7)

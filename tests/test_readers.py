@@ -688,3 +688,36 @@ def test_every_refusal_of_the_csv_and_trc_readers_says_what_is_wrong(
         load_trial(path, units="m" if suffix == ".csv" else None)
     text = assert_one_line(exc, f"bad{suffix}")
     assert text.endswith(f"bad{suffix}: {message}"), text
+
+
+def test_every_refusal_of_load_trials_arguments_names_the_file_and_the_argument(
+    tmp_path, monkeypatch
+):
+    """Protects ``load_trial``'s checks of its arguments (sampled survivors of ``make
+    mutation`` dropped a message's file or its words): a bad side or rate, a rate for a file
+    that states its own, and a marker set without point ids for a keypoint CSV, named by its
+    name, its file or as the one given."""
+    monkeypatch.chdir(tmp_path)  # marker-set files by short relative names
+    trc = write_trc(_trial(), tmp_path / "hand.trc")
+    _, _, ids = _both_hands()
+    keypoints = _long_csv(tmp_path / "xyz.csv", ids)
+    Path("lab.toml").write_text('[markers]\nWRIST = "W"\n')
+    no_ids = "is a keypoint CSV (points by id) but the marker set {} has no point ids; use " \
+        "--markerset mediapipe"  # fmt: skip
+    cases = [
+        (trc, dict(side="up"), "side must be right or left, not 'up'"),
+        (trc, dict(rate_hz="fast"), "the rate 'fast' is not a number"),
+        (trc, dict(rate_hz=-3), "the rate must be a positive number of Hz, not -3"),
+        (trc, dict(rate_hz=15), "states its own rate; --rate-hz applies only to keypoint CSV "
+         "files and Qualisys exports without one"),
+        (keypoints, dict(markerset="dfki-glove"), no_ids.format("'dfki-glove'")),
+        (keypoints, dict(markerset=Path("lab.toml")), no_ids.format("'lab.toml'")),
+        (keypoints, dict(markerset=MarkerSet(mapping={"W": "WRIST"})), no_ids.format("'given'")),
+    ]  # fmt: skip
+    for path, kwargs, message in cases:
+        if path == keypoints:
+            kwargs = {**kwargs, "side": "right", "rate_hz": 15}
+        with pytest.raises(TrialError) as exc:
+            load_trial(path, **kwargs)
+        text = assert_one_line(exc, path.name)
+        assert text.endswith(f"{path.name}: {message}"), text
