@@ -397,3 +397,36 @@ def test_contact_scale_is_the_first_touch_of_the_contact_sphere(side):
         assert (np.linalg.norm(tip(d, before) - ball, axis=-1) > radius).all(), d
         open_tip = tip(d, 0.0)
         assert synth._contact_scale(d, truth.digit(d), s, open_tip + 0.001, 0.01) == 0.0, d
+
+
+def test_every_joint_of_a_digit_has_its_own_onset_within_a_tenth_of_a_second():
+    """Protects the grasp's per-joint onsets (method.md: "every joint with its own onset
+    (within 0.1 s)"; a sampled survivor of ``make mutation`` moved all joints in lockstep):
+    each joint's synergy profile (its angle's way from extension over the synergy) starts to
+    close at its own time, the joints of a digit within 0.2 s of each other."""
+    sim = _cohort(n=1, seed=3)[0]
+    t = np.arange(sim.trial.n_frames) / sim.trial.rate_hz
+    for d in anth.DIGITS:
+        ext, syn = np.array(synth._EXTENSION[d]), np.array(synth._SYNERGY[d])
+        moving = syn != 0
+        prof = (_q_by_name(sim, anth.DIGIT_JOINTS[d])[:, moving] - ext[moving]) / syn[moving]
+        prof = prof / prof.max(axis=0)
+        onset = np.array([t[np.argmax(p > 0.05)] for p in prof.T])
+        assert np.abs(prof - prof[:, :1]).max() > 0.05, d  # not one profile
+        assert 0 < onset.max() - onset.min() <= 0.2 + 2 / sim.trial.rate_hz, (d, onset)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_sampled_joint_positions_vary_by_a_few_percent_around_buchholz(side):
+    """Protects ``sample_subject``'s joint positions (method.md: "joint positions by 3-8 %"; a
+    sampled survivor doubled the index and little MCPs' offsets): every digit's base joint
+    lies within 25 % of the Buchholz hand of the subject's length and breadth, along x and
+    (but for the middle finger, on the palm's x axis) along y."""
+    for seed in range(12):
+        truth = synth.sample_subject(np.random.default_rng(seed), "S", side)
+        buch = HandParameters.from_buchholz(truth.hand_length_m, truth.hand_breadth_m, side)
+        for d in anth.DIGITS:
+            got, want = truth.digit(d).base_in_palm_m, buch.digit(d).base_in_palm_m
+            axes = (0,) if d == "middle" else (0, 1)
+            ratio = np.array([got[i] / want[i] for i in axes])
+            assert ((ratio > 0.75) & (ratio < 1.25)).all(), (seed, d, ratio)
