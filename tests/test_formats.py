@@ -530,3 +530,12 @@ def test_a_vicon_subject_is_everything_before_the_last_colon(tmp_path, trial):
     assert got.subject == "Lab:P07"
     assert got.labels == REQUIRED_MARKERS
     np.testing.assert_allclose(got.positions_m, trial.positions_m, atol=1e-9)
+
+
+def test_a_path_without_a_suffix_is_refused_naming_the_types(tmp_path, trial):
+    """Protects ``_suffix``'s message for a path without a suffix (a sampled survivor)."""
+    with pytest.raises(TrialError) as exc:
+        write_trial(trial, tmp_path / "out")
+    text = assert_one_line(exc, "out")
+    assert text.endswith("out: unknown file type (no suffix); expected .c3d, .trc or .csv"), text
+    assert list(tmp_path.iterdir()) == []

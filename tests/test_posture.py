@@ -200,23 +200,31 @@ def test_without_any_palm_frame_the_closed_form_starts_at_the_markers_centroid()
 
 
 def test_each_frames_closed_form_thumb_angles_are_its_own():
-    """Protects ``posture._thumb_initial``'s per-frame test for a straight thumb (a sampled
-    survivor took the norm across frames): a nearly straight thumb (no plane to its chain)
-    gets the same angles alone as beside a bent one, and the bent one its true angles."""
+    """Protects ``posture._thumb_initial``'s per-frame tests (sampled survivors took the norm
+    of a straight chain's normal, and the sign of the chain's normal, across frames): a nearly
+    straight thumb (no plane to its chain), a flexed and a hyperextended one get the same
+    angles alone as side by side, and the flexed and hyperextended ones their true angles."""
     from handmodel.kinematics import digit_fk
     from handmodel.parameters import HandParameters
     from handmodel.posture import _thumb_angles
 
     p = HandParameters.from_buchholz(0.19, 0.085).digit("thumb")
-    q = np.array([[0.3, 0.2, 0.4, 2e-8, 0.0, 0.0], [0.2, 0.1, -0.2, 0.5, 0.0, 0.6]])
+    q = np.array(
+        [
+            [0.3, 0.2, 0.4, 2e-8, 0.0, 0.0],  # straight
+            [0.2, 0.1, -0.2, 0.5, 0.0, 0.6],
+            [0.1, 0.3, 0.3, -0.15, 0.0, -0.2],  # hyperextended
+            [0.0, 0.5, -0.4, -0.1, 0.0, 0.9],
+        ]
+    )
     c, _ = digit_fk("thumb", p, q, 1)
     d = np.diff(c, axis=-2)
     u = d / np.linalg.norm(d, axis=-1, keepdims=True)
-    both = _thumb_angles(u, p, 1)
-    np.testing.assert_allclose(both[0], _thumb_angles(u[:1], p, 1)[0], atol=1e-9)
-    np.testing.assert_allclose(both[1], _thumb_angles(u[1:], p, 1)[0], atol=1e-9)
-    np.testing.assert_allclose(both[1], q[1], atol=1e-9)
-    np.testing.assert_allclose(both[0, :2], q[0, :2], atol=1e-9)  # the metacarpal's direction
+    together = _thumb_angles(u, p, 1)
+    for i in range(len(q)):
+        np.testing.assert_allclose(together[i], _thumb_angles(u[i : i + 1], p, 1)[0], atol=1e-9)
+    np.testing.assert_allclose(together[1:], q[1:], atol=1e-9)
+    np.testing.assert_allclose(together[0, :2], q[0, :2], atol=1e-9)  # the metacarpal's way
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
@@ -276,3 +284,53 @@ def test_closed_form_thumb_angles_are_exact_off_the_plane(side):
     d = np.diff(c, axis=-2)
     got = _thumb_angles(d / np.linalg.norm(d, axis=-1, keepdims=True), p, s)
     np.testing.assert_allclose(got, q, atol=1e-9)
+
+
+def test_the_thumbs_refinement_never_fits_a_frame_worse_than_its_start():
+    """Protects ``posture._thumb_angles``' per-frame step test (a sampled survivor of ``make
+    mutation`` compared each frame with the sum over all frames): over the thumb's whole
+    range, no frame's segment directions fit worse after the Gauss-Newton refinement than at
+    its closed-form start (squared direction error, forward kinematics here)."""
+    from handmodel.kinematics import digit_fk
+    from handmodel.parameters import HandParameters
+    from handmodel.posture import _thumb_angles, _thumb_initial
+
+    p = HandParameters.from_buchholz(0.19, 0.085).digit("thumb")
+    rng = np.random.default_rng(8)
+    lo, hi = np.array([[-0.4, -0.1, -0.7, -0.1, 0.0, -0.2], [0.6, 1.0, 1.0, 0.9, 1.0, 1.3]])
+    c, _ = digit_fk("thumb", p, rng.uniform(lo, hi, (300, 6)), 1)
+    d = np.diff(c, axis=-2)
+    u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def misfit(q):
+        c, _ = digit_fk("thumb", p, q, 1)
+        d = np.diff(c, axis=-2)
+        return np.sum((d / np.linalg.norm(d, axis=-1, keepdims=True) - u) ** 2, axis=(1, 2))
+
+    start, refined = misfit(_thumb_initial(u, p, 1)), misfit(_thumb_angles(u, p, 1))
+    assert np.all(refined <= start * (1 + 1e-9) + 1e-20)
+    assert np.sum(refined < 1e-20) > 100  # and it does refine: many frames become exact
+
+
+def test_every_field_of_a_posture_of_a_noise_free_trial_is_the_truth():
+    """Protects ``Posture.from_ik``'s assembly (a sampled survivor of ``make mutation`` dropped
+    the centres; the module fixture's tests check them but mutmut credits a fixture's calls
+    to the first test that uses it only): on a short noise-free trial, computed here, the
+    centres, tips, palm pose and markers are the simulation's, the residuals zero."""
+    sim = synth.simulate_cohort(1, 4, "right", GraspSpec(duration_s=0.5), SkinArtefacts.none())[0]
+    model = HandModel.from_parameters(sim.truth)
+    post = estimate_posture(sim.trial, sim.truth, model.joint_names)
+    true_q = sim.q[:, [sim.joint_names.index(n) for n in model.joint_names]]
+    np.testing.assert_allclose(post.q, true_q, atol=1e-6)
+    np.testing.assert_allclose(post.centres_in_palm_m, sim.centres_in_palm_m, atol=1e-6)
+    np.testing.assert_allclose(post.tips_in_palm_m, sim.centres_in_palm_m[:, :, 3], atol=1e-6)
+    np.testing.assert_allclose(post.palm_rotation, sim.palm_rotation, atol=1e-9)
+    np.testing.assert_allclose(post.palm_origin_m, sim.palm_origin_m, atol=1e-9)
+    d = sim.trial.positions_m - sim.palm_origin_m[:, None, :]
+    in_palm = np.einsum("tji,tmj->tmi", sim.palm_rotation, d)
+    np.testing.assert_allclose(post.markers_in_palm_m, in_palm, atol=1e-9)
+    cols = [sim.trial.index(lab) for lab in post.model_labels]
+    np.testing.assert_allclose(post.model_markers_in_palm_m, in_palm[:, cols], atol=1e-6)
+    np.testing.assert_allclose(post.residuals_m, 0.0, atol=1e-6)
+    assert post.valid.shape == (sim.trial.n_frames, 5) and post.valid.all()
+    assert post.converged.shape == (sim.trial.n_frames,) and post.converged.all()

@@ -708,6 +708,8 @@ def test_every_refusal_of_load_trials_arguments_names_the_file_and_the_argument(
         (trc, dict(side="up"), "side must be right or left, not 'up'"),
         (trc, dict(rate_hz="fast"), "the rate 'fast' is not a number"),
         (trc, dict(rate_hz=-3), "the rate must be a positive number of Hz, not -3"),
+        (keypoints, dict(rate_hz=0), "the rate must be a positive number of Hz, not 0"),
+        (keypoints, dict(rate_hz=1e6 + 1), "the rate must be a positive number of Hz, not 1e+06"),
         (trc, dict(rate_hz=15), "states its own rate; --rate-hz applies only to keypoint CSV "
          "files and Qualisys exports without one"),
         (keypoints, dict(markerset="dfki-glove"), no_ids.format("'dfki-glove'")),
@@ -716,8 +718,9 @@ def test_every_refusal_of_load_trials_arguments_names_the_file_and_the_argument(
     ]  # fmt: skip
     for path, kwargs, message in cases:
         if path == keypoints:
-            kwargs = {**kwargs, "side": "right", "rate_hz": 15}
+            kwargs = {"side": "right", "rate_hz": 15, **kwargs}
         with pytest.raises(TrialError) as exc:
             load_trial(path, **kwargs)
         text = assert_one_line(exc, path.name)
         assert text.endswith(f"{path.name}: {message}"), text
+    assert load_trial(keypoints, side="right", rate_hz=1e6).rate_hz == 1e6  # the upper bound

@@ -268,9 +268,9 @@ def test_cli_files_hold_the_simulation(tmp_path):
         np.testing.assert_allclose(trial.positions_m, sim.trial.positions_m, atol=1e-8)
         truth, arrays = synth.load_truth(path)
         assert truth == sim.truth
-        np.testing.assert_array_equal(arrays["q"], sim.q)
-        np.testing.assert_array_equal(arrays["centres_in_palm_m"], sim.centres_in_palm_m)
-        np.testing.assert_array_equal(arrays["grip_frames"], sim.grip_frames)
+        keys = ("q", "centres_in_palm_m", "palm_rotation", "palm_origin_m")
+        for key in (*keys, "ball_centre_in_palm_m", "grip_frames"):  # every truth array
+            np.testing.assert_array_equal(arrays[key], getattr(sim, key), err_msg=key)
         assert tuple(arrays["joint_names"]) == sim.joint_names
 
 
@@ -430,3 +430,23 @@ def test_sampled_joint_positions_vary_by_a_few_percent_around_buchholz(side):
             axes = (0,) if d == "middle" else (0, 1)
             ratio = np.array([got[i] / want[i] for i in axes])
             assert ((ratio > 0.75) & (ratio < 1.25)).all(), (seed, d, ratio)
+
+
+def test_each_joint_level_of_a_calibration_moves_alone():
+    """Protects ``simulate_calibration``'s order (its docstring: "each joint level flexes and
+    extends alone", MCPs, then PIPs, then DIPs; a sampled survivor of ``make mutation`` let
+    the onsets wander by a whole level): while one level of a digit is more than half-way
+    through its bend, the digit's other levels are at extension, and the levels peak in order."""
+    for seed in range(4):
+        truth = synth.sample_subject(np.random.default_rng(seed), "S")
+        sim = synth.simulate_calibration(truth, np.random.default_rng(seed + 10), skin=NONE)
+        for d in anth.DIGITS:
+            # one moving joint per level: thumb CMC (its rotation), MCP, IP; finger MCP, PIP, DIP
+            levels = (2, 3, 5) if d == "thumb" else (1, 2, 3)
+            ext = np.array(synth._EXTENSION[d])[list(levels)]
+            bend = np.abs(_q_by_name(sim, anth.DIGIT_JOINTS[d])[:, list(levels)] - ext)
+            bend = bend / bend.max(axis=0)
+            for k in range(3):
+                others = np.delete(bend, k, axis=1)[bend[:, k] > 0.5]
+                assert others.size and np.all(others < 1e-12), (seed, d, k)
+            assert list(np.argsort(np.argmax(bend, axis=0))) == [0, 1, 2], (seed, d)
