@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -126,3 +128,19 @@ def test_a_straight_digit_bends_by_zero_at_every_joint_not_nan():
     bends = joint_bends(pts, axis, z)
     assert np.isfinite(bends).all()
     np.testing.assert_allclose(bends, 0.0, atol=1e-7)
+
+
+def test_a_tip_marker_closer_than_its_height_still_gives_unit_directions():
+    """Protects ``segment_directions``' limit of the nail marker's turn (a sampled survivor
+    of ``make mutation`` removed its upper bound): a tip marker closer to the last joint than
+    its height above the bone (a swapped or misplaced marker) gives a finite unit direction
+    turned back by at most asin(0.9), not NaN; a far marker the exact asin(h / distance)."""
+    from handmodel.landmarks import segment_directions
+
+    axis = np.array([0.0, 1.0, 0.0])  # flexion about y: dorsal is +z, distal +x
+    pts = np.array([[0.0, 0, 0], [0.04, 0, 0], [0.065, 0, 0], [0.0, 0, 0]])
+    for distance_m, height_m in ((0.004, 0.006), (0.02, 0.006)):
+        pts[3] = [0.065 + distance_m, 0.0, 0.0]
+        u3 = segment_directions(pts, axis, height_m)[2]
+        turn = min(math.asin(min(height_m / distance_m, 0.9)), math.asin(0.9))
+        np.testing.assert_allclose(u3, [math.cos(turn), 0.0, -math.sin(turn)], atol=1e-12)

@@ -450,3 +450,19 @@ def test_each_joint_level_of_a_calibration_moves_alone():
                 others = np.delete(bend, k, axis=1)[bend[:, k] > 0.5]
                 assert others.size and np.all(others < 1e-12), (seed, d, k)
             assert list(np.argsort(np.argmax(bend, axis=0))) == [0, 1, 2], (seed, d)
+
+
+def test_sampled_subjects_follow_the_papers_population():
+    """Protects ``sample_subject``'s population (method.md: hand length N(186, 8.2) mm clipped
+    at 2.5 SD, breadth 0.455 x length with 3 % SD; a sampled survivor of ``make mutation``
+    widened the breadth's SD): 400 seeded subjects have those means and SDs, within their
+    sampling error, and no length beyond the clip."""
+    rng = np.random.default_rng(0)
+    subjects = [synth.sample_subject(rng, "S") for _ in range(400)]
+    length = np.array([s.hand_length_m for s in subjects])
+    ratio = np.array([s.hand_breadth_m for s in subjects]) / length
+    assert abs(length.mean() - 0.186) < 3 * 0.0082 / np.sqrt(400)
+    assert 0.85 * 0.0082 < length.std(ddof=1) < 1.05 * 0.0082  # 0.96 SD after the clip
+    assert np.all(np.abs(length - 0.186) <= 2.5 * 0.0082 + 1e-12)
+    assert abs(ratio.mean() - 0.455) < 3 * 0.455 * 0.03 / np.sqrt(400)
+    assert 0.85 * 0.03 < ratio.std(ddof=1) / 0.455 < 1.05 * 0.03
