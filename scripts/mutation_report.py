@@ -61,6 +61,8 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
     "the time i / rate_hz is finite except for rates below ~1e-300 Hz, whose inf no reader "
     "accepts in either case",
+    "handmodel.synth.x_sample_subject__mutmut_136": "1 - e has the law of 1 + e for a centred "
+    "normal e: the same population of subjects (as x_sample_subject__mutmut_110)",
     "handmodel.synth.x_keypoint_trial__mutmut_63": "MarkerSet.resolve matches a built-in's name "
     "case-insensitively (unless the working directory holds a file of exactly that name)",
     "handmodel.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
