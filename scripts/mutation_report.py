@@ -45,6 +45,8 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.landmarks.x_centres_from_markers__mutmut_6": "depths enter only as depths * n "
     "and depths + compression * bend with float64 arrays: int, bool, list or float32 depths "
     "give the same float64 values",
+    "handmodel.landmarks.x_unit__mutmut_10": "einsum subscripts in upper case: the same "
+    "contraction",
     "handmodel.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
     "q is left as it was, so every later iteration repeats the same rejected step: the same q",
     "handmodel.posture.x__thumb_initial__mutmut_11": "einsum subscripts in upper case: the same "
