@@ -69,6 +69,7 @@ EQUIVALENT: dict[str, str] = {
     "case-insensitively (unless the working directory holds a file of exactly that name)",
     "handmodel.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
     "contraction",
+    # end of landmarks, posture, formats, synth
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,
