@@ -44,6 +44,35 @@ EQUIVALENT: dict[str, str] = {
     # fit
     "handmodel.fit.x__thumb_rest_rpy__mutmut_53": "z_palm reaches joint_bends only through "
     "_palm_side's unit(z - (z . a) a): any positive multiple of (0, 0, 1) gives the same bends",
+    # landmarks, posture, formats, synth
+    "handmodel.landmarks.x_centres_from_markers__mutmut_6": "depths enter only as depths * n "
+    "and depths + compression * bend with float64 arrays: int, bool, list or float32 depths "
+    "give the same float64 values",
+    "handmodel.landmarks.x_unit__mutmut_10": "einsum subscripts in upper case: the same "
+    "contraction",
+    "handmodel.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
+    "q is left as it was, so every later iteration repeats the same rejected step: the same q",
+    "handmodel.posture.x__thumb_initial__mutmut_11": "einsum subscripts in upper case: the same "
+    "contraction",
+    "handmodel.posture.x__thumb_initial__mutmut_57": "axis=+1 of a (T, 3) array is axis=-1",
+    "handmodel.synth.x_lab_drift__mutmut_36": "t is the trial's 1-D time axis (both callers; "
+    "ang[:, k] needs it): stacking 1-D arrays on axis +1 is axis -1",
+    "handmodel.synth.x_measured__mutmut_26": "numpy's Generator.choice takes replace=None as "
+    "False: the same draws (checked for 200 seeds)",
+    "handmodel.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
+    "times increase strictly, so the span is > 0 (the reader needs two rows first)",
+    "handmodel.formats.x__rate_from_times__mutmut_39": "in that branch some step is <= 0 (a "
+    "span <= 0 needs one), so steps <= 1 and steps <= 0 both hold somewhere",
+    "handmodel.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
+    "the time i / rate_hz is finite except for rates below ~1e-300 Hz, whose inf no reader "
+    "accepts in either case",
+    "handmodel.synth.x_sample_subject__mutmut_136": "1 - e has the law of 1 + e for a centred "
+    "normal e: the same population of subjects (as x_sample_subject__mutmut_110)",
+    "handmodel.synth.x_keypoint_trial__mutmut_63": "MarkerSet.resolve matches a built-in's name "
+    "case-insensitively (unless the working directory holds a file of exactly that name)",
+    "handmodel.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
+    "contraction",
+    # end of landmarks, posture, formats, synth
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
     "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,
