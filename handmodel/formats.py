@@ -82,11 +82,6 @@ def unit_name(units: str, path: str | Path | None = None) -> str:
     return _UNIT_ALIASES[key]
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
-
-
 def _suffix(path: Path, known: tuple[str, ...] = SUFFIXES) -> str:
     suffix = path.suffix.lower()
     if suffix not in known:
@@ -99,14 +94,6 @@ def _suffix(path: Path, known: tuple[str, ...] = SUFFIXES) -> str:
 
 def _check_input(path: str | Path) -> Path:
     return check_regular_file(path)
-
-
-def _read_bytes(path: Path) -> bytes:
-    try:
-        with open_binary_file(path) as handle:
-            return handle.read()
-    except OSError as exc:
-        raise TrialError(f"cannot be read ({exc.strerror or _one_line(exc)})", path) from None
 
 
 def open_binary_file(path: Path):

@@ -646,5 +646,5 @@ def keypoint_trial(sim: SimulatedTrial, noise_m: float = 0.0, seed: int = 0) -> 
     labels = (anth.WRIST_MARKER, *(m for d in anth.DIGITS for m in anth.digit_markers(d)))
     t = sim.trial
     return MarkerTrial(
-        lab, labels, t.rate_hz, t.side, None, t.subject, MarkerSet.resolve("keypoints")
+        lab, labels, t.rate_hz, t.side, None, t.subject, MarkerSet.from_name("keypoints")
     )
