@@ -233,7 +233,7 @@ class MarkerModel:
 
     def digit_placements(self, digit: str) -> tuple[MarkerPlacement, ...]:
         """The placements on the links of one digit."""
-        return tuple(p for p in self.placements if (link_digit(p.link) or ("",))[0] == digit)
+        return tuple(p for p in self.placements if (link_digit(p.link) or (None,))[0] == digit)
 
     def mirrored(self) -> MarkerModel:
         x, y, z = self.back_normal

@@ -11,6 +11,7 @@ from helpers import assert_digit_jacobians_match_differences, assert_one_line
 from handmodel import anthropometry as anth
 from handmodel import synth
 from handmodel.errors import ParameterError
+from handmodel.kinematics import digit_fk
 from handmodel.landmarks import to_frame
 from handmodel.markermodel import (
     MarkerKinematics,
@@ -80,15 +81,18 @@ def test_json_round_trip_and_explicit_model_wins(right_params):
         ({"kind": "segment", "blend": 0.5}, "rigid"),
         ({"offset_m": (0.0, 0.0, 5.0)}, "200 mm"),
         ({"link": "palm"}, "digit joint"),
+        ({"kind": "blend", "depth_m_per_rad": 0.001}, "a blend marker has no skin terms"),
+        ({"kind": "blend", "excursion_m_per_rad": 0.002}, "a blend marker has no skin terms"),
     ],
 )
 def test_placement_validation(kwargs, part):
+    """Every refusal of a placement is one line naming the marker and what is wrong."""
     base = {"label": "index_pip", "kind": "skin", "link": "index_middle",
             "offset_m": (0.0, 0.0, 0.009), "blend": 0.5}  # fmt: skip
     assert MarkerPlacement(**base).label == "INDEX_PIP"
     with pytest.raises(ParameterError) as exc:
         MarkerPlacement(**{**base, **kwargs})
-    assert_one_line(exc, part)
+    assert_one_line(exc, "markers.INDEX_PIP", part)
 
 
 def test_duplicate_labels_are_refused(right_params):
@@ -193,3 +197,79 @@ def test_marker_frames_agree_across_simulators(side):
             got = np.array([R.T @ ((md.site(f) if kind == "site" else md.body(f)).xpos - o)
                             for f in frames])  # fmt: skip
             assert np.abs(got - ref[t]).max() < 1e-6, kind
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_each_skin_term_alone_moves_the_marker_by_its_rate_times_the_bend(side):
+    """A skin marker with only a depth term (or only an excursion term) at its middle joint
+    moves, against the same marker without it, by rate x (bend - bend_ref): the depth term
+    along the bisector of the two segments' dorsal normals, the excursion along the bisector
+    of their directions (both from digit_fk, a separate implementation)."""
+    hand = synth.sample_subject(np.random.default_rng(7), "S", side)
+    plain = MarkerModel.from_parameters(hand)
+    bend = np.linspace(0.2, 1.4, 5)
+    ref = 0.3
+    for d in anth.DIGITS:
+        n = len(anth.DIGIT_JOINTS[d])
+        q = np.zeros((5, n))
+        q[:, 3 if d == "thumb" else 2] = bend  # thumb MCP flexion, finger PIP: alone
+        c, fr = digit_fk(d, hand.digit(d), q, hand.mirror_sign)
+        depth_dir = _unit(fr[:, 0, :, 2] + fr[:, 1, :, 2])
+        along_dir = _unit(_unit(c[:, 1] - c[:, 0]) + _unit(c[:, 2] - c[:, 1]))
+        before = MarkerKinematics(hand, plain).digit_positions(d, q)[:, 1]
+        for term, rate, direction in (("compression_m_per_rad", -0.002, depth_dir),
+                                      ("excursion_m_per_rad", 0.003, along_dir)):  # fmt: skip
+            skin = {dd: {"compression_m_per_rad": [0.0] * 3, "excursion_m_per_rad": [0.0] * 3,
+                         "bend_ref_rad": [0.0, ref, 0.0]} for dd in anth.DIGITS}  # fmt: skip
+            skin[d][term] = [0.0, rate, 0.0]
+            after = MarkerKinematics(hand, plain.with_skin_terms(skin)).digit_positions(d, q)
+            expect = rate * (bend - ref)[:, None] * direction
+            np.testing.assert_allclose(after[:, 1] - before, expect, atol=1e-12, err_msg=(d, term))
+
+
+def test_digit_placements_are_the_markers_on_that_digits_links(right_params):
+    """Per digit the placements on its three segment links (URDF link names typed here), in
+    the model's order; the palm's markers belong to no digit, not even to the name ''."""
+    model = MarkerModel.from_parameters(right_params)
+    links = {"thumb": ("thumb_metacarpal", "thumb_proximal", "thumb_distal"),
+             **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in anth.FINGERS}}
+    for d, own in links.items():
+        expect = tuple(p for p in model.placements if p.link in own)
+        assert model.digit_placements(d) == expect and len(expect) == 4
+    assert [p.label for p in model.placements if p.link == "palm"] == [anth.WRIST_MARKER]
+    for not_a_digit in ("", "palm", "XXXX"):
+        assert model.digit_placements(not_a_digit) == ()
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_rigid_markers_sit_at_their_offset_in_their_links_frame(side):
+    """A segment or centre marker with an offset along all three axes of its link: at random
+    postures it sits at ``origin + R @ offset`` of that link's frame from Pinocchio (the
+    URDF's link frames, not its marker frames, which come from the marker model itself)."""
+    hand = synth.sample_subject(np.random.default_rng(8), "S", side)
+    base = MarkerModel.from_parameters(hand)
+    rng = np.random.default_rng(4)
+    extra = []
+    for d in anth.DIGITS:
+        for k, link in enumerate(("thumb_metacarpal", "thumb_proximal", "thumb_distal")
+                                 if d == "thumb" else
+                                 (f"{d}_proximal", f"{d}_middle", f"{d}_distal")):  # fmt: skip
+            offset = tuple(rng.uniform(0.002, 0.008, 3) * rng.choice([-1, 1], 3))
+            extra.append(MarkerPlacement(f"X_{link}", ("segment", "centre")[k % 2], link, offset))
+    markers = MarkerModel((*base.placements, *extra), base.back_normal)
+    model = HandModel.from_parameters(hand)
+    kin = MarkerKinematics(hand, markers)
+    qs = model.random_configuration(np.random.default_rng(5), 6)
+    qs[:, [model.q_index(j) for j in anth.WRIST_JOINTS]] = 0.0  # forearm = palm frame
+    q = {d: qs[:, [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    labels, pos = kin.positions(q)
+    for t, qt in enumerate(qs):
+        for p in extra:
+            link = model.frame_in_palm(qt, p.link)
+            expect = link[:3, 3] + link[:3, :3] @ np.array(p.offset_m)
+            np.testing.assert_allclose(pos[t, labels.index(p.label)], expect, atol=1e-12,
+                                       err_msg=p.label)  # fmt: skip
