@@ -209,3 +209,36 @@ def test_options_are_validated():
     with pytest.raises(HandModelError) as exc:
         IKOptions(loss="bisquare")
     assert_one_line(exc, "loss")
+
+
+def test_chunks_of_whole_streams_give_the_same_solution(monkeypatch):
+    """A long trial is solved in chunks of whole streams (bounded memory): one stream per
+    chunk gives every frame the same solution as one chunk for the whole trial."""
+    import handmodel.ik
+
+    sim = synth.simulate_cohort(1, 6, "right", GraspSpec(duration_s=1.5))[0]
+    whole = solve(sim.trial, sim.truth)
+    monkeypatch.setattr(handmodel.ik, "IK_CHUNK_FRAMES", 1)  # chunk = one stream
+    chunked = solve(sim.trial, sim.truth)
+    assert sim.trial.n_frames > 64  # several frames per stream
+    for name in ("q", "palm_rotation", "palm_origin_m", "residuals_m", "converged"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name), name)
+
+
+def test_an_existing_ik_output_is_replaced_only_with_force(noisy, tmp_path):
+    """Every output format: an existing file is refused (one sentence naming it and
+    --force) and kept unchanged; with force it is replaced by the new result."""
+    from handmodel.errors import OutputExistsError
+
+    sim, post = noisy
+    for suffix in (".mot", ".csv", ".npz"):
+        path = tmp_path / f"S{suffix}"
+        path.write_text("an earlier result\n")
+        with pytest.raises(OutputExistsError) as exc:
+            write_ik(post, sim.trial.rate_hz, path)
+        assert_one_line(exc, str(path), "--force")
+        assert path.read_text() == "an earlier result\n"
+        assert write_ik(post, sim.trial.rate_hz, path, force=True) == path
+        fresh = tmp_path / "fresh" / path.name  # the .mot header carries the file's stem
+        write_ik(post, sim.trial.rate_hz, fresh)
+        assert path.read_bytes() == fresh.read_bytes()

@@ -235,8 +235,10 @@ def test_digit_placements_are_the_markers_on_that_digits_links(right_params):
     """Per digit the placements on its three segment links (URDF link names typed here), in
     the model's order; the palm's markers belong to no digit, not even to the name ''."""
     model = MarkerModel.from_parameters(right_params)
-    links = {"thumb": ("thumb_metacarpal", "thumb_proximal", "thumb_distal"),
-             **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in anth.FINGERS}}
+    links = {
+        "thumb": ("thumb_metacarpal", "thumb_proximal", "thumb_distal"),
+        **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in anth.FINGERS},
+    }
     for d, own in links.items():
         expect = tuple(p for p in model.placements if p.link in own)
         assert model.digit_placements(d) == expect and len(expect) == 4

@@ -14,6 +14,7 @@ from pathlib import Path
 import mujoco  # mujoco and myo-sim are in the test extra: make test installs them
 import numpy as np
 import pytest
+from helpers import assert_one_line
 from myo_sim.build import compose
 
 from handmodel import anthropometry as anth
@@ -378,3 +379,80 @@ def test_bad_requests_are_one_sentence():
         myohand.simulate_study(1, side="both")
     with pytest.raises(HandModelError, match="scale factors"):
         dataclasses.replace(myohand.MyoHandSubject.nominal(), scale=3.0)
+
+
+# ------------------------------------------------------------------ the motions (mutation tests)
+ABDUCTION = {f: f"mcp{k}_abduction_r" for k, f in enumerate(anth.FINGERS, start=2)}
+
+
+def test_the_grasp_synergy_stays_inside_myohands_joint_ranges(nominal):
+    """From natural extension (the rest posture) to full grip (rest + synergy) every joint the
+    motions drive lies strictly inside its range in myo-sim's MyoHand, so the clip to the
+    ranges never shapes a grasp or a calibration (both run between the two)."""
+    rest, synergy = myohand._motion_tables()
+    m = nominal.model
+    driven = {j for d in anth.DIGITS for j in FLEX[d]} | set(ABDUCTION.values())
+    assert set(rest) == set(synergy) and driven <= set(rest)
+    for j in rest:
+        lo, hi = m.jnt_range[m.joint(j).id]
+        for q in (rest[j], rest[j] + synergy[j]):
+            assert lo < q < hi, (j, q, (lo, hi))
+
+
+def test_calibration_flexes_each_joint_level_alone():
+    """The calibration trial: each joint level (MCP and thumb CMC, then PIP and MP, then DIP and
+    IP) flexes and extends alone. Where a joint is furthest from the first frame (the rest
+    posture) it has moved by over 0.3 rad and every joint of the other levels is at rest; the
+    fingers' MCP abduction never moves."""
+    subject = myohand.MyoHandSubject.nominal("N01")
+    sim = myohand.simulate_calibration(subject, np.random.default_rng(2), 30.0, 0.8, NONE)
+    names = list(sim.joint_names)
+    q, rest = sim.q, sim.q[0]
+    for level in range(3):
+        others = [names.index(FLEX[d][k]) for d in anth.DIGITS for k in range(3) if k != level]
+        for d in anth.DIGITS:
+            c = names.index(FLEX[d][level])
+            t = int(np.argmax(np.abs(q[:, c] - rest[c])))
+            assert abs(q[t, c] - rest[c]) > 0.3, (d, level)
+            np.testing.assert_array_equal(q[t, others], rest[others], err_msg=f"{d} {level}")
+    abd = [names.index(j) for j in ABDUCTION.values()]
+    np.testing.assert_array_equal(q[:, abd], np.broadcast_to(rest[abd], (len(q), len(abd))))
+    np.testing.assert_array_equal(q[-1], rest)  # back at rest at the end
+
+
+def test_a_left_subjects_trials_are_left_hand_trials():
+    """A left subject's trials are marked left (and carry the left truth): the fitter and the
+    files take the side from the trial."""
+    left = myohand.MyoHandSubject.nominal("L01", side="left")
+    rng = np.random.default_rng(0)
+    for sim in (myohand.simulate_calibration(left, rng, 30.0, 0.3, NONE),
+                myohand.simulate_motion(left, {"pm3_flexion_r": np.zeros(3)}, rng, skin=NONE)):
+        assert sim.trial.side == "left" and sim.truth.side == "left"
+
+
+def test_truth_files_hold_the_subjects_myohand_bodies(nominal, tmp_path):
+    """The truth file records the subject's MyoHand bodies (names, positions, orientations in
+    their parents): for the unscaled nominal subject those of myo-sim's own MyoHand."""
+    subject = myohand.MyoHandSubject.nominal("N01")
+    sim = myohand.simulate_motion(subject, {"pm3_flexion_r": np.zeros(3)},
+                                  np.random.default_rng(0), skin=NONE)  # fmt: skip
+    synth.write_simulated(sim, tmp_path / "N01.trc")
+    _, arrays = synth.load_truth(tmp_path / "N01.trc")
+    names = [str(n) for n in arrays["model_body_names"]]
+    assert {b for bones in BONES.values() for b in bones} <= set(names)
+    m = nominal.model
+    for k, name in enumerate(names):
+        np.testing.assert_allclose(arrays["model_body_pos_m"][k], m.body(name).pos, atol=1e-12)
+        np.testing.assert_allclose(arrays["model_body_quat"][k], m.body(name).quat, atol=1e-12)
+
+
+def test_the_oracle_of_a_trial_without_its_subject_is_one_sentence(clean_study):
+    from handmodel.errors import HandModelError
+
+    grasp, _ = clean_study
+    for bare in (dataclasses.replace(grasp, subject_info=None),
+                 dataclasses.replace(grasp, placements=())):  # fmt: skip
+        for build in (myohand.oracle_parameters, myohand.true_joint_angles):
+            with pytest.raises(HandModelError) as exc:
+                build(bare)
+            assert_one_line(exc, "MyoHand oracle", "MyoHand trial", "subject")
