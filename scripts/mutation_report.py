@@ -65,6 +65,20 @@ EQUIVALENT: dict[str, str] = {
     "empty fields, so a row that fits is its own fields or is padded with empty ones",
     "handmodel.myohand.x__lift__mutmut_8": "< or <= a float window: a vertex exactly on its edge "
     "(measure zero) only",
+    # markermodel, ik, myohand
+    "handmodel.markermodel.x_frame_positions_in_palm__mutmut_3": "each configuration goes "
+    "through HandModel.frame_in_palm, whose as_q converts it with dtype=float",
+    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_24": "evaluate() converts "
+    "every digit's angles with np.asarray(q, dtype=float) before any arithmetic",
+    "handmodel.markermodel.xǁ_Groupǁ__init____mutmut_45": "DigitParameters stores lengths_m "
+    "as a tuple of Python floats (parameters._vec): the array is float64 anyway",
+    "handmodel.markermodel.xǁ_Groupǁ__init____mutmut_94": "MarkerPlacement.__post_init__ "
+    "stores blend and the skin terms as Python floats: the table is float64 anyway",
+    "handmodel.ik.x_solve__mutmut_106": "the chunk bounds memory only: any chunk of whole "
+    "streams gives every frame the same solution (test_chunks_of_whole_streams_give_the_same_"
+    "solution); max(2, .) and max(1, .) differ only for streams over IK_CHUNK_FRAMES / 2 frames",
+    "handmodel.myohand.x__grasp__mutmut_86": "> or >= 1 - 1e-9: the grip profile (clipped "
+    "min-jerk ramps, exactly 1 on the plateau) equals that float only at measure-zero times",
 }
 
 
