@@ -420,14 +420,50 @@ def test_calibration_flexes_each_joint_level_alone():
     np.testing.assert_array_equal(q[-1], rest)  # back at rest at the end
 
 
-def test_a_left_subjects_trials_are_left_hand_trials():
-    """A left subject's trials are marked left (and carry the left truth): the fitter and the
-    files take the side from the trial."""
+def test_a_left_subjects_trials_are_left_and_carry_the_subject():
+    """A left subject's trials are marked left (the fitter and the files take the side from the
+    trial), carry the left truth and the subject itself (the oracle is built from it)."""
     left = myohand.MyoHandSubject.nominal("L01", side="left")
     rng = np.random.default_rng(0)
     for sim in (myohand.simulate_calibration(left, rng, 30.0, 0.3, NONE),
                 myohand.simulate_motion(left, {"pm3_flexion_r": np.zeros(3)}, rng, skin=NONE)):
         assert sim.trial.side == "left" and sim.truth.side == "left"
+        assert sim.subject_info == left and sim.trial.subject == "L01"
+
+
+def test_the_truth_carries_the_subjects_wrist_marker_depth(nominal):
+    """The WRIST marker lies the subject's depth (17 mm here, not the default) from MyoHand's
+    wrist joint centre (its flexion anchor, from MuJoCo here), and the truth says so."""
+    subject = dataclasses.replace(myohand.MyoHandSubject.nominal("N01"), wrist_depth_m=0.017)
+    sim = myohand.simulate_motion(subject, {"pm3_flexion_r": np.zeros(2)},
+                                  np.random.default_rng(0), skin=NONE)  # fmt: skip
+    nominal.at(sim.joint_names, sim.q[0])
+    world = _to_world(sim, nominal, 0)
+    depth = np.linalg.norm(world[_marker(sim, anth.WRIST_MARKER)] - nominal.anchor("flexion_r"))
+    assert depth == pytest.approx(0.017, abs=1e-9)
+    assert sim.truth.wrist_depth_m == pytest.approx(depth, abs=1e-12)
+
+
+def test_a_wrist_marker_on_the_bones_is_refused_in_one_sentence():
+    from handmodel.errors import HandModelError
+
+    subject = dataclasses.replace(myohand.MyoHandSubject.nominal("N07"), wrist_depth_m=0.006)
+    with pytest.raises(HandModelError) as exc:
+        myohand.simulate_motion(subject, {"pm3_flexion_r": np.zeros(2)}, np.random.default_rng(0))
+    assert_one_line(exc, "N07", "WRIST marker", "6.0 mm", "within 2 mm of the bones")
+
+
+def test_without_skin_artefacts_no_marker_slides():
+    """A sampled subject has its own skin sliding and blend weights; without artefacts
+    (SkinArtefacts.none) every joint marker slides not at all and turns by half its joint."""
+    subject = myohand.sample_subject(np.random.default_rng(5), "S05")
+    assert max(abs(v) for v in subject.excursion_m_per_rad.values()) > 1e-4
+    assert max(abs(v - 0.5) for v in subject.blend_weight.values()) > 0.01
+    sim = myohand.simulate_motion(subject, {"pm3_flexion_r": np.zeros(2)},
+                                  np.random.default_rng(0), skin=NONE)  # fmt: skip
+    joint_markers = [p for p in sim.placements if p.joints]
+    assert len(joint_markers) == 15
+    assert all(p.excursion_m_per_rad == 0.0 and p.blend_weight == 0.5 for p in joint_markers)
 
 
 def test_truth_files_hold_the_subjects_myohand_bodies(nominal, tmp_path):
