@@ -242,3 +242,53 @@ def test_an_existing_ik_output_is_replaced_only_with_force(noisy, tmp_path):
         fresh = tmp_path / "fresh" / path.name  # the .mot header carries the file's stem
         write_ik(post, sim.trial.rate_hz, fresh)
         assert path.read_bytes() == fresh.read_bytes()
+
+
+def test_the_mot_header_names_the_motion(noisy, tmp_path):
+    """The .mot header's first line is the motion's name: the file's stem from write_ik, the
+    given name from mot_text, and ``handmodel_ik`` (its documented default) without one."""
+    sim, post = noisy
+    rate = sim.trial.rate_hz
+    assert mot_text(post, rate).splitlines()[0] == "handmodel_ik"
+    assert mot_text(post, rate, "grasp 2").splitlines()[0] == "grasp 2"
+    assert write_ik(post, rate, tmp_path / "S07.mot").read_text().splitlines()[0] == "S07"
+
+
+def test_a_heavily_damped_step_turns_the_palm_down_the_gradient_in_the_lab_frame():
+    """Levenberg-Marquardt's damping is lam times the Hessian's diagonal, the palm rotation's
+    in the lab's coordinates: as lam grows the palm's rotation step (taken from the new
+    palm rotation here) tends to -(R g) / (lam diag(R H R^T)) in the lab frame, a descent
+    step; at lam = 1e6 the rest of the Hessian changes it by O(1 / lam) (measured 2e-6
+    relative). Real keypoints (the caliscope frames of tests/data, BSD 2-Clause)."""
+    import dataclasses
+    from pathlib import Path
+
+    from scipy.spatial.transform import Rotation
+
+    import handmodel.ik as ikm
+    from handmodel.formats import load_trial
+    from handmodel.markersets import builtin_markerset
+    from handmodel.posture import closed_form_posture
+    from handmodel.scaling import keypoint_hand
+
+    data = Path(__file__).parent / "data" / "caliscope_left_frames" / "xyz_frames_10_29_left.csv"
+    trial = load_trial(data, markerset=builtin_markerset("mediapipe"), side="left", rate_hz=15.0)
+    hand = keypoint_hand(trial, side="left", subject="fixture")
+    full = np.nonzero(np.isfinite(trial.positions_m).all(axis=(1, 2)))[0]
+    trial = dataclasses.replace(trial, positions_m=trial.positions_m[full])
+    prob = ikm._Problem(trial, MarkerKinematics(hand), IKOptions())
+    R, o, q0 = closed_form_posture(trial, hand)
+    q = {d: prob.full_q(d, np.clip(v, prob.lo[d], prob.hi[d])) for d, v in q0.items()}
+    idx = np.arange(trial.n_frames)
+    P, jac = prob.palm_frame_markers(q, idx)
+    r, _, w, _ = prob.cost_terms(P, R, o, idx)
+    H, g = ikm._normal_equations(prob, P, jac, r, w)
+    lam = 1e6
+    _, R_new, _, _, _ = ikm._step(prob, q, R, o, idx, P, jac, r, w, np.full(len(idx), lam))
+    turn = Rotation.from_matrix(np.einsum("tji,tjk->tik", R, R_new)).as_rotvec()  # palm frame
+    turn_lab = np.einsum("tij,tj->ti", R, turn)
+    g_lab = np.einsum("tij,tj->ti", R, g[:, 3:6])
+    diag_lab = np.einsum("tij,tjk,tik->ti", R, H[:, 3:6, 3:6], R)
+    limit = -g_lab / (lam * diag_lab)
+    assert np.abs(turn_lab - limit).max() <= 1e-4 * np.abs(limit).max()
+    assert np.all(np.einsum("ti,ti->t", g[:, 3:6], turn) < 0)
