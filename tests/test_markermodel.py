@@ -18,6 +18,7 @@ from handmodel.markermodel import (
     MarkerModel,
     MarkerPlacement,
     frame_positions_in_palm,
+    link_digit,
 )
 from handmodel.model import HandModel
 from handmodel.parameters import HandParameters
@@ -275,3 +276,67 @@ def test_rigid_markers_sit_at_their_offset_in_their_links_frame(side):
             expect = link[:3, 3] + link[:3, :3] @ np.array(p.offset_m)
             np.testing.assert_allclose(pos[t, labels.index(p.label)], expect, atol=1e-12,
                                        err_msg=p.label)  # fmt: skip
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_chain_fk_is_digit_fk_with_each_joints_axis(side):
+    """chain_fk's joint centres and frames are digit_fk's (its last centre the distal
+    segment's end), and its joint axes are the axes the distal segment turns about (central
+    differences of digit_fk's distal frame); for a left hand the mirrored joints turn the
+    other way."""
+    from handmodel.markermodel import chain_fk
+
+    hand = synth.sample_subject(np.random.default_rng(6), "S", side)
+    rng = np.random.default_rng(1)
+    h = 1e-6
+    for d in anth.DIGITS:
+        p = hand.digit(d)
+        n = len(anth.DIGIT_JOINTS[d])
+        q = rng.uniform(-0.2, 0.8, (4, n))
+        centres, frames, axes, _ = chain_fk(d, p, q, hand.mirror_sign)
+        c_ref, f_ref = digit_fk(d, p, q, hand.mirror_sign)
+        np.testing.assert_allclose(centres[:, :3], c_ref[:, :3], atol=1e-12)  # the joints
+        end = c_ref[:, 2] + f_ref[:, 2, :, 0] * p.lengths_m[2]  # (digit_fk's 4th: the tip marker)
+        np.testing.assert_allclose(centres[:, 3], end, atol=1e-12)
+        np.testing.assert_allclose(frames, f_ref, atol=1e-12)
+        for j in range(n):
+            e = np.eye(n)[j] * h
+            plus, minus = (digit_fk(d, p, q + s * e, hand.mirror_sign)[1][:, 2] for s in (1, -1))
+            W = np.einsum("tij,tkj->tik", plus - minus, f_ref[:, 2]) / (2 * h)  # skew(axis)
+            turn = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=-1)
+            np.testing.assert_allclose(axes[:, j], turn, atol=1e-8, err_msg=f"{d} {j}")
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+@pytest.mark.parametrize("blend", [0.3, 0.5])
+def test_a_skin_marker_turns_by_its_blend_of_the_joints_bend(side, blend):
+    """A skin marker over a hinge (PIP, DIP; the thumb's MCP, IP) with an offset along all
+    three axes: with only that joint bent by theta it sits at the joint centre plus the
+    offset in the frame the distal segment would have at blend x theta (digit_fk)."""
+    hand = synth.sample_subject(np.random.default_rng(7), "S", side)
+    rng = np.random.default_rng(2)
+    theta = np.linspace(0.1, 1.3, 4)
+    for d in anth.DIGITS:
+        n = len(anth.DIGIT_JOINTS[d])
+        base = MarkerModel.from_parameters(hand)
+        offsets = {}
+        out = []
+        for p in base.placements:
+            ld = link_digit(p.link)
+            if p.kind == "skin" and ld is not None and ld[0] == d and ld[1] > 0:
+                offsets[p.label] = rng.uniform(0.002, 0.006, 3) * rng.choice([-1, 1], 3)
+                p = MarkerPlacement(p.label, "skin", p.link, tuple(offsets[p.label]), blend)
+            out.append(p)
+        kin = MarkerKinematics(hand, MarkerModel(tuple(out), base.back_normal))
+        labels = kin.labels(d)
+        for k, j in ((1, 3 if d == "thumb" else 2), (2, n - 1)):  # segment k, its flexion
+            q = np.zeros((len(theta), n))
+            q[:, j] = theta
+            pos = kin.digit_positions(d, q)
+            part = q.copy()
+            part[:, j] = blend * theta
+            c, fr = digit_fk(d, hand.digit(d), part, hand.mirror_sign)
+            lab = anth.digit_markers(d)[k]
+            expect = c[:, k] + fr[:, k] @ offsets[lab]
+            np.testing.assert_allclose(pos[:, labels.index(lab)], expect, atol=1e-12,
+                                       err_msg=lab)  # fmt: skip
