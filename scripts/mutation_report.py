@@ -79,6 +79,12 @@ EQUIVALENT: dict[str, str] = {
     "solution); max(2, .) and max(1, .) differ only for streams over IK_CHUNK_FRAMES / 2 frames",
     "handmodel.myohand.x__grasp__mutmut_86": "> or >= 1 - 1e-9: the grip profile (clipped "
     "min-jerk ramps, exactly 1 on the plateau) equals that float only at measure-zero times",
+    "handmodel.markermodel.x_chain_fk__mutmut_23": "DigitParameters stores base_in_palm_m as "
+    "a tuple of Python floats",
+    "handmodel.myohand.x__markers_world__mutmut_105": "einsum subscripts in upper case: the "
+    "same contraction",
+    "handmodel.myohand.x__quat_mul__mutmut_15": "its one call passes myo-sim's trapezium "
+    "quaternion, the identity: x1 = 0, and 0 / w2 = 0 * w2 (w2 a nonzero float cosine)",
 }
 
 

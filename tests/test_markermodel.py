@@ -340,3 +340,24 @@ def test_a_skin_marker_turns_by_its_blend_of_the_joints_bend(side, blend):
             expect = c[:, k] + fr[:, k] @ offsets[lab]
             np.testing.assert_allclose(pos[:, labels.index(lab)], expect, atol=1e-12,
                                        err_msg=lab)  # fmt: skip
+
+
+def test_digits_that_pair_up_are_evaluated_together_as_each_alone():
+    """Without the ring and little DIP markers the digits pair up (index-middle, ring-little)
+    plus the thumb: the whole-hand path (the IK's) gives every digit's markers and Jacobians
+    as the digit's own evaluation does."""
+    hand = synth.sample_subject(np.random.default_rng(3), "S", "right")
+    base = MarkerModel.from_parameters(hand)
+    markers = MarkerModel(tuple(p for p in base.placements
+                                if p.label not in ("RING_DIP", "LITTLE_DIP")), base.back_normal)
+    kin = MarkerKinematics(hand, markers)
+    assert sorted(len(g.digits) for g in kin._groups) == [1, 2, 2]
+    rng = np.random.default_rng(0)
+    q = {d: rng.uniform(-0.1, 0.9, (3, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    together = kin.evaluate(q)
+    assert set(together) == set(anth.DIGITS)
+    for d in anth.DIGITS:
+        pos, J = kin.digit_positions_and_jacobian(d, q[d])
+        assert pos.shape[1] == (3 if d in ("ring", "little") else 4)
+        np.testing.assert_allclose(together[d][0], pos, atol=1e-15, err_msg=d)
+        np.testing.assert_allclose(together[d][1], J, atol=1e-15, err_msg=d)
