@@ -348,8 +348,10 @@ def test_digits_that_pair_up_are_evaluated_together_as_each_alone():
     as the digit's own evaluation does."""
     hand = synth.sample_subject(np.random.default_rng(3), "S", "right")
     base = MarkerModel.from_parameters(hand)
-    markers = MarkerModel(tuple(p for p in base.placements
-                                if p.label not in ("RING_DIP", "LITTLE_DIP")), base.back_normal)
+    markers = MarkerModel(
+        tuple(p for p in base.placements if p.label not in ("RING_DIP", "LITTLE_DIP")),
+        base.back_normal,
+    )
     kin = MarkerKinematics(hand, markers)
     assert sorted(len(g.digits) for g in kin._groups) == [1, 2, 2]
     rng = np.random.default_rng(0)

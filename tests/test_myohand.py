@@ -425,8 +425,10 @@ def test_a_left_subjects_trials_are_left_and_carry_the_subject():
     trial), carry the left truth and the subject itself (the oracle is built from it)."""
     left = myohand.MyoHandSubject.nominal("L01", side="left")
     rng = np.random.default_rng(0)
-    for sim in (myohand.simulate_calibration(left, rng, 30.0, 0.3, NONE),
-                myohand.simulate_motion(left, {"pm3_flexion_r": np.zeros(3)}, rng, skin=NONE)):
+    for sim in (
+        myohand.simulate_calibration(left, rng, 30.0, 0.3, NONE),
+        myohand.simulate_motion(left, {"pm3_flexion_r": np.zeros(3)}, rng, skin=NONE),
+    ):
         assert sim.trial.side == "left" and sim.truth.side == "left"
         assert sim.subject_info == left and sim.trial.subject == "L01"
 
