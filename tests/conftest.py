@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -59,3 +61,51 @@ def demo_dir(demo_run) -> Path:
     """The output folder of the session's demo run (see :func:`demo_run`)."""
     assert demo_run.rc == 0, f"handmodel demo failed: {demo_run.stderr}"
     return demo_run.out
+
+
+# ------------------------------------------------------ mutmut: what shared fixtures cover
+# `make mutation` runs, for each mutant, only the tests that called the mutated function
+# while mutmut collected its stats. A module- or session-scoped fixture is set up once, inside
+# the first test that uses it, so mutmut credited the functions it calls to that test alone
+# and never ran the others for their mutants (a test that fails on a mutant then counted as
+# not covering it). These two hooks credit a fixture's calls to every test that uses it. They
+# do nothing outside mutmut's stats pass.
+_FIXTURE_HITS: dict[int, set[str]] = {}
+
+
+def _mutmut_stats() -> set[str] | None:
+    """The set mutmut's trampolines add hit functions to during its stats pass, else None."""
+    if "mutmut" not in sys.modules:
+        return None
+    from mutmut.mutation.trampoline import get_mutant_under_test
+
+    if os.environ.get("MUTANT_UNDER_TEST", get_mutant_under_test()) != "stats":
+        return None
+    from mutmut.state import state
+
+    return state()._stats
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    stats = _mutmut_stats()
+    if stats is None:
+        yield
+        return
+    before = set(stats)
+    stats.clear()
+    try:
+        yield
+    finally:
+        _FIXTURE_HITS.setdefault(id(fixturedef), set()).update(stats)
+        stats.update(before)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_teardown(item, nextitem):
+    stats = _mutmut_stats()
+    if stats is None:
+        return
+    for defs in item._fixtureinfo.name2fixturedefs.values():
+        if defs:
+            stats.update(_FIXTURE_HITS.get(id(defs[-1]), ()))
