@@ -41,6 +41,38 @@ _EMPTY = "numpy's mean and SD of an empty array are NaN too (with a RuntimeWarni
 _UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI)"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
+    # fit
+    "handmodel.fit.x__thumb_rest_rpy__mutmut_53": "z_palm reaches joint_bends only through "
+    "_palm_side's unit(z - (z . a) a): any positive multiple of (0, 0, 1) gives the same bends",
+    # landmarks, posture, formats, synth
+    "handmodel.landmarks.x_centres_from_markers__mutmut_6": "depths enter only as depths * n "
+    "and depths + compression * bend with float64 arrays: int, bool, list or float32 depths "
+    "give the same float64 values",
+    "handmodel.landmarks.x_unit__mutmut_10": "einsum subscripts in upper case: the same "
+    "contraction",
+    "handmodel.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
+    "q is left as it was, so every later iteration repeats the same rejected step: the same q",
+    "handmodel.posture.x__thumb_initial__mutmut_11": "einsum subscripts in upper case: the same "
+    "contraction",
+    "handmodel.posture.x__thumb_initial__mutmut_57": "axis=+1 of a (T, 3) array is axis=-1",
+    "handmodel.synth.x_lab_drift__mutmut_36": "t is the trial's 1-D time axis (both callers; "
+    "ang[:, k] needs it): stacking 1-D arrays on axis +1 is axis -1",
+    "handmodel.synth.x_measured__mutmut_26": "numpy's Generator.choice takes replace=None as "
+    "False: the same draws (checked for 200 seeds)",
+    "handmodel.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
+    "times increase strictly, so the span is > 0 (the reader needs two rows first)",
+    "handmodel.formats.x__rate_from_times__mutmut_39": "in that branch some step is <= 0 (a "
+    "span <= 0 needs one), so steps <= 1 and steps <= 0 both hold somewhere",
+    "handmodel.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
+    "the time i / rate_hz is finite except for rates below ~1e-300 Hz, whose inf no reader "
+    "accepts in either case",
+    "handmodel.synth.x_sample_subject__mutmut_136": "1 - e has the law of 1 + e for a centred "
+    "normal e: the same population of subjects (as x_sample_subject__mutmut_110)",
+    "handmodel.synth.x_keypoint_trial__mutmut_63": "MarkerSet.resolve matches a built-in's name "
+    "case-insensitively (unless the working directory holds a file of exactly that name)",
+    "handmodel.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
+    "contraction",
+    # end of landmarks, posture, formats, synth
     # template, evaluation, parameters, kinematics
     "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
     "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
@@ -79,6 +111,26 @@ EQUIVALENT: dict[str, str] = {
     "empty fields, so a row that fits is its own fields or is padded with empty ones",
     "handmodel.myohand.x__lift__mutmut_8": "< or <= a float window: a vertex exactly on its edge "
     "(measure zero) only",
+    # markermodel, ik, myohand
+    "handmodel.markermodel.x_frame_positions_in_palm__mutmut_3": "each configuration goes "
+    "through HandModel.frame_in_palm, whose as_q converts it with dtype=float",
+    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_24": "evaluate() converts "
+    "every digit's angles with np.asarray(q, dtype=float) before any arithmetic",
+    "handmodel.markermodel.xǁ_Groupǁ__init____mutmut_45": "DigitParameters stores lengths_m "
+    "as a tuple of Python floats (parameters._vec): the array is float64 anyway",
+    "handmodel.markermodel.xǁ_Groupǁ__init____mutmut_94": "MarkerPlacement.__post_init__ "
+    "stores blend and the skin terms as Python floats: the table is float64 anyway",
+    "handmodel.ik.x_solve__mutmut_106": "the chunk bounds memory only: any chunk of whole "
+    "streams gives every frame the same solution (test_chunks_of_whole_streams_give_the_same_"
+    "solution); max(2, .) and max(1, .) differ only for streams over IK_CHUNK_FRAMES / 2 frames",
+    "handmodel.myohand.x__grasp__mutmut_86": "> or >= 1 - 1e-9: the grip profile (clipped "
+    "min-jerk ramps, exactly 1 on the plateau) equals that float only at measure-zero times",
+    "handmodel.markermodel.x_chain_fk__mutmut_23": "DigitParameters stores base_in_palm_m as "
+    "a tuple of Python floats",
+    "handmodel.myohand.x__markers_world__mutmut_105": "einsum subscripts in upper case: the "
+    "same contraction",
+    "handmodel.myohand.x__quat_mul__mutmut_15": "its one call passes myo-sim's trapezium "
+    "quaternion, the identity: x1 = 0, and 0 / w2 = 0 * w2 (w2 a nonzero float cosine)",
 }
 
 

@@ -268,9 +268,9 @@ def test_cli_files_hold_the_simulation(tmp_path):
         np.testing.assert_allclose(trial.positions_m, sim.trial.positions_m, atol=1e-8)
         truth, arrays = synth.load_truth(path)
         assert truth == sim.truth
-        np.testing.assert_array_equal(arrays["q"], sim.q)
-        np.testing.assert_array_equal(arrays["centres_in_palm_m"], sim.centres_in_palm_m)
-        np.testing.assert_array_equal(arrays["grip_frames"], sim.grip_frames)
+        keys = ("q", "centres_in_palm_m", "palm_rotation", "palm_origin_m")
+        for key in (*keys, "ball_centre_in_palm_m", "grip_frames"):  # every truth array
+            np.testing.assert_array_equal(arrays[key], getattr(sim, key), err_msg=key)
         assert tuple(arrays["joint_names"]) == sim.joint_names
 
 
@@ -371,3 +371,98 @@ def test_only_index_and_little_mcps_share_their_height():
         z = {d: p.digit(d).base_in_palm_m[2] for d in anth.DIGITS}
         assert z["index"] == z["little"] and z["middle"] == 0.0
         assert z["ring"] != z["index"] and -0.006 < z["ring"] < 0.002
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_contact_scale_is_the_first_touch_of_the_contact_sphere(side):
+    """Protects ``synth._contact_scale`` (sampled survivors of ``make mutation``: its bisection
+    and its answer for a tip already inside): along each digit's grasp path the fingertip is
+    outside the contact sphere before the returned scale and on it there, to a nanometre
+    (forward kinematics here); a sphere around the open hand's fingertip is touched at 0."""
+    spec = GraspSpec()
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    truth = synth.sample_subject(np.random.default_rng(2), "S", side)
+    ball = synth.ball_centre(truth, radius)
+    s = truth.mirror_sign
+
+    def tip(d, scale):
+        q = np.array(synth._EXTENSION[d]) + np.multiply.outer(scale, synth._SYNERGY[d])
+        return digit_fk(d, truth.digit(d), q, s)[0][..., -1, :]
+
+    for d in anth.DIGITS:
+        found = synth._contact_scale(d, truth.digit(d), s, ball, radius)
+        assert 0.0 < found < 1.0, d
+        assert np.linalg.norm(tip(d, found) - ball) == pytest.approx(radius, abs=1e-9), d
+        before = np.linspace(0.0, found, 500, endpoint=False)
+        assert (np.linalg.norm(tip(d, before) - ball, axis=-1) > radius).all(), d
+        open_tip = tip(d, 0.0)
+        assert synth._contact_scale(d, truth.digit(d), s, open_tip + 0.001, 0.01) == 0.0, d
+
+
+def test_every_joint_of_a_digit_has_its_own_onset_within_a_tenth_of_a_second():
+    """Protects the grasp's per-joint onsets (method.md: "every joint with its own onset
+    (within 0.1 s)"; a sampled survivor of ``make mutation`` moved all joints in lockstep):
+    each joint's synergy profile (its angle's way from extension over the synergy) starts to
+    close at its own time, the joints of a digit within 0.2 s of each other."""
+    sim = _cohort(n=1, seed=3)[0]
+    t = np.arange(sim.trial.n_frames) / sim.trial.rate_hz
+    for d in anth.DIGITS:
+        ext, syn = np.array(synth._EXTENSION[d]), np.array(synth._SYNERGY[d])
+        moving = syn != 0
+        prof = (_q_by_name(sim, anth.DIGIT_JOINTS[d])[:, moving] - ext[moving]) / syn[moving]
+        prof = prof / prof.max(axis=0)
+        onset = np.array([t[np.argmax(p > 0.05)] for p in prof.T])
+        assert np.abs(prof - prof[:, :1]).max() > 0.05, d  # not one profile
+        assert 0 < onset.max() - onset.min() <= 0.2 + 2 / sim.trial.rate_hz, (d, onset)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_sampled_joint_positions_vary_by_a_few_percent_around_buchholz(side):
+    """Protects ``sample_subject``'s joint positions (method.md: "joint positions by 3-8 %"; a
+    sampled survivor doubled the index and little MCPs' offsets): every digit's base joint
+    lies within 25 % of the Buchholz hand of the subject's length and breadth, along x and
+    (but for the middle finger, on the palm's x axis) along y."""
+    for seed in range(12):
+        truth = synth.sample_subject(np.random.default_rng(seed), "S", side)
+        buch = HandParameters.from_buchholz(truth.hand_length_m, truth.hand_breadth_m, side)
+        for d in anth.DIGITS:
+            got, want = truth.digit(d).base_in_palm_m, buch.digit(d).base_in_palm_m
+            axes = (0,) if d == "middle" else (0, 1)
+            ratio = np.array([got[i] / want[i] for i in axes])
+            assert ((ratio > 0.75) & (ratio < 1.25)).all(), (seed, d, ratio)
+
+
+def test_each_joint_level_of_a_calibration_moves_alone():
+    """Protects ``simulate_calibration``'s order (its docstring: "each joint level flexes and
+    extends alone", MCPs, then PIPs, then DIPs; a sampled survivor of ``make mutation`` let
+    the onsets wander by a whole level): while one level of a digit is more than half-way
+    through its bend, the digit's other levels are at extension, and the levels peak in order."""
+    for seed in range(4):
+        truth = synth.sample_subject(np.random.default_rng(seed), "S")
+        sim = synth.simulate_calibration(truth, np.random.default_rng(seed + 10), skin=NONE)
+        for d in anth.DIGITS:
+            # one moving joint per level: thumb CMC (its rotation), MCP, IP; finger MCP, PIP, DIP
+            levels = (2, 3, 5) if d == "thumb" else (1, 2, 3)
+            ext = np.array(synth._EXTENSION[d])[list(levels)]
+            bend = np.abs(_q_by_name(sim, anth.DIGIT_JOINTS[d])[:, list(levels)] - ext)
+            bend = bend / bend.max(axis=0)
+            for k in range(3):
+                others = np.delete(bend, k, axis=1)[bend[:, k] > 0.5]
+                assert others.size and np.all(others < 1e-12), (seed, d, k)
+            assert list(np.argsort(np.argmax(bend, axis=0))) == [0, 1, 2], (seed, d)
+
+
+def test_sampled_subjects_follow_the_papers_population():
+    """Protects ``sample_subject``'s population (method.md: hand length N(186, 8.2) mm clipped
+    at 2.5 SD, breadth 0.455 x length with 3 % SD; a sampled survivor of ``make mutation``
+    widened the breadth's SD): 400 seeded subjects have those means and SDs, within their
+    sampling error, and no length beyond the clip."""
+    rng = np.random.default_rng(0)
+    subjects = [synth.sample_subject(rng, "S") for _ in range(400)]
+    length = np.array([s.hand_length_m for s in subjects])
+    ratio = np.array([s.hand_breadth_m for s in subjects]) / length
+    assert abs(length.mean() - 0.186) < 3 * 0.0082 / np.sqrt(400)
+    assert 0.85 * 0.0082 < length.std(ddof=1) < 1.05 * 0.0082  # 0.96 SD after the clip
+    assert np.all(np.abs(length - 0.186) <= 2.5 * 0.0082 + 1e-12)
+    assert abs(ratio.mean() - 0.455) < 3 * 0.455 * 0.03 / np.sqrt(400)
+    assert 0.85 * 0.03 < ratio.std(ddof=1) / 0.455 < 1.05 * 0.03
