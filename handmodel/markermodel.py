@@ -69,6 +69,8 @@ def link_digit(link: str) -> tuple[str, int] | None:
 def _triple(value: Any, name: str) -> tuple[float, float, float]:
     try:
         out = tuple(float(v) for v in value)
+    except OverflowError:  # an integer beyond any float
+        raise ParameterError(name, "a number too large to be a position") from None
     except (TypeError, ValueError):
         raise ParameterError(name, f"expected 3 numbers, got {value!r}") from None
     if len(out) != 3 or not all(math.isfinite(v) for v in out):

@@ -33,6 +33,8 @@ _HAND_BREADTH_RANGE_M = (0.05, 0.13)
 def _vec(value: Any, n: int, name: str) -> tuple[float, ...]:
     try:
         out = tuple(float(v) for v in value)
+    except OverflowError:  # an integer beyond any float
+        raise ParameterError(name, "a number too large to be a length or an angle") from None
     except (TypeError, ValueError):
         raise ParameterError(name, f"expected {n} numbers, got {value!r}") from None
     if len(out) != n:
@@ -396,6 +398,8 @@ class HandParameters:
             raise ParameterError(
                 "json", f"not valid JSON ({exc.msg} at line {exc.lineno})"
             ) from None
+        except ValueError:  # Python's limit on the digits of an integer
+            raise ParameterError("json", "a number has too many digits") from None
         return cls.from_dict(data)
 
     @classmethod

@@ -139,7 +139,7 @@ def _embedded_parameters(text: str, where: str) -> HandParameters:
         raise ModelError(f"{where}: carries no handmodel parameters (was it written by handmodel?)")
     try:
         data = json.loads(m.group(1))
-    except json.JSONDecodeError:
+    except ValueError:  # not JSON, or an integer past Python's digit limit
         raise ModelError(f"{where}: carries corrupt handmodel parameters") from None
     try:
         return HandParameters.from_dict(data)

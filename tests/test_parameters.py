@@ -8,7 +8,7 @@ import math
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel.errors import OutputExistsError, ParameterError
+from handmodel.errors import HandModelError, OutputExistsError, ParameterError
 from handmodel.parameters import DigitParameters, HandParameters
 
 
@@ -269,3 +269,39 @@ def test_digit_lookup(right_params):
     assert list(right_params.digits) == list(anth.DIGITS)
     _raises_on("digit", right_params.digit, "pinky")
     assert isinstance(right_params.thumb, DigitParameters)
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda d: d.__setitem__("hand_length_m", 10**400), "hand_length_m"),
+        (lambda d: d["digits"]["ring"]["lengths_m"].__setitem__(1, -(10**400)), "lengths_m"),
+        (lambda d: d["markers"]["placements"][0].__setitem__("offset_m", [10**400, 0, 0]),
+         "offset"),
+    ],
+)  # fmt: skip
+def test_a_number_beyond_any_float_is_refused_naming_its_field(edit, field):
+    from handmodel.markermodel import derived_marker_model
+
+    p = HandParameters.from_buchholz(0.19, 0.085, side="right")
+    data = json.loads(p.replace(markers=derived_marker_model(p)).to_json())
+    edit(data)
+    with pytest.raises(ParameterError, match=field) as err:
+        HandParameters.from_dict(data)
+    assert "too large" in str(err.value)
+
+
+def test_an_integer_past_pythons_digit_limit_is_refused_in_one_sentence(tmp_path):
+    from handmodel.template import load_model_urdf, render_urdf
+
+    p = HandParameters.from_buchholz(0.19, 0.085, side="right")
+    text = p.to_json().replace('"hand_length_m": 0.19', '"hand_length_m": ' + "9" * 5000, 1)
+    assert text != p.to_json()
+    with pytest.raises(ParameterError, match="too many digits"):
+        HandParameters.from_json(text)
+    urdf = render_urdf(p)
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(urdf.replace('"hand_length_m":0.19', '"hand_length_m":' + "9" * 5000, 1))
+    assert bad.read_text() != urdf
+    with pytest.raises(HandModelError, match=r"bad\.urdf.*corrupt handmodel parameters"):
+        load_model_urdf(bad)
