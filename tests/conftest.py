@@ -86,26 +86,34 @@ def _mutmut_stats() -> set[str] | None:
     return state()._stats
 
 
-@pytest.hookimpl(hookwrapper=True)
-def pytest_fixture_setup(fixturedef, request):
-    stats = _mutmut_stats()
-    if stats is None:
-        yield
-        return
-    before = set(stats)
-    stats.clear()
-    try:
-        yield
-    finally:
-        _FIXTURE_HITS.setdefault(id(fixturedef), set()).update(stats)
-        stats.update(before)
+class _FixtureCredit:
+    """The two hooks, as a plugin: a conftest's own hooks see only the fixtures of its
+    directory's nodes, and a session-scoped fixture is set up for the session node."""
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_fixture_setup(self, fixturedef, request):
+        stats = _mutmut_stats()
+        if stats is None:
+            yield
+            return
+        before = set(stats)
+        stats.clear()
+        try:
+            yield
+        finally:
+            _FIXTURE_HITS.setdefault(id(fixturedef), set()).update(stats)
+            stats.update(before)
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_teardown(self, item, nextitem):
+        stats = _mutmut_stats()
+        if stats is None:
+            return
+        for defs in item._fixtureinfo.name2fixturedefs.values():
+            if defs:
+                stats.update(_FIXTURE_HITS.get(id(defs[-1]), ()))
 
 
-@pytest.hookimpl(tryfirst=True)
-def pytest_runtest_teardown(item, nextitem):
-    stats = _mutmut_stats()
-    if stats is None:
-        return
-    for defs in item._fixtureinfo.name2fixturedefs.values():
-        if defs:
-            stats.update(_FIXTURE_HITS.get(id(defs[-1]), ()))
+def pytest_configure(config):
+    if "mutmut" in sys.modules:
+        config.pluginmanager.register(_FixtureCredit(), "handmodel-mutmut-fixture-credit")
