@@ -297,8 +297,9 @@ def test_an_integer_past_pythons_digit_limit_is_refused_in_one_sentence(tmp_path
     p = HandParameters.from_buchholz(0.19, 0.085, side="right")
     text = p.to_json().replace('"hand_length_m": 0.19', '"hand_length_m": ' + "9" * 5000, 1)
     assert text != p.to_json()
-    with pytest.raises(ParameterError, match="too many digits"):
+    with pytest.raises(ParameterError) as err:
         HandParameters.from_json(text)
+    assert str(err.value) == "json: a number has too many digits"
     urdf = render_urdf(p)
     bad = tmp_path / "bad.urdf"
     bad.write_text(urdf.replace('"hand_length_m":0.19', '"hand_length_m":' + "9" * 5000, 1))
