@@ -52,6 +52,10 @@ def test_json_shape(noisy_eval):
     for row in ROWS:
         _check_summary(data[row])
     assert json.loads(ev.to_json()) == json.loads(json.dumps(data))
+    # each definition is stated under the key of the block that holds it in every row
+    assert set(data["definitions"]) == {"digits", "tip_left_out"}
+    for row in ROWS:
+        assert set(data["definitions"]) <= set(data[row])
     no_truth = evaluate(sim.trial, sim.truth).to_dict()
     assert no_truth["oracle"] is None
 
@@ -263,3 +267,80 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
         **{**base, "exclude": ("RING_DIP", *tips)}, coupling=summary.coupling))  # fmt: skip
     np.testing.assert_array_equal(summary.strict_posture.q, direct.q)
     np.testing.assert_array_equal(summary.strict_posture.converged, direct.converged)
+
+
+def test_the_summary_holds_the_measured_coupling_and_the_tip_left_out_errors(noisy_eval):
+    """Protects what ``evaluate_hand`` keeps with its postures (sampled survivors of ``make
+    mutation`` dropped the usable frames of the coupling and the per-frame tip-left-out
+    errors): the coupling fitted to its own all-marker posture (``measured_coupling``), and
+    per frame the distance (mm) of each predicted fingertip marker of the tip-left-out IK
+    from the measured one, NaN where the digit was not measured."""
+    from handmodel.evaluation import measured_coupling
+
+    _, ev = noisy_eval
+    for summary in (ev.model, ev.baseline, ev.oracle):
+        want = measured_coupling(summary.posture)
+        assert list(summary.coupling) == list(anth.DIGITS)
+        for d in anth.DIGITS:
+            assert summary.coupling[d] == pytest.approx(want[d], abs=1e-12), d
+        strict = summary.strict_posture
+        cols = [strict.model_labels.index(f"{d.upper()}_TIP") for d in anth.DIGITS]
+        dist = np.linalg.norm(strict.model_markers_in_palm_m[:, cols] - strict.tips_in_palm_m,
+                              axis=-1) * 1000.0  # fmt: skip
+        got = summary.tip_left_out_error_mm
+        assert got.shape == (ev.model.posture.q.shape[0], 5)
+        np.testing.assert_array_equal(np.isnan(got), ~strict.valid)
+        np.testing.assert_allclose(got[strict.valid], dist[strict.valid], atol=1e-9)
+    # the measured lines are not the published 2/3 through the origin
+    assert any(abs(ev.model.coupling[d][1] - 2 / 3) > 0.01 for d in anth.DIGITS)
+
+
+def test_an_evaluation_without_postures_runs_the_ik_on_each_block(clean, monkeypatch):
+    """Protects the blocks of a long trial (a sampled survivor of ``make mutation`` cut the
+    trial into blocks even when the postures are kept): without postures, each IK (all
+    markers, tip left out) runs on each block of ``CHUNK_FRAMES`` frames, and the statistics
+    are those of the errors of the IK run here on each block alone, pooled over the blocks;
+    with them, on the whole trial, whose postures the summary keeps."""
+    from handmodel import evaluation as E
+    from handmodel.ik import IKOptions
+    from handmodel.posture import estimate_posture
+
+    monkeypatch.setattr(E, "CHUNK_FRAMES", 64)
+    monkeypatch.setattr(E, "WHOLE_FRAMES", 64)
+    trial = clean.trial
+    assert trial.n_frames == 180  # blocks 0-64, 64-128, 128-180
+    hand = HandParameters.from_buchholz(clean.truth.hand_length_m, clean.truth.hand_breadth_m)
+    calls = []
+
+    def spy(part, *args, **kwargs):
+        calls.append(part.n_frames)
+        return estimate_posture(part, *args, **kwargs)
+
+    monkeypatch.setattr(E, "estimate_posture", spy)
+    kept = E.evaluate_hand(trial, hand, "model")
+    assert calls == [180, 180]
+    assert kept.posture.q.shape[0] == kept.strict_posture.q.shape[0] == 180
+    assert kept.predicted_tips_m.shape == (180, 5, 3)
+    calls.clear()
+    got = E.evaluate_hand(trial, hand, "model", keep_postures=False)
+    assert calls == [64, 64, 52] * 2
+    tips = tuple(f"{d.upper()}_TIP" for d in anth.DIGITS)
+    strict_options = IKOptions(exclude=tips, coupling=got.coupling)
+    err, serr, not_converged = [], [], 0
+    for a, b in ((0, 64), (64, 128), (128, 180)):
+        block = trial.slice_frames(a, b)
+        for options, out in ((None, err), (strict_options, serr)):
+            post = estimate_posture(block, hand, anth.JOINT_NAMES, options)
+            cols = [post.model_labels.index(t) for t in tips]
+            out.append(np.where(post.valid, post.residuals_m[:, cols] * 1000.0, np.nan))
+            if options is None:
+                not_converged += int((~post.converged).sum())
+    assert got.frames_not_converged == not_converged
+    for which, e in (("digits", np.concatenate(err)), ("tip_left_out", np.concatenate(serr))):
+        for k, d in enumerate(anth.DIGITS):
+            x = e[:, k][np.isfinite(e[:, k])]
+            cell = getattr(got, which)[d]
+            assert cell.n == x.size == trial.n_frames
+            assert cell.mean_mm == pytest.approx(x.mean(), abs=1e-9), (which, d)
+            assert cell.sd_mm == pytest.approx(x.std(), abs=1e-9), (which, d)
+            assert cell.p95_mm == pytest.approx(np.percentile(x, 95), abs=1e-9), (which, d)

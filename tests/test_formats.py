@@ -227,6 +227,20 @@ def test_write_trc_layout(tmp_path, trial):
     assert row[0] == "1" and float(row[1]) == 0.0 and len(row) == 2 + 63
 
 
+
+def test_trc_header_keys_are_separated_by_tabs_only(tmp_path, trial):
+    """Protects the TRC reader's header keys (a sampled survivor of ``make mutation`` split
+    them at any whitespace): a key with a space in it ('Camera Rate') stays one key, so the
+    keys after it keep their own values (line 3 is split at tabs)."""
+    path = write_trc(trial, tmp_path / "spaced.trc")
+    text = path.read_text(encoding="utf-8")
+    path.write_text(text.replace("\tCameraRate\t", "\tCamera Rate\t", 1), encoding="utf-8")
+    assert path.read_text(encoding="utf-8") != text
+    back = load_trial(path)
+    assert back.rate_hz == trial.rate_hz and back.n_frames == trial.n_frames
+    assert back.labels == trial.labels
+    np.testing.assert_allclose(back.positions_m, trial.positions_m, atol=1e-9)
+
 # Bad input ---------------------------------------------------------------------------------
 
 

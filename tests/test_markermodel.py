@@ -363,3 +363,15 @@ def test_digits_that_pair_up_are_evaluated_together_as_each_alone():
         assert pos.shape[1] == (3 if d in ("ring", "little") else 4)
         np.testing.assert_allclose(together[d][0], pos, atol=1e-15, err_msg=d)
         np.testing.assert_allclose(together[d][1], J, atol=1e-15, err_msg=d)
+
+
+def test_a_marker_model_without_back_normal_has_the_palms_z(right_params):
+    """Protects ``MarkerModel.from_dict``'s default (a sampled survivor of ``make
+    mutation``): a parameters file whose markers omit ``back_normal`` reads as the dorsal
+    unit z of the palm frame, (0, 0, 1), the placements unchanged."""
+    derived = MarkerModel.from_parameters(right_params)
+    data = derived.to_dict()
+    del data["back_normal"]
+    back = MarkerModel.from_dict(data)
+    assert back.back_normal == (0.0, 0.0, 1.0)
+    assert back.placements == derived.placements
