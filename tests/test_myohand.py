@@ -494,3 +494,99 @@ def test_the_oracle_of_a_trial_without_its_subject_is_one_sentence(clean_study):
             with pytest.raises(HandModelError) as exc:
                 build(bare)
             assert_one_line(exc, "MyoHand oracle", "MyoHand trial", "subject")
+
+
+# ------------------------------------------------------------------ placement details
+def test_a_body_without_a_bone_mesh_is_named():
+    """Protects ``body_vertices``'s refusal (a sampled survivor of ``make mutation`` dropped
+    its message): a body with only a capsule is named, with what it lacks."""
+    from handmodel.errors import HandModelError
+
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body name="stub_r"><geom type="capsule" size="0.01 0.02"/>'
+        "</body></worldbody></mujoco>"
+    )
+    with pytest.raises(HandModelError) as exc:
+        myohand.body_vertices(model, "stub_r")
+    assert_one_line(exc, "MyoHand's stub_r has no bone mesh")
+
+
+def test_only_the_joint_markers_carry_the_skin_compression():
+    """Protects the compression of the placements (a sampled survivor of ``make mutation``
+    gave it to the rigid markers too): with the default artefacts (compression 0.04 per
+    radian) the 15 markers over joints carry it, WRIST and the fingertip markers, rigid on
+    their bone, carry none, in the placements and in the truth file's arrays."""
+    skin = SkinArtefacts()
+    assert skin.compression == 0.04
+    sim = myohand.simulate_motion(myohand.MyoHandSubject.nominal("N01"),
+                                  {"pm3_flexion_r": np.zeros(2)}, np.random.default_rng(0),
+                                  skin=skin)  # fmt: skip
+    rigid = {anth.WRIST_MARKER, *(anth.digit_markers(d)[3] for d in anth.DIGITS)}
+    arrays = sim.truth_arrays()
+    for p, c in zip(sim.placements, arrays["marker_compression_per_rad"]):
+        assert (not p.joints) == (p.label in rigid), p.label
+        assert p.compression == c == (0.0 if p.label in rigid else 0.04), p.label
+
+
+def test_a_refused_wrist_depth_is_shown_in_millimetres():
+    """Protects the WRIST refusal's number (a sampled survivor of ``make mutation`` scaled it
+    by 1001): a depth of 6.048 mm is shown to a tenth of a millimetre, 6.0 mm."""
+    from handmodel.errors import HandModelError
+
+    subject = dataclasses.replace(myohand.MyoHandSubject.nominal("N07"), wrist_depth_m=0.006048)
+    with pytest.raises(HandModelError) as exc:
+        myohand.simulate_motion(subject, {"pm3_flexion_r": np.zeros(2)}, np.random.default_rng(0))
+    assert_one_line(exc, "N07: a WRIST marker 6.0 mm from the wrist joint centre")
+
+
+def test_joint_markers_lift_perpendicular_to_their_flexion_axis(nominal, clean_study):
+    """Protects the lift directions of the joint markers (a sampled survivor of ``make
+    mutation`` took the thumb's IP axis for its CMC marker): at rest each marker over a joint
+    is lifted perpendicular to that joint's MyoHand flexion axis and to the bone that follows
+    it (anchor to next anchor); the thumb's CMC marker perpendicular to the thumb's MCP
+    flexion axis (the CMC's saddle axes lie off the thumb's flexion plane), computed here
+    with MuJoCo."""
+    _, cal = clean_study
+    arrays = cal.truth_arrays()
+    labels = list(arrays["marker_labels"])
+    nominal.at(cal.joint_names, cal.q[0])
+    mp, ip = nominal.axis("mp_flexion_r"), nominal.axis("ip_flexion_r")
+    assert abs(mp @ ip) < 0.99  # the thumb's MCP and IP axes are not parallel
+    for d in anth.DIGITS:
+        for k, label in enumerate(anth.digit_markers(d)[:3]):
+            i = labels.index(label)
+            b = nominal.model.body(str(arrays["marker_body"][i])).id
+            lift = nominal.data.xmat[b].reshape(3, 3) @ arrays["marker_lift_in_body"][i]
+            axis = nominal.axis(FLEX[d][1] if (d, k) == ("thumb", 0) else FLEX[d][k])
+            assert abs(lift @ axis) < 1e-9, label
+            if k < 2:
+                bone = nominal.anchor(FLEX[d][k + 1]) - nominal.anchor(FLEX[d][k])
+                assert abs(lift @ bone) < 1e-9 * np.linalg.norm(bone), label
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_every_myohand_digit_can_reach_the_ball(seed):
+    """Protects ``myohand._ball_centre`` (a sampled survivor of ``make mutation`` shortened
+    its steps, so that the search stopped short): along its synergy path every digit's
+    fingertip marker comes at least 0.9 mm inside the contact sphere (the search aims 1 mm
+    inside), the path computed here with MuJoCo, at finer steps, in the palm frame of the
+    anchors."""
+    spec = GraspSpec()
+    radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
+    hand = myohand._Hand.build(myohand.sample_subject(np.random.default_rng(seed), "S"), NONE)
+    coarse = myohand._synergy_qpos(hand, myohand._PATH_S)
+    ball = myohand._ball_centre(hand, radius, myohand._tips_in_palm(hand, coarse))
+    myo = Myo(hand.model)
+    tips = {p.label: p for p in hand.placements}
+    closest = dict.fromkeys(anth.DIGITS, np.inf)
+    for q in myohand._synergy_qpos(hand, np.linspace(0.0, 1.0, 1201)):
+        myo.data.qpos[:] = q
+        mujoco.mj_kinematics(myo.model, myo.data)
+        o, r = myo.palm()
+        for d in anth.DIGITS:
+            p = tips[anth.digit_markers(d)[3]]
+            b = myo.model.body(p.body).id
+            world = myo.data.xpos[b] + myo.data.xmat[b].reshape(3, 3) @ p.offset_in_body_m
+            closest[d] = min(closest[d], float(np.linalg.norm(r.T @ (world - o) - ball)))
+    for d in anth.DIGITS:
+        assert closest[d] < radius - 0.0009, d

@@ -775,6 +775,9 @@ def test_keypoint_trial_is_the_true_centres_in_the_lab():
     noisy = synth.keypoint_trial(sim, noise_m=0.001, seed=3)
     dev = noisy.positions_m - kp.positions_m
     assert 0.0008 < dev.std() < 0.0012
+    # centred: each coordinate's mean deviation within 4 standard errors of zero
+    per_axis = dev.reshape(-1, 3)
+    assert np.all(np.abs(per_axis.mean(axis=0)) < 4 * 0.001 / np.sqrt(per_axis.shape[0]))
 
 
 def _trc_variant(tmp_path, name: str, edit) -> Path:

@@ -224,6 +224,16 @@ def test_same_seed_same_cohort_other_seed_other_cohort():
     assert all(x.truth != z.truth for x, z in zip(a, c))
 
 
+def test_no_artefacts_is_every_artefact_off():
+    """Protects ``SkinArtefacts.none`` (a sampled survivor of ``make mutation`` made its gaps
+    None): no noise, no sliding, no compression and no gaps, the booleans booleans, equal to
+    the artefacts spelled out field by field."""
+    none = SkinArtefacts.none()
+    assert none == SkinArtefacts(noise_m=0.0, sliding_m_per_rad=0.0, sliding_sd_m_per_rad=0.0,
+                                 compression=0.0, gaps=False)  # fmt: skip
+    assert none.gaps is False
+
+
 def test_artefacts_are_validated():
     with pytest.raises(HandModelError, match="noise_m"):
         SkinArtefacts(noise_m=-1.0)

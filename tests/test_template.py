@@ -382,3 +382,26 @@ def test_corrupt_embedded_parameters_name_the_file(tmp_path, rendered):
     path, message = _load(tmp_path, text.replace(PARAMETERS_COMMENT, "a comment:", 1))
     assert message == (f"{path}: carries no handmodel parameters (was it written by "
                        "handmodel?)")  # fmt: skip
+
+
+def test_the_palm_and_forearm_scale_with_the_hand_breadth():
+    """Protects the template's ``hand_breadth`` argument (a sampled survivor of ``make
+    mutation`` renamed it, so the template fell back to its default breadth): two hands that
+    differ only in breadth (0.080 and 0.096 m) have palm boxes and forearm cylinders whose
+    thickness and radius are in the ratio of the breadths, 1.2."""
+    import dataclasses
+
+    narrow = HandParameters.from_buchholz(0.19, 0.080)
+    wide = dataclasses.replace(narrow, hand_breadth_m=0.096)
+
+    def sizes(params):
+        root = ET.fromstring(render_urdf(params))
+        links = {link.get("name"): link for link in root.findall("link")}
+        box = [float(v) for v in links["palm"].find("visual/geometry/box").get("size").split()]
+        radius = float(links["forearm"].find("visual/geometry/cylinder").get("radius"))
+        return box, radius
+
+    (box_n, r_n), (box_w, r_w) = sizes(narrow), sizes(wide)
+    assert box_w[2] / box_n[2] == pytest.approx(1.2, rel=1e-8)
+    assert r_w / r_n == pytest.approx(1.2, rel=1e-8)
+    assert box_w[0] == pytest.approx(box_n[0], rel=1e-9)  # the length is the MCPs'
