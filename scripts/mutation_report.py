@@ -131,6 +131,21 @@ EQUIVALENT: dict[str, str] = {
     "same contraction",
     "handmodel.myohand.x__quat_mul__mutmut_15": "its one call passes myo-sim's trapezium "
     "quaternion, the identity: x1 = 0, and 0 / w2 = 0 * w2 (w2 a nonzero float cosine)",
+    # seed 3
+    "handmodel.evaluation.x_evaluate_hand__mutmut_42": "estimate_posture (ik.solve) always "
+    "returns a converged array and the first block always runs, so the count becomes "
+    "('' or 0) + n, the same int as from None (the 'is not None' branches are always taken)",
+    "handmodel.ik.x_solve__mutmut_228": "a tie needs two unconverged solutions of a frame with "
+    "bitwise equal costs; the ties found (stream_frames=1, max_iterations <= 5) are the same "
+    "solution from the same closed-form start, so taking either changes nothing",
+    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_34": "performance only: "
+    "evaluate's default also computes the Jacobians, which positions discards (the markers "
+    "do not depend on them)",
+    "handmodel.myohand.x_place_markers__mutmut_158": "< or <= 2 mm: a WRIST marker whose "
+    "nearest bone vertex is exactly 0.002 m away in floating point (measure zero) only",
+    "handmodel.template.x_render_urdf__mutmut_2": "xacro.process_file writes nothing to "
+    "stdout (its messages go to stderr, still redirected), and print() with sys.stdout None "
+    "writes nothing either: the same text and the same silence",
 }
 
 
