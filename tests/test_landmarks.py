@@ -144,3 +144,36 @@ def test_a_tip_marker_closer_than_its_height_still_gives_unit_directions():
         u3 = segment_directions(pts, axis, height_m)[2]
         turn = min(math.asin(min(height_m / distance_m, 0.9)), math.asin(0.9))
         np.testing.assert_allclose(u3, [math.cos(turn), 0.0, -math.sin(turn)], atol=1e-12)
+
+
+def test_fill_rigid_takes_its_reference_from_a_complete_frame():
+    """Protects ``fill_rigid``'s reference frame (a sampled survivor of ``make mutation``
+    took frame 0, here incomplete): the shape is aligned to the first complete frame, so
+    a gap in frame 0 is filled where the rigid set has it."""
+    from handmodel.landmarks import fill_rigid
+
+    rng = np.random.default_rng(4)
+    shape = rng.normal(0, 0.04, (4, 3))
+    R = np.stack([_rotation(rng) for _ in range(5)])
+    o = rng.normal(0, 0.3, (5, 3))
+    truth = np.einsum("tij,kj->tki", R, shape) + o[:, None]
+    gappy = truth.copy()
+    gappy[0, 2] = np.nan  # frames 1-4 are complete
+    np.testing.assert_allclose(fill_rigid(gappy), truth, atol=1e-9)
+
+
+def test_centres_from_markers_iterates_three_times_by_default():
+    """Protects the default of ``centres_from_markers`` (a sampled survivor of ``make
+    mutation`` made it 4; every caller in handmodel passes its own): three fixed-point
+    iterations, not yet the converged centres of a strongly flexed finger."""
+    rng = np.random.default_rng(1)
+    centres, n, _ = planar_finger(rng.uniform(0.6, 1.4, (10, 3)))
+    depths = np.array([0.011, 0.009, 0.0075])
+    markers = centres.copy()
+    markers[:, :3] += depths[:, None] * n
+    z = np.broadcast_to([0.0, 0.0, 1.0], (10, 3))
+    default = centres_from_markers("index", markers, depths, z)
+    np.testing.assert_array_equal(default, centres_from_markers("index", markers, depths, z,
+                                                                iterations=3))  # fmt: skip
+    assert not np.array_equal(default, centres_from_markers("index", markers, depths, z,
+                                                            iterations=4))  # fmt: skip

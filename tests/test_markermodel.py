@@ -375,3 +375,16 @@ def test_a_marker_model_without_back_normal_has_the_palms_z(right_params):
     back = MarkerModel.from_dict(data)
     assert back.back_normal == (0.0, 0.0, 1.0)
     assert back.placements == derived.placements
+
+
+def test_every_refusal_of_a_marker_model_names_its_field(right_params):
+    """Protects the refusals of ``MarkerModel`` (sampled survivors of ``make mutation``
+    dropped the field's name or changed the words): no placements, and a back normal that
+    is not three numbers, each one sentence naming the field."""
+    placements = MarkerModel.from_parameters(right_params).placements
+    with pytest.raises(ParameterError) as exc:
+        MarkerModel(())
+    assert str(exc.value) == "markers: expected a non-empty list of MarkerPlacement"
+    with pytest.raises(ParameterError) as exc:
+        MarkerModel(placements, "up")
+    assert str(exc.value) == "markers.back_normal: expected 3 numbers, got 'up'"

@@ -306,3 +306,13 @@ def test_an_integer_past_pythons_digit_limit_is_refused_in_one_sentence(tmp_path
     assert bad.read_text() != urdf
     with pytest.raises(HandModelError, match=r"bad\.urdf.*corrupt handmodel parameters"):
         load_model_urdf(bad)
+
+
+def test_a_digit_that_is_not_digit_parameters_is_named_with_its_type(right_params):
+    """Protects the digit type check of ``HandParameters`` (a sampled survivor of ``make
+    mutation`` named NoneType instead of the value's type): the digit and the type given."""
+    import dataclasses
+
+    with pytest.raises(ParameterError) as exc:
+        dataclasses.replace(right_params, ring=(0.05, 0.03, 0.02))
+    assert str(exc.value) == "ring: expected DigitParameters, got tuple"
