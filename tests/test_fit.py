@@ -130,6 +130,16 @@ def test_wrist_links_are_flagged_as_weakly_constrained():
     header = table.splitlines()[0].split()
     assert header == ["digit", "link", "length", "mm", "95%", "CI", "mm", "SD", "mm", "frames",
                       "note"]  # fmt: skip
+    # one row per link: its length in mm, a note only on a weak link (sampled survivors of
+    # ``make mutation`` printed metres / 1000 and flagged every constrained link)
+    rows = [line.split() for line in table.splitlines()[1:] if line.split()[0] != "depths"]
+    links = [(d, link) for d, fit in result.digits.items() for link in fit.links]
+    assert len(rows) == len(links) == 20
+    for fields, (d, link) in zip(rows, links):
+        assert fields[:2] == [d, link.name]
+        assert float(fields[2]) == pytest.approx(link.length_m * 1000.0, abs=0.005)
+        assert float(fields[4]) == pytest.approx(link.sd_m * 1000.0, abs=0.005)
+        assert len(fields) == (6 if link.constrained else 6 + len(f"weak: {link.note}".split()))
 
 
 def test_same_seed_same_parameters_and_side_inference():
@@ -173,6 +183,10 @@ def test_options_are_validated():
         FitOptions(depth_bounds_m=(0.02, 0.01))
     with pytest.raises(FitError, match="along_prior_sd_m"):
         FitOptions(along_prior_sd_m=-0.001)
+    for bad in ({"points": "keypoints"}, {"bootstrap": -1}):
+        with pytest.raises(FitError) as exc:
+            FitOptions(**bad)
+        assert str(exc.value) == "points must be one of markers, centres and bootstrap >= 0"
 
 
 def test_skin_model_is_kept_only_where_the_skin_slides():
@@ -266,3 +280,25 @@ def test_a_least_squares_pass_evaluates_the_cost_at_most_its_cap():
     for d, fit in result.digits.items():
         rows_per_evaluation = 1 + (1 + fit.x.size)  # the residual, the Jacobian's rows
         assert fit.evaluations <= POLISH_MAX_EVALUATIONS * rows_per_evaluation, d
+
+
+def test_the_palm_from_markers_is_not_filled_but_from_centres_it_is():
+    """Protects ``fit._prepare``'s gap filling (a sampled survivor of ``make mutation``
+    filled the markers' gaps too): from the MCP markers, a frame missing one has no palm frame
+    (its digits wait for the centres); from the MCP centres, the rigid palm fills it."""
+    from handmodel.fit import _prepare
+
+    sim = simulate_cohort(1, seed=4, spec=GraspSpec(duration_s=0.5), skin=SkinArtefacts.none())[0]
+    trial = sim.trial
+    wrist = trial.marker(anth.WRIST_MARKER)
+    chains = {d: np.stack([trial.marker(m) for m in anth.digit_markers(d)], axis=1)
+              for d in anth.DIGITS}  # fmt: skip
+    chains["index"][5, 0] = np.nan  # INDEX_MCP occluded in frame 5
+    s = sim.truth.mirror_sign
+    from_markers = _prepare(wrist, chains, s, 0.02)
+    assert np.isnan(from_markers.wrist_centre[5]).all()
+    assert np.isfinite(np.delete(from_markers.wrist_centre, 5, axis=0)).all()
+    mcp = {f: chains[f][:, 0] for f in ("index", "middle", "little")}
+    from_centres = _prepare(wrist, chains, s, 0.02, mcp)
+    assert np.isfinite(from_centres.wrist_centre).all()
+    assert np.isfinite(from_centres.rotation).all()
