@@ -407,6 +407,13 @@ def test_contact_scale_is_the_first_touch_of_the_contact_sphere(side):
         assert (np.linalg.norm(tip(d, before) - ball, axis=-1) > radius).all(), d
         open_tip = tip(d, 0.0)
         assert synth._contact_scale(d, truth.digit(d), s, open_tip + 0.001, 0.01) == 0.0, d
+        # a sphere out of reach: the scale of the closest approach (to the 1/400 grid)
+        far = tip(d, 0.6) + np.array([0.0, 0.0, 0.03])
+        fine = np.linspace(0.0, 1.0, 4001)
+        best = fine[np.argmin(np.linalg.norm(tip(d, fine) - far, axis=-1))]
+        assert np.linalg.norm(tip(d, fine) - far, axis=-1).min() > 0.005
+        got = synth._contact_scale(d, truth.digit(d), s, far, 0.005)
+        assert got == pytest.approx(best, abs=1 / 400), d
 
 
 def test_every_joint_of_a_digit_has_its_own_onset_within_a_tenth_of_a_second():
@@ -476,3 +483,26 @@ def test_sampled_subjects_follow_the_papers_population():
     assert np.all(np.abs(length - 0.186) <= 2.5 * 0.0082 + 1e-12)
     assert abs(ratio.mean() - 0.455) < 3 * 0.455 * 0.03 / np.sqrt(400)
     assert 0.85 * 0.03 < ratio.std(ddof=1) / 0.455 < 1.05 * 0.03
+
+
+def test_a_joints_proximal_side_lies_in_its_hinge_plane():
+    """Protects ``synth.joint_frames``'s projection (a sampled survivor of ``make mutation``
+    added the axis component instead of removing it): with the thumb's MCP abducted the
+    metacarpal is not perpendicular to the MCP's flexion axis, and every proximal side
+    returned is a unit vector perpendicular to its joint's axis, in the plane of the
+    metacarpal and that axis."""
+    truth = synth.sample_subject(np.random.default_rng(1), "S")
+    rng = np.random.default_rng(2)
+    n = len(anth.DIGIT_JOINTS["thumb"])
+    q = rng.uniform(-0.3, 0.6, (20, n))
+    q[:, anth.DIGIT_JOINTS["thumb"].index("thumb_mcp_abd")] = 0.4
+    frames = digit_fk("thumb", truth.thumb, q, 1)[1]
+    axes, proximal, _ = synth.joint_frames(frames)
+    meta = frames[..., 0, :, 0]  # the metacarpal's direction: the MCP's proximal segment
+    assert np.abs(np.sum(meta * axes[..., 1, :], axis=-1)).min() > 0.05  # not a no-op here
+    np.testing.assert_allclose(np.linalg.norm(proximal, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum(proximal * axes, axis=-1), 0.0, atol=1e-12)
+    # the MCP's proximal side: the metacarpal with its axis component removed
+    want = meta - np.sum(meta * axes[..., 1, :], axis=-1, keepdims=True) * axes[..., 1, :]
+    want /= np.linalg.norm(want, axis=-1, keepdims=True)
+    np.testing.assert_allclose(proximal[..., 1, :], want, atol=1e-12)
