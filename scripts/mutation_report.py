@@ -146,6 +146,21 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.template.x_render_urdf__mutmut_2": "xacro.process_file writes nothing to "
     "stdout (its messages go to stderr, still redirected), and print() with sys.stdout None "
     "writes nothing either: the same text and the same silence",
+    "handmodel.fit.xǁFitResultǁtable__mutmut_20": "every digit has 4 links (LINK_NAMES), and "
+    "zip stops at them: a fifth NaN interval is never read",
+    "handmodel.fit.xǁ_DigitCostǁsubset__mutmut_7": "with n == max_frames the rows are "
+    "linspace(0, n - 1, n) = 0..n-1 exactly (step 1.0): the same frames; the subset's valid "
+    "mask is never read (only the full cost's is)",
+    "handmodel.markermodel.xǁ_Groupǁ_fk__mutmut_8": "evaluate always passes q as (n, G, T) and "
+    "base is (3, G, 1): (T,) and (G, T) both broadcast with (G, 1) to (G, T)",
+    "handmodel.landmarks.x_to_frame__mutmut_24": "einsum subscripts in upper case: the same "
+    "contraction",
+    "handmodel.landmarks.x_flexion_axis__mutmut_63": "< or <= 0: a thumb plane normal exactly "
+    "perpendicular to its reference axis (measure zero; the sign is undefined there) only",
+    "handmodel.synth.x__closest_approach__mutmut_34": "tips is (201, 3): axis +1 is axis -1",
+    "handmodel.synth.x__simulate_markers__mutmut_159": "MarkerTrial's source defaults to None",
+    "handmodel.synth.x_sample_subject__mutmut_90": "1 - e has the law of 1 + e for a centred "
+    "normal e: the same population of subjects (as x_sample_subject__mutmut_110)",
 }
 
 
