@@ -135,14 +135,9 @@ EQUIVALENT: dict[str, str] = {
     "handmodel.evaluation.x_evaluate_hand__mutmut_42": "estimate_posture (ik.solve) always "
     "returns a converged array and the first block always runs, so the count becomes "
     "('' or 0) + n, the same int as from None (the 'is not None' branches are always taken)",
-    "handmodel.ik.x_solve__mutmut_228": "a tie needs two unconverged solutions of a frame with "
-    "bitwise equal costs; the ties found (stream_frames=1, max_iterations <= 5) are the same "
-    "solution from the same closed-form start, so taking either changes nothing",
     "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_34": "performance only: "
     "evaluate's default also computes the Jacobians, which positions discards (the markers "
     "do not depend on them)",
-    "handmodel.myohand.x_place_markers__mutmut_158": "< or <= 2 mm: a WRIST marker whose "
-    "nearest bone vertex is exactly 0.002 m away in floating point (measure zero) only",
     "handmodel.template.x_render_urdf__mutmut_2": "xacro.process_file writes nothing to "
     "stdout (its messages go to stderr, still redirected), and print() with sys.stdout None "
     "writes nothing either: the same text and the same silence",
@@ -155,12 +150,23 @@ EQUIVALENT: dict[str, str] = {
     "base is (3, G, 1): (T,) and (G, T) both broadcast with (G, 1) to (G, T)",
     "handmodel.landmarks.x_to_frame__mutmut_24": "einsum subscripts in upper case: the same "
     "contraction",
-    "handmodel.landmarks.x_flexion_axis__mutmut_63": "< or <= 0: a thumb plane normal exactly "
-    "perpendicular to its reference axis (measure zero; the sign is undefined there) only",
     "handmodel.synth.x__closest_approach__mutmut_34": "tips is (201, 3): axis +1 is axis -1",
     "handmodel.synth.x__simulate_markers__mutmut_159": "MarkerTrial's source defaults to None",
-    "handmodel.synth.x_sample_subject__mutmut_90": "1 - e has the law of 1 + e for a centred "
-    "normal e: the same population of subjects (as x_sample_subject__mutmut_110)",
+}
+
+
+# Survivors that are not equivalent (some input tells them apart) but that no test here kills;
+# counted as survived, listed in the report with their reason.
+LEFT: dict[str, str] = {
+    "handmodel.ik.x_solve__mutmut_228": "< or <= between the retry's cost and the first "
+    "solve's: differs only on a bitwise tie of two different unconverged solutions; the ties "
+    "found were the same solution",
+    "handmodel.myohand.x_place_markers__mutmut_158": "< or <= 2 mm: differs only for a WRIST "
+    "marker exactly 0.002 m from its nearest bone vertex",
+    "handmodel.landmarks.x_flexion_axis__mutmut_63": "< or <= 0: differs only for a thumb plane "
+    "normal exactly perpendicular to its reference axis",
+    "handmodel.synth.x_sample_subject__mutmut_90": "1 - e for 1 + e: the same population but "
+    "other subjects for a seed; no source fixes which",
 }
 
 
@@ -312,6 +318,8 @@ def main() -> int:
     for _module, key in survivors:
         reason = EQUIVALENT.get(key)
         tag = f" — equivalent: {reason}" if reason else ""
+        if not reason and key in LEFT:
+            tag = f" — left: {LEFT[key]}"
         text.append(f"- `{key}`: {_diff(key)}{tag}")
     notes = ""  # the hand-written part of the file (below NOTES) is kept across runs
     if args.out.exists() and NOTES in args.out.read_text(encoding="utf-8"):
