@@ -43,7 +43,7 @@ import numpy as np
 from . import anthropometry as anth
 from .errors import ParameterError
 from .kinematics import _ROT, chain_spec, digit_fk, rpy_matrix
-from .landmarks import back_normal, unit
+from .landmarks import back_normal
 
 KINDS = ("skin", "segment", "centre", "blend")
 
@@ -328,18 +328,6 @@ def derived_marker_model(params) -> MarkerModel:
     # the base joints' proximal side is the back of the metacarpals: the palm frame's z
     # (the normal through the WRIST marker places only that marker)
     return MarkerModel(tuple(out), (0.0, 0.0, 1.0))
-
-
-def flexion_axis_of_chain(digit: str, centres: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """The digit's flexion axis (..., 3) from its chain (..., 4, 3) and frames (..., 3, 3, 3).
-
-    The thumb's is the y axis of its proximal phalanx frame (its MCP and IP axis); a finger's
-    is the palm's z crossed with its proximal segment, as in :func:`landmarks.flexion_axis`.
-    """
-    if digit == "thumb":
-        return frames[..., 1, :, 1]
-    u1 = centres[..., 1, :] - centres[..., 0, :]
-    return unit(np.stack([-u1[..., 1], u1[..., 0], np.zeros_like(u1[..., 0])], axis=-1))
 
 
 def chain_fk(digit: str, p, q: np.ndarray, side_sign: int = 1):
