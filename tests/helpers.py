@@ -44,3 +44,26 @@ def index_abduction_past_a_limit(truth, true_rad: np.ndarray, limit_rad: float):
     s = truth.mirror_sign
     params = truth.with_digit("index", rest_rpy_rad=(0.0, 0.0, -s * delta))
     return params, true_rad + delta, delta
+
+
+def wrist_postures(side: str, seed: int, n: int):
+    """A Buchholz hand's model, ``n`` random wrist postures inside 80 % of the joint limits
+    (q, (n, nq)), and the forearm markers' fixed positions in the forearm (URDF root) frame:
+    the styloids either side, one proximal."""
+    from handmodel.model import HandModel
+    from handmodel.parameters import HandParameters
+
+    params = HandParameters.from_buchholz(0.19, 0.085, side=side)
+    model = HandModel.from_parameters(params)
+    rng = np.random.default_rng(seed)
+    q = np.zeros((n, model.nq))
+    for name in anth.WRIST_JOINTS:
+        lo, hi = anth.JOINT_LIMITS_RAD[name]
+        q[:, model.q_index(name)] = rng.uniform(0.8 * lo, 0.8 * hi, n)
+    s = params.mirror_sign
+    in_forearm = {
+        "WRIST_RAD": np.array([-0.01, s * 0.025, 0.0]),
+        "WRIST_ULN": np.array([-0.01, -s * 0.025, 0.0]),
+        "FOREARM": np.array([-0.15, 0.0, 0.0]),
+    }
+    return model, q, s, in_forearm, rng

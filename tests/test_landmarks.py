@@ -59,17 +59,21 @@ def _rotation(rng: np.random.Generator) -> np.ndarray:
     return q if np.linalg.det(q) > 0 else -q
 
 
+def _rigid_frames(rng: np.random.Generator) -> np.ndarray:
+    """(5, 4, 3): one random rigid set of 4 points, turned and moved at random in 5 frames."""
+    shape = rng.normal(0, 0.04, (4, 3))
+    R = np.stack([_rotation(rng) for _ in range(5)])
+    o = rng.normal(0, 0.3, (5, 3))
+    return np.einsum("tij,kj->tki", R, shape) + o[:, None]
+
+
 def test_fill_rigid_fills_gaps_from_a_single_complete_frame():
     """Protects ``fill_rigid``'s minimum of one complete frame (a sampled survivor of ``make
     mutation``): one complete frame is shape enough; the missing points of the other frames
     come back where the rigid set has them."""
     from handmodel.landmarks import fill_rigid
 
-    rng = np.random.default_rng(3)
-    shape = rng.normal(0, 0.04, (4, 3))
-    R = np.stack([_rotation(rng) for _ in range(5)])
-    o = rng.normal(0, 0.3, (5, 3))
-    truth = np.einsum("tij,kj->tki", R, shape) + o[:, None]
+    truth = _rigid_frames(np.random.default_rng(3))
     gappy = truth.copy()
     for t, k in ((1, 0), (2, 3), (3, 1), (4, 2)):  # frame 0 is the only complete one
         gappy[t, k] = np.nan
@@ -152,11 +156,7 @@ def test_fill_rigid_takes_its_reference_from_a_complete_frame():
     a gap in frame 0 is filled where the rigid set has it."""
     from handmodel.landmarks import fill_rigid
 
-    rng = np.random.default_rng(4)
-    shape = rng.normal(0, 0.04, (4, 3))
-    R = np.stack([_rotation(rng) for _ in range(5)])
-    o = rng.normal(0, 0.3, (5, 3))
-    truth = np.einsum("tij,kj->tki", R, shape) + o[:, None]
+    truth = _rigid_frames(np.random.default_rng(4))
     gappy = truth.copy()
     gappy[0, 2] = np.nan  # frames 1-4 are complete
     np.testing.assert_allclose(fill_rigid(gappy), truth, atol=1e-9)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import index_abduction_past_a_limit
+from helpers import index_abduction_past_a_limit, wrist_postures
 
 from handmodel import anthropometry as anth
 from handmodel import synth
@@ -233,23 +233,10 @@ def test_wrist_angles_do_not_depend_on_the_lab_frame(side):
     the URDF's wrist angles come back from forearm markers and palm axes turned and moved by
     a random rigid motion of the lab per frame."""
     from handmodel.markers import MarkerTrial
-    from handmodel.parameters import HandParameters
     from handmodel.posture import wrist_angles
 
-    params = HandParameters.from_buchholz(0.19, 0.085, side=side)
-    model = HandModel.from_parameters(params)
-    rng = np.random.default_rng(5)
     n = 12
-    q = np.zeros((n, model.nq))
-    for name in anth.WRIST_JOINTS:
-        lo, hi = anth.JOINT_LIMITS_RAD[name]
-        q[:, model.q_index(name)] = rng.uniform(0.8 * lo, 0.8 * hi, n)
-    s = params.mirror_sign
-    in_forearm = {  # fixed in the forearm (URDF root) frame
-        "WRIST_RAD": np.array([-0.01, s * 0.025, 0.0]),
-        "WRIST_ULN": np.array([-0.01, -s * 0.025, 0.0]),
-        "FOREARM": np.array([-0.15, 0.0, 0.0]),
-    }
+    model, q, s, in_forearm, rng = wrist_postures(side, seed=5, n=n)
     G = np.stack([_rotation(rng) for _ in range(n)])  # the forearm in the lab
     t = rng.normal(0, 0.5, (n, 3))
     palm_in_forearm = np.stack([model.frame_in_palm(qi, "forearm")[:3, :3].T for qi in q])

@@ -4,31 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import wrist_postures
 
 from handmodel import anthropometry as anth
 from handmodel.markers import MarkerTrial
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
 from handmodel.posture import wrist_angles
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_wrist_angles_from_forearm_markers_invert_the_urdf(side):
-    params = HandParameters.from_buchholz(0.19, 0.085, side=side)
-    model = HandModel.from_parameters(params)
-    rng = np.random.default_rng(1)
     n = 20
-    q = np.zeros((n, model.nq))
-    for name in anth.WRIST_JOINTS:
-        lo, hi = anth.JOINT_LIMITS_RAD[name]
-        q[:, model.q_index(name)] = rng.uniform(0.8 * lo, 0.8 * hi, n)
-    s = params.mirror_sign
-    # forearm markers fixed in the forearm (root) frame: styloids either side, one proximal
-    forearm_pts = {
-        "WRIST_RAD": np.array([-0.01, s * 0.025, 0.0]),
-        "WRIST_ULN": np.array([-0.01, -s * 0.025, 0.0]),
-        "FOREARM": np.array([-0.15, 0.0, 0.0]),
-    }
+    model, q, s, forearm_pts, rng = wrist_postures(side, seed=1, n=n)
     palm_rot = np.stack([model.frame_in_palm(qi, "forearm")[:3, :3].T for qi in q])
     labels = tuple(anth.REQUIRED_MARKERS) + anth.FOREARM_MARKERS
     positions = np.zeros((n, len(labels), 3))
