@@ -506,3 +506,16 @@ def test_a_joints_proximal_side_lies_in_its_hinge_plane():
     want = meta - np.sum(meta * axes[..., 1, :], axis=-1, keepdims=True) * axes[..., 1, :]
     want /= np.linalg.norm(want, axis=-1, keepdims=True)
     np.testing.assert_allclose(proximal[..., 1, :], want, atol=1e-12)
+
+
+def test_a_side_other_than_right_or_left_is_refused_not_taken_for_left():
+    """``sample_subject`` mirrors every side but "right": "RIGHT" gave a left hand."""
+    from handmodel.errors import ParameterError
+    from handmodel.synth import sample_subject, simulate_cohort
+
+    for bad in ("RIGHT", "Left", "r", ""):
+        with pytest.raises(ParameterError, match="side: must be 'right' or 'left'"):
+            sample_subject(np.random.default_rng(0), "S01", bad)
+    with pytest.raises(ParameterError, match="'RIGHT'"):
+        simulate_cohort(1, seed=1, side="RIGHT")
+    assert simulate_cohort(1, seed=1, spec=GraspSpec(duration_s=1.0))[0].truth.side == "right"
