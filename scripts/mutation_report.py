@@ -152,6 +152,15 @@ EQUIVALENT: dict[str, str] = {
     "contraction",
     "handmodel.synth.x__closest_approach__mutmut_34": "tips is (201, 3): axis +1 is axis -1",
     "handmodel.synth.x__simulate_markers__mutmut_159": "MarkerTrial's source defaults to None",
+    # seed 4 (judged after the run, from the mutant alone)
+    "handmodel.ik.x__rodrigues__mutmut_6": "w is (T, 3) (its one caller passes dx[:, 3:6], "
+    "and [:, None, None] needs 2-D): axis +1 is axis -1",
+    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_22": "evaluate() converts "
+    "every digit's angles with np.asarray(q, dtype=float) before any arithmetic (as _24)",
+    "handmodel.posture.x__finger_angles__mutmut_68": "hinge's p and q are rows of local[:, k], "
+    "(T, 3): axis +1 is axis -1",
+    "handmodel.fit.x__fit_digit__mutmut_168": "_DigitCost.lengths reads x only when centres is "
+    "None; here the centres are passed",
 }
 
 
@@ -167,6 +176,12 @@ LEFT: dict[str, str] = {
     "normal exactly perpendicular to its reference axis",
     "handmodel.synth.x_sample_subject__mutmut_90": "1 - e for 1 + e: the same population but "
     "other subjects for a seed; no source fixes which",
+    "handmodel.posture.xǁPostureǁfrom_ik__mutmut_72": ">= or > hi - 1e-9: differs only for an "
+    "angle exactly 1e-9 rad inside its upper limit",
+    "handmodel.template.x_marker_frames__mutmut_8": "< or <= 1e-15: differs only for an offset "
+    "of exactly 1e-15 m",
+    "handmodel.myohand.x__rotation_angle__mutmut_14": "no lower clip: differs only where "
+    "rounding takes (trace - 1) / 2 below -1, at a half turn",
 }
 
 
