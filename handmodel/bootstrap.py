@@ -58,6 +58,13 @@ def block_count(n_frames: int, rate_hz: float, block_s: float = BLOCK_S) -> floa
     return n_frames / int(min(max(1, round(block_s * rate_hz)), n_frames))
 
 
+def replicate_sd(samples: np.ndarray, n_blocks: float) -> np.ndarray:
+    """The SD of the replicates (axis 0) times ``sqrt(k / (k - 1))`` for a trial of k blocks:
+    the SD a new trial's estimate would have (see :func:`interval`)."""
+    k = max(float(n_blocks), 2.0)
+    return np.nanstd(np.asarray(samples, dtype=float), axis=0) * math.sqrt(k / (k - 1.0))
+
+
 def interval(
     estimate: np.ndarray, samples: np.ndarray, n_blocks: float, level: float = LEVEL
 ) -> np.ndarray:
@@ -73,8 +80,7 @@ def interval(
     from scipy.stats import t as student
 
     k = max(float(n_blocks), 2.0)
-    sd = np.nanstd(np.asarray(samples, dtype=float), axis=0) * math.sqrt(k / (k - 1.0))
-    half = float(student.ppf(0.5 + level / 2.0, k - 1.0)) * sd
+    half = float(student.ppf(0.5 + level / 2.0, k - 1.0)) * replicate_sd(samples, k)
     est = np.asarray(estimate, dtype=float)
     return np.stack([est - half, est + half], axis=-1)
 

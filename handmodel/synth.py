@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from . import anthropometry as anth
-from .errors import HandModelError, ParameterError
+from .errors import HandModelError
 from .kinematics import digit_fk, rot_x, rot_y, rot_z
-from .markers import SIDES, MarkerSet, MarkerTrial
+from .markers import MarkerSet, MarkerTrial
 from .output import write_atomic
 from .parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
 
@@ -142,8 +142,6 @@ class SimulatedTrial:
 
 def sample_subject(rng: np.random.Generator, subject: str, side: str = "right") -> HandParameters:
     """A random subject from the paper's population (see module doc)."""
-    if side not in SIDES:  # any other word would silently give a left hand
-        raise ParameterError("side", f"must be 'right' or 'left', got {side!r}")
     mean, sd = anth.POPULATION_HAND_LENGTH_M
     hl = float(np.clip(rng.normal(mean, sd), mean - 2.5 * sd, mean + 2.5 * sd))
     hb = hl * anth.HAND_BREADTH_RATIO * float(np.clip(rng.normal(1.0, 0.03), 0.92, 1.08))
@@ -183,7 +181,10 @@ def sample_subject(rng: np.random.Generator, subject: str, side: str = "right") 
         source="synth",
         **digits,
     )
-    return truth if side == "right" else truth.mirrored()
+    if side == "right":
+        return truth
+    # any other word is refused by HandParameters' own check (it was mirrored into a left hand)
+    return truth.mirrored() if side == "left" else truth.replace(side=side)
 
 
 def _min_jerk(s: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from handmodel import anthropometry as anth
-from handmodel.bootstrap import block_count, block_rows, keypoint_replicates
+from handmodel.bootstrap import block_count, block_rows, keypoint_replicates, replicate_sd
 from handmodel.evaluation import evaluate
 from handmodel.fit import FitOptions, fit_trial
 from handmodel.formats import load_trial
@@ -59,12 +59,11 @@ def half_sd_mm(trial, replicates: int, seed: int) -> np.ndarray:
     """The 15 phalanx lengths' block-bootstrap SD (mm) of the keypoint fit on ``trial``.
 
     The SD a length would have if the frames were one stationary process sampled again (the
-    bootstrap's model), with the ``k / (k - 1)`` correction of :func:`handmodel.bootstrap.interval`.
+    bootstrap's model; :func:`handmodel.bootstrap.replicate_sd`).
     """
     rows = block_rows(trial.n_frames, trial.rate_hz, replicates, seed)
     reps = keypoint_replicates(trial, rows)[:, :, 1:] * 1e3  # (B, 5, 3) phalanges
-    k = max(block_count(trial.n_frames, trial.rate_hz), 2.0)
-    return (np.nanstd(reps, axis=0) * np.sqrt(k / (k - 1.0))).reshape(15)
+    return replicate_sd(reps, block_count(trial.n_frames, trial.rate_hz)).reshape(15)
 
 
 def _extension(trial) -> np.ndarray:
@@ -116,25 +115,26 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     opts = FitOptions(bootstrap=args.replicates, seed=args.seed)
     fits, halves, tips, drift, dropped, noise = {}, {}, {}, {}, {}, {}
-    others = {}
+    others, whole_sd = {}, {}
     for side in ("right", "left"):
         trial = load_trial(csv, markerset="mediapipe", side=side)
         fit = fit_trial(trial, subject=f"caliscope_{side}", side=side, options=opts)
         fits[side] = fit
         n = trial.n_frames
-        a = fit_trial(trial.slice_frames(0, n // 2), side=side).params
-        b = fit_trial(trial.slice_frames(n // 2, None), side=side).params
+        first_half, second_half = trial.slice_frames(0, n // 2), trial.slice_frames(n // 2, None)
+        a = fit_trial(first_half, side=side).params
+        b = fit_trial(second_half, side=side).params
         halves[side] = (phalanges_mm(a), phalanges_mm(b))
         # what the halves would differ by if the frames were one stationary process: each
         # half's bootstrap SD, combined; against it, how many phalanges differ by more
         sd = np.hypot(
-            half_sd_mm(trial.slice_frames(0, n // 2), args.replicates, args.seed),
-            half_sd_mm(trial.slice_frames(n // 2, None), args.replicates, args.seed + 1),
+            half_sd_mm(first_half, args.replicates, args.seed),
+            half_sd_mm(second_half, args.replicates, args.seed + 1),
         )
         z = np.abs(halves[side][0] - halves[side][1]).reshape(15) / sd
-        first = other_estimators_mm(trial.slice_frames(0, n // 2))
-        second = other_estimators_mm(trial.slice_frames(n // 2, None))
+        first, second = other_estimators_mm(first_half), other_estimators_mm(second_half)
         others[side] = {k: (first[k], second[k]) for k in first}
+        whole_sd[side] = half_sd_mm(trial, args.replicates, args.seed)
         noise[side] = {
             "expected_rms_mm": float(np.sqrt(np.mean(sd**2))),
             "beyond_95_interval": int(np.sum(z > 1.96)),
@@ -173,11 +173,7 @@ def main(argv=None) -> int:
     lr = rms(phalanges_mm(fits["right"].params), phalanges_mm(fits["left"].params))
     other_split = {k: {s: rms(*others[s][k]) for s in others} for k in others["right"]}
     # the left-right difference to expect from frame noise alone, were the hands equal
-    whole_sd = [
-        half_sd_mm(load_trial(csv, markerset="mediapipe", side=s), args.replicates, args.seed)
-        for s in ("right", "left")
-    ]
-    lr_expected = float(np.sqrt(np.mean(np.square(whole_sd[0]) + np.square(whole_sd[1]))))
+    lr_expected = float(np.sqrt(np.mean(whole_sd["right"] ** 2 + whole_sd["left"] ** 2)))
     split = {s: rms(*halves[s]) for s in halves}
     seconds = time.perf_counter() - t0
     machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
