@@ -44,6 +44,7 @@ import numpy as np
 
 from . import anthropometry as anth
 from .errors import HandModelError
+from .kinematics import chain_positions
 from .markermodel import MarkerKinematics, MarkerModel, chain_fk
 from .markers import MarkerTrial
 from .parameters import HandParameters
@@ -360,9 +361,10 @@ def _add_second_order(prob: _Problem, H, P, jac, r, w):
         c, sl, free = prob.cols[d], prob.slices[d], prob.free[d]
         Jf = np.moveaxis(jac["_full" + d], 3, 2)  # (n, K, joints, 3)
         V = np.einsum("tk,tkbi->tbi", w[:, sl], np.cross(Jf, r[:, sl, None, :]))  # (n, nf, 3)
-        S = np.einsum("tai,tbi->tab", jac["_axes" + d], V)  # S[a, b] for a <= b
+        S = np.einsum("tai,tbi->tab", jac["_axes" + d], V)  # S[a, b] for a proximal of b
         nf = S.shape[1]
-        S = np.where(np.triu(np.ones((nf, nf), dtype=bool)), S, np.swapaxes(S, 1, 2))
+        pos = chain_positions(d, prob.kin.params.digit(d))
+        S = np.where(pos[:, None] <= pos[None, :], S, np.swapaxes(S, 1, 2))
         C = np.zeros((nf, len(free)))  # full joints from the free ones (the coupling)
         C[free, np.arange(len(free))] = 1.0
         if d in prob.coupling:

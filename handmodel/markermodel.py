@@ -42,7 +42,7 @@ import numpy as np
 
 from . import anthropometry as anth
 from .errors import ParameterError
-from .kinematics import _ROT, chain_spec, digit_fk, rpy_matrix
+from .kinematics import digit_chain, digit_fk, digit_fk_axes, joint_segments, rpy_matrix
 from .landmarks import back_normal
 
 KINDS = ("skin", "segment", "centre", "blend")
@@ -334,34 +334,12 @@ def chain_fk(digit: str, p, q: np.ndarray, side_sign: int = 1):
     """:func:`kinematics.digit_fk` plus every joint's axis in the palm frame.
 
     Returns:
-        centres (..., 4, 3), segment frames (..., 3, 3, 3), joint axes (..., n, 3) and the
-        segment index at whose proximal end each joint sits (n,).
+        centres (..., 4, 3) (the last the distal segment's end on its axis), segment frames
+        (..., 3, 3, 3), joint axes (..., n, 3) in ``DIGIT_JOINTS`` order and the segment
+        index at whose proximal end each joint sits (n,).
     """
-    spec = chain_spec(digit)
-    batch = q.shape[:-1]
-    R = np.broadcast_to(rpy_matrix(p.rest_rpy_rad), (*batch, 3, 3))
-    pos = np.broadcast_to(np.asarray(p.base_in_palm_m, dtype=float), (*batch, 3))
-    centres, frames, axes = [pos], [], []
-    col = {"x": 0, "y": 1, "z": 2}
-    seg = 0
-    for j, (axis, mirrored, start) in enumerate(spec):
-        if start != seg:
-            frames.append(R)
-            pos = pos + R[..., :, 0] * p.lengths_m[seg]
-            centres.append(pos)
-            seg = start
-        sign = side_sign if mirrored else 1
-        axes.append(sign * R[..., :, col[axis]])
-        R = R @ _ROT[axis](q[..., j] * sign)
-    frames.append(R)
-    centres.append(pos + R[..., :, 0] * p.lengths_m[seg])
-    starts = np.array([st for _, _, st in spec], dtype=int)
-    return (
-        np.stack(centres, axis=-2),
-        np.stack(frames, axis=-3),
-        np.stack(axes, axis=-2),
-        starts,
-    )
+    centres, frames, axes = digit_fk_axes(digit, p, np.asarray(q, dtype=float), side_sign)
+    return centres, frames, axes, joint_segments(digit)
 
 
 # ---------------------------------------------------------------------------------------
@@ -397,15 +375,24 @@ class _Group:
     def __init__(self, digits, kin):
         self.digits = tuple(digits)
         self.thumb = digits[0] == "thumb"
-        spec = chain_spec(digits[0])
-        self.n = len(spec)
-        self.spec = spec
-        self.starts = np.array([st for _, _, st in spec], dtype=int)
+        par = [kin.params.digit(d) for d in digits]
+        chains = [digit_chain(d, p, kin.side_sign) for d, p in zip(digits, par)]
+        self.n = len(chains[0])
+        self.starts = joint_segments(digits[0])
         # m[j, s]: joint j turns segment s (and the points distal to its start)
         self.mask = (self.starts[:, None] <= np.arange(3)[None, :]).astype(float)
-        s = kin.side_sign
-        self.sign = [s if mirrored else 1 for _, mirrored, _ in spec]
-        par = [kin.params.digit(d) for d in digits]
+        # the chain in turning order: per joint its index, segment, and either a standard
+        # axis shared by the digits (fast path) or per digit its axis and fixed rotation
+        self.chain = []
+        for pos in range(self.n):
+            js = [c[pos] for c in chains]
+            j0 = js[0]
+            if all(j.name == j0.name and j.origin is None for j in js) and j0.name is not None:
+                self.chain.append((j0.index, j0.segment, j0.name, None, None))
+                continue
+            axis = np.array([j.axis for j in js], dtype=float).T[:, :, None]  # (3, G, 1)
+            origin = np.stack([np.eye(3) if j.origin is None else j.origin for j in js])
+            self.chain.append((j0.index, j0.segment, None, axis, origin[:, :, :, None]))
         R0 = np.stack([rpy_matrix(p.rest_rpy_rad) for p in par])  # (G, 3, 3)
         self.R0 = [R0[:, :, c].T[:, :, None] for c in range(3)]  # columns, each (3, G, 1)
         self.base = np.array([p.base_in_palm_m for p in par], dtype=float).T[:, :, None]
@@ -454,12 +441,21 @@ class _Group:
         C[:, 0] = pos = self.base
         frames = []
         seg = 0
-        for j, (axis, _, start) in enumerate(self.spec):
+        for j, start, name, axis, origin in self.chain:
             if start != seg:
                 frames.append((X, Y, Z))
                 C[:, start] = pos = pos + X * L[seg]
                 seg = start
-            sg = self.sign[j]
+            if name is None:  # any axis, after the joint's fixed rotation (R O, column-wise)
+                o = origin  # (G, 3, 3, 1)
+                X, Y, Z = (o[:, 0, i] * X + o[:, 1, i] * Y + o[:, 2, i] * Z for i in range(3))
+                w = axis[0] * X + axis[1] * Y + axis[2] * Z
+                W[:, j] = w
+                c, s = np.cos(q[j]), np.sin(q[j])
+                X, Y, Z = (c * v + s * _c3(w, v) + ((1.0 - c) * _d3(w, v)) * w
+                           for v in (X, Y, Z))  # fmt: skip
+                continue
+            axis, sg = name
             th = q[j] * sg
             c, s = np.cos(th), np.sin(th)
             if axis == "x":
@@ -644,7 +640,7 @@ class MarkerKinematics:
         for d in anth.DIGITS:
             kinds = tuple((p.kind == "skin", p.kind == "blend", link_digit(p.link)[1])
                           for p in self.by_digit[d])  # fmt: skip
-            key = (d == "thumb", kinds)
+            key = (d == "thumb", self.params.digit(d).mcp_flexion_first, kinds)
             sig.setdefault(key, []).append(d)
         self._groups = [self._single[ds[0]] if len(ds) == 1 else _Group(tuple(ds), self)
                         for ds in sig.values()]  # fmt: skip

@@ -71,6 +71,15 @@ class DigitParameters:
             marker, so the marker sits at ``tip_in_distal_m`` in the distal segment's frame.
         links_ci95_m: optional 95 % interval (low, high) of each of the four links (palm origin
             to base joint, then the three segments), from a block bootstrap over frames.
+        joint_axes: optional unit axis of each joint (``DIGIT_JOINTS`` order, the hand's own
+            coordinates), in the joint's frame: the frame its link has when this joint and
+            the ones distal to it are at zero. None: the standard axes of the paper's D-H
+            chain (:func:`handmodel.kinematics.standard_axes`).
+        joint_rpy_rad: optional fixed rotation (roll, pitch, yaw) of each joint's frame
+            relative to the frame before it, the URDF joint's ``<origin rpy>``; zero for the
+            chain's first joint (``rest_rpy_rad`` is its origin). None: all zero.
+        mcp_flexion_first: a finger's MCP flexes before it abducts (its abduction axis turns
+            with the flexion, as in MyoHand); False: abduction first, the paper's chain.
     """
 
     base_in_palm_m: tuple[float, float, float]
@@ -80,9 +89,13 @@ class DigitParameters:
     tip_height_m: float = 0.0
     name: str = field(default="digit", compare=False)
     links_ci95_m: tuple[tuple[float, float], ...] | None = field(default=None, compare=False)
+    joint_axes: tuple[tuple[float, float, float], ...] | None = None
+    joint_rpy_rad: tuple[tuple[float, float, float], ...] | None = None
+    mcp_flexion_first: bool = False
 
     def __post_init__(self) -> None:
         n = self.name
+        self._check_joints()
         object.__setattr__(
             self, "base_in_palm_m", _vec(self.base_in_palm_m, 3, f"{n}.base_in_palm_m")
         )
@@ -115,6 +128,58 @@ class DigitParameters:
             if abs(v) > math.pi:
                 raise ParameterError(f"{n}.rest_rpy_rad", f"{v} rad is outside [-pi, pi]")
 
+    def _check_joints(self) -> None:
+        """Validate (and normalise to tuples) the optional per-joint structure."""
+        n = self.name
+        counts = {"thumb": (6,), "digit": (4, 6)}.get(n, (4,))
+        if not isinstance(self.mcp_flexion_first, bool):
+            raise ParameterError(f"{n}.mcp_flexion_first", "must be true or false")
+        if self.mcp_flexion_first and n == "thumb":
+            raise ParameterError(f"{n}.mcp_flexion_first", "applies to a finger's MCP only")
+        for attr in ("joint_axes", "joint_rpy_rad"):
+            value = getattr(self, attr)
+            if value is None:
+                continue
+            try:
+                rows = tuple(_vec(v, 3, f"{n}.{attr}") for v in value)
+            except TypeError:
+                raise ParameterError(f"{n}.{attr}", f"expected a list of triples, got {value!r}"
+                                     ) from None  # fmt: skip
+            if len(rows) not in counts:
+                raise ParameterError(
+                    f"{n}.{attr}", f"expected one triple per joint ({counts[0]}), got {len(rows)}"
+                )
+            if attr == "joint_axes":
+                for i, a in enumerate(rows):
+                    if abs(math.sqrt(sum(v * v for v in a)) - 1.0) > 1e-9:
+                        raise ParameterError(f"{n}.{attr}", f"axis {i} is not a unit vector: {a}")
+            else:
+                if any(abs(v) > math.pi for r in rows for v in r):
+                    raise ParameterError(f"{n}.{attr}", "an angle is outside [-pi, pi]")
+                first = 1 if self.mcp_flexion_first else 0
+                if any(rows[first]):
+                    raise ParameterError(
+                        f"{n}.{attr}", "the chain's first joint has no fixed rotation of its "
+                        "own (rest_rpy_rad is its origin)"
+                    )
+            object.__setattr__(self, attr, rows)
+
+    @property
+    def standard_chain(self) -> bool:
+        """Whether the digit has the paper's chain (standard axes, no fixed rotations)."""
+        return (
+            self.joint_axes is None
+            and (self.joint_rpy_rad is None or not any(any(r) for r in self.joint_rpy_rad))
+            and not self.mcp_flexion_first
+        )
+
+    def mirrored_joints(self) -> dict[str, Any]:
+        """The per-joint structure of the mirror image (y -> -y), as replace() keywords."""
+        def flip(rows):
+            return None if rows is None else tuple((-a, b, -c) for a, b, c in rows)
+
+        return {"joint_axes": flip(self.joint_axes), "joint_rpy_rad": flip(self.joint_rpy_rad)}
+
     @property
     def base_length_m(self) -> float:
         """Distance from the palm origin (wrist joint centre) to the base joint."""
@@ -141,6 +206,11 @@ class DigitParameters:
         }
         if self.links_ci95_m is not None:
             out["links_ci95_m"] = [list(pair) for pair in self.links_ci95_m]
+        for attr in ("joint_axes", "joint_rpy_rad"):
+            if getattr(self, attr) is not None:
+                out[attr] = [list(r) for r in getattr(self, attr)]
+        if self.mcp_flexion_first:
+            out["mcp_flexion_first"] = True
         return out
 
 
@@ -259,7 +329,8 @@ class HandParameters:
             x, y, z = p.base_in_palm_m
             r, pitch, yaw = p.rest_rpy_rad
             digits[d] = dataclasses.replace(
-                p, base_in_palm_m=(x, -y, z), rest_rpy_rad=(-r, pitch, -yaw)
+                p, base_in_palm_m=(x, -y, z), rest_rpy_rad=(-r, pitch, -yaw),
+                **p.mirrored_joints(),
             )
         markers = None if self.markers is None else self.markers.mirrored()
         return self.replace(
@@ -371,6 +442,9 @@ class HandParameters:
                     tip_height_m=data["digits"][d].get("tip_height_m", 0.0),
                     name=d,
                     links_ci95_m=data["digits"][d].get("links_ci95_m"),
+                    joint_axes=data["digits"][d].get("joint_axes"),
+                    joint_rpy_rad=data["digits"][d].get("joint_rpy_rad"),
+                    mcp_flexion_first=data["digits"][d].get("mcp_flexion_first", False),
                 )
                 for d in anth.DIGITS
             }

@@ -12,6 +12,7 @@ from xml.dom import minidom
 
 from . import anthropometry as anth
 from .errors import HandModelError, ModelError
+from .kinematics import standard_axes
 from .parameters import HandParameters
 
 TEMPLATE_PACKAGE = "handmodel.urdf_templates"
@@ -29,7 +30,7 @@ def template_path() -> Path:
 
 
 def _fmt(values) -> str:
-    return " ".join(format(float(v), ".10g") for v in values)
+    return " ".join(format(float(v) + 0.0, ".10g") for v in values)  # + 0.0: no "-0"
 
 
 def xacro_mappings(params: HandParameters) -> dict[str, str]:
@@ -52,6 +53,12 @@ def xacro_mappings(params: HandParameters) -> dict[str, str]:
         mappings[f"{d}_lengths"] = _fmt(p.lengths_m)
         mappings[f"{d}_tip_height"] = _fmt([p.tip_height_m])
         mappings[f"{d}_radii"] = _fmt([c * hb for c in anth.SEGMENT_RADIUS_RATIO[d]])
+        axes = p.joint_axes if p.joint_axes is not None else standard_axes(d, s)
+        rpys = p.joint_rpy_rad or [(0.0, 0.0, 0.0)] * len(axes)
+        mappings[f"{d}_axes"] = _fmt([v for a, b, c in axes for v in (s * a, b, s * c)])
+        mappings[f"{d}_joint_rpy"] = _fmt([v for a, b, c in rpys for v in (s * a, b, s * c)])
+        if d != "thumb":
+            mappings[f"{d}_mcp_flexion_first"] = "true" if p.mcp_flexion_first else "false"
     mappings["markers"] = " ".join(
         f"{label} {link} {_fmt([x, s * y, z])}"
         for label, (link, (x, y, z)) in marker_frames(params)
