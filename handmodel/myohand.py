@@ -1073,29 +1073,29 @@ def _frame(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)], axis=1)
 
 
-def _yz_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(f, g) with Ry(f) Rz(g) x = u (unit, (..., 3))."""
-    return np.arctan2(-u[..., 2], u[..., 0]), np.arcsin(np.clip(u[..., 1], -1.0, 1.0))
-
-
-def _zy_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(a, f) with Rz(a) Ry(f) x = u (unit, (..., 3))."""
-    return np.arctan2(u[..., 1], u[..., 0]), np.arcsin(np.clip(-u[..., 2], -1.0, 1.0))
-
-
 @dataclass(frozen=True)
 class _Oracle:
-    """The oracle of one subject (right hand): the hand and our angles at MyoHand's rest."""
+    """The oracle of one subject (right hand) and how its joints map to MyoHand's."""
 
     hand: HandParameters
-    rest_q: dict  # per digit our joint angles at MyoHand's rest posture (DIGIT_JOINTS order)
-    mp_shift_m: float  # the thumb's MCP centre from MyoHand's MP anchor along its axis
+    # per our joint name: (MyoHand joint, sign), our angle = sign * (MyoHand's - rest); our
+    # joints that MyoHand lacks (the thumb's CMC axial rotation and MCP abduction) are absent
+    joints: dict
+
+
+def _ours_of_myohand(d: str) -> dict[str, str]:
+    """Our joint name -> MyoHand's, for the joints MyoHand has."""
+    names = anth.DIGIT_JOINTS[d]
+    (base, mid, dist) = _JOINTS[d]
+    if d == "thumb":  # cmc_flex, cmc_abd, (cmc_rot), mcp_flex, (mcp_abd), ip_flex
+        return {names[0]: base[0], names[1]: base[1], names[3]: mid[0], names[5]: dist[0]}
+    return {names[0]: base[1], names[1]: base[0], names[2]: mid[0], names[3]: dist[0]}
 
 
 def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameters) -> _Oracle:
     """:func:`oracle_parameters` for a scaled right-hand MyoHand and its placement."""
     from . import markermodel as mm
-    from .kinematics import chain_spec, digit_fk
+    from .kinematics import digit_fk, standard_axes
 
     q0 = rest_qpos(model)
     _, _, anchors, axes = (a[0] for a in _poses(model, q0))
@@ -1104,46 +1104,58 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
     by_label = {p.label: i for i, p in enumerate(placements)}
     out = [mm.MarkerPlacement(anth.WRIST_MARKER, "segment", "palm",
                               tuple(markers[by_label[anth.WRIST_MARKER]]))]  # fmt: skip
-    digits, rests, mp_shift = {}, {}, 0.0
+    digits, joints = {}, {}
     for d in anth.DIGITS:
         labels = anth.digit_markers(d)
+        names = anth.DIGIT_JOINTS[d]
         A = [(anchors[_joint_id(model, _JOINTS[d][k][0])] - origin) @ palm for k in range(3)]
-        f = [_FLEXION_SIGN[d] * axes[_joint_id(model, _JOINTS[d][k][0])] @ palm for k in range(3)]
-        tip = markers[by_label[labels[3]]]
-        if d == "thumb":  # our MCP centre: the point of MyoHand's MP axis nearest the CMC
-            mp_shift = -float((A[1] - A[0]) @ f[1])  # (any point of a hinge's axis will do)
-            A[1] = A[1] + mp_shift * f[1]
-        # the base frame at our q = 0: the proximal bone at MyoHand's rest posture, x to the
-        # next centre, y MyoHand's flexion axis there (a finger's MCP, the thumb's MP, square
-        # to x for the thumb), made square to x for a finger (MyoHand's finger bones are not
-        # square to its axes; our segments are)
-        frame = _frame(A[1] - A[0], f[1] if d == "thumb" else f[0])
-        lengths = tuple(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise([*A, tip]))
-        depths = tuple(placements[by_label[labels[k]]].depth_m for k in range(3))
-        p = DigitParameters(tuple(A[0]), lengths, depths, _rpy(frame), name=d)
-        # rest angles: the middle segment (the thumb's proximal phalanx) pointed at the next
-        # centre; the distal joint's zero is MyoHand's (the distal segment continues the
-        # middle one when MyoHand's DIP, IP angle is zero)
-        rest = np.zeros(len(anth.DIGIT_JOINTS[d]))
-        c, fr = digit_fk(d, p, rest)
-        u = fr[0].T @ _unit(A[2] - c[1])
-        if d == "thumb":
-            rest[3], rest[4] = _yz_angles(u)
-        else:
-            rest[2] = math.atan2(-u[2], u[0])
-        rest[-1] = _FLEXION_SIGN[d] * q0[model.jnt_qposadr[_joint_id(model, _JOINTS[d][2][0])]]
-        starts = np.array([st for _, _, st in chain_spec(d)])
-        for k in range(3):
+        A.append(markers[by_label[labels[3]]])  # the fingertip marker ends the distal link
+        # each segment's frame at MyoHand's rest (our q = 0): x to the next centre, y its
+        # flexion axis made square to x (signed: flexion toward the palm is positive)
+        flex = [_FLEXION_SIGN[d] * axes[_joint_id(model, _JOINTS[d][k][0])] @ palm
+                for k in range(3)]  # fmt: skip
+        F = [_frame(A[k + 1] - A[k], flex[k]) for k in range(3)]
+        lengths = tuple(float(np.linalg.norm(A[k + 1] - A[k])) for k in range(3))
+        segments = [0, 0, 0, 1, 1, 2] if d == "thumb" else [0, 0, 1, 2]
+        standard = standard_axes(d)
+        mine = _ours_of_myohand(d)
+        own_axes, rpys, signs = [], [], {}
+        first_of_level = {}
+        for i, name in enumerate(names):
+            k = segments[i]
+            if name in mine:
+                w = axes[_joint_id(model, mine[name])] @ palm
+                local = F[k].T @ w
+                # the sign that makes our convention hold: flexion toward the palm, and
+                # otherwise the standard axis's direction
+                sign = _FLEXION_SIGN[d] if "flex" in name else float(
+                    np.sign(local @ np.array(standard[i])) or 1.0)
+                own_axes.append(tuple(sign * local))
+                signs[name] = (mine[name], sign)
+            else:  # a joint MyoHand lacks: the standard axis, truly at zero
+                own_axes.append(standard[i])
+            first_of_level.setdefault(k, i)
+        for i in range(len(names)):
+            k = segments[i]
+            if k > 0 and first_of_level[k] == i:
+                rpys.append(_rpy(F[k - 1].T @ F[k]))
+            else:
+                rpys.append((0.0, 0.0, 0.0))
+        p = DigitParameters(
+            tuple(A[0]), lengths,
+            tuple(placements[by_label[labels[k]]].depth_m for k in range(3)),
+            _rpy(F[0]), name=d, joint_axes=tuple(own_axes), joint_rpy_rad=tuple(rpys),
+            mcp_flexion_first=d != "thumb",
+        )  # fmt: skip
+        c, fr = digit_fk(d, p, np.zeros(len(names)))
+        for k in range(3):  # our zero is MyoHand's rest: blend weights act from there
             w = placements[by_label[labels[k]]].blend_weight
-            scale = np.where(starts < k, 1.0, np.where(starts == k, w, 0.0))
-            cb, fb = digit_fk(d, p, rest * scale)
-            offset = fb[k].T @ (markers[by_label[labels[k]]] - cb[k])
+            offset = fr[k].T @ (markers[by_label[labels[k]]] - c[k])
             out.append(mm.MarkerPlacement(labels[k], "blend", mm.SEGMENT_LINKS[d][k],
                                           tuple(offset), w))  # fmt: skip
-        c, fr = digit_fk(d, p, rest)
         out.append(mm.MarkerPlacement(labels[3], "segment", mm.SEGMENT_LINKS[d][2],
-                                      tuple(fr[2].T @ (tip - c[2]))))  # fmt: skip
-        digits[d], rests[d] = p, rest
+                                      tuple(fr[2].T @ (A[3] - c[2]))))  # fmt: skip
+        digits[d], joints[d] = p, signs
     hand = HandParameters(
         subject=truth.subject,
         side="right",
@@ -1154,7 +1166,7 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
         markers=mm.MarkerModel(tuple(out)),
         **digits,
     )
-    return _Oracle(hand, rests, mp_shift)
+    return _Oracle(hand, joints)
 
 
 def _oracle_of(sim: MyoHandTrial) -> tuple[object, _Oracle]:
@@ -1168,26 +1180,20 @@ def _oracle_of(sim: MyoHandTrial) -> tuple[object, _Oracle]:
 def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
     """The true hand of a MyoHand trial in our model's form, markers included (the oracle).
 
-    Built from MyoHand alone (the subject's scaled model, its anchors and axes at the rest
-    posture, the recorded marker placement), nothing from the fitter. Per digit: the base
-    joint at MyoHand's MCP (thumb: CMC) anchor, the segments between consecutive joint
-    centres (MyoHand's flexion anchors; the thumb's MCP centre is the point of MyoHand's MP
-    axis nearest the CMC anchor, so that the MP is our MCP flexion exactly) and from the DIP
-    (IP) anchor to the fingertip marker; the base frame at our q = 0 is the proximal bone at
-    MyoHand's rest posture (x to the next centre, y MyoHand's MCP flexion axis made square to
-    x; the thumb's: its MP axis), so that the base joints are at zero where MyoHand placed the
-    markers; the distal joint's zero is MyoHand's. Markers: WRIST
-    rigid on the palm and each fingertip marker rigid on its distal segment, at their true
-    rest positions; each joint marker a ``"blend"`` marker (:mod:`handmodel.markermodel`)
-    with its recorded blend weight, at its true position at the rest posture.
-
-    Exact at the rest posture and for the motions our joints contain (the thumb's CMC and MP,
-    a finger's MCP abduction nearly); elsewhere it differs from
-    MyoHand by the difference of the two kinematic structures, which our form cannot
-    express: MyoHand's flexion axes of one finger are up to 15 degrees apart (ours are
-    parallel) and up to 15 degrees from square to the bones (ours are square), its MCP
-    abduction turns after flexion (ours before), its thumb has one MP axis (ours two).
-    Skin sliding and compression (artefact trials) are not in the oracle's marker model.
+    Built from MyoHand alone (the subject's scaled model, its joint anchors and axes at the
+    rest posture, the recorded marker placement), nothing from the fitter. Per digit: the
+    joint centres at MyoHand's anchors (MCP or thumb CMC, PIP or MP, DIP or IP), the distal
+    link ending at the fingertip marker; each segment's frame at our q = 0 is its bone at
+    MyoHand's rest posture (x to the next centre, y its flexion axis made square to x), so
+    our zero is MyoHand's rest; every joint MyoHand has turns about MyoHand's own axis
+    (``DigitParameters.joint_axes``, with the fixed rotations between the segments' frames,
+    ``joint_rpy_rad``), a finger's MCP flexing before it abducts as in MyoHand
+    (``mcp_flexion_first``); our joints MyoHand lacks (the thumb's CMC axial rotation and
+    MCP abduction) keep their standard axes and are truly at zero. Markers: WRIST rigid on
+    the palm and each fingertip marker rigid on its distal segment, at their true rest
+    positions; each joint marker a ``"blend"`` marker (:mod:`handmodel.markermodel`) with
+    its recorded blend weight, at its true position at the rest posture. Skin sliding and
+    compression (artefact trials) are not in the oracle's marker model.
     """
     hand = _oracle_of(sim)[1].hand
     return hand if sim.subject_info.side == "right" else hand.mirrored()
@@ -1196,55 +1202,19 @@ def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
 def true_joint_angles(sim: MyoHandTrial, joint_names=anth.JOINT_NAMES) -> np.ndarray:
     """MyoHand's true motion of a trial in the oracle's joints (T, len(joint_names)), radians.
 
-    A hinge joint (PIP, DIP, the thumb's IP) keeps MyoHand's rotation from rest, added to the
-    oracle's rest angle; a finger MCP's abduction and flexion point the proximal segment at
-    MyoHand's PIP anchor; the thumb CMC's three angles are MyoHand's metacarpal rotation from
-    rest (Ry Rz Rx in the oracle's base frame), the thumb MCP's two point the proximal phalanx
-    at MyoHand's IP anchor. The wrist is at zero (the trials keep it still).
+    Each of our joints that MyoHand has is MyoHand's angle from its rest posture, signed by
+    our convention; the others (the thumb's CMC axial rotation and MCP abduction, the
+    wrist, which the trials keep still) are zero.
     """
-    from .kinematics import rpy_matrix
-
     model, oracle = _oracle_of(sim)
     q0 = rest_qpos(model)
-    _, xmat, xanchor, xaxis = _poses(model, sim.q)
-    origin, palm = _palm_frame(model, xanchor)
-    _, rest_mat, rest_anchor, _ = (a[0] for a in _poses(model, q0))
-    rest_palm = _palm_frame(model, rest_anchor)[1]
     n = sim.q.shape[0]
     out = {name: np.zeros(n) for name in joint_names}
-
-    def anchor(d: str, level: int) -> np.ndarray:
-        a = xanchor[:, _joint_id(model, _JOINTS[d][level][0])]
-        return np.einsum("tji,tj->ti", palm, a - origin)
-
-    def hinge(d: str, level: int) -> np.ndarray:
-        a = model.jnt_qposadr[_joint_id(model, _JOINTS[d][level][0])]
-        return _FLEXION_SIGN[d] * (sim.q[:, a] - q0[a])
-
     for d in anth.DIGITS:
-        names = anth.DIGIT_JOINTS[d]
-        rest = oracle.rest_q[d]
-        frame = rpy_matrix(oracle.hand.digit(d).rest_rpy_rad)
-        if d == "thumb":
-            b = _body_id(model, _CHAINS[d][1])
-            # the metacarpal's rotation from rest, in the palm frame
-            turn = np.einsum("tji,tjk,lk,lm->tim", palm, xmat[:, b], rest_mat[b], rest_palm)
-            m = frame.T @ turn @ frame  # Ry(a) Rz(b) Rx(c)
-            out[names[0]] = np.arctan2(-m[:, 2, 0], m[:, 0, 0])
-            out[names[1]] = np.arcsin(np.clip(m[:, 1, 0], -1, 1))
-            out[names[2]] = np.arctan2(-m[:, 1, 2], m[:, 1, 1])
-            meta = frame @ m  # the metacarpal's frame in the palm
-            j = _joint_id(model, _JOINTS[d][1][0])
-            mp_axis = _FLEXION_SIGN[d] * np.einsum("tji,tj->ti", palm, xaxis[:, j])
-            mp = anchor(d, 1) + oracle.mp_shift_m * mp_axis  # the oracle's MCP centre
-            u = np.einsum("tji,tj->ti", meta, _unit(anchor(d, 2) - mp))
-            out[names[3]], out[names[4]] = _yz_angles(u)
-            out[names[5]] = rest[5] + hinge(d, 2)
-        else:
-            u = _unit(anchor(d, 1) - anchor(d, 0)) @ frame
-            out[names[0]], out[names[1]] = _zy_angles(u)
-            out[names[2]] = rest[2] + hinge(d, 1)
-            out[names[3]] = rest[3] + hinge(d, 2)
+        for name, (theirs, sign) in oracle.joints[d].items():
+            if name in out:
+                a = model.jnt_qposadr[_joint_id(model, theirs)]
+                out[name] = sign * (sim.q[:, a] - q0[a])
     return np.stack([out[name] for name in joint_names], axis=1)
 
 

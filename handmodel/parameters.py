@@ -164,15 +164,6 @@ class DigitParameters:
                     )
             object.__setattr__(self, attr, rows)
 
-    @property
-    def standard_chain(self) -> bool:
-        """Whether the digit has the paper's chain (standard axes, no fixed rotations)."""
-        return (
-            self.joint_axes is None
-            and (self.joint_rpy_rad is None or not any(any(r) for r in self.joint_rpy_rad))
-            and not self.mcp_flexion_first
-        )
-
     def mirrored_joints(self) -> dict[str, Any]:
         """The per-joint structure of the mirror image (y -> -y), as replace() keywords."""
         def flip(rows):

@@ -79,9 +79,6 @@ def test_oracle_carries_myohand_geometry(clean):
                  for k, f in enumerate(anth.FINGERS, start=2)}}  # fmt: skip
     for d, joints in firsts.items():
         a = [palm.T @ (anchor(j) - o) for j in joints]
-        if d == "thumb":  # the MCP centre: the point of MyoHand's MP axis nearest the CMC
-            axis = palm.T @ data.xaxis[model.joint(joints[1]).id]
-            a[1] = a[1] - ((a[1] - a[0]) @ axis) * axis
         np.testing.assert_allclose(hand.digit(d).base_in_palm_m, a[0], atol=1e-9)
         np.testing.assert_allclose(hand.digit(d).lengths_m[:2],
                                    [np.linalg.norm(a[1] - a[0]), np.linalg.norm(a[2] - a[1])],
@@ -113,34 +110,51 @@ def test_oracle_reproduces_myohand_markers_at_rest(clean, side):
 
 @pytest.mark.parametrize(
     "joint",
-    [
-        "mp_flexion_r",
-        "cmc_flexion_r",
-    ],
-)
-def test_oracle_follows_myohand_where_our_joints_contain_its_motion(clean, joint):
-    """A motion of MyoHand's thumb MP (our MCP flexion) or CMC flexion (our CMC's three
-    angles) from rest to full grip: the oracle's IK reproduces all 21 markers within 0.1 mm
-    and MyoHand's angles within 0.5 deg."""
+    ["mp_flexion_r", "cmc_flexion_r", "cmc_abduction_r", "ip_flexion_r", "mcp2_flexion_r",
+     "mcp5_abduction_r", "pm3_flexion_r", "md4_flexion_r"],
+)  # fmt: skip
+def test_oracle_follows_every_myohand_joint(clean, joint):
+    """A motion of one MyoHand joint from rest to full grip (abduction: 0.15 rad): the
+    oracle's IK reproduces all 21 markers within 1e-6 m and MyoHand's angles within 0.01 deg
+    (its axes, the finger MCP's flexion before abduction and the blend from rest are
+    MyoHand's)."""
     subject = clean["right"].subject_info
     rest = myohand._REST_Q[joint]
-    traj = rest + myohand._SYNERGY_Q[joint] * np.sin(np.linspace(0, np.pi, 40)) ** 2
+    amp = 0.15 if "abduction" in joint and joint.startswith("mcp") else myohand._SYNERGY_Q[joint]
+    traj = rest + amp * np.sin(np.linspace(0, np.pi, 40)) ** 2
     sim = myohand.simulate_motion(subject, {joint: traj}, np.random.default_rng(0), skin=NONE)
     post = solve(sim.trial, myohand.oracle_parameters(sim))
-    assert np.nanmax(post.residuals_m) < 1e-4
+    assert np.nanmax(post.residuals_m) < 1e-6
     true_q = myohand.true_joint_angles(sim, post.joint_names)
-    assert np.ptp(true_q, axis=0).max() > 0.3  # it moved (radians)
-    np.testing.assert_allclose(post.q, true_q, atol=np.radians(0.5))
+    assert np.ptp(true_q, axis=0).max() > 0.1  # it moved (radians)
+    np.testing.assert_allclose(post.q, true_q, atol=np.radians(0.01))
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_oracle_is_exact_on_the_whole_clean_grasp(clean, side):
+    """All joints at once, both hands: the oracle's markers at MyoHand's true motion in its
+    joints are MyoHand's (MuJoCo's) to 1e-9 m, and its IK finds those angles (0.01 deg)."""
+    sim = clean[side]
+    hand = myohand.oracle_parameters(sim)
+    q = myohand.true_joint_angles(sim)
+    kin = MarkerKinematics(hand)
+    labels, pos = kin.positions(
+        {d: q[:, [anth.JOINT_NAMES.index(n) for n in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    )
+    np.testing.assert_allclose(pos, _palm_markers(sim, labels), atol=1e-9)
+    post = solve(sim.trial, hand)
+    assert np.nanmax(post.residuals_m) < 1e-6
+    np.testing.assert_allclose(post.q, myohand.true_joint_angles(sim, post.joint_names),
+                               atol=np.radians(0.01))  # fmt: skip
 
 
 def test_oracle_beats_our_marker_geometry_on_myohand(clean):
     """On the whole clean grasp the oracle with MyoHand's markers has a smaller fingertip
-    error than the true skeleton with our simulator's marker geometry (the old oracle), and
-    the structural difference (MyoHand's axes vs ours) stays below half a millimetre."""
+    error than the true skeleton with our simulator's marker geometry (the old oracle)."""
     sim = clean["right"]
     new = evaluate_hand(sim.trial, oracle_hand(sim), "oracle")
     old = evaluate_hand(sim.trial, sim.truth, "oracle", MarkerModel.from_parameters(sim.truth))
-    assert new.grand_mean_mm < 0.5 < old.grand_mean_mm
+    assert new.grand_mean_mm < 0.01 and old.grand_mean_mm > 0.5
     assert new.tip_left_out_grand_mean_mm < old.tip_left_out_grand_mean_mm
 
 
