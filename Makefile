@@ -45,7 +45,7 @@ reproduce: $(STAMP)
 # Mutation testing (mutmut; slow, not part of `make test`): mutate the numerical modules one
 # change at a time and run the fast test subset of pyproject's [tool.mutmut] on each mutant.
 # The fitter's tests (marker "fit", seconds each) run only for fit.py's mutants. Writes
-# docs/results/mutation.md. `make mutation MUTATION_MODULES="kinematics parameters"` for some;
+# docs/results/mutation.md (MUTATION_OUT). `make mutation MUTATION_MODULES="kinematics parameters"` for some;
 # `MUTATION_SAMPLE=60 MUTATION_SEED=0` runs a seeded random sample of 60 mutants per module
 # (a sampled estimate with its interval; the whole set takes hours on this machine).
 MUTATION_MODULES ?= kinematics parameters template evaluation landmarks posture ik markermodel \
@@ -53,6 +53,7 @@ MUTATION_MODULES ?= kinematics parameters template evaluation landmarks posture 
 MUTATION_JOBS    ?= 1
 MUTATION_SAMPLE  ?= 0
 MUTATION_SEED    ?= 0
+MUTATION_OUT     ?= docs/results/mutation.md
 MUTATION_PICK     = $(PY) scripts/mutation_report.py --sample $(MUTATION_SAMPLE) \
 	--seed $(MUTATION_SEED) --names
 mutation: $(STAMP)
@@ -65,7 +66,7 @@ mutation: $(STAMP)
 	  names=$$($(MUTATION_PICK) fit) || exit 1; \
 	  $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) $$names || exit 1; fi
 	$(PY) scripts/mutation_report.py --sample $(MUTATION_SAMPLE) --seed $(MUTATION_SEED) \
-	  --out docs/results/mutation.md $(MUTATION_MODULES)
+	  --out $(MUTATION_OUT) $(MUTATION_MODULES)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info out mutants
