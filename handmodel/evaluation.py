@@ -454,7 +454,8 @@ def oracle_hand(sim) -> HandParameters:
     """The oracle of a simulated trial: its true hand carrying :func:`oracle_markers`.
 
     On our simulator the truth itself; on MyoHand its true geometry in our model's form,
-    joint centres, lengths and markers from MyoHand (:func:`handmodel.myohand.oracle_parameters`).
+    joint centres, lengths, joint axes and markers from MyoHand
+    (:func:`handmodel.myohand.oracle_parameters`).
     """
     from .myohand import MyoHandTrial, oracle_parameters
 

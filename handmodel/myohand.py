@@ -1095,7 +1095,7 @@ def _ours_of_myohand(d: str) -> dict[str, str]:
 def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameters) -> _Oracle:
     """:func:`oracle_parameters` for a scaled right-hand MyoHand and its placement."""
     from . import markermodel as mm
-    from .kinematics import digit_fk, standard_axes
+    from .kinematics import digit_fk, joint_segments, standard_axes
 
     q0 = rest_qpos(model)
     _, _, anchors, axes = (a[0] for a in _poses(model, q0))
@@ -1116,31 +1116,29 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
                 for k in range(3)]  # fmt: skip
         F = [_frame(A[k + 1] - A[k], flex[k]) for k in range(3)]
         lengths = tuple(float(np.linalg.norm(A[k + 1] - A[k])) for k in range(3))
-        segments = [0, 0, 0, 1, 1, 2] if d == "thumb" else [0, 0, 1, 2]
+        segments = list(joint_segments(d))
         standard = standard_axes(d)
         mine = _ours_of_myohand(d)
         own_axes, rpys, signs = [], [], {}
-        first_of_level = {}
         for i, name in enumerate(names):
             k = segments[i]
+            # the first joint of a segment turns its frame from the one before it
+            first = k > 0 and segments.index(k) == i
+            rpys.append(_rpy(F[k - 1].T @ F[k]) if first else (0.0, 0.0, 0.0))
             if name in mine:
                 w = axes[_joint_id(model, mine[name])] @ palm
                 local = F[k].T @ w
                 # the sign that makes our convention hold: flexion toward the palm, and
                 # otherwise the standard axis's direction
-                sign = _FLEXION_SIGN[d] if "flex" in name else float(
-                    np.sign(local @ np.array(standard[i])) or 1.0)
+                sign = (
+                    _FLEXION_SIGN[d]
+                    if "flex" in name
+                    else float(np.sign(local @ np.array(standard[i])) or 1.0)
+                )
                 own_axes.append(tuple(sign * local))
                 signs[name] = (mine[name], sign)
             else:  # a joint MyoHand lacks: the standard axis, truly at zero
                 own_axes.append(standard[i])
-            first_of_level.setdefault(k, i)
-        for i in range(len(names)):
-            k = segments[i]
-            if k > 0 and first_of_level[k] == i:
-                rpys.append(_rpy(F[k - 1].T @ F[k]))
-            else:
-                rpys.append((0.0, 0.0, 0.0))
         p = DigitParameters(
             tuple(A[0]), lengths,
             tuple(placements[by_label[labels[k]]].depth_m for k in range(3)),

@@ -159,13 +159,15 @@ class DigitParameters:
                 first = 1 if self.mcp_flexion_first else 0
                 if any(rows[first]):
                     raise ParameterError(
-                        f"{n}.{attr}", "the chain's first joint has no fixed rotation of its "
-                        "own (rest_rpy_rad is its origin)"
+                        f"{n}.{attr}",
+                        "the chain's first joint has no fixed rotation of its own "
+                        "(rest_rpy_rad is its origin)",
                     )
             object.__setattr__(self, attr, rows)
 
     def mirrored_joints(self) -> dict[str, Any]:
         """The per-joint structure of the mirror image (y -> -y), as replace() keywords."""
+
         def flip(rows):
             return None if rows is None else tuple((-a, b, -c) for a, b, c in rows)
 
@@ -320,7 +322,9 @@ class HandParameters:
             x, y, z = p.base_in_palm_m
             r, pitch, yaw = p.rest_rpy_rad
             digits[d] = dataclasses.replace(
-                p, base_in_palm_m=(x, -y, z), rest_rpy_rad=(-r, pitch, -yaw),
+                p,
+                base_in_palm_m=(x, -y, z),
+                rest_rpy_rad=(-r, pitch, -yaw),
                 **p.mirrored_joints(),
             )
         markers = None if self.markers is None else self.markers.mirrored()
