@@ -167,24 +167,31 @@ def test_marker_jacobians_match_finite_differences_and_pinocchio(tilted):
 
 
 def test_mujoco_and_yourdfpy_pose_the_tilted_urdf_like_pinocchio(tilted):
-    """The rendered URDF of a tilted hand, posed at random angles in MuJoCo and yourdfpy,
-    puts every marker frame where Pinocchio does (1e-6 m)."""
+    """The rendered URDF of a tilted hand, posed at random angles in MuJoCo (the URDF and
+    our MJCF export) and yourdfpy, puts every marker frame where Pinocchio does (1e-6 m)."""
     mujoco = pytest.importorskip("mujoco")
     yourdfpy = pytest.importorskip("yourdfpy")
+    from handmodel.export import urdf_to_mjcf
+
     hand, model = tilted
     qs = model.random_configuration(np.random.default_rng(8), 5)
     frames = [f"marker_{lab}" for lab in MarkerModel.from_parameters(hand).labels]
-    mm = mujoco.MjModel.from_xml_string(model.urdf)
-    md = mujoco.MjData(mm)
     robot = yourdfpy.URDF.load(io.StringIO(model.urdf))
+    for kind in ("urdf", "mjcf"):
+        mm = mujoco.MjModel.from_xml_string(model.urdf if kind == "urdf" else
+                                            urdf_to_mjcf(model.urdf))  # fmt: skip
+        md = mujoco.MjData(mm)
+        for q in qs:
+            ref = np.array([model.frame_in_palm(q, f)[:3, 3] for f in frames])
+            for name in model.joint_names:
+                md.qpos[mm.joint(name).qposadr[0]] = q[model.q_index(name)]
+            mujoco.mj_kinematics(mm, md)
+            Rp, op = md.body("palm").xmat.reshape(3, 3), md.body("palm").xpos
+            xs = [md.site(f).xpos if kind == "mjcf" else md.body(f).xpos for f in frames]
+            got = np.array([Rp.T @ (x - op) for x in xs])
+            np.testing.assert_allclose(got, ref, atol=1e-6, err_msg=kind)
     for q in qs:
         ref = np.array([model.frame_in_palm(q, f)[:3, 3] for f in frames])
-        for name in model.joint_names:
-            md.qpos[mm.joint(name).qposadr[0]] = q[model.q_index(name)]
-        mujoco.mj_kinematics(mm, md)
-        Rp, op = md.body("palm").xmat.reshape(3, 3), md.body("palm").xpos
-        got = np.array([Rp.T @ (md.body(f).xpos - op) for f in frames])
-        np.testing.assert_allclose(got, ref, atol=1e-6)
         robot.update_cfg({name: q[model.q_index(name)] for name in model.joint_names})
         got = np.array([robot.get_transform(frame_to=f, frame_from="palm")[:3, 3]
                         for f in frames])  # fmt: skip
