@@ -138,9 +138,10 @@ def digit_chain(digit: str, p: DigitParameters, side_sign: int = 1) -> tuple[Cha
 
 def chain_positions(digit: str, p: DigitParameters) -> np.ndarray:
     """Per joint (``DIGIT_JOINTS`` order) its place in the chain, 0 the most proximal (n,)."""
-    pos = np.arange(len(chain_spec(digit)))
-    if p.mcp_flexion_first:
-        pos[[0, 1]] = pos[[1, 0]]
+    chain = digit_chain(digit, p)
+    pos = np.empty(len(chain), dtype=int)
+    for k, joint in enumerate(chain):
+        pos[joint.index] = k
     return pos
 
 

@@ -56,12 +56,32 @@ def test_the_defaults_converge_where_gauss_newton_needs_more_than_30_iterations(
     assert np.all(more[3] >= post.cost * (1 - 1e-3))
 
 
+def _flexion_first(hand):
+    """The hand with every finger's MCP flexing before it abducts, about tilted axes."""
+    from handmodel.kinematics import standard_axes
+
+    tilt = np.array([0.1, -0.15, 0.05])
+    digits = {}
+    for d in anth.FINGERS:
+        axes = [tuple((a + tilt * (k + 1) / 4) / np.linalg.norm(a + tilt * (k + 1) / 4))
+                for k, a in enumerate(np.array(standard_axes(d, hand.mirror_sign)))]  # fmt: skip
+        digits[d] = dataclasses.replace(hand.digit(d), mcp_flexion_first=True,
+                                        joint_axes=tuple(axes))  # fmt: skip
+    return hand.replace(**digits)
+
+
+@pytest.mark.parametrize("structure", ["standard", "flexion first"])
 @pytest.mark.parametrize("coupled", [False, True])
-def test_the_full_hessian_model_equals_finite_differences_for_rigid_markers(frames, coupled):
+def test_the_full_hessian_model_equals_finite_differences_for_rigid_markers(
+    frames, coupled, structure
+):
     """Keypoint markers are rigid: Gauss-Newton's J^T J plus the residual curvature term is
     the cost's exact Hessian (least squares, so no robust weights), checked by central
-    differences of the cost over every variable; J^T J alone is far from it."""
+    differences of the cost over every variable; J^T J alone is far from it. Also for
+    fingers whose MCP flexes first (the term's joint order is the chain's, not q's)."""
     trial, hand = frames
+    if structure == "flexion first":
+        hand = _flexion_first(hand)
     opt = IKOptions(loss="l2", coupling={"index": (0.1, 0.6), "thumb": (0.05, 0.5)}
                     if coupled else {})  # fmt: skip
     full = np.nonzero(np.isfinite(trial.positions_m).all(axis=(1, 2)))[0]
