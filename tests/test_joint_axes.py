@@ -18,7 +18,7 @@ from handmodel import anthropometry as anth
 from handmodel import synth
 from handmodel.errors import ModelError, ParameterError
 from handmodel.ik import solve
-from handmodel.kinematics import digit_fk, standard_axes
+from handmodel.kinematics import digit_fk, rot_z, standard_axes
 from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
 from handmodel.markers import MarkerTrial
 from handmodel.model import HandModel
@@ -203,29 +203,58 @@ def test_ik_recovers_the_angles_of_a_tilted_hand(tilted):
     known palm pose: the IK returns those angles (1e-5 rad) and markers (1e-6 m)."""
     hand, _ = tilted
     hand = hand.replace(markers=_blend_markers(hand))
-    kin = MarkerKinematics(hand)
-    rng = np.random.default_rng(9)
-    T = 20
-    lo = np.array([anth.JOINT_LIMITS_RAD[j][0] for j in anth.JOINT_NAMES])
-    hi = np.array([anth.JOINT_LIMITS_RAD[j][1] for j in anth.JOINT_NAMES])
-    # a smooth motion inside 60 % of the limits
-    phase = np.sin(np.linspace(0, np.pi, T))[:, None]
-    mid, half = (lo + hi) / 2, 0.3 * (hi - lo)
-    q_all = mid + half * phase * rng.uniform(-1, 1, len(lo))
-    q_all[:, [anth.JOINT_NAMES.index(j) for j in anth.WRIST_JOINTS]] = 0.0
-    q = {d: q_all[:, [anth.JOINT_NAMES.index(j) for j in anth.DIGIT_JOINTS[d]]]
-         for d in anth.DIGITS}  # fmt: skip
-    labels, pos = kin.positions(q)
-    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
-    R *= np.sign(np.linalg.det(R))
-    lab = pos @ R.T + np.array([0.3, -0.1, 1.0])
-    trial = MarkerTrial(positions_m=lab, labels=labels, rate_hz=60.0, side=hand.side)
+    trial, q = _known_motion(hand)
     post = solve(trial, hand)
     assert post.converged.all()
     assert np.nanmax(post.residuals_m) < 1e-6
     cols = [post.joint_names.index(j) for d in anth.DIGITS for j in anth.DIGIT_JOINTS[d]]
     want = np.concatenate([q[d] for d in anth.DIGITS], axis=1)
     np.testing.assert_allclose(post.q[:, cols], want, atol=1e-5)
+
+
+def _known_motion(hand, T=20, seed=9):
+    """Markers of ``hand`` at a known smooth motion inside 60 % of the limits, placed in a lab
+    by a known palm pose: (trial, angles per digit)."""
+    kin = MarkerKinematics(hand)
+    rng = np.random.default_rng(seed)
+    lo = np.array([anth.JOINT_LIMITS_RAD[j][0] for j in anth.JOINT_NAMES])
+    hi = np.array([anth.JOINT_LIMITS_RAD[j][1] for j in anth.JOINT_NAMES])
+    phase = np.sin(np.linspace(0, np.pi, T))[:, None]
+    mid, half = (lo + hi) / 2, 0.3 * (hi - lo)
+    q_all = mid + half * phase * rng.uniform(-1, 1, len(lo))
+    q = {d: q_all[:, [anth.JOINT_NAMES.index(j) for j in anth.DIGIT_JOINTS[d]]]
+         for d in anth.DIGITS}  # fmt: skip
+    labels, pos = kin.positions(q)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R = R * np.sign(np.linalg.det(R)) @ rot_z(np.linspace(0.0, 0.2, T))  # (T, 3, 3), moving
+    o = np.array([0.3, -0.1, 1.0]) + np.linspace(0.0, 0.01, T)[:, None]
+    lab = np.einsum("tij,tmj->tmi", R, pos) + o[:, None]
+    return MarkerTrial(positions_m=lab, labels=labels, rate_hz=60.0, side=hand.side), q
+
+
+def test_cli_exports_and_poses_a_tilted_hand(tilted, tmp_path):
+    """A user's parameters file with its own axes: `handmodel export` writes a URDF that
+    carries them, and `handmodel ik` with that URDF recovers the known angles (.mot)."""
+    from handmodel.cli import main
+    from handmodel.formats import write_trc
+
+    hand, _ = tilted
+    hand = hand.replace(markers=_blend_markers(hand))
+    trial, q = _known_motion(hand)
+    params = hand.save(tmp_path / "S.params.json")
+    write_trc(trial, tmp_path / "S.trc")
+    assert main(["export", "--params", str(params), "-o", str(tmp_path / "S.urdf")]) == 0
+    assert parameters_from_urdf(tmp_path / "S.urdf") == hand
+    assert main(["ik", str(tmp_path / "S.trc"), "--model", str(tmp_path / "S.urdf"),
+                 "-o", str(tmp_path / "S.mot")]) == 0  # fmt: skip
+    lines = (tmp_path / "S.mot").read_text().splitlines()
+    names = lines[lines.index("endheader") + 1].split("\t")
+    table = np.array([[float(v) for v in line.split("\t")]
+                      for line in lines[lines.index("endheader") + 2:]])  # fmt: skip
+    for d in anth.DIGITS:
+        for k, j in enumerate(anth.DIGIT_JOINTS[d]):
+            np.testing.assert_allclose(table[:, names.index(j)], np.degrees(q[d][:, k]),
+                                       atol=1e-3, err_msg=j)  # fmt: skip
 
 
 def test_json_urdf_and_mirror_round_trips(tilted):
