@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -13,7 +14,7 @@ from handmodel import synth
 from handmodel.cli import main
 from handmodel.evaluation import oracle_markers
 from handmodel.ik import IKOptions, mot_text, solve, write_ik
-from handmodel.markermodel import MarkerKinematics
+from handmodel.markermodel import MarkerKinematics, MarkerModel
 from handmodel.model import HandModel
 from handmodel.synth import GraspSpec, SkinArtefacts
 
@@ -292,3 +293,19 @@ def test_a_heavily_damped_step_turns_the_palm_down_the_gradient_in_the_lab_frame
     limit = -g_lab / (lam * diag_lab)
     assert np.abs(turn_lab - limit).max() <= 1e-4 * np.abs(limit).max()
     assert np.all(np.einsum("ti,ti->t", g[:, 3:6], turn) < 0)
+
+
+def test_solve_poses_the_marker_model_it_is_given(clean):
+    """``markers=`` wins over the hand's own model: a hand carrying a wrong model (its index
+    tip marker 4 mm off) but given the true one poses like the true hand (1e-6 rad), and
+    given nothing it does not."""
+    sim, post = clean
+    true = MarkerModel.from_parameters(sim.truth)
+    wrong = MarkerModel(tuple(
+        dataclasses.replace(p, offset_m=tuple(np.add(p.offset_m, (0.0, 0.0, 0.004))))
+        if p.label == "INDEX_TIP" else p for p in true.placements), true.back_normal)  # fmt: skip
+    hand = sim.truth.replace(markers=wrong)
+    given = solve(sim.trial, hand, markers=true)
+    np.testing.assert_allclose(given.q, post.q, atol=1e-6)
+    own = solve(sim.trial, hand)
+    assert np.abs(own.q - post.q).max() > 0.01

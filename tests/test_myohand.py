@@ -590,3 +590,42 @@ def test_every_myohand_digit_can_reach_the_ball(seed):
             closest[d] = min(closest[d], float(np.linalg.norm(r.T @ (world - o) - ball)))
     for d in anth.DIGITS:
         assert closest[d] < radius - 0.0009, d
+
+
+def test_sampled_skin_sliding_has_the_stated_mean_and_spread():
+    """A MyoHand subject's skin sliding per joint marker is drawn around our simulator's
+    stated mean (2.5 mm/rad) with its SD: the mean over 8 subjects' 120 joint markers is
+    within 4 standard errors of it, and the spread near the stated SD."""
+    rng = np.random.default_rng(0)
+    subjects = [myohand.sample_subject(rng, f"S{k}") for k in range(8)]
+    values = np.array([v for s in subjects for v in s.excursion_m_per_rad.values()])
+    assert values.size == 8 * 15
+    mean, sd = SkinArtefacts.sliding_m_per_rad, SkinArtefacts.sliding_sd_m_per_rad
+    assert abs(values.mean() - mean) < 4 * sd / np.sqrt(values.size)
+    assert 0.6 * sd < values.std() < 1.4 * sd
+
+
+def test_skin_slides_along_the_distal_bone():
+    """Each joint marker's sliding direction is a unit vector in its bone's frame, square to
+    its lift, and (MCP, PIP; thumb CMC, MP) along the line from its joint's anchor to the
+    next one, computed here from MuJoCo."""
+    subject = myohand.MyoHandSubject.nominal()
+    model = myohand.subject_model(subject)
+    data = mujoco.MjData(model)
+    data.qpos[:] = myohand.rest_qpos(model)
+    mujoco.mj_kinematics(model, data)
+    placements = {p.label: p for p in myohand.place_markers(model, subject, SkinArtefacts())}
+    firsts = {"thumb": ("cmc_flexion_r", "mp_flexion_r", "ip_flexion_r"),
+              **{f: (f"mcp{k}_flexion_r", f"pm{k}_flexion_r", f"md{k}_flexion_r")
+                 for k, f in enumerate(anth.FINGERS, start=2)}}  # fmt: skip
+    for d, joints in firsts.items():
+        anchors = [data.xanchor[model.joint(j).id] for j in joints]
+        for k, label in enumerate(anth.digit_markers(d)[:3]):
+            p = placements[label]
+            slide = data.xmat[model.body(p.body).id].reshape(3, 3) @ np.asarray(p.slide_in_body)
+            lift = data.xmat[model.body(p.body).id].reshape(3, 3) @ np.asarray(p.lift_in_body)
+            assert abs(np.linalg.norm(slide) - 1.0) < 1e-9, label
+            assert abs(slide @ lift) < 0.2, label  # lift: marker off the surface, near dorsal
+            if k < 2:
+                bone = anchors[k + 1] - anchors[k]
+                assert slide @ bone / np.linalg.norm(bone) > 0.999, label

@@ -316,3 +316,26 @@ def test_a_digit_that_is_not_digit_parameters_is_named_with_its_type(right_param
     with pytest.raises(ParameterError) as exc:
         dataclasses.replace(right_params, ring=(0.05, 0.03, 0.02))
     assert str(exc.value) == "ring: expected DigitParameters, got tuple"
+
+
+def test_bad_fields_are_named(right_params):
+    """Seed-5 mutation survivors: the field a ParameterError names, and the index-little
+    order on the radial side when both MCPs sit radially (both y > 0)."""
+    from handmodel.markermodel import MarkerModel, MarkerPlacement
+
+    bad_ci = ((0.09, 0.094), (0.044, 0.047), (0.025, 0.028), (0.018, "x"))
+    _raises_on("index.links_ci95_m", right_params.with_digit, "index", links_ci95_m=bad_ci)
+    _raises_on("markers", right_params.replace, markers={"WRIST": (0, 0, 0.016)})
+    tip = MarkerPlacement("INDEX_TIP", "segment", "index_distal", (0.018, 0.0, 0.0))
+    with pytest.raises(ParameterError, match="dorsal unit vector") as exc:
+        MarkerModel((tip,), (0.0, 0.0, -1.0))
+    assert exc.value.field == "markers.back_normal"
+    with pytest.raises(ParameterError) as exc:
+        MarkerPlacement("INDEX_TIP", "segment", "index_distal", (10**400, 0, 0))
+    assert str(exc.value) == "markers.INDEX_TIP.offset_m: a number too large to be a position"
+    import dataclasses
+
+    index = dataclasses.replace(right_params.index, base_in_palm_m=(0.08, 0.01, 0.0))
+    little = dataclasses.replace(right_params.little, base_in_palm_m=(0.07, 0.02, 0.0))
+    err = _raises_on("index.base_in_palm_m", right_params.replace, index=index, little=little)
+    assert "radial of the little MCP" in str(err)
