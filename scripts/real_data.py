@@ -39,7 +39,8 @@ CALISCOPE_CSV = Path("caliscope_holistic") / "xyz_SIMPLE_HOLISTIC.csv"
 DFKI_TSV = Path("dfki_hand_embodiment") / "recording.tsv"
 
 
-def _default_data() -> Path:
+def default_data() -> Path:
+    """The recordings: ../shared/data/real beside the checkout (or the work area's)."""
     for p in (REPO.parent / "shared" / "data" / "real", Path("/work/shared/data/real")):
         if p.exists():
             return p
@@ -98,7 +99,7 @@ def other_estimators_mm(trial) -> dict[str, np.ndarray]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=_default_data())
+    ap.add_argument("--data", type=Path, default=default_data())
     ap.add_argument("--replicates", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results" / "real.md")

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from real_data import default_data  # the same ../shared/data/real as real_data.py
 
 from handmodel import anthropometry as anth
 from handmodel.evaluation import evaluate_hand
@@ -27,6 +28,7 @@ from handmodel.fit import FitOptions, fit_trial
 from handmodel.formats import load_trial
 from handmodel.ik import IKOptions, solve
 from handmodel.markersets import builtin_markerset
+from handmodel.outliers import drop_outliers
 from handmodel.output import write_atomic
 from handmodel.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
 
@@ -128,7 +130,9 @@ def caliscope(data: Path) -> str:
         "lengths). The IK then runs on every frame; the fingertip error is evaluation.py's",
         "strict definition: the tip left out of its digit's IK, the distal joint following the",
         "proximal one by the coupling measured on the trial (all-marker residual for reference).",
-        "The IK runs with its default options.",
+        "The IK runs with its default options, on the trial after the outlier screen that",
+        "`handmodel evaluate` applies first (keypoints in frames that break the hand's rigid",
+        "distances or jump are dropped and count as gaps).",
         "",
         "Commands: `python scripts/real_ik.py` (the IK is `handmodel.evaluation.evaluate_hand`,",
         "what `handmodel evaluate` runs). The keypoint-fit hand alone, as a user would:",
@@ -137,8 +141,12 @@ def caliscope(data: Path) -> str:
         "",
     ]
     for side in ("right", "left"):
-        trial = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
+        raw = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
+        # what `handmodel evaluate` and `fit` do first: keypoints in frames that break the
+        # hand's rigid distances or jump are dropped (handmodel.outliers), then counted as gaps
+        trial, _ = drop_outliers(raw)
         cols = [trial.labels.index(lab) for lab in anth.REQUIRED_MARKERS]
+        raw_full = np.isfinite(raw.positions_m[:, cols]).all(axis=(1, 2))
         full = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
         fitted = fit_trial([trial], subject=f"caliscope_{side}", side=side,
                            options=FitOptions(bootstrap=0)).params  # fmt: skip
@@ -147,17 +155,22 @@ def caliscope(data: Path) -> str:
             "keypoint-fit": fitted.replace(markers=centre_markers(fitted)),
         }
         lines += [f"## {side} hand", "",
-                  f"Frames with all 21 keypoints: {int(full.sum())} of {trial.n_frames}.", ""]
+                  f"Frames with all 21 keypoints: {int(raw_full.sum())} of {trial.n_frames}; "
+                  f"{int(full.sum())} after the outlier screen of `handmodel evaluate`.", ""]
         for name, hand in hands.items():
             t0 = time.perf_counter()
             ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)
             seconds = time.perf_counter() - t0
             fails = [int((~p.converged & full).sum()) for p in (ev.posture, ev.strict_posture)]
+            unscreened = evaluate_hand(raw, hand, "model", options=IK_OPTIONS)
+            raw_fails = [int(f) for f in np.nonzero(~unscreened.posture.converged & raw_full)[0]]
             lines += [
                 f"### {name} ({hand.source}), {side}",
                 "",
                 f"Of the frames with all keypoints **{fails[0]} did not converge** (all-marker "
-                f"IK) and **{fails[1]}** (tip left out); {seconds:.1f} s for both IK runs.",
+                f"IK) and **{fails[1]}** (tip left out); {seconds:.1f} s for both IK runs. "
+                "Without the outlier screen, frames with all keypoints that do not converge "
+                f"(all-marker IK): {raw_fails or 'none'}.",
                 "",
                 "| digit | frames | tip left out: median mm | 95th pct mm | all markers: median mm"
                 " |",
@@ -173,8 +186,7 @@ def caliscope(data: Path) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[3] / "shared" / "data"
-                                          / "real"))  # fmt: skip
+    ap.add_argument("--data", default=str(default_data()))
     ap.add_argument("--out", default="docs/results")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
