@@ -140,6 +140,8 @@ class _Problem:
 
     def __init__(self, trial: MarkerTrial, kin: MarkerKinematics, options: IKOptions):
         self.kin = kin
+        # per digit each joint's place in its chain (the second-order term's order)
+        self.chain_pos = {d: chain_positions(d, kin.params.digit(d)) for d in anth.DIGITS}
         self.options = options
         self.second_order = False  # the full Hessian model (set by _solve_frames)
         self.digits = anth.DIGITS
@@ -363,7 +365,7 @@ def _add_second_order(prob: _Problem, H, P, jac, r, w):
         V = np.einsum("tk,tkbi->tbi", w[:, sl], np.cross(Jf, r[:, sl, None, :]))  # (n, nf, 3)
         S = np.einsum("tai,tbi->tab", jac["_axes" + d], V)  # S[a, b] for a proximal of b
         nf = S.shape[1]
-        pos = chain_positions(d, prob.kin.params.digit(d))
+        pos = prob.chain_pos[d]
         S = np.where(pos[:, None] <= pos[None, :], S, np.swapaxes(S, 1, 2))
         C = np.zeros((nf, len(free)))  # full joints from the free ones (the coupling)
         C[free, np.arange(len(free))] = 1.0

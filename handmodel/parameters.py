@@ -165,14 +165,6 @@ class DigitParameters:
                     )
             object.__setattr__(self, attr, rows)
 
-    def mirrored_joints(self) -> dict[str, Any]:
-        """The per-joint structure of the mirror image (y -> -y), as replace() keywords."""
-
-        def flip(rows):
-            return None if rows is None else tuple((-a, b, -c) for a, b, c in rows)
-
-        return {"joint_axes": flip(self.joint_axes), "joint_rpy_rad": flip(self.joint_rpy_rad)}
-
     @property
     def base_length_m(self) -> float:
         """Distance from the palm origin (wrist joint centre) to the base joint."""
@@ -317,6 +309,9 @@ class HandParameters:
 
     def mirrored(self) -> HandParameters:
         """The same hand on the other side (y -> -y, rotations mirrored)."""
+        def flip(rows):  # axes and rotations (roll, pitch, yaw) alike: x and z flip sign
+            return None if rows is None else tuple((-a, b, -c) for a, b, c in rows)
+
         digits = {}
         for d, p in self.digits.items():
             x, y, z = p.base_in_palm_m
@@ -325,7 +320,8 @@ class HandParameters:
                 p,
                 base_in_palm_m=(x, -y, z),
                 rest_rpy_rad=(-r, pitch, -yaw),
-                **p.mirrored_joints(),
+                joint_axes=flip(p.joint_axes),
+                joint_rpy_rad=flip(p.joint_rpy_rad),
             )
         markers = None if self.markers is None else self.markers.mirrored()
         return self.replace(
