@@ -25,7 +25,7 @@ from handmodel import anthropometry as anth
 from handmodel import myohand, synth
 from handmodel.errors import HandModelError
 from handmodel.fit import fit_trial
-from handmodel.ik import solve
+from handmodel.ik import _rodrigues, _skew_apply, solve  # the IK's own rotation helpers
 from handmodel.kinematics import standard_axes
 from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
 from handmodel.synth import SkinArtefacts
@@ -151,25 +151,6 @@ class Geometry:
         return self.hand.replace(**digits, markers=markers)
 
 
-def skew(v):
-    z = np.zeros(v.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], -1),
-            np.stack([v[..., 2], z, -v[..., 0]], -1),
-            np.stack([-v[..., 1], v[..., 0], z], -1),
-        ],
-        -2,
-    )
-
-
-def expm(w):
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = skew(w)
-    safe = np.where(th < 1e-12, 1.0, th)
-    return np.eye(3) + np.sin(safe) / safe * K + (1 - np.cos(safe)) / safe**2 * (K @ K)
-
-
 def bundle(trial, hand, iters=40, verbose=True):
     geo = Geometry(hand)
     g = geo.g0.copy()
@@ -225,7 +206,7 @@ def bundle(trial, hand, iters=40, verbose=True):
         # per-frame Jacobian (T, M*3, nf)
         Jf = np.zeros((T, M, 3, nf))
         Jf[..., 0:3] = np.eye(3)
-        Jf[..., 3:6] = -skew(z)
+        Jf[..., 3:6] = _skew_apply(z)  # -[z]x
         for d in anth.DIGITS:
             Jf[:, mslices[d], :, slices[d]] = ev[d][1]
         Jf *= present[..., None, None]
@@ -270,7 +251,7 @@ def bundle(trial, hand, iters=40, verbose=True):
             df = -(Aib + np.einsum("tij,j->ti", AiB, dg))
             g_new = g + dg
             o_new = o + np.einsum("tij,tj->ti", R, df[:, 0:3])
-            R_new = R @ expm(df[:, 3:6])
+            R_new = R @ _rodrigues(df[:, 3:6])
             q_new = {d: q[d] + df[:, slices[d]] for d in anth.DIGITS}
             try:
                 Pn, evn, kinn = model(g_new, q_new)

@@ -162,8 +162,8 @@ def caliscope(data: Path) -> str:
             ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)
             seconds = time.perf_counter() - t0
             fails = [int((~p.converged & full).sum()) for p in (ev.posture, ev.strict_posture)]
-            unscreened = evaluate_hand(raw, hand, "model", options=IK_OPTIONS)
-            raw_fails = [int(f) for f in np.nonzero(~unscreened.posture.converged & raw_full)[0]]
+            unscreened = solve(raw, hand, options=IK_OPTIONS)  # the all-marker IK alone
+            raw_fails = [int(f) for f in np.nonzero(~unscreened.converged & raw_full)[0]]
             lines += [
                 f"### {name} ({hand.source}), {side}",
                 "",
