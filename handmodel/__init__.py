@@ -23,18 +23,44 @@ from .errors import (
     TrialError,
     UnitsError,
 )
-from .evaluation import Evaluation, evaluate
-from .export import export_mjcf, export_urdf, urdf_to_mjcf
-from .fit import FitOptions, FitResult, fit_trial
-from .formats import load_trial, write_trial
-from .markers import MarkerSet, MarkerTrial
-from .model import HandModel
-from .parameters import DigitParameters, HandParameters
-from .posture import Posture, estimate_posture
-from .synth import GraspSpec, SimulatedTrial, SkinArtefacts, simulate_cohort, simulate_grasp
-from .template import parameters_from_urdf, render_urdf
+from .estimate.fit import FitOptions, FitResult, fit_trial
+from .evaluate.evaluation import Evaluation, evaluate
+from .export.urdf import export_mjcf, export_urdf, urdf_to_mjcf
+from .hand.model import HandModel
+from .hand.parameters import DigitParameters, HandParameters
+from .hand.template import parameters_from_urdf, render_urdf
+from .motion.posture import Posture, estimate_posture
+from .simulate.synth import (
+    GraspSpec,
+    SimulatedTrial,
+    SkinArtefacts,
+    simulate_cohort,
+    simulate_grasp,
+)
+from .trials.formats import load_trial, write_trial
+from .trials.markers import MarkerSet, MarkerTrial
+from .version import __version__
 
-__version__ = "0.1.0"
+# Documented module paths kept as attributes (README: ``handmodel.ik.solve``,
+# ``hm.synth.simulate_study``, ``handmodel.viewer.build_scene``, ``handmodel.study.viewer_data``);
+# imported on first use, so that ``import handmodel`` does not start the viewer's stack.
+_ALIASES = {
+    "ik": "handmodel.motion.ik",
+    "synth": "handmodel.simulate.synth",
+    "study": "handmodel.apps.study",
+    "viewer": "handmodel.apps.viewer",
+}
+
+
+def __getattr__(name: str):
+    if name in _ALIASES:
+        import importlib
+
+        module = importlib.import_module(_ALIASES[name])
+        globals()[name] = module
+        return module
+    raise AttributeError(f"module 'handmodel' has no attribute {name!r}")
+
 
 __all__ = [
     "DependencyError",
@@ -64,11 +90,15 @@ __all__ = [
     "export_mjcf",
     "export_urdf",
     "fit_trial",
+    "ik",
     "load_trial",
     "parameters_from_urdf",
     "render_urdf",
     "simulate_cohort",
     "simulate_grasp",
+    "study",
+    "synth",
     "urdf_to_mjcf",
+    "viewer",
     "write_trial",
 ]

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from handmodel import anthropometry as anth
-from handmodel.fit import fit_trial
-from handmodel.markers import MarkerTrial
-from handmodel.synth import SkinArtefacts, simulate_study
+from handmodel.estimate.fit import fit_trial
+from handmodel.simulate.synth import SkinArtefacts, simulate_study
+from handmodel.trials.markers import MarkerTrial
 
 NO_SKIN = {"sliding_m_per_rad": 0.0, "sliding_sd_m_per_rad": 0.0, "compression": 0.0}
 CASES = {

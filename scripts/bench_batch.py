@@ -5,7 +5,7 @@ Usage: python scripts/bench_batch.py [--subjects 40] [--duration-s 4] [--out out
                                      [--md docs/results/batch.md] [--quick]
 
 Simulates a cohort (one ball grasp per subject, 60 Hz, default skin artefacts, truth files
-beside) and runs it with the default fit settings through :func:`handmodel.batch.run_batch`:
+beside) and runs it with the default fit settings through :func:`handmodel.apps.batch.run_batch`:
 in-process (serial), in a process pool of 2, and on a Dask ``LocalCluster`` of 2 worker
 processes (one thread each). Every configuration runs in a fresh Python process with BLAS
 pinned to one thread, as the pool's workers are. Reports wall time, throughput, peak resident
@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # ---------------------------------------------------------------------------- one run
 def run_one(config: dict) -> dict:
     """One configuration in this process: the batch, then (optionally) the skipping rerun."""
-    from handmodel.batch import BatchSettings, run_batch
+    from handmodel.apps.batch import BatchSettings, run_batch
 
     cluster, scheduler, cluster_s = None, None, 0.0
     if config["mode"] == "dask":
@@ -98,7 +98,7 @@ def run_isolated(config: dict) -> dict:
 
 # ---------------------------------------------------------------------------- cohorts
 def make_cohort(folder: Path, n: int, duration_s: float, seed: int) -> Path:
-    from handmodel import synth
+    from handmodel.simulate import synth
 
     if folder.exists():
         shutil.rmtree(folder)

@@ -13,7 +13,7 @@ Nominal 95 %; the target is 90-98 % over at least 100 pairs.
   link included).
 * Marker fit (refined method, default skin artefacts): the 15 phalanges per subject; each
   replicate is warm-started from the full solution with the local least-squares stage only
-  (handmodel.bootstrap). The cost of a replicate is measured against a full fit.
+  (handmodel.estimate.bootstrap). The cost of a replicate is measured against a full fit.
 
 Runs on one core (BLAS threads pinned) and writes a Markdown report and its JSON beside it.
 """
@@ -37,7 +37,7 @@ import numpy as np  # noqa: E402
 
 from handmodel import anthropometry as anth  # noqa: E402
 from handmodel import synth  # noqa: E402
-from handmodel.fit import FitOptions, fit_trial  # noqa: E402
+from handmodel.estimate.fit import FitOptions, fit_trial  # noqa: E402
 from handmodel.output import check_writable, write_atomic  # noqa: E402
 
 NOISE_LEVELS_M = (0.001, 0.003)
@@ -150,7 +150,7 @@ def main(argv=None) -> int:
         f"{args.replicates} --marker-subjects {args.marker_subjects} --marker-replicates "
         f"{args.marker_replicates} --seed {args.seed}` ({machine}, one core). Circular block "
         "bootstrap over frames, blocks of 1 s, interval = estimate -/+ Student t (k - 1 "
-        "degrees of freedom, k blocks) x replicate SD (`handmodel/bootstrap.py`). Keypoint "
+        "degrees of freedom, k blocks) x replicate SD (`handmodel/estimate/bootstrap.py`). Keypoint "
         "trials: simulated grasps of 20 s at 30 Hz (6 grasps), the true joint centres plus "
         "white noise; marker trials: 10 s at 60 Hz, default skin artefacts (0.3 mm noise, "
         "sliding, compression, gaps). Target: the nominal 95 % interval covers the true "

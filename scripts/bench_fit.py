@@ -25,8 +25,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from handmodel import anthropometry as anth  # noqa: E402
-from handmodel.fit import FitOptions, fit_trial  # noqa: E402
-from handmodel.synth import GraspSpec, simulate_study  # noqa: E402
+from handmodel.estimate.fit import FitOptions, fit_trial  # noqa: E402
+from handmodel.simulate.synth import GraspSpec, simulate_study  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -78,8 +78,10 @@ def main(argv=None) -> int:
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
         "results": rows,
     }
-    print(f"machine: {info['machine']}; trial: {info['trial']}; load average "
-          f"{load_before:.1f} before, {info['load_average_1min']['after']:.1f} after")
+    print(
+        f"machine: {info['machine']}; trial: {info['trial']}; load average "
+        f"{load_before:.1f} before, {info['load_average_1min']['after']:.1f} after"
+    )
     print(
         f"{'trials':<18} {'method':<8} {'frames':>6} {'s/subject (median)':>18} {'max':>6} "
         f"{'CPU s (median)':>14} "

@@ -2,7 +2,7 @@
 
 Simulates one subject's ball grasp with the default artefacts (noise, skin sliding, gaps),
 fits nothing (the IK runs with the Buchholz hand scaled to the subject, i.e. a hand whose
-geometry differs from the truth, as a fitted one does) and times ``handmodel.ik.solve``.
+geometry differs from the truth, as a fitted one does) and times ``handmodel.motion.ik.solve``.
 Run on one core: ``taskset -c 0 .venv/bin/python scripts/bench_ik.py``; ``--profile`` adds
 where the CPU time goes (cProfile on CPU time, one more run).
 """
@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from handmodel import synth
-from handmodel.ik import solve
-from handmodel.parameters import HandParameters
+from handmodel.hand.parameters import HandParameters
+from handmodel.motion.ik import solve
+from handmodel.simulate import synth
 
 
 def main() -> None:
@@ -44,9 +44,11 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}, numpy {np.__version__}; load average (1, 5, 15 min) "
           f"{load} before, {os.getloadavg()[0]:.2f} after")  # fmt: skip
-    print(f"frames: {n}, best of {args.repeat}: {best:.3f} s wall -> {n / best:,.0f} frames/s; "
-          f"CPU time {min(cpu):.3f} s -> {n / min(cpu):,.0f} frames/s "
-          "(CPU time is the figure on a shared machine; run pinned to one core)")
+    print(
+        f"frames: {n}, best of {args.repeat}: {best:.3f} s wall -> {n / best:,.0f} frames/s; "
+        f"CPU time {min(cpu):.3f} s -> {n / min(cpu):,.0f} frames/s "
+        "(CPU time is the figure on a shared machine; run pinned to one core)"
+    )
     print(f"converged: {post.converged.mean() * 100:.1f} % of frames; "
           f"median marker residual {np.nanmedian(post.residuals_m) * 1e3:.2f} mm")  # fmt: skip
     if args.profile:

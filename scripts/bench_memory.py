@@ -53,9 +53,25 @@ def _make_trial(work: Path, frames: int) -> Path:
     rate_hz = 120.0
     duration_s = (frames - 1) / rate_hz
     subprocess.run(
-        [sys.executable, "-m", "handmodel", "synth", "--out", str(work / "data"), "--subjects",
-         "1", "--seed", "7", "--rate-hz", str(rate_hz), "--duration-s", f"{duration_s:.6f}"],
-        check=True, capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "handmodel",
+            "synth",
+            "--out",
+            str(work / "data"),
+            "--subjects",
+            "1",
+            "--seed",
+            "7",
+            "--rate-hz",
+            str(rate_hz),
+            "--duration-s",
+            f"{duration_s:.6f}",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
     trials = sorted((work / "data").rglob("*.trc"))
     if not trials:
@@ -82,28 +98,35 @@ def _profile(step: str, trc: Path, model: Path | None) -> str:
 
     watcher = threading.Thread(target=watch, daemon=True)
     watcher.start()
-    from handmodel.formats import load_trial
+    from handmodel.trials.formats import load_trial
 
     trial = load_trial(trc)
     if step == "fit":  # as `handmodel fit` does it (30 bootstrap replicates)
-        from handmodel.fit import FitOptions, fit_trial
+        from handmodel.estimate.fit import FitOptions, fit_trial
 
         fit_trial([trial], subject="S01", options=FitOptions(bootstrap=30))
     else:  # as `handmodel evaluate` does it
-        from handmodel import synth
-        from handmodel.cli import _load_params
-        from handmodel.evaluation import evaluate
+        from handmodel.apps.cli import _load_params
+        from handmodel.evaluate.evaluation import evaluate
+        from handmodel.simulate import synth
 
         truth = synth.load_truth(trc, arrays=False)
-        evaluate(trial, _load_params(model)[0], truth=None if truth is None else truth[0],
-                 trial_name=trc.name, keep_postures=False)
+        evaluate(
+            trial,
+            _load_params(model)[0],
+            truth=None if truth is None else truth[0],
+            trial_name=trc.name,
+            keep_postures=False,
+        )
     done.set()
     watcher.join()
     peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
     size_mb = trial.positions_m.nbytes / 1e6
-    lines = [f"{step}: tracemalloc peak {peak_mb:.0f} MB ({peak_mb / size_mb:.1f} x the "
-             f"positions, {size_mb:.0f} MB); at the largest snapshot "
-             f"({best['mb']:.0f} MB) the biggest live allocations were made at:"]
+    lines = [
+        f"{step}: tracemalloc peak {peak_mb:.0f} MB ({peak_mb / size_mb:.1f} x the "
+        f"positions, {size_mb:.0f} MB); at the largest snapshot "
+        f"({best['mb']:.0f} MB) the biggest live allocations were made at:"
+    ]
     if best["snap"] is None:
         return "\n".join(lines)
     sites: dict[str, int] = {}
@@ -129,8 +152,8 @@ def budget_accuracy(
     every frame and of one frame in ``thin`` (the thinning a 200k-frame trial gets), on
     simulated grasps of ``seconds`` (seeded, ``handmodel synth``'s simulator)."""
     from handmodel import anthropometry as anth
-    from handmodel.fit import FitOptions, fit_trial
-    from handmodel.synth import GraspSpec, simulate_cohort
+    from handmodel.estimate.fit import FitOptions, fit_trial
+    from handmodel.simulate.synth import GraspSpec, simulate_cohort
 
     spec = GraspSpec(duration_s=seconds, rate_hz=rate_hz, cycles=max(1, round(seconds / 3)))
     lines = [f"| subject | frames | RMSE all frames (mm) | RMSE 1 in {thin} (mm) | "
@@ -161,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results" / "memory.md")
     ap.add_argument("--skip-fit", action="store_true", help="measure the reader only")
     ap.add_argument(
-        "--where", action="store_true",
+        "--where",
+        action="store_true",
         help="for a step over the limit, also report where its memory goes (tracemalloc)",
     )
     ap.add_argument("--profile", nargs=3, metavar=("STEP", "TRC", "MODEL"), help=argparse.SUPPRESS)
@@ -190,11 +214,16 @@ def main(argv: list[str] | None = None) -> int:
         py = sys.executable
         rows = []
         where: list[str] = []
-        base = _child_peak_mb([py, "-c", "import handmodel.formats"], work)
-        rows.append(("import handmodel.formats (baseline)", *base))
+        base = _child_peak_mb([py, "-c", "import handmodel.trials.formats"], work)
+        rows.append(("import handmodel.trials.formats (baseline)", *base))
         load = _child_peak_mb(
-            [py, "-c", "import sys; from handmodel.formats import load_trial; "
-             "t = load_trial(sys.argv[1]); print(t)", str(trc)],
+            [
+                py,
+                "-c",
+                "import sys; from handmodel.trials.formats import load_trial; "
+                "t = load_trial(sys.argv[1]); print(t)",
+                str(trc),
+            ],
             work,
         )
         rows.append(("load_trial", *load))
@@ -202,8 +231,18 @@ def main(argv: list[str] | None = None) -> int:
         if not args.skip_fit:
             model_dir = work / "models"
             fit = _child_peak_mb(
-                [py, "-m", "handmodel", "fit", str(trc), "--out", str(model_dir), "--subject",
-                 "S01", "--quiet"],
+                [
+                    py,
+                    "-m",
+                    "handmodel",
+                    "fit",
+                    str(trc),
+                    "--out",
+                    str(model_dir),
+                    "--subject",
+                    "S01",
+                    "--quiet",
+                ],
                 work,
             )
             rows.append(("handmodel fit", *fit))
@@ -211,8 +250,17 @@ def main(argv: list[str] | None = None) -> int:
             urdf = model_dir / "S01.urdf"
             if urdf.exists():
                 ev = _child_peak_mb(
-                    [py, "-m", "handmodel", "evaluate", str(trc), "--model", str(urdf),
-                     "--json", str(work / "ev.json")],
+                    [
+                        py,
+                        "-m",
+                        "handmodel",
+                        "evaluate",
+                        str(trc),
+                        "--model",
+                        str(urdf),
+                        "--json",
+                        str(work / "ev.json"),
+                    ],
                     work,
                 )
                 rows.append(("handmodel evaluate", *ev))
@@ -222,9 +270,17 @@ def main(argv: list[str] | None = None) -> int:
                     step = name.replace("handmodel ", "")
                     if step in ("fit", "evaluate") and mb >= LIMIT_MB:
                         report = subprocess.run(
-                            [py, str(Path(__file__).resolve()), "--profile", step, str(trc),
-                             str(urdf) if step == "evaluate" else "-"],
-                            capture_output=True, text=True, cwd=work,
+                            [
+                                py,
+                                str(Path(__file__).resolve()),
+                                "--profile",
+                                step,
+                                str(trc),
+                                str(urdf) if step == "evaluate" else "-",
+                            ],
+                            capture_output=True,
+                            text=True,
+                            cwd=work,
                         )
                         where.append(report.stdout.strip() or report.stderr.strip()[-500:])
                         print(where[-1], flush=True)
@@ -251,9 +307,15 @@ def main(argv: list[str] | None = None) -> int:
         if rc != 0:
             lines.append(f"|  | error: {err[:120]} | | | |")
     if where:
-        lines += ["", "## Where the memory goes", "", "tracemalloc (numpy arrays and Python "
-                  "objects, not the whole RSS) in a separate run of the same step, at the moment "
-                  "its traced memory was highest; sites in handmodel, innermost first:", ""]
+        lines += [
+            "",
+            "## Where the memory goes",
+            "",
+            "tracemalloc (numpy arrays and Python "
+            "objects, not the whole RSS) in a separate run of the same step, at the moment "
+            "its traced memory was highest; sites in handmodel, innermost first:",
+            "",
+        ]
         for report in where:
             lines += [report, ""]
     lines += ["", *NOTES, ""]

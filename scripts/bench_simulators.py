@@ -28,10 +28,10 @@ from bench_artefacts import wobble  # noqa: E402
 
 from handmodel import anthropometry as anth  # noqa: E402
 from handmodel import myohand, synth  # noqa: E402
-from handmodel.evaluation import evaluate, oracle_hand  # noqa: E402
-from handmodel.fit import fit_trial  # noqa: E402
-from handmodel.parameters import HandParameters  # noqa: E402
-from handmodel.synth import SkinArtefacts  # noqa: E402
+from handmodel.estimate.fit import fit_trial  # noqa: E402
+from handmodel.evaluate.evaluation import evaluate, oracle_hand  # noqa: E402
+from handmodel.hand.parameters import HandParameters  # noqa: E402
+from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
 
 SIMULATORS = {"ours": synth, "MyoHand": myohand}
 ARTEFACTS = {
@@ -119,7 +119,7 @@ def main(argv=None) -> int:
         "segment; fingertip: grand mean error (mm) of `handmodel.evaluate` on the grasp (IK "
         "postures; all markers, and each tip left out of its digit's IK). The oracle is the "
         "true hand with the simulator's own markers in our model's form "
-        "(`handmodel.evaluation.oracle_hand`). Why the fit is biased on MyoHand, assumption "
+        "(`handmodel.evaluate.evaluation.oracle_hand`). Why the fit is biased on MyoHand, assumption "
         "by assumption, and what the data can identify: "
         "[myohand_geometry.md](myohand_geometry.md).\n\n"
         + "\n".join(lines)

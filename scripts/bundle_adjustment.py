@@ -22,13 +22,13 @@ import time
 import numpy as np
 
 from handmodel import anthropometry as anth
-from handmodel import myohand, synth
 from handmodel.errors import HandModelError
-from handmodel.fit import fit_trial
-from handmodel.ik import _rodrigues, _skew_apply, solve  # the IK's own rotation helpers
-from handmodel.kinematics import standard_axes
-from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
-from handmodel.synth import SkinArtefacts
+from handmodel.estimate.fit import fit_trial
+from handmodel.hand.kinematics import standard_axes
+from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.motion.ik import _rodrigues, _skew_apply, solve  # the IK's own rotation helpers
+from handmodel.simulate import myohand, synth
+from handmodel.simulate.synth import SkinArtefacts
 
 NOISE = 3e-4  # --prior-noise: the prior rows' scale (m), the marker noise they compete with
 

@@ -24,9 +24,9 @@ import time
 import warnings
 from pathlib import Path
 
-from handmodel import c3d
 from handmodel.errors import MissingMarkerError, TrialError, TrialWarning, UnitsError
-from handmodel.formats import load_trial
+from handmodel.trials import c3d
+from handmodel.trials.formats import load_trial
 
 
 def _short(text: str, limit: int = 150) -> str:

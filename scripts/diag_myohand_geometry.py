@@ -40,7 +40,7 @@ from handmodel import fit as F  # noqa: E402
 from handmodel import landmarks as lm  # noqa: E402
 from handmodel import myohand as mh  # noqa: E402
 from handmodel import synth  # noqa: E402
-from handmodel.synth import SkinArtefacts  # noqa: E402
+from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
 
 NAIL_RATIO = F.FitOptions().nail_height_ratio  # the fit's stated prior
 LEVELS = {"thumb": ("CMC", "MCP", "IP"), "finger": ("MCP", "PIP", "DIP")}

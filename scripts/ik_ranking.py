@@ -3,7 +3,7 @@
 Per subject (seed 0) of our simulator or of MyoHand: fit the grasp and the calibration
 motion (or the grasp alone), then evaluate on the grasp with both error definitions (all
 markers in the IK; the fingertip left out of its digit's IK). The oracle is the true hand
-with the simulator's own marker model (:func:`handmodel.evaluation.oracle_hand`; on MyoHand
+with the simulator's own marker model (:func:`handmodel.evaluate.evaluation.oracle_hand`; on MyoHand
 its true geometry and skinned markers in our model's form), and its IK angles are compared
 with the true ones (on MyoHand: MyoHand's motion in the oracle's joints). Prints one
 markdown row per subject, then the last subject's table.
@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from handmodel import synth
-from handmodel.evaluation import evaluate, oracle_hand
-from handmodel.fit import fit_trial
-from handmodel.synth import SkinArtefacts
+from handmodel.estimate.fit import fit_trial
+from handmodel.evaluate.evaluation import evaluate, oracle_hand
+from handmodel.simulate import synth
+from handmodel.simulate.synth import SkinArtefacts
 
 
 def main() -> None:
@@ -37,7 +37,7 @@ def main() -> None:
     args = ap.parse_args()
     skin = SkinArtefacts.none() if args.clean else None
     if args.simulator == "myohand":
-        from handmodel import myohand as simulator
+        from handmodel.simulate import myohand as simulator
     else:
         simulator = synth
     print(f"{args.simulator}, {'artefact-free' if args.clean else 'default artefacts'}, fit on "

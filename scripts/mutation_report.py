@@ -42,124 +42,124 @@ _UTF8 = "equivalent where the locale's encoding is UTF-8 (this machine and CI)"
 _FLOAT = "without dtype=float: cos, sin and products give floats for any numeric input"
 EQUIVALENT: dict[str, str] = {
     # fit
-    "handmodel.fit.x__thumb_rest_rpy__mutmut_53": "z_palm reaches joint_bends only through "
+    "handmodel.estimate.fit.x__thumb_rest_rpy__mutmut_53": "z_palm reaches joint_bends only through "
     "_palm_side's unit(z - (z . a) a): any positive multiple of (0, 0, 1) gives the same bends",
     # landmarks, posture, formats, synth
-    "handmodel.landmarks.x_centres_from_markers__mutmut_6": "depths enter only as depths * n "
+    "handmodel.hand.landmarks.x_centres_from_markers__mutmut_6": "depths enter only as depths * n "
     "and depths + compression * bend with float64 arrays: int, bool, list or float32 depths "
     "give the same float64 values",
-    "handmodel.landmarks.x_unit__mutmut_10": "einsum subscripts in upper case: the same "
+    "handmodel.hand.landmarks.x_unit__mutmut_10": "einsum subscripts in upper case: the same "
     "contraction",
-    "handmodel.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
+    "handmodel.motion.posture.x__thumb_angles__mutmut_124": "when no frame's step lowers its residual, "
     "q is left as it was, so every later iteration repeats the same rejected step: the same q",
-    "handmodel.posture.x__thumb_initial__mutmut_11": "einsum subscripts in upper case: the same "
+    "handmodel.motion.posture.x__thumb_initial__mutmut_11": "einsum subscripts in upper case: the same "
     "contraction",
-    "handmodel.posture.x__thumb_initial__mutmut_57": "axis=+1 of a (T, 3) array is axis=-1",
-    "handmodel.synth.x_lab_drift__mutmut_36": "t is the trial's 1-D time axis (both callers; "
+    "handmodel.motion.posture.x__thumb_initial__mutmut_57": "axis=+1 of a (T, 3) array is axis=-1",
+    "handmodel.simulate.synth.x_lab_drift__mutmut_36": "t is the trial's 1-D time axis (both callers; "
     "ang[:, k] needs it): stacking 1-D arrays on axis +1 is axis -1",
-    "handmodel.synth.x_measured__mutmut_26": "numpy's Generator.choice takes replace=None as "
+    "handmodel.simulate.synth.x_measured__mutmut_26": "numpy's Generator.choice takes replace=None as "
     "False: the same draws (checked for 200 seeds)",
-    "handmodel.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
+    "handmodel.trials.formats.x__rate_from_times__mutmut_40": "unreachable: with every step > 0 the "
     "times increase strictly, so the span is > 0 (the reader needs two rows first)",
-    "handmodel.formats.x__rate_from_times__mutmut_39": "in that branch some step is <= 0 (a "
+    "handmodel.trials.formats.x__rate_from_times__mutmut_39": "in that branch some step is <= 0 (a "
     "span <= 0 needs one), so steps <= 1 and steps <= 0 both hold somewhere",
-    "handmodel.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
+    "handmodel.trials.formats.x_write_trc__mutmut_55": "'.6F' differs from '.6f' only for inf and nan; "
     "the time i / rate_hz is finite except for rates below ~1e-300 Hz, whose inf no reader "
     "accepts in either case",
-    "handmodel.synth.x_sample_subject__mutmut_136": "1 - e has the law of 1 + e for a centred "
+    "handmodel.simulate.synth.x_sample_subject__mutmut_136": "1 - e has the law of 1 + e for a centred "
     "normal e: the same population of subjects (as x_sample_subject__mutmut_110)",
-    "handmodel.synth.x_keypoint_trial__mutmut_63": "MarkerSet.resolve matches a built-in's name "
+    "handmodel.simulate.synth.x_keypoint_trial__mutmut_63": "MarkerSet.resolve matches a built-in's name "
     "case-insensitively (unless the working directory holds a file of exactly that name)",
-    "handmodel.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
+    "handmodel.simulate.synth.x_keypoint_trial__mutmut_32": "einsum subscripts in upper case: the same "
     "contraction",
     # end of landmarks, posture, formats, synth
     # template, evaluation, parameters, kinematics
-    "handmodel.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
-    "handmodel.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
-    "handmodel.kinematics.x_digit_fk__mutmut_4": _FLOAT,
-    "handmodel.kinematics.x_digit_fk__mutmut_6": _FLOAT,
-    "handmodel.kinematics.x_digit_fk__mutmut_33": "base_in_palm_m is a validated tuple of floats",
-    "handmodel.kinematics.x_digit_fk__mutmut_35": "base_in_palm_m is a validated tuple of floats",
-    "handmodel.kinematics.x_digit_fk__mutmut_51": "q / s equals q * s for the only sides, s = +-1",
-    "handmodel.kinematics.x_digit_fk__mutmut_63": "tip_in_distal_m is a tuple of floats (a sqrt, "
+    "handmodel.hand.kinematics.x_rpy_matrix__mutmut_3": _FLOAT,
+    "handmodel.hand.kinematics.x_rpy_matrix__mutmut_5": _FLOAT,
+    "handmodel.hand.kinematics.x_digit_fk__mutmut_4": _FLOAT,
+    "handmodel.hand.kinematics.x_digit_fk__mutmut_6": _FLOAT,
+    "handmodel.hand.kinematics.x_digit_fk__mutmut_33": "base_in_palm_m is a validated tuple of floats",
+    "handmodel.hand.kinematics.x_digit_fk__mutmut_35": "base_in_palm_m is a validated tuple of floats",
+    "handmodel.hand.kinematics.x_digit_fk__mutmut_51": "q / s equals q * s for the only sides, s = +-1",
+    "handmodel.hand.kinematics.x_digit_fk__mutmut_63": "tip_in_distal_m is a tuple of floats (a sqrt, "
     "0.0 and the validated tip height)",
-    "handmodel.evaluation.x__summary__mutmut_30": _EMPTY,
-    "handmodel.evaluation.x__summary__mutmut_33": _EMPTY,
-    "handmodel.evaluation.x_evaluate_hand__mutmut_18": "MarkerTrial copies its positions only "
+    "handmodel.evaluate.evaluation.x__summary__mutmut_30": _EMPTY,
+    "handmodel.evaluate.evaluation.x__summary__mutmut_33": _EMPTY,
+    "handmodel.evaluate.evaluation.x_evaluate_hand__mutmut_18": "MarkerTrial copies its positions only "
     "when copy is true: None is false like False, the same shared slice",
-    "handmodel.parameters.xǁHandParametersǁload__mutmut_4": _UTF8,
-    "handmodel.parameters.xǁHandParametersǁload__mutmut_32": "a ParameterError reads 'field: "
+    "handmodel.hand.parameters.xǁHandParametersǁload__mutmut_4": _UTF8,
+    "handmodel.hand.parameters.xǁHandParametersǁload__mutmut_32": "a ParameterError reads 'field: "
     "message', so split(': ', 1) has two parts and [+1] is [-1]",
-    "handmodel.template.x__read_urdf__mutmut_7": _UTF8,
-    "handmodel.template.x__read_urdf__mutmut_9": "'UTF-8' and 'utf-8' name the same codec",
-    "handmodel.template.x__embedded_parameters__mutmut_20": "unreachable: from_dict turns every "
+    "handmodel.hand.template.x__read_urdf__mutmut_7": _UTF8,
+    "handmodel.hand.template.x__read_urdf__mutmut_9": "'UTF-8' and 'utf-8' name the same codec",
+    "handmodel.hand.template.x__embedded_parameters__mutmut_20": "unreachable: from_dict turns every "
     "KeyError, TypeError and ValueError of a JSON document into a ParameterError, caught above",
-    "handmodel.template.x__format_numbers__mutmut_5": "no element of the template has a numeric "
+    "handmodel.hand.template.x__format_numbers__mutmut_5": "no element of the template has a numeric "
     "and a non-numeric attribute: stopping at a non-numeric one skips no number",
-    "handmodel.template.x_check_urdf__mutmut_11": "the rendered URDF's name is shown only if "
+    "handmodel.hand.template.x_check_urdf__mutmut_11": "the rendered URDF's name is shown only if "
     "render_urdf's own text does not parse or has a non-numeric number, which it never has",
     # end of template, evaluation, parameters, kinematics
-    "handmodel.ik.x_ik_table__mutmut_33": "numpy's astype(None) is astype(float64)",
-    "handmodel.markermodel.xǁMarkerKinematicsǁdigit_positions__mutmut_3": "jacobian=None is "
+    "handmodel.motion.ik.x_ik_table__mutmut_33": "numpy's astype(None) is astype(float64)",
+    "handmodel.hand.markermodel.xǁMarkerKinematicsǁdigit_positions__mutmut_3": "jacobian=None is "
     "falsy like False: the same branches",
-    "handmodel.synth.x_sample_subject__mutmut_110": "1 - e has the law of 1 + e for a centred "
+    "handmodel.simulate.synth.x_sample_subject__mutmut_110": "1 - e has the law of 1 + e for a centred "
     "normal e: the same population of subjects",
-    "handmodel.posture.x__thumb_initial__mutmut_119": "axis=+1 of a (T, 3) array is axis=-1",
-    "handmodel.landmarks.x__kabsch__mutmut_33": "einsum subscripts in upper case: the same "
+    "handmodel.motion.posture.x__thumb_initial__mutmut_119": "axis=+1 of a (T, 3) array is axis=-1",
+    "handmodel.hand.landmarks.x__kabsch__mutmut_33": "einsum subscripts in upper case: the same "
     "contraction",
-    "handmodel.formats.x__add_trc_row__mutmut_36": "unreachable: with sep None, split() drops "
+    "handmodel.trials.formats.x__add_trc_row__mutmut_36": "unreachable: with sep None, split() drops "
     "empty fields, so a row that fits is its own fields or is padded with empty ones",
-    "handmodel.myohand.x__lift__mutmut_8": "< or <= a float window: a vertex exactly on its edge "
+    "handmodel.simulate.myohand.x__lift__mutmut_8": "< or <= a float window: a vertex exactly on its edge "
     "(measure zero) only",
     # markermodel, ik, myohand
-    "handmodel.markermodel.x_frame_positions_in_palm__mutmut_3": "each configuration goes "
+    "handmodel.hand.markermodel.x_frame_positions_in_palm__mutmut_3": "each configuration goes "
     "through HandModel.frame_in_palm, whose as_q converts it with dtype=float",
-    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_24": "evaluate() converts "
+    "handmodel.hand.markermodel.xǁMarkerKinematicsǁpositions__mutmut_24": "evaluate() converts "
     "every digit's angles with np.asarray(q, dtype=float) before any arithmetic",
-    "handmodel.markermodel.xǁ_Groupǁ__init____mutmut_45": "DigitParameters stores lengths_m "
+    "handmodel.hand.markermodel.xǁ_Groupǁ__init____mutmut_45": "DigitParameters stores lengths_m "
     "as a tuple of Python floats (parameters._vec): the array is float64 anyway",
-    "handmodel.markermodel.xǁ_Groupǁ__init____mutmut_94": "MarkerPlacement.__post_init__ "
+    "handmodel.hand.markermodel.xǁ_Groupǁ__init____mutmut_94": "MarkerPlacement.__post_init__ "
     "stores blend and the skin terms as Python floats: the table is float64 anyway",
-    "handmodel.ik.x_solve__mutmut_106": "the chunk bounds memory only: any chunk of whole "
+    "handmodel.motion.ik.x_solve__mutmut_106": "the chunk bounds memory only: any chunk of whole "
     "streams gives every frame the same solution (test_chunks_of_whole_streams_give_the_same_"
     "solution); max(2, .) and max(1, .) differ only for streams over IK_CHUNK_FRAMES / 2 frames",
-    "handmodel.myohand.x__grasp__mutmut_86": "> or >= 1 - 1e-9: the grip profile (clipped "
+    "handmodel.simulate.myohand.x__grasp__mutmut_86": "> or >= 1 - 1e-9: the grip profile (clipped "
     "min-jerk ramps, exactly 1 on the plateau) equals that float only at measure-zero times",
-    "handmodel.markermodel.x_chain_fk__mutmut_23": "DigitParameters stores base_in_palm_m as "
+    "handmodel.hand.markermodel.x_chain_fk__mutmut_23": "DigitParameters stores base_in_palm_m as "
     "a tuple of Python floats",
-    "handmodel.myohand.x__markers_world__mutmut_105": "einsum subscripts in upper case: the "
+    "handmodel.simulate.myohand.x__markers_world__mutmut_105": "einsum subscripts in upper case: the "
     "same contraction",
-    "handmodel.myohand.x__quat_mul__mutmut_15": "its one call passes myo-sim's trapezium "
+    "handmodel.simulate.myohand.x__quat_mul__mutmut_15": "its one call passes myo-sim's trapezium "
     "quaternion, the identity: x1 = 0, and 0 / w2 = 0 * w2 (w2 a nonzero float cosine)",
     # seed 3
-    "handmodel.evaluation.x_evaluate_hand__mutmut_42": "estimate_posture (ik.solve) always "
+    "handmodel.evaluate.evaluation.x_evaluate_hand__mutmut_42": "estimate_posture (ik.solve) always "
     "returns a converged array and the first block always runs, so the count becomes "
     "('' or 0) + n, the same int as from None (the 'is not None' branches are always taken)",
-    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_34": "performance only: "
+    "handmodel.hand.markermodel.xǁMarkerKinematicsǁpositions__mutmut_34": "performance only: "
     "evaluate's default also computes the Jacobians, which positions discards (the markers "
     "do not depend on them)",
-    "handmodel.template.x_render_urdf__mutmut_2": "xacro.process_file writes nothing to "
+    "handmodel.hand.template.x_render_urdf__mutmut_2": "xacro.process_file writes nothing to "
     "stdout (its messages go to stderr, still redirected), and print() with sys.stdout None "
     "writes nothing either: the same text and the same silence",
-    "handmodel.fit.xǁFitResultǁtable__mutmut_20": "every digit has 4 links (LINK_NAMES), and "
+    "handmodel.estimate.fit.xǁFitResultǁtable__mutmut_20": "every digit has 4 links (LINK_NAMES), and "
     "zip stops at them: a fifth NaN interval is never read",
-    "handmodel.fit.xǁ_DigitCostǁsubset__mutmut_7": "with n == max_frames the rows are "
+    "handmodel.estimate.fit.xǁ_DigitCostǁsubset__mutmut_7": "with n == max_frames the rows are "
     "linspace(0, n - 1, n) = 0..n-1 exactly (step 1.0): the same frames; the subset's valid "
     "mask is never read (only the full cost's is)",
-    "handmodel.markermodel.xǁ_Groupǁ_fk__mutmut_8": "evaluate always passes q as (n, G, T) and "
+    "handmodel.hand.markermodel.xǁ_Groupǁ_fk__mutmut_8": "evaluate always passes q as (n, G, T) and "
     "base is (3, G, 1): (T,) and (G, T) both broadcast with (G, 1) to (G, T)",
-    "handmodel.landmarks.x_to_frame__mutmut_24": "einsum subscripts in upper case: the same "
+    "handmodel.hand.landmarks.x_to_frame__mutmut_24": "einsum subscripts in upper case: the same "
     "contraction",
-    "handmodel.synth.x__closest_approach__mutmut_34": "tips is (201, 3): axis +1 is axis -1",
-    "handmodel.synth.x__simulate_markers__mutmut_159": "MarkerTrial's source defaults to None",
+    "handmodel.simulate.synth.x__closest_approach__mutmut_34": "tips is (201, 3): axis +1 is axis -1",
+    "handmodel.simulate.synth.x__simulate_markers__mutmut_159": "MarkerTrial's source defaults to None",
     # seed 4 (judged after the run, from the mutant alone)
-    "handmodel.ik.x__rodrigues__mutmut_6": "w is (T, 3) (its one caller passes dx[:, 3:6], "
+    "handmodel.motion.ik.x__rodrigues__mutmut_6": "w is (T, 3) (its one caller passes dx[:, 3:6], "
     "and [:, None, None] needs 2-D): axis +1 is axis -1",
-    "handmodel.markermodel.xǁMarkerKinematicsǁpositions__mutmut_22": "evaluate() converts "
+    "handmodel.hand.markermodel.xǁMarkerKinematicsǁpositions__mutmut_22": "evaluate() converts "
     "every digit's angles with np.asarray(q, dtype=float) before any arithmetic (as _24)",
-    "handmodel.posture.x__finger_angles__mutmut_68": "hinge's p and q are rows of local[:, k], "
+    "handmodel.motion.posture.x__finger_angles__mutmut_68": "hinge's p and q are rows of local[:, k], "
     "(T, 3): axis +1 is axis -1",
-    "handmodel.fit.x__fit_digit__mutmut_168": "_DigitCost.lengths reads x only when centres is "
+    "handmodel.estimate.fit.x__fit_digit__mutmut_168": "_DigitCost.lengths reads x only when centres is "
     "None; here the centres are passed",
 }
 
@@ -167,20 +167,20 @@ EQUIVALENT: dict[str, str] = {
 # Survivors that are not equivalent (some input tells them apart) but that no test here kills;
 # counted as survived, listed in the report with their reason.
 LEFT: dict[str, str] = {
-    "handmodel.ik.x_solve__mutmut_228": "< or <= between the retry's cost and the first "
+    "handmodel.motion.ik.x_solve__mutmut_228": "< or <= between the retry's cost and the first "
     "solve's: differs only on a bitwise tie of two different unconverged solutions; the ties "
     "found were the same solution",
-    "handmodel.myohand.x_place_markers__mutmut_158": "< or <= 2 mm: differs only for a WRIST "
+    "handmodel.simulate.myohand.x_place_markers__mutmut_158": "< or <= 2 mm: differs only for a WRIST "
     "marker exactly 0.002 m from its nearest bone vertex",
-    "handmodel.landmarks.x_flexion_axis__mutmut_63": "< or <= 0: differs only for a thumb plane "
+    "handmodel.hand.landmarks.x_flexion_axis__mutmut_63": "< or <= 0: differs only for a thumb plane "
     "normal exactly perpendicular to its reference axis",
-    "handmodel.synth.x_sample_subject__mutmut_90": "1 - e for 1 + e: the same population but "
+    "handmodel.simulate.synth.x_sample_subject__mutmut_90": "1 - e for 1 + e: the same population but "
     "other subjects for a seed; no source fixes which",
-    "handmodel.posture.xǁPostureǁfrom_ik__mutmut_72": ">= or > hi - 1e-9: differs only for an "
+    "handmodel.motion.posture.xǁPostureǁfrom_ik__mutmut_72": ">= or > hi - 1e-9: differs only for an "
     "angle exactly 1e-9 rad inside its upper limit",
-    "handmodel.template.x_marker_frames__mutmut_8": "< or <= 1e-15: differs only for an offset "
+    "handmodel.hand.template.x_marker_frames__mutmut_8": "< or <= 1e-15: differs only for an offset "
     "of exactly 1e-15 m",
-    "handmodel.myohand.x__rotation_angle__mutmut_14": "no lower clip: differs only where "
+    "handmodel.simulate.myohand.x__rotation_angle__mutmut_14": "no lower clip: differs only where "
     "rounding takes (trace - 1) / 2 below -1, at a half turn",
 }
 

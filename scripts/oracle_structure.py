@@ -2,9 +2,9 @@
 
 Per MyoHand subject (seed 0, artefact-free), one trial per motion: each joint level of every
 digit alone sweeps from the rest posture to the grasp synergy's full grip and back (1 s at
-60 Hz), and the whole grasp. For the oracle (:func:`handmodel.myohand.oracle_parameters`)
+60 Hz), and the whole grasp. For the oracle (:func:`handmodel.simulate.myohand.oracle_parameters`)
 it prints the largest marker error at MyoHand's true motion in the oracle's joints
-(:func:`handmodel.myohand.true_joint_angles`), the largest residual of its IK (the best
+(:func:`handmodel.simulate.myohand.true_joint_angles`), the largest residual of its IK (the best
 our structure can do) and the largest IK angle error, each the maximum over the subjects.
 
     .venv/bin/python scripts/oracle_structure.py --subjects 5
@@ -17,10 +17,10 @@ import argparse
 import numpy as np
 
 from handmodel import anthropometry as anth
-from handmodel import myohand
-from handmodel.ik import solve
-from handmodel.markermodel import MarkerKinematics
-from handmodel.synth import SkinArtefacts
+from handmodel.hand.markermodel import MarkerKinematics
+from handmodel.motion.ik import solve
+from handmodel.simulate import myohand
+from handmodel.simulate.synth import SkinArtefacts
 
 NONE = SkinArtefacts.none()
 FINGER_LEVELS = {"finger MCP flexion": "mcp{k}_flexion_r", "finger MCP abduction":

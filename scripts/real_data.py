@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from handmodel import anthropometry as anth
-from handmodel.bootstrap import block_count, block_rows, keypoint_replicates, replicate_sd
-from handmodel.evaluation import evaluate
-from handmodel.fit import FitOptions, fit_trial
-from handmodel.formats import load_trial
-from handmodel.keypointfit import keypoint_distances
+from handmodel.estimate.bootstrap import block_count, block_rows, keypoint_replicates, replicate_sd
+from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.keypointfit import keypoint_distances
+from handmodel.evaluate.evaluation import evaluate
+from handmodel.evaluate.report import lengths_markdown
 from handmodel.output import check_writable, write_atomic
-from handmodel.report import lengths_markdown
+from handmodel.trials.formats import load_trial
 
 REPO = Path(__file__).resolve().parents[1]
 LR_BAR_MM = 0.8
@@ -60,7 +60,7 @@ def half_sd_mm(trial, replicates: int, seed: int) -> np.ndarray:
     """The 15 phalanx lengths' block-bootstrap SD (mm) of the keypoint fit on ``trial``.
 
     The SD a length would have if the frames were one stationary process sampled again (the
-    bootstrap's model; :func:`handmodel.bootstrap.replicate_sd`).
+    bootstrap's model; :func:`handmodel.estimate.bootstrap.replicate_sd`).
     """
     rows = block_rows(trial.n_frames, trial.rate_hz, replicates, seed)
     reps = keypoint_replicates(trial, rows)[:, :, 1:] * 1e3  # (B, 5, 3) phalanges
@@ -241,12 +241,12 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         "```",
         "",
         "The marker set `mediapipe` says its points are joint centres, so `fit` takes the "
-        "keypoint fit (`handmodel/keypointfit.py`): no marker depths or skin model; each link "
+        "keypoint fit (`handmodel/estimate/keypointfit.py`): no marker depths or skin model; each link "
         "is a Huber mean of its distance over the frames (outlier frames down-weighted, frames "
         "where a digit's points are missing or implausible dropped) less the bias that point "
         "noise gives a distance; the MCP and thumb-base positions and the thumb's base "
         "orientation come from the same points. Intervals: circular block bootstrap over "
-        f"frames, blocks of 1 s, {f['replicates']} replicates (`handmodel/bootstrap.py`; "
+        f"frames, blocks of 1 s, {f['replicates']} replicates (`handmodel/estimate/bootstrap.py`; "
         "coverage on simulated cohorts in [coverage.md](coverage.md)).",
         "",
         "## Figures",

@@ -1,12 +1,12 @@
 """The real recordings through the IK: docs/results/glove.md and docs/results/real_ik.md.
 
 * The DFKI glove (sparse markers): a Buchholz hand scaled and its markers placed
-  (:func:`handmodel.scaling.scale_hand`), then the IK over all frames; marker residual
+  (:func:`handmodel.estimate.scaling.scale_hand`), then the IK over all frames; marker residual
   median and 95th percentile per marker; frames with every hand marker present that fail.
 * caliscope (markerless keypoints, both hands): a Buchholz hand whose links are the median
-  keypoint distances, with joint-centre markers (:func:`handmodel.scaling.keypoint_hand`),
+  keypoint distances, with joint-centre markers (:func:`handmodel.estimate.scaling.keypoint_hand`),
   through the IK on every frame; the fingertip error with the tip left out of its digit's IK
-  (:mod:`handmodel.evaluation`), per digit, median and 95th percentile.
+  (:mod:`handmodel.evaluate.evaluation`), per digit, median and 95th percentile.
 
 Usage: python scripts/real_ik.py [--data DIR] [--out docs/results] [--force]
 """
@@ -23,14 +23,14 @@ import numpy as np
 from real_data import default_data  # the same ../shared/data/real as real_data.py
 
 from handmodel import anthropometry as anth
-from handmodel.evaluation import evaluate_hand
-from handmodel.fit import FitOptions, fit_trial
-from handmodel.formats import load_trial
-from handmodel.ik import IKOptions, solve
-from handmodel.markersets import builtin_markerset
-from handmodel.outliers import drop_outliers
+from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
+from handmodel.evaluate.evaluation import evaluate_hand
+from handmodel.motion.ik import IKOptions, solve
 from handmodel.output import write_atomic
-from handmodel.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
+from handmodel.trials.formats import load_trial
+from handmodel.trials.markersets import builtin_markerset
+from handmodel.trials.outliers import drop_outliers
 
 IK_OPTIONS = IKOptions()
 """The IK's default options (what a user gets)."""
@@ -59,57 +59,59 @@ def glove(data: Path) -> str:
         r = r[np.isfinite(r)]
         rows.append(f"| {lab} | {scaled.params.markers[lab].link} | {r.size} | "
                     f"{np.median(r):.2f} | {np.percentile(r, 95):.2f} |")  # fmt: skip
-    return "\n".join([
-        "# The DFKI glove: a hand scaled and posed from sparse markers",
-        "",
-        "Produced by `scripts/real_ik.py` (machine: " + MACHINE + ").",
-        "Data: `dfki_hand_embodiment/recording.tsv` (DFKI `hand_embodiment`, BSD 3-Clause, see",
-        "its LICENSE): 6000 frames at 100 Hz, a right-hand glove with a rigid triad on the back",
-        "of the hand and a phalanx and a tip marker per digit; no joint markers.",
-        "",
-        "Commands (the same as the script):",
-        "",
-        "```",
-        "handmodel fit ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
-        "    --markerset dfki-glove --side right --subject dfki --out OUT",
-        "handmodel ik ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
-        "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot",
-        "```",
-        "",
-        "(the IK's default options, as in the script.)",
-        "",
-        "Method (`handmodel/scaling.py`): a Buchholz hand of one global scale, every marker rigid",
-        "on the segment the `dfki-glove` marker set names, scale and offsets fitted by",
-        f"alternating IK and weighted linear least squares on {len(scaled.frames)} frames",
-        f"evenly spaced over those with every hand marker present ({len(scaled.rms_m)}",
-        f"alternations, {t_scale:.1f} s), then the IK over all {trial.n_frames} frames"
-        f" ({t_ik:.1f} s).",
-        "",
-        "```",
-        scaled.table(),
-        "```",
-        "",
-        f"Frames with every hand marker present: {int(present.sum())} of {trial.n_frames};",
-        f"of those, **{fail_full} did not converge**; over all frames {fail_any} did not.",
-        "",
-        "Marker residual over all frames in which the marker is present (mm):",
-        "",
-        "| marker | segment | frames | median | 95th pct |",
-        "|---|---|---|---|---|",
-        *rows,
-        "",
-        "No ground truth: the scale and the offsets are what these markers constrain (link",
-        "lengths only through one global scale). On a simulated hand (tests/test_scaling.py)",
-        "the scale is only weakly determined by such markers (from 1.0 the fit moves to 1.016",
-        "for a true 1.06, the offsets absorbing the rest) and the alternation converges slowly",
-        "(offsets within 3.2 mm at the true scale after 30 alternations): read the scale and",
-        "the offsets as a posing model, not as measured anatomy. The fitted tip offsets lie",
-        "15-20 mm beyond the Buchholz distal segments and 13-22 mm dorsal: the glove's tip",
-        "markers stand off the nail, or the scaled hand's digits are short for this subject",
-        "(the measured tip-to-phalanx-marker distances of index, middle and ring are 60-66 mm,",
-        "long for a marker on the middle phalanx: the segment the marker set names is kept).",
-        "",
-    ])
+    return "\n".join(
+        [
+            "# The DFKI glove: a hand scaled and posed from sparse markers",
+            "",
+            "Produced by `scripts/real_ik.py` (machine: " + MACHINE + ").",
+            "Data: `dfki_hand_embodiment/recording.tsv` (DFKI `hand_embodiment`, BSD 3-Clause, see",
+            "its LICENSE): 6000 frames at 100 Hz, a right-hand glove with a rigid triad on the back",
+            "of the hand and a phalanx and a tip marker per digit; no joint markers.",
+            "",
+            "Commands (the same as the script):",
+            "",
+            "```",
+            "handmodel fit ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
+            "    --markerset dfki-glove --side right --subject dfki --out OUT",
+            "handmodel ik ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
+            "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot",
+            "```",
+            "",
+            "(the IK's default options, as in the script.)",
+            "",
+            "Method (`handmodel/estimate/scaling.py`): a Buchholz hand of one global scale, every marker rigid",
+            "on the segment the `dfki-glove` marker set names, scale and offsets fitted by",
+            f"alternating IK and weighted linear least squares on {len(scaled.frames)} frames",
+            f"evenly spaced over those with every hand marker present ({len(scaled.rms_m)}",
+            f"alternations, {t_scale:.1f} s), then the IK over all {trial.n_frames} frames"
+            f" ({t_ik:.1f} s).",
+            "",
+            "```",
+            scaled.table(),
+            "```",
+            "",
+            f"Frames with every hand marker present: {int(present.sum())} of {trial.n_frames};",
+            f"of those, **{fail_full} did not converge**; over all frames {fail_any} did not.",
+            "",
+            "Marker residual over all frames in which the marker is present (mm):",
+            "",
+            "| marker | segment | frames | median | 95th pct |",
+            "|---|---|---|---|---|",
+            *rows,
+            "",
+            "No ground truth: the scale and the offsets are what these markers constrain (link",
+            "lengths only through one global scale). On a simulated hand (tests/test_scaling.py)",
+            "the scale is only weakly determined by such markers (from 1.0 the fit moves to 1.016",
+            "for a true 1.06, the offsets absorbing the rest) and the alternation converges slowly",
+            "(offsets within 3.2 mm at the true scale after 30 alternations): read the scale and",
+            "the offsets as a posing model, not as measured anatomy. The fitted tip offsets lie",
+            "15-20 mm beyond the Buchholz distal segments and 13-22 mm dorsal: the glove's tip",
+            "markers stand off the nail, or the scaled hand's digits are short for this subject",
+            "(the measured tip-to-phalanx-marker distances of index, middle and ring are 60-66 mm,",
+            "long for a marker on the middle phalanx: the segment the marker set names is kept).",
+            "",
+        ]
+    )
 
 
 def caliscope(data: Path) -> str:
@@ -122,9 +124,9 @@ def caliscope(data: Path) -> str:
         "its LICENSE): 21 MediaPipe keypoints per hand, triangulated, 691 frames at about 15 Hz.",
         "",
         "Two hands per side, each with `centre` markers at its joint origins",
-        "(`handmodel.scaling.centre_markers`): **buchholz-median**, a Buchholz hand whose palm",
+        "(`handmodel.estimate.scaling.centre_markers`): **buchholz-median**, a Buchholz hand whose palm",
         "is scaled by the median wrist-to-base keypoint distances and whose 15 link lengths are",
-        "the median keypoint distances (`handmodel.scaling.keypoint_hand`); **keypoint-fit**, what",
+        "the median keypoint distances (`handmodel.estimate.scaling.keypoint_hand`); **keypoint-fit**, what",
         "`handmodel fit --markerset mediapipe` gives on this branch (main's keypoint fit, from",
         "the `realfit` branch; here without its bootstrap intervals, which do not change the",
         "lengths). The IK then runs on every frame; the fingertip error is evaluation.py's",
@@ -134,7 +136,7 @@ def caliscope(data: Path) -> str:
         "`handmodel evaluate` applies first (keypoints in frames that break the hand's rigid",
         "distances or jump are dropped and count as gaps).",
         "",
-        "Commands: `python scripts/real_ik.py` (the IK is `handmodel.evaluation.evaluate_hand`,",
+        "Commands: `python scripts/real_ik.py` (the IK is `handmodel.evaluate.evaluation.evaluate_hand`,",
         "what `handmodel evaluate` runs). The keypoint-fit hand alone, as a user would:",
         "`handmodel fit ../shared/data/real/caliscope_holistic/xyz_SIMPLE_HOLISTIC.csv",
         "--markerset mediapipe --side right --out OUT --subject caliscope_right`.",
@@ -143,7 +145,7 @@ def caliscope(data: Path) -> str:
     for side in ("right", "left"):
         raw = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
         # what `handmodel evaluate` and `fit` do first: keypoints in frames that break the
-        # hand's rigid distances or jump are dropped (handmodel.outliers), then counted as gaps
+        # hand's rigid distances or jump are dropped (handmodel.trials.outliers), then counted as gaps
         trial, _ = drop_outliers(raw)
         cols = [trial.labels.index(lab) for lab in anth.REQUIRED_MARKERS]
         raw_full = np.isfinite(raw.positions_m[:, cols]).all(axis=(1, 2))
@@ -154,9 +156,13 @@ def caliscope(data: Path) -> str:
             "buchholz-median": keypoint_hand(trial, side=side, subject=f"caliscope_{side}"),
             "keypoint-fit": fitted.replace(markers=centre_markers(fitted)),
         }
-        lines += [f"## {side} hand", "",
-                  f"Frames with all 21 keypoints: {int(raw_full.sum())} of {trial.n_frames}; "
-                  f"{int(full.sum())} after the outlier screen of `handmodel evaluate`.", ""]
+        lines += [
+            f"## {side} hand",
+            "",
+            f"Frames with all 21 keypoints: {int(raw_full.sum())} of {trial.n_frames}; "
+            f"{int(full.sum())} after the outlier screen of `handmodel evaluate`.",
+            "",
+        ]
         for name, hand in hands.items():
             t0 = time.perf_counter()
             ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)

@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from handmodel.study import run_demo
+from handmodel.apps.study import run_demo
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from handmodel.parameters import HandParameters
+from handmodel.hand.parameters import HandParameters
 
 
 @pytest.fixture
@@ -47,7 +47,7 @@ def demo_run(tmp_path_factory) -> DemoRun:
     import contextlib
     import io
 
-    from handmodel.cli import main
+    from handmodel.apps.cli import main
 
     out = tmp_path_factory.mktemp("demo") / "out"
     stdout, stderr = io.StringIO(), io.StringIO()

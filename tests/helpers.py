@@ -50,8 +50,8 @@ def wrist_postures(side: str, seed: int, n: int):
     """A Buchholz hand's model, ``n`` random wrist postures inside 80 % of the joint limits
     (q, (n, nq)), and the forearm markers' fixed positions in the forearm (URDF root) frame:
     the styloids either side, one proximal."""
-    from handmodel.model import HandModel
-    from handmodel.parameters import HandParameters
+    from handmodel.hand.model import HandModel
+    from handmodel.hand.parameters import HandParameters
 
     params = HandParameters.from_buchholz(0.19, 0.085, side=side)
     model = HandModel.from_parameters(params)

@@ -21,13 +21,14 @@ import pytest
 from helpers import assert_one_line
 
 from handmodel import anthropometry as anth
-from handmodel import report, synth
-from handmodel.batch import _interval_of, combine, discover
-from handmodel.cli import main
+from handmodel.apps.batch import _interval_of, combine, discover
+from handmodel.apps.cli import main
 from handmodel.errors import HandModelError
-from handmodel.evaluation import evaluate
-from handmodel.formats import load_trial
-from handmodel.parameters import HandParameters
+from handmodel.evaluate import report
+from handmodel.evaluate.evaluation import evaluate
+from handmodel.hand.parameters import HandParameters
+from handmodel.simulate import synth
+from handmodel.trials.formats import load_trial
 
 SUBJECTS = ("S01", "S02", "S03")
 FAST = ("--max-iterations", "10", "--quiet")

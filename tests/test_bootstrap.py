@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.bootstrap import block_count, block_rows, interval
-from handmodel.fit import FitOptions, fit_trial
-from handmodel.parameters import HandParameters
+from handmodel.estimate.bootstrap import block_count, block_rows, interval
+from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.hand.parameters import HandParameters
+from handmodel.simulate import synth
 
 
 def test_block_rows_are_seeded_blocks_of_about_a_second():

@@ -19,11 +19,11 @@ from helpers import assert_one_line
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from handmodel import c3d
 from handmodel.anthropometry import DIGITS, REQUIRED_MARKERS, digit_markers
 from handmodel.errors import TrialError, TrialWarning
-from handmodel.formats import load_trial, write_c3d
-from handmodel.markers import MarkerTrial
+from handmodel.trials import c3d
+from handmodel.trials.formats import load_trial, write_c3d
+from handmodel.trials.markers import MarkerTrial
 
 N_FRAMES = 40
 RATE_HZ = 100.0

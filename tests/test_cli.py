@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel.cli import main
-from handmodel.formats import load_trial, write_trial
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
+from handmodel.apps.cli import main
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.trials.formats import load_trial, write_trial
 
 RING = ("RING_MCP", "RING_PIP", "RING_DIP", "RING_TIP")
 ROW = re.compile(r"^(model|baseline|oracle)\s+((?:\d+\.\d+ \(\d+\.\d+\)\s+){5})(\d+\.\d+)\s*$")

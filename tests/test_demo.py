@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel.cli import main
-from handmodel.parameters import HandParameters
+from handmodel.apps.cli import main
+from handmodel.hand.parameters import HandParameters
 
 SUBJECTS = [f"S{i:02d}" for i in range(1, 6)]
 CELL = re.compile(r"^(\d+\.\d) \((\d+\.\d)\)$")
@@ -71,7 +71,7 @@ def test_every_urdf_passes_check_urdf(listed):
 
 def test_every_mjcf_compiles_in_mujoco(listed):
     mujoco = pytest.importorskip("mujoco")
-    from handmodel.model import HandModel
+    from handmodel.hand.model import HandModel
 
     mjcfs = _of_kind(listed, ".mjcf.xml")
     assert sorted(mjcfs) == SUBJECTS

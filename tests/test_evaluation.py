@@ -1,4 +1,4 @@
-"""Tests of handmodel.evaluation: the JSON shape, exact cases, and the ranking of hands."""
+"""Tests of handmodel.evaluate.evaluation: the JSON shape, exact cases, and the ranking of hands."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.evaluation import evaluate, format_table, oracle_markers
-from handmodel.fit import fit_trial
-from handmodel.parameters import HandParameters
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.estimate.fit import fit_trial
+from handmodel.evaluate.evaluation import evaluate, format_table, oracle_markers
+from handmodel.hand.parameters import HandParameters
+from handmodel.simulate import synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
 SPEC = GraspSpec(duration_s=3.0)
 ROWS = ("model", "baseline", "oracle")
@@ -136,7 +136,7 @@ def test_format_table_shows_the_numbers(noisy_eval):
 def test_digit_error_statistics_are_the_closed_form():
     """Protects ``DigitError.of``: NaN frames dropped; mean, population SD, median and the
     95th percentile (linear interpolation) of 1, 2, ..., 20 mm in closed form."""
-    from handmodel.evaluation import DigitError
+    from handmodel.evaluate.evaluation import DigitError
 
     e = np.concatenate([[np.nan], np.arange(1.0, 21.0), [np.nan, np.inf]])
     got = DigitError.of(e)
@@ -155,7 +155,7 @@ def test_digit_error_statistics_are_the_closed_form():
 
 
 def _summary(frames_not_converged):
-    from handmodel.evaluation import DigitError, ErrorSummary
+    from handmodel.evaluate.evaluation import DigitError, ErrorSummary
 
     cells = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(anth.DIGITS, (9, 1, 2, 3, 4))}
     strict = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(anth.DIGITS, (10, 2, 4, 6, 8))}
@@ -183,7 +183,7 @@ def test_tip_left_out_grand_means_in_the_json():
 # ------------------------------------------------------------------ the measured coupling
 def _posture(converged):
     """A posture whose distal joints follow known lines of their proximal ones (radians)."""
-    from handmodel.posture import Posture
+    from handmodel.motion.posture import Posture
 
     rng = np.random.default_rng(7)
     T = 40
@@ -210,7 +210,7 @@ def test_measured_coupling_fits_the_line_over_measured_converged_frames():
     from PIP, the thumb's IP from its MCP flexion) over the frames where the digit was
     measured and the IK converged; the published 2/3 through the origin for a digit with
     fewer than 3 such frames or a proximal range below 10 degrees; every digit present."""
-    from handmodel.evaluation import measured_coupling
+    from handmodel.evaluate.evaluation import measured_coupling
 
     converged = np.ones(40, dtype=bool)
     converged[20:23] = False
@@ -238,7 +238,7 @@ def test_frame_blocks_of_a_long_trial():
     """Protects the blocks of an evaluation without postures: the whole trial up to
     ``WHOLE_FRAMES`` frames (or with postures), else blocks of ``CHUNK_FRAMES`` whose short
     last one (under half a block) joins its neighbour."""
-    from handmodel.evaluation import CHUNK_FRAMES, WHOLE_FRAMES, _frame_chunks
+    from handmodel.evaluate.evaluation import CHUNK_FRAMES, WHOLE_FRAMES, _frame_chunks
 
     assert (CHUNK_FRAMES, WHOLE_FRAMES) == (2048, 8192)
     for n in (1, 500, 8192):
@@ -252,9 +252,9 @@ def test_frame_blocks_of_a_long_trial():
 def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
     """Protects the options of the tip-left-out IK: the caller's (every field), its fingertip
     markers excluded and the measured coupling, as when the IK is run directly with them."""
-    from handmodel.evaluation import evaluate_hand
-    from handmodel.ik import IKOptions
-    from handmodel.posture import estimate_posture
+    from handmodel.evaluate.evaluation import evaluate_hand
+    from handmodel.motion.ik import IKOptions
+    from handmodel.motion.posture import estimate_posture
 
     trial = clean.trial  # 180 frames: streams of one frame differ from the default's three
     hand = HandParameters.from_buchholz(clean.truth.hand_length_m, clean.truth.hand_breadth_m)
@@ -275,7 +275,7 @@ def test_the_summary_holds_the_measured_coupling_and_the_tip_left_out_errors(noi
     errors): the coupling fitted to its own all-marker posture (``measured_coupling``), and
     per frame the distance (mm) of each predicted fingertip marker of the tip-left-out IK
     from the measured one, NaN where the digit was not measured."""
-    from handmodel.evaluation import measured_coupling
+    from handmodel.evaluate.evaluation import measured_coupling
 
     _, ev = noisy_eval
     for summary in (ev.model, ev.baseline, ev.oracle):
@@ -301,9 +301,9 @@ def test_an_evaluation_without_postures_runs_the_ik_on_each_block(clean, monkeyp
     markers, tip left out) runs on each block of ``CHUNK_FRAMES`` frames, and the statistics
     are those of the errors of the IK run here on each block alone, pooled over the blocks;
     with them, on the whole trial, whose postures the summary keeps."""
-    from handmodel import evaluation as E
-    from handmodel.ik import IKOptions
-    from handmodel.posture import estimate_posture
+    from handmodel.evaluate import evaluation as E
+    from handmodel.motion.ik import IKOptions
+    from handmodel.motion.posture import estimate_posture
 
     monkeypatch.setattr(E, "CHUNK_FRAMES", 64)
     monkeypatch.setattr(E, "WHOLE_FRAMES", 64)

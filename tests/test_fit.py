@@ -9,8 +9,8 @@ import pytest
 
 from handmodel import anthropometry as anth
 from handmodel.errors import FitError
-from handmodel.fit import FitOptions, combine_trials, fit_trial, infer_side
-from handmodel.synth import (
+from handmodel.estimate.fit import FitOptions, combine_trials, fit_trial, infer_side
+from handmodel.simulate.synth import (
     GraspSpec,
     SkinArtefacts,
     sample_subject,
@@ -209,9 +209,9 @@ def test_marker_offsets_along_the_digit_are_estimated_with_the_along_option():
     (noise-free grasp + calibration of our simulator): the default, which puts every marker
     on its bisector, makes the proximal phalanges 2 mm long; estimating the offsets
     (``along_prior_sd_m``) brings every finger phalanx within 0.8 mm."""
-    from handmodel.landmarks import flexion_axis, joint_tangents
+    from handmodel.hand.landmarks import flexion_axis, joint_tangents
 
-    (grasp, cal), = simulate_study(1, 4, "right", SHORT, SkinArtefacts.none(), True)
+    ((grasp, cal),) = simulate_study(1, 4, "right", SHORT, SkinArtefacts.none(), True)
     shift = np.array([-0.001, 0.001, 0.0])
 
     def moved(sim):
@@ -250,7 +250,7 @@ def test_the_reported_cost_is_cost_1_of_the_reported_link_spread():
 def test_the_per_frame_geometry_is_computed_in_bounded_chunks_of_frames(monkeypatch):
     """Chunked over frames, the centres of every frame are those of one pass over the whole
     trial, and no call sees more frames than the chunk allows (the memory bound)."""
-    import handmodel.fit as fit_mod
+    import handmodel.estimate.fit as fit_mod
 
     sim = simulate_cohort(1, seed=2, spec=SHORT, skin=SkinArtefacts(gaps=False))[0]
     whole = fit_trial(sim.trial, options=FitOptions(method="esm", max_frames=10_000))
@@ -273,7 +273,7 @@ def test_a_least_squares_pass_evaluates_the_cost_at_most_its_cap():
     evaluations, each with at most one forward-difference Jacobian (one row per parameter and
     one at the point), counted by the cost itself. Subject 3's little finger needs more than
     the cap when uncapped (490 rows measured), so the bound is reached, not idle."""
-    from handmodel.fit import POLISH_MAX_EVALUATIONS
+    from handmodel.estimate.fit import POLISH_MAX_EVALUATIONS
 
     sim = simulate_cohort(1, seed=3, spec=SHORT)[0]
     result = fit_trial(sim.trial)
@@ -286,7 +286,7 @@ def test_the_palm_from_markers_is_not_filled_but_from_centres_it_is():
     """Protects ``fit._prepare``'s gap filling (a sampled survivor of ``make mutation``
     filled the markers' gaps too): from the MCP markers, a frame missing one has no palm frame
     (its digits wait for the centres); from the MCP centres, the rigid palm fills it."""
-    from handmodel.fit import _prepare
+    from handmodel.estimate.fit import _prepare
 
     sim = simulate_cohort(1, seed=4, spec=GraspSpec(duration_s=0.5), skin=SkinArtefacts.none())[0]
     trial = sim.trial

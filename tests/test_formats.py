@@ -1,4 +1,4 @@
-"""Tests of handmodel.formats: C3D, TRC and CSV reading and writing, and bad input."""
+"""Tests of handmodel.trials.formats: C3D, TRC and CSV reading and writing, and bad input."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from helpers import assert_one_line
 
 from handmodel.anthropometry import REQUIRED_MARKERS
 from handmodel.errors import MissingMarkerError, OutputExistsError, TrialError, UnitsError
-from handmodel.formats import (
+from handmodel.trials.formats import (
     load_trial,
     read_c3d,
     read_csv,
@@ -24,7 +24,7 @@ from handmodel.formats import (
     write_trc,
     write_trial,
 )
-from handmodel.markers import MarkerTrial
+from handmodel.trials.markers import MarkerTrial
 
 REPO = Path(__file__).resolve().parents[1]
 N_FRAMES = 30
@@ -227,7 +227,6 @@ def test_write_trc_layout(tmp_path, trial):
     assert row[0] == "1" and float(row[1]) == 0.0 and len(row) == 2 + 63
 
 
-
 def test_trc_header_keys_are_separated_by_tabs_only(tmp_path, trial):
     """Protects the TRC reader's header keys (a sampled survivor of ``make mutation`` split
     them at any whitespace): a key with a space in it ('Camera Rate') stays one key, so the
@@ -240,6 +239,7 @@ def test_trc_header_keys_are_separated_by_tabs_only(tmp_path, trial):
     assert back.rate_hz == trial.rate_hz and back.n_frames == trial.n_frames
     assert back.labels == trial.labels
     np.testing.assert_allclose(back.positions_m, trial.positions_m, atol=1e-9)
+
 
 # Bad input ---------------------------------------------------------------------------------
 
@@ -305,7 +305,7 @@ def test_c3d_that_crashes_ezc3d_is_refused(tmp_path, trial, which):
     code = (
         "import sys\n"
         "from handmodel.errors import TrialError\n"
-        "from handmodel.formats import load_trial\n"
+        "from handmodel.trials.formats import load_trial\n"
         "try:\n"
         "    load_trial(sys.argv[1])\n"
         "except TrialError as exc:\n"

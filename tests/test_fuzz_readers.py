@@ -22,14 +22,17 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from handmodel.errors import TrialError  # noqa: E402
-from handmodel.formats import load_trial, write_csv, write_trc  # noqa: E402
-from handmodel.markers import MarkerTrial  # noqa: E402
+from handmodel.trials.formats import load_trial, write_csv, write_trc  # noqa: E402
+from handmodel.trials.markers import MarkerTrial  # noqa: E402
 
 LABELS = (
     "WRIST",
     *(f"{d}_{j}" for d in ("THUMB",) for j in ("CMC", "MCP", "IP", "TIP")),
-    *(f"{d}_{j}" for d in ("INDEX", "MIDDLE", "RING", "LITTLE") for j in ("MCP", "PIP", "DIP",
-                                                                          "TIP")),
+    *(
+        f"{d}_{j}"
+        for d in ("INDEX", "MIDDLE", "RING", "LITTLE")
+        for j in ("MCP", "PIP", "DIP", "TIP")
+    ),
 )
 N_FRAMES = 12
 EXAMPLES = 120
@@ -99,8 +102,9 @@ def _qualisys() -> bytes:
         "Frame\tTime\t" + "\t".join(f"{n} {a}" for n in names for a in "XYZ"),
     ]  # fmt: skip
     for f in range(N_FRAMES):
-        lines.append("\t".join([str(f + 1), f"{f / 100:.5f}", *(f"{v:.3f}" for v in
-                                                                pos[f].ravel())]))
+        lines.append(
+            "\t".join([str(f + 1), f"{f / 100:.5f}", *(f"{v:.3f}" for v in pos[f].ravel())])
+        )
     return ("\r\n".join(lines) + "\r\n").encode()
 
 

@@ -1,4 +1,4 @@
-"""Tests of handmodel.ik: exact recovery, robustness, bounds, simulators, output formats."""
+"""Tests of handmodel.motion.ik: exact recovery, robustness, bounds, simulators, output formats."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import pytest
 from helpers import assert_one_line
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.cli import main
-from handmodel.evaluation import oracle_markers
-from handmodel.ik import IKOptions, mot_text, solve, write_ik
-from handmodel.markermodel import MarkerKinematics, MarkerModel
-from handmodel.model import HandModel
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.apps.cli import main
+from handmodel.evaluate.evaluation import oracle_markers
+from handmodel.hand.markermodel import MarkerKinematics, MarkerModel
+from handmodel.hand.model import HandModel
+from handmodel.motion.ik import IKOptions, mot_text, solve, write_ik
+from handmodel.simulate import synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
 SPEC = GraspSpec(duration_s=2.0)
 
@@ -120,7 +120,7 @@ def test_ik_postures_agree_in_pinocchio_mujoco_and_yourdfpy(noisy, tmp_path):
     """The IK's angles posed in three simulators give the same marker frames (1e-6 m)."""
     mujoco = pytest.importorskip("mujoco")
     yourdfpy = pytest.importorskip("yourdfpy")
-    from handmodel.export import urdf_to_mjcf
+    from handmodel.export.urdf import urdf_to_mjcf
 
     sim, post = noisy
     model = HandModel.from_parameters(sim.truth)
@@ -215,11 +215,11 @@ def test_options_are_validated():
 def test_chunks_of_whole_streams_give_the_same_solution(monkeypatch):
     """A long trial is solved in chunks of whole streams (bounded memory): one stream per
     chunk gives every frame the same solution as one chunk for the whole trial."""
-    import handmodel.ik
+    import handmodel.motion.ik
 
     sim = synth.simulate_cohort(1, 6, "right", GraspSpec(duration_s=1.5))[0]
     whole = solve(sim.trial, sim.truth)
-    monkeypatch.setattr(handmodel.ik, "IK_CHUNK_FRAMES", 1)  # chunk = one stream
+    monkeypatch.setattr(handmodel.motion.ik, "IK_CHUNK_FRAMES", 1)  # chunk = one stream
     chunked = solve(sim.trial, sim.truth)
     assert sim.trial.n_frames > 64  # several frames per stream
     for name in ("q", "palm_rotation", "palm_origin_m", "residuals_m", "converged"):
@@ -266,11 +266,11 @@ def test_a_heavily_damped_step_turns_the_palm_down_the_gradient_in_the_lab_frame
 
     from scipy.spatial.transform import Rotation
 
-    import handmodel.ik as ikm
-    from handmodel.formats import load_trial
-    from handmodel.markersets import builtin_markerset
-    from handmodel.posture import closed_form_posture
-    from handmodel.scaling import keypoint_hand
+    import handmodel.motion.ik as ikm
+    from handmodel.estimate.scaling import keypoint_hand
+    from handmodel.motion.posture import closed_form_posture
+    from handmodel.trials.formats import load_trial
+    from handmodel.trials.markersets import builtin_markerset
 
     data = Path(__file__).parent / "data" / "caliscope_left_frames" / "xyz_frames_10_29_left.csv"
     trial = load_trial(data, markerset=builtin_markerset("mediapipe"), side="left", rate_hz=15.0)

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import ik
-from handmodel.formats import load_trial
-from handmodel.ik import IKOptions, _Problem, _rodrigues, solve
-from handmodel.markermodel import MarkerKinematics
-from handmodel.markersets import builtin_markerset
-from handmodel.posture import closed_form_posture
-from handmodel.scaling import keypoint_hand
+from handmodel.estimate.scaling import keypoint_hand
+from handmodel.hand.markermodel import MarkerKinematics
+from handmodel.motion import ik
+from handmodel.motion.ik import IKOptions, _Problem, _rodrigues, solve
+from handmodel.motion.posture import closed_form_posture
+from handmodel.trials.formats import load_trial
+from handmodel.trials.markersets import builtin_markerset
 
 DATA = Path(__file__).parent / "data" / "caliscope_left_frames" / "xyz_frames_10_29_left.csv"
 
@@ -58,7 +58,7 @@ def test_the_defaults_converge_where_gauss_newton_needs_more_than_30_iterations(
 
 def _flexion_first(hand):
     """The hand with every finger's MCP flexing before it abducts, about tilted axes."""
-    from handmodel.kinematics import standard_axes
+    from handmodel.hand.kinematics import standard_axes
 
     tilt = np.array([0.1, -0.15, 0.05])
     digits = {}

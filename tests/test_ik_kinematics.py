@@ -1,5 +1,5 @@
 """Tests of the IK's kinematics path: every digit's markers and Jacobians for many frames at
-once (:meth:`handmodel.markermodel.MarkerKinematics.evaluate`, digits of one structure
+once (:meth:`handmodel.hand.markermodel.MarkerKinematics.evaluate`, digits of one structure
 evaluated together) against central differences and Pinocchio's frame Jacobians."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
-from handmodel.model import HandModel
+from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.hand.model import HandModel
+from handmodel.simulate import synth
 
 SKIN = {d: {"compression_m_per_rad": [-0.001, -0.0005, 0.0003],
             "excursion_m_per_rad": [0.003, 0.002, 0.001],

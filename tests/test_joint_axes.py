@@ -15,15 +15,15 @@ import pytest
 from helpers import assert_digit_jacobians_match_differences
 
 from handmodel import anthropometry as anth
-from handmodel import synth
 from handmodel.errors import ModelError, ParameterError
-from handmodel.ik import solve
-from handmodel.kinematics import digit_fk, rot_z, standard_axes
-from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
-from handmodel.markers import MarkerTrial
-from handmodel.model import HandModel
-from handmodel.parameters import DigitParameters, HandParameters
-from handmodel.template import _joints, check_urdf, parameters_from_urdf, render_urdf
+from handmodel.hand.kinematics import digit_fk, rot_z, standard_axes
+from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import DigitParameters, HandParameters
+from handmodel.hand.template import _joints, check_urdf, parameters_from_urdf, render_urdf
+from handmodel.motion.ik import solve
+from handmodel.simulate import synth
+from handmodel.trials.markers import MarkerTrial
 
 
 def _unit(v):
@@ -100,8 +100,11 @@ def test_digit_fk_agrees_with_pinocchio(tilted):
         cols = [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]
         centres, frames = digit_fk(d, hand.digit(d), qs[:, cols], hand.mirror_sign)
         np.testing.assert_allclose(centres[:, 3], tips[:, k], atol=1e-9, err_msg=d)
-        links = ("thumb_metacarpal", "thumb_proximal", "thumb_distal") if d == "thumb" else (
-            f"{d}_proximal", f"{d}_middle", f"{d}_distal")
+        links = (
+            ("thumb_metacarpal", "thumb_proximal", "thumb_distal")
+            if d == "thumb"
+            else (f"{d}_proximal", f"{d}_middle", f"{d}_distal")
+        )
         for t in (0, 5, 11):
             for s, link in enumerate(links):
                 T = model.frame_in_palm(qs[t], link)
@@ -171,7 +174,7 @@ def test_mujoco_and_yourdfpy_pose_the_tilted_urdf_like_pinocchio(tilted):
     our MJCF export) and yourdfpy, puts every marker frame where Pinocchio does (1e-6 m)."""
     mujoco = pytest.importorskip("mujoco")
     yourdfpy = pytest.importorskip("yourdfpy")
-    from handmodel.export import urdf_to_mjcf
+    from handmodel.export.urdf import urdf_to_mjcf
 
     hand, model = tilted
     qs = model.random_configuration(np.random.default_rng(8), 5)
@@ -235,8 +238,8 @@ def _known_motion(hand, T=20, seed=9):
 def test_cli_exports_and_poses_a_tilted_hand(tilted, tmp_path):
     """A user's parameters file with its own axes: `handmodel export` writes a URDF that
     carries them, and `handmodel ik` with that URDF recovers the known angles (.mot)."""
-    from handmodel.cli import main
-    from handmodel.formats import write_trc
+    from handmodel.apps.cli import main
+    from handmodel.trials.formats import write_trc
 
     hand, _ = tilted
     hand = hand.replace(markers=_blend_markers(hand))

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.cli import main
+from handmodel.apps.cli import main
 from handmodel.errors import FitError
-from handmodel.fit import FitOptions, fit_trial
-from handmodel.formats import write_trial
-from handmodel.keypointfit import huber_location
-from handmodel.kinematics import rpy_matrix
+from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.keypointfit import huber_location
+from handmodel.hand.kinematics import rpy_matrix
+from handmodel.simulate import synth
+from handmodel.trials.formats import write_trial
 
 SPEC = synth.GraspSpec(duration_s=4.0, rate_hz=30.0)
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from handmodel.landmarks import centres_from_markers
+from handmodel.hand.landmarks import centres_from_markers
 
 
 def planar_finger(flexion_rad: np.ndarray, lengths_m=(0.045, 0.026, 0.022)):
@@ -71,7 +71,7 @@ def test_fill_rigid_fills_gaps_from_a_single_complete_frame():
     """Protects ``fill_rigid``'s minimum of one complete frame (a sampled survivor of ``make
     mutation``): one complete frame is shape enough; the missing points of the other frames
     come back where the rigid set has them."""
-    from handmodel.landmarks import fill_rigid
+    from handmodel.hand.landmarks import fill_rigid
 
     truth = _rigid_frames(np.random.default_rng(3))
     gappy = truth.copy()
@@ -82,7 +82,7 @@ def test_fill_rigid_fills_gaps_from_a_single_complete_frame():
 
 def test_the_thumbs_flexion_axis_needs_its_reference_axis():
     """Protects ``flexion_axis``'s message for a thumb without its sign reference."""
-    from handmodel.landmarks import flexion_axis
+    from handmodel.hand.landmarks import flexion_axis
 
     pts = np.array([[0.0, 0, 0], [0.04, 0.02, 0], [0.07, 0.03, 0.001], [0.09, 0.03, 0.002]])
     with pytest.raises(ValueError, match="the thumb needs a reference axis"):
@@ -93,7 +93,7 @@ def test_the_thumbs_flexion_axis_is_the_signed_plane_normal_and_nan_without_its_
     """Protects ``flexion_axis`` for the thumb (a sampled survivor: the NaN of a frame with a
     missing point): points in a known plane give its unit normal, signed toward the reference
     axis; a frame missing a point has no axis (NaN), not a normal of the zero-filled rest."""
-    from handmodel.landmarks import flexion_axis
+    from handmodel.hand.landmarks import flexion_axis
 
     rng = np.random.default_rng(4)
     T = 6
@@ -118,7 +118,7 @@ def test_a_straight_digit_bends_by_zero_at_every_joint_not_nan():
     mutation`` widened it): unit vectors' dot products exceed 1 by round-off in about one
     direction in five, and a straight digit (every segment along the palm-side direction)
     must still bend by 0, not NaN."""
-    from handmodel.landmarks import joint_bends, unit
+    from handmodel.hand.landmarks import joint_bends, unit
 
     rng = np.random.default_rng(7)
     heading = rng.uniform(-0.4, 0.4, 200)  # straight fingers in the palm plane (z up)
@@ -139,7 +139,7 @@ def test_a_tip_marker_closer_than_its_height_still_gives_unit_directions():
     of ``make mutation`` removed its upper bound): a tip marker closer to the last joint than
     its height above the bone (a swapped or misplaced marker) gives a finite unit direction
     turned back by at most asin(0.9), not NaN; a far marker the exact asin(h / distance)."""
-    from handmodel.landmarks import segment_directions
+    from handmodel.hand.landmarks import segment_directions
 
     axis = np.array([0.0, 1.0, 0.0])  # flexion about y: dorsal is +z, distal +x
     pts = np.array([[0.0, 0, 0], [0.04, 0, 0], [0.065, 0, 0], [0.0, 0, 0]])
@@ -154,7 +154,7 @@ def test_fill_rigid_takes_its_reference_from_a_complete_frame():
     """Protects ``fill_rigid``'s reference frame (a sampled survivor of ``make mutation``
     took frame 0, here incomplete): the shape is aligned to the first complete frame, so
     a gap in frame 0 is filled where the rigid set has it."""
-    from handmodel.landmarks import fill_rigid
+    from handmodel.hand.landmarks import fill_rigid
 
     truth = _rigid_frames(np.random.default_rng(4))
     gappy = truth.copy()

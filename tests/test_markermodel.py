@@ -1,4 +1,4 @@
-"""Tests of handmodel.markermodel: the marker model against the simulator and Pinocchio."""
+"""Tests of handmodel.hand.markermodel: the marker model against the simulator and Pinocchio."""
 
 from __future__ import annotations
 
@@ -9,21 +9,21 @@ import pytest
 from helpers import assert_digit_jacobians_match_differences, assert_one_line
 
 from handmodel import anthropometry as anth
-from handmodel import synth
 from handmodel.errors import ParameterError
-from handmodel.kinematics import digit_fk
-from handmodel.landmarks import to_frame
-from handmodel.markermodel import (
+from handmodel.hand.kinematics import digit_fk
+from handmodel.hand.landmarks import to_frame
+from handmodel.hand.markermodel import (
     MarkerKinematics,
     MarkerModel,
     MarkerPlacement,
     frame_positions_in_palm,
     link_digit,
 )
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
-from handmodel.synth import GraspSpec, SkinArtefacts
-from handmodel.template import render_urdf
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.hand.template import render_urdf
+from handmodel.simulate import synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
 
 def _q_by_digit(sim):
@@ -157,8 +157,9 @@ def test_urdf_frames_are_the_rest_posture(right_params):
     # the rest-posture approximation
     q = np.zeros(25)
     q[model.q_index("index_pip_flex")] = 1.2
-    exact = MarkerKinematics(hand).digit_positions("index", q[[model.q_index(j) for j in
-                                                               anth.DIGIT_JOINTS["index"]]])
+    exact = MarkerKinematics(hand).digit_positions(
+        "index", q[[model.q_index(j) for j in anth.DIGIT_JOINTS["index"]]]
+    )
     frame = model.frame_in_palm(q, "marker_INDEX_PIP")[:3, 3]
     assert np.linalg.norm(frame - exact[1]) > 1e-3
 
@@ -171,7 +172,7 @@ def test_marker_frames_agree_across_simulators(side):
     yourdfpy = pytest.importorskip("yourdfpy")
     import io
 
-    from handmodel.export import urdf_to_mjcf
+    from handmodel.export.urdf import urdf_to_mjcf
 
     hand = synth.sample_subject(np.random.default_rng(9), "S", side)
     model = HandModel.from_parameters(hand)
@@ -284,7 +285,7 @@ def test_chain_fk_is_digit_fk_with_each_joints_axis(side):
     segment's end), and its joint axes are the axes the distal segment turns about (central
     differences of digit_fk's distal frame); for a left hand the mirrored joints turn the
     other way."""
-    from handmodel.markermodel import chain_fk
+    from handmodel.hand.markermodel import chain_fk
 
     hand = synth.sample_subject(np.random.default_rng(6), "S", side)
     rng = np.random.default_rng(1)

@@ -1,4 +1,4 @@
-"""Tests of handmodel.markers: MarkerTrial, MarkerSet, validate_trial."""
+"""Tests of handmodel.trials.markers: MarkerTrial, MarkerSet, validate_trial."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from helpers import assert_one_line
 
 from handmodel.anthropometry import REQUIRED_MARKERS
 from handmodel.errors import MissingMarkerError, TrialError, UnitsError
-from handmodel.markers import MarkerSet, MarkerTrial, canonical_label, validate_trial
+from handmodel.trials.markers import MarkerSet, MarkerTrial, canonical_label, validate_trial
 
 # Rest positions (metres) of a plausible right hand, palm frame: x distal, y radial, z dorsal.
 # Wrist to middle fingertip is 0.093 + 0.050 + 0.030 + 0.023 = 0.196 m.

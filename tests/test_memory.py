@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel.formats import load_trial, write_trc
-from handmodel.markers import DEFAULT_LABELS, MarkerTrial
+from handmodel.trials.formats import load_trial, write_trc
+from handmodel.trials.markers import DEFAULT_LABELS, MarkerTrial
 
 
 def _moving_hand(n_frames: int, seed: int = 0) -> MarkerTrial:
@@ -63,7 +63,7 @@ def _running_median_departures(x: np.ndarray) -> np.ndarray:
 
 
 def test_running_median_in_blocks_equals_the_whole_and_a_direct_computation():
-    from handmodel.outliers import _departures
+    from handmodel.trials.outliers import _departures
 
     rng = np.random.default_rng(1)
     x = rng.normal(0.0, 0.01, (60, 4, 3))
@@ -78,7 +78,7 @@ def test_running_median_in_blocks_equals_the_whole_and_a_direct_computation():
 
 @pytest.mark.parametrize("chunk", [7, 50, 333, 2048])
 def test_outliers_in_blocks_are_those_of_one_pass(chunk):
-    from handmodel.outliers import find_outliers
+    from handmodel.trials.outliers import find_outliers
 
     trial = _spoiled(_moving_hand(3001, seed=2), seed=3)
     whole = find_outliers(trial, chunk_frames=10**9)
@@ -108,7 +108,7 @@ def test_reading_a_trc_keeps_one_copy_of_the_positions(tmp_path):
 
 
 def test_dropping_outliers_of_a_long_trial_makes_one_copy():
-    from handmodel.outliers import drop_outliers
+    from handmodel.trials.outliers import drop_outliers
 
     trial = _moving_hand(20000, seed=4)
     x = np.array(trial.positions_m)
@@ -134,7 +134,7 @@ def test_a_trial_handed_over_is_not_copied_and_becomes_read_only():
 
 
 def test_thin_frames_keeps_every_kth_frame_at_its_time():
-    from handmodel.fit import thin_frames
+    from handmodel.estimate.fit import thin_frames
 
     trial = _moving_hand(1001)
     same, note = thin_frames(trial, 1001)
@@ -148,8 +148,8 @@ def test_thin_frames_keeps_every_kth_frame_at_its_time():
 
 
 def test_a_fit_over_the_frame_budget_fits_the_thinned_trial_and_says_so():
-    from handmodel.fit import FitOptions, fit_trial, thin_frames
-    from handmodel.synth import GraspSpec, simulate_study
+    from handmodel.estimate.fit import FitOptions, fit_trial, thin_frames
+    from handmodel.simulate.synth import GraspSpec, simulate_study
 
     sim = simulate_study(1, seed=3, spec=GraspSpec(duration_s=8.0, rate_hz=100.0))[0][0]
     options = FitOptions(method="esm", restarts=0, passes=1, frame_budget=400)
@@ -167,9 +167,9 @@ def test_a_fit_over_the_frame_budget_fits_the_thinned_trial_and_says_so():
 
 
 def test_the_evaluation_in_blocks_is_that_of_the_whole_trial(monkeypatch):
-    from handmodel import evaluation as E
-    from handmodel.ik import IKOptions
-    from handmodel.synth import GraspSpec, simulate_cohort
+    from handmodel.evaluate import evaluation as E
+    from handmodel.motion.ik import IKOptions
+    from handmodel.simulate.synth import GraspSpec, simulate_cohort
 
     sim = simulate_cohort(1, seed=5, spec=GraspSpec(duration_s=11.0, rate_hz=100.0))[0]
     options = IKOptions(stream_frames=8)  # streams of 8 frames in the whole and in a block

@@ -10,9 +10,9 @@ import pytest
 
 from handmodel import anthropometry as anth
 from handmodel.errors import ModelError
-from handmodel.kinematics import digit_fk
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
+from handmodel.hand.kinematics import digit_fk
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
 
 CHAIN_ORIGINS = {
     "thumb": ("thumb_cmc_flex", "thumb_mcp_flex", "thumb_ip_flex", "thumb_tip"),

@@ -1,4 +1,4 @@
-"""Tests of handmodel.myohand: the MyoHand trials obey MyoHand's own kinematics and meshes.
+"""Tests of handmodel.simulate.myohand: the MyoHand trials obey MyoHand's own kinematics and meshes.
 
 Every check recomputes the geometry here from a MyoHand built independently with myo-sim and
 MuJoCo (``data.xanchor``, ``data.xaxis``, the meshes), never from the simulator's tables.
@@ -18,11 +18,11 @@ from helpers import assert_one_line
 from myo_sim.build import compose
 
 from handmodel import anthropometry as anth
-from handmodel import myohand, synth
-from handmodel.cli import main
-from handmodel.fit import FitOptions, fit_trial
-from handmodel.markers import validate_trial
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.apps.cli import main
+from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.simulate import myohand, synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
+from handmodel.trials.markers import validate_trial
 
 NONE = SkinArtefacts.none()
 SPEC = GraspSpec(duration_s=3.0, cycles=1)

@@ -15,16 +15,16 @@ import numpy as np
 import pytest
 from helpers import assert_digit_jacobians_match_differences
 
-import handmodel.fit
-import handmodel.landmarks
+import handmodel.estimate.fit
+import handmodel.hand.landmarks
 from handmodel import anthropometry as anth
-from handmodel import myohand, synth
 from handmodel.errors import ParameterError
-from handmodel.evaluation import evaluate_hand, oracle_hand, oracle_markers
-from handmodel.ik import solve
-from handmodel.kinematics import digit_fk
-from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.evaluate.evaluation import evaluate_hand, oracle_hand, oracle_markers
+from handmodel.hand.kinematics import digit_fk
+from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+from handmodel.motion.ik import solve
+from handmodel.simulate import myohand, synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
 NONE = SkinArtefacts.none()
 SPEC = GraspSpec(duration_s=3.0, cycles=1)
@@ -160,8 +160,8 @@ def test_oracle_beats_our_marker_geometry_on_myohand(clean):
 
 def test_oracle_is_built_from_myohand_alone(clean, monkeypatch):
     """The oracle's code imports nothing from the fitter's geometry, and building it calls
-    no function of handmodel.landmarks or handmodel.fit."""
-    fitter = ("handmodel.landmarks", "handmodel.fit")
+    no function of handmodel.hand.landmarks or handmodel.estimate.fit."""
+    fitter = ("handmodel.hand.landmarks", "handmodel.estimate.fit")
     for fn in (myohand._build_oracle, myohand.oracle_parameters, myohand.true_joint_angles,
                myohand._oracle_of):  # fmt: skip
         tree = ast.parse(inspect.getsource(fn))
@@ -174,7 +174,7 @@ def test_oracle_is_built_from_myohand_alone(clean, monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("the oracle used the fitter's geometry")
 
-    for module in (handmodel.landmarks, handmodel.fit):
+    for module in (handmodel.hand.landmarks, handmodel.estimate.fit):
         for name, obj in list(vars(module).items()):
             if callable(obj) and getattr(obj, "__module__", "") == module.__name__:
                 monkeypatch.setattr(module, name, refuse)
@@ -216,8 +216,13 @@ def test_blend_marker_turns_by_its_weight_of_the_joint(side):
                 c, fr = digit_fk(d, hand.digit(d), q * scale, hand.mirror_sign)
                 expect = c[:, k] + fr[:, k] @ np.array(p.offset_m)
                 np.testing.assert_allclose(pos[:, k], expect, atol=1e-12, err_msg=f"{d} {w}")
-                grouped = kin.evaluate({dd: q if dd == d else np.zeros((5, len(
-                    anth.DIGIT_JOINTS[dd]))) for dd in anth.DIGITS}, jacobian=False)[d][0]
+                grouped = kin.evaluate(
+                    {
+                        dd: q if dd == d else np.zeros((5, len(anth.DIGIT_JOINTS[dd])))
+                        for dd in anth.DIGITS
+                    },
+                    jacobian=False,
+                )[d][0]
                 np.testing.assert_allclose(grouped[:, k], expect, atol=1e-12)  # IK's path
                 if w == 0.0:  # rigid on the proximal segment: independent of its own joints
                     q2 = q.copy()

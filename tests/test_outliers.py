@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handmodel.fit import FitOptions, fit_trial
-from handmodel.synth import GraspSpec, SkinArtefacts, simulate_study
+from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts, simulate_study
 
 SPEC = GraspSpec(duration_s=3.0)
 FAST = FitOptions(method="esm", restarts=0)  # the screen is the same for every method
@@ -83,7 +83,7 @@ def test_the_refined_fit_and_its_esm_carry_the_report(sims):
 
 @pytest.mark.parametrize("which", ["grasp", "calibration", "left", "noisy"])
 def test_clean_trials_lose_no_frame(which, sims):
-    from handmodel.outliers import find_outliers
+    from handmodel.trials.outliers import find_outliers
 
     if which == "grasp":
         trial = sims[0].trial
@@ -100,7 +100,7 @@ def test_clean_trials_lose_no_frame(which, sims):
 
 def test_an_absurd_link_sd_warns_and_names_the_frames(sims):
     """Without the outlier screen the wild frame inflates the link SD: say so, and where."""
-    from handmodel.outliers import absurd_links
+    from handmodel.trials.outliers import absurd_links
 
     wild = _corrupt(sims[0].trial, "INDEX_DIP", [106], axis=0, value=0.3)
     raw = fit_trial.__wrapped__(wild, options=FAST)  # the fit alone, no screen

@@ -9,7 +9,7 @@ import pytest
 
 from handmodel import anthropometry as anth
 from handmodel.errors import HandModelError, OutputExistsError, ParameterError
-from handmodel.parameters import DigitParameters, HandParameters
+from handmodel.hand.parameters import DigitParameters, HandParameters
 
 
 def _raises_on(field: str, fn, *args, **kwargs) -> ParameterError:
@@ -281,7 +281,7 @@ def test_digit_lookup(right_params):
     ],
 )  # fmt: skip
 def test_a_number_beyond_any_float_is_refused_naming_its_field(edit, field):
-    from handmodel.markermodel import derived_marker_model
+    from handmodel.hand.markermodel import derived_marker_model
 
     p = HandParameters.from_buchholz(0.19, 0.085, side="right")
     data = json.loads(p.replace(markers=derived_marker_model(p)).to_json())
@@ -292,7 +292,7 @@ def test_a_number_beyond_any_float_is_refused_naming_its_field(edit, field):
 
 
 def test_an_integer_past_pythons_digit_limit_is_refused_in_one_sentence(tmp_path):
-    from handmodel.template import load_model_urdf, render_urdf
+    from handmodel.hand.template import load_model_urdf, render_urdf
 
     p = HandParameters.from_buchholz(0.19, 0.085, side="right")
     text = p.to_json().replace('"hand_length_m": 0.19', '"hand_length_m": ' + "9" * 5000, 1)
@@ -321,7 +321,7 @@ def test_a_digit_that_is_not_digit_parameters_is_named_with_its_type(right_param
 def test_bad_fields_are_named(right_params):
     """Seed-5 mutation survivors: the field a ParameterError names, and the index-little
     order on the radial side when both MCPs sit radially (both y > 0)."""
-    from handmodel.markermodel import MarkerModel, MarkerPlacement
+    from handmodel.hand.markermodel import MarkerModel, MarkerPlacement
 
     bad_ci = ((0.09, 0.094), (0.044, 0.047), (0.025, 0.028), (0.018, "x"))
     _raises_on("index.links_ci95_m", right_params.with_digit, "index", links_ci95_m=bad_ci)

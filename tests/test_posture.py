@@ -1,4 +1,4 @@
-"""Tests of handmodel.posture: exact joint angles on noise-free data, gaps, clipping."""
+"""Tests of handmodel.motion.posture: exact joint angles on noise-free data, gaps, clipping."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import pytest
 from helpers import index_abduction_past_a_limit, wrist_postures
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.ik import IKOptions
-from handmodel.model import HandModel
-from handmodel.posture import estimate_posture
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.hand.model import HandModel
+from handmodel.motion.ik import IKOptions
+from handmodel.motion.posture import estimate_posture
+from handmodel.simulate import synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
 SPEC = GraspSpec(duration_s=3.0)
 
@@ -61,7 +61,7 @@ def test_markers_in_palm_frame(case):
 
 def test_wrong_lengths_give_a_least_squares_posture(case):
     """With other link lengths the IK's markers fit no worse than the true angles do."""
-    from handmodel.markermodel import MarkerKinematics
+    from handmodel.hand.markermodel import MarkerKinematics
 
     sim, model, _, true_q = case
     other = sim.truth.with_digit(
@@ -162,7 +162,7 @@ def test_closed_form_gaps_hold_the_last_palm_and_angles():
     mutation`` dropped the digits' forward fill): a digit without its markers keeps the true
     angles of the frame before the gap, frames without the WRIST marker keep the palm pose
     (and every digit's angles) of the frame before, the leading ones the first good frame's."""
-    from handmodel.posture import closed_form_posture
+    from handmodel.motion.posture import closed_form_posture
 
     sim = synth.simulate_cohort(1, 3, "right", SPEC, SkinArtefacts.none())[0]
     pos = np.array(sim.trial.positions_m)
@@ -188,7 +188,7 @@ def test_without_any_palm_frame_the_closed_form_starts_at_the_markers_centroid()
     """Protects ``closed_form_posture`` without a WRIST marker in any frame (a sampled
     survivor): the start is the identity at the centroid of every marker seen, finite, so
     the IK can move it."""
-    from handmodel.posture import closed_form_posture
+    from handmodel.motion.posture import closed_form_posture
 
     sim = synth.simulate_cohort(1, 3, "right", GraspSpec(duration_s=0.5), SkinArtefacts.none())[0]
     pos = np.array(sim.trial.positions_m)
@@ -204,9 +204,9 @@ def test_each_frames_closed_form_thumb_angles_are_its_own():
     of a straight chain's normal, and the sign of the chain's normal, across frames): a nearly
     straight thumb (no plane to its chain), a flexed and a hyperextended one get the same
     angles alone as side by side, and the flexed and hyperextended ones their true angles."""
-    from handmodel.kinematics import digit_fk
-    from handmodel.parameters import HandParameters
-    from handmodel.posture import _thumb_angles
+    from handmodel.hand.kinematics import digit_fk
+    from handmodel.hand.parameters import HandParameters
+    from handmodel.motion.posture import _thumb_angles
 
     p = HandParameters.from_buchholz(0.19, 0.085).digit("thumb")
     q = np.array(
@@ -232,8 +232,8 @@ def test_wrist_angles_do_not_depend_on_the_lab_frame(side):
     """Protects ``wrist_angles``' forearm frame (a sampled survivor stacked its axes as rows):
     the URDF's wrist angles come back from forearm markers and palm axes turned and moved by
     a random rigid motion of the lab per frame."""
-    from handmodel.markers import MarkerTrial
-    from handmodel.posture import wrist_angles
+    from handmodel.motion.posture import wrist_angles
+    from handmodel.trials.markers import MarkerTrial
 
     n = 12
     model, q, s, in_forearm, rng = wrist_postures(side, seed=5, n=n)
@@ -258,9 +258,9 @@ def test_closed_form_thumb_angles_are_exact_off_the_plane(side):
     abduction up to 0.1 rad get every true angle back from their segment directions (forward
     kinematics here). Beyond about 0.13 rad some frames keep their start: a rejected step is
     retried unchanged (the damping is fixed); the IK starts from there."""
-    from handmodel.kinematics import digit_fk
-    from handmodel.parameters import HandParameters
-    from handmodel.posture import _thumb_angles
+    from handmodel.hand.kinematics import digit_fk
+    from handmodel.hand.parameters import HandParameters
+    from handmodel.motion.posture import _thumb_angles
 
     hand = HandParameters.from_buchholz(0.19, 0.085, side=side)
     p, s = hand.digit("thumb"), hand.mirror_sign
@@ -278,9 +278,9 @@ def test_the_thumbs_refinement_never_fits_a_frame_worse_than_its_start():
     mutation`` compared each frame with the sum over all frames): over the thumb's whole
     range, no frame's segment directions fit worse after the Gauss-Newton refinement than at
     its closed-form start (squared direction error, forward kinematics here)."""
-    from handmodel.kinematics import digit_fk
-    from handmodel.parameters import HandParameters
-    from handmodel.posture import _thumb_angles, _thumb_initial
+    from handmodel.hand.kinematics import digit_fk
+    from handmodel.hand.parameters import HandParameters
+    from handmodel.motion.posture import _thumb_angles, _thumb_initial
 
     p = HandParameters.from_buchholz(0.19, 0.085).digit("thumb")
     rng = np.random.default_rng(8)

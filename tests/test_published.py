@@ -14,11 +14,11 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import report
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
-from handmodel.synth import GraspSpec
-from handmodel.template import render_urdf, template_path
+from handmodel.evaluate import report
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.hand.template import render_urdf, template_path
+from handmodel.simulate.synth import GraspSpec
 
 DIGITS = ("thumb", "index", "middle", "ring", "little")
 

@@ -16,8 +16,8 @@ import pytest
 from helpers import assert_one_line
 
 from handmodel.errors import MissingMarkerError, TrialError
-from handmodel.formats import load_trial, write_csv, write_trc
-from handmodel.markers import MarkerSet, MarkerTrial, validate_trial
+from handmodel.trials.formats import load_trial, write_csv, write_trc
+from handmodel.trials.markers import MarkerSet, MarkerTrial, validate_trial
 
 REPO = Path(__file__).resolve().parents[1]
 REAL = REPO.parent / "shared" / "data" / "real"  # shared/ lies beside the checkout
@@ -370,7 +370,7 @@ def test_builtin_marker_sets_and_kinds(tmp_path):
 def test_glove_segments_are_links_of_the_model(right_params):
     import xml.etree.ElementTree as ET
 
-    from handmodel.template import render_urdf
+    from handmodel.hand.template import render_urdf
 
     links = {link.get("name") for link in ET.fromstring(render_urdf(right_params)).iter("link")}
     glove = MarkerSet.resolve("dfki-glove")
@@ -558,11 +558,11 @@ def test_a_120_mb_single_line_trc_is_refused_without_reading_it(tmp_path):
         handle.write(b"PathFileType\t4\t(X/Y/Z)\tone_line.trc\n")
         handle.write(b"1\t" * (60 * 1024 * 1024))  # 120 MB without a newline
     code = (
-        "import sys\nfrom handmodel.formats import load_trial\nfrom handmodel.errors import "
+        "import sys\nfrom handmodel.trials.formats import load_trial\nfrom handmodel.errors import "
         "TrialError\ntry:\n    load_trial(sys.argv[1])\nexcept TrialError as e:\n"
         "    print('REFUSED', e)\n"
     )
-    baseline = _peak_rss_mb("import handmodel.formats")
+    baseline = _peak_rss_mb("import handmodel.trials.formats")
     peak = _peak_rss_mb(code, str(path))
     assert peak - baseline < 40, f"{peak:.0f} MB peak against {baseline:.0f} MB for the import"
     with pytest.raises(TrialError) as exc:
@@ -574,13 +574,24 @@ def test_a_120_mb_single_line_trc_is_refused_without_reading_it(tmp_path):
 
 
 def test_cli_takes_builtin_marker_sets_and_a_rate(tmp_path, capsys):
-    from handmodel.cli import main
+    from handmodel.apps.cli import main
 
     _, _, ids = _both_hands()
     path = _long_csv(tmp_path / "xyz.csv", ids)
     out = tmp_path / "fit"
-    rc = main(["fit", str(path), "--markerset", "mediapipe", "--rate-hz", "15", "--out",
-               str(out), "--quiet"])
+    rc = main(
+        [
+            "fit",
+            str(path),
+            "--markerset",
+            "mediapipe",
+            "--rate-hz",
+            "15",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "\n" not in err and "both hands" in err and "--side" in err
     trc = write_trc(_trial(), tmp_path / "t.trc")

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handmodel.cli import main
-from handmodel.formats import load_trial, write_trial
+from handmodel.apps.cli import main
+from handmodel.trials.formats import load_trial, write_trial
 
 
 def run(capsys, *argv) -> tuple[int, str, str]:
@@ -60,7 +60,7 @@ def w(tmp_path_factory) -> dict[str, Path]:
     assert main(["synth", "--out", str(root / "left"), *common, *left]) == 0
     trial = root / "right" / "S01.trc"
     assert main(["fit", str(trial), "--out", str(root / "models"), "--quiet"]) == 0
-    from handmodel.fit import FitOptions, fit_trial
+    from handmodel.estimate.fit import FitOptions, fit_trial
 
     cached = fit_trial(load_trial(trial), options=FitOptions(method="esm", restarts=0))
     return {
@@ -128,9 +128,9 @@ def test_ids_from_files_are_sanitized(raw, expected):
 
 def _no_fit(w, monkeypatch) -> None:
     """Tests of what happens around a fit reuse one (a real one, fitted once)."""
-    import handmodel.fit
+    import handmodel.estimate.fit
 
-    monkeypatch.setattr(handmodel.fit, "fit_trial", lambda *a, **k: w["fit_result"])
+    monkeypatch.setattr(handmodel.estimate.fit, "fit_trial", lambda *a, **k: w["fit_result"])
 
 
 def _relabel_trc(src: Path, dst: Path, prefix: str) -> None:
@@ -247,7 +247,7 @@ def test_a_urdf_that_disagrees_with_itself_is_refused(edit, command, w, tmp_path
 
 
 def test_the_written_urdf_agrees_with_its_parameters(w):
-    from handmodel.template import check_urdf, parameters_from_urdf
+    from handmodel.hand.template import check_urdf, parameters_from_urdf
 
     text = w["model"].read_text()
     check_urdf(text, parameters_from_urdf(text))  # no error: the check is not always failing
@@ -255,10 +255,10 @@ def test_the_written_urdf_agrees_with_its_parameters(w):
 
 # ------------------------------------------------------------------ 5. all-or-nothing outputs
 def test_a_folder_in_the_way_is_found_before_any_work(w, tmp_path, capsys, monkeypatch):
-    import handmodel.fit
+    import handmodel.estimate.fit
 
     (tmp_path / "S01.urdf").mkdir()
-    monkeypatch.setattr(handmodel.fit, "fit_trial", lambda *a, **k: pytest.fail("fitted"))
+    monkeypatch.setattr(handmodel.estimate.fit, "fit_trial", lambda *a, **k: pytest.fail("fitted"))
     rc, _, err = run(capsys, "fit", w["trial"], "--out", tmp_path, "--quiet", "--force")
     one_line_error(rc, err, "fit", "S01.urdf", "folder")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S01.urdf"]
@@ -417,9 +417,11 @@ def test_out_that_is_a_file_is_named(w, tmp_path, capsys):
 
 
 def test_json_into_a_folder_is_found_before_the_evaluation(w, tmp_path, capsys, monkeypatch):
-    import handmodel.evaluation
+    import handmodel.evaluate.evaluation
 
-    monkeypatch.setattr(handmodel.evaluation, "evaluate", lambda *a, **k: pytest.fail("ran"))
+    monkeypatch.setattr(
+        handmodel.evaluate.evaluation, "evaluate", lambda *a, **k: pytest.fail("ran")
+    )
     (tmp_path / "e.json").mkdir()
     rc, _, err = run(capsys, "evaluate", w["trial"], "--model", w["model"], "--json",
                      tmp_path / "e.json", "--force")  # fmt: skip
@@ -510,7 +512,7 @@ def test_arguments_out_of_range_are_one_line(command, option, value, w, tmp_path
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_signal_exit_codes_are_128_plus_the_signal(sig, tmp_path, capsys, monkeypatch):
-    import handmodel.cli as cli
+    import handmodel.apps.cli as cli
 
     def signalled(args):
         os.kill(os.getpid(), sig)
@@ -634,13 +636,13 @@ def test_another_host_is_served_with_a_warning(w):
 
 
 def test_an_impossible_fitted_hand_names_the_trial(w, tmp_path, capsys, monkeypatch):
-    import handmodel.fit
+    import handmodel.estimate.fit
     from handmodel.errors import ParameterError
 
     def impossible(*args, **kwargs):
         raise ParameterError("index.lengths_m", "2777.0 mm is outside the plausible range")
 
-    monkeypatch.setattr(handmodel.fit, "fit_trial", impossible)
+    monkeypatch.setattr(handmodel.estimate.fit, "fit_trial", impossible)
     rc, _, err = run(capsys, "fit", w["trial"], "--out", tmp_path, "--quiet")
     one_line_error(rc, err, "fit", str(w["trial"]), "index.lengths_m", "labels")
     assert list(tmp_path.iterdir()) == []

@@ -1,4 +1,4 @@
-"""Tests of handmodel.scaling: a hand scaled and its markers placed from sparse markers, and
+"""Tests of handmodel.estimate.scaling: a hand scaled and its markers placed from sparse markers, and
 the IK on joint-centre (keypoint) markers, both against a simulated hand's truth."""
 
 from __future__ import annotations
@@ -7,13 +7,7 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.ik import IKOptions, solve
-from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement, chain_fk
-from handmodel.markers import MarkerTrial
-from handmodel.markersets import builtin_markerset
-from handmodel.parameters import HandParameters
-from handmodel.scaling import (
+from handmodel.estimate.scaling import (
     NOMINAL_HAND_BREADTH_M,
     NOMINAL_HAND_LENGTH_M,
     ScalingOptions,
@@ -21,7 +15,13 @@ from handmodel.scaling import (
     keypoint_hand,
     scale_hand,
 )
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement, chain_fk
+from handmodel.hand.parameters import HandParameters
+from handmodel.motion.ik import IKOptions, solve
+from handmodel.simulate import synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
+from handmodel.trials.markers import MarkerTrial
+from handmodel.trials.markersets import builtin_markerset
 
 TRUE_SCALE = 1.06
 
@@ -53,8 +53,9 @@ def _glove_trial(seed: int):
     level alone, which a ball grasp (all joints together) does not."""
     grasp, cal = synth.simulate_study(1, seed, "right", GraspSpec(duration_s=2.0),
                                       SkinArtefacts.none())[0]  # fmt: skip
-    hand = HandParameters.from_buchholz(NOMINAL_HAND_LENGTH_M * TRUE_SCALE,
-                                        NOMINAL_HAND_BREADTH_M * TRUE_SCALE, "right", "S")
+    hand = HandParameters.from_buchholz(
+        NOMINAL_HAND_LENGTH_M * TRUE_SCALE, NOMINAL_HAND_BREADTH_M * TRUE_SCALE, "right", "S"
+    )
     model = _glove_model(hand)
     kin = MarkerKinematics(hand, model)
     parts = []

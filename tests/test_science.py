@@ -21,12 +21,12 @@ from helpers import index_abduction_past_a_limit
 import handmodel
 from handmodel import anthropometry as anth
 from handmodel import evaluate, fit_trial, load_trial, simulate_grasp, synth
-from handmodel.fit import FitOptions
-from handmodel.kinematics import digit_fk
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
-from handmodel.posture import estimate_posture
-from handmodel.synth import GraspSpec, SkinArtefacts, simulate_cohort
+from handmodel.estimate.fit import FitOptions
+from handmodel.hand.kinematics import digit_fk
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.motion.posture import estimate_posture
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts, simulate_cohort
 
 DIGITS = ("thumb", "index", "middle", "ring", "little")
 FINGERS = DIGITS[1:]
@@ -109,7 +109,7 @@ def test_each_seed_changes_the_cma_es_run(clean):
 def test_length_noise_estimator_recovers_a_known_sigma():
     """Protects the noise that weighs the refined method's data against its priors: white
     noise of a known SD on slowly varying link lengths is estimated to within 5 %."""
-    from handmodel.fit import _DigitCost
+    from handmodel.estimate.fit import _DigitCost
 
     sigma = 4e-4
     t = np.linspace(0.0, 6.0, 6000)[:, None]
@@ -403,7 +403,7 @@ def test_the_fitters_geometry_inverts_the_simulators_marker_model(side):
     simulator's independently written model: given the true depths and skin coefficients, the
     inversion recovers every true joint centre of a trial with sliding and compression
     (iterated to convergence; landmarks' ``cross(z, axis)`` survivor of issue 15)."""
-    from handmodel.landmarks import centres_from_markers, thumb_axis_reference
+    from handmodel.hand.landmarks import centres_from_markers, thumb_axis_reference
 
     truth = simulate_cohort(1, 31, side, SPEC, CLEAN)[0].truth
     sim = synth.simulate_calibration(
@@ -428,7 +428,7 @@ def test_the_fitters_geometry_inverts_the_simulators_marker_model(side):
 
 
 SIMULATOR_MODULES = ("synth.py",)
-FITTER_MODULES = {"handmodel.fit", "handmodel.landmarks"}
+FITTER_MODULES = {"handmodel.estimate.fit", "handmodel.hand.landmarks"}
 
 
 def _imports(path: Path) -> set[str]:
@@ -458,7 +458,7 @@ def test_no_simulator_imports_the_fitters_geometry(module):
 def test_digit_fk_defaults_to_a_right_hand():
     """Protects ``kinematics.digit_fk``'s default side (a right hand): its fingertip is
     Pinocchio's for a right hand, abduction included (a survivor of ``make mutation``)."""
-    from handmodel.kinematics import digit_fk
+    from handmodel.hand.kinematics import digit_fk
 
     p = HandParameters.from_buchholz(0.19, 0.085, side="right")
     model = HandModel.from_parameters(p)
@@ -471,7 +471,7 @@ def test_digit_fk_defaults_to_a_right_hand():
 def test_digit_fk_names_a_wrong_number_of_angles():
     """Protects ``digit_fk``'s message for a wrong number of joint angles (a survivor of
     ``make mutation``): digit, angles needed and angles given."""
-    from handmodel.kinematics import digit_fk
+    from handmodel.hand.kinematics import digit_fk
 
     p = HandParameters.from_buchholz(0.19, 0.085)
     with pytest.raises(ValueError, match=r"^index needs 4 joint angles, got 3$"):
@@ -556,7 +556,7 @@ def test_parameters_from_urdf_errors_name_the_source(tmp_path, right_params):
     """Protects ``parameters_from_urdf``'s errors (survivors of ``make mutation``): each names
     the file (or "the URDF text") and what is wrong."""
     from handmodel.errors import ModelError
-    from handmodel.template import PARAMETERS_COMMENT, parameters_from_urdf, render_urdf
+    from handmodel.hand.template import PARAMETERS_COMMENT, parameters_from_urdf, render_urdf
 
     plain = "<robot name='x'><link name='a'/></robot>"
     corrupt = render_urdf(right_params).replace(PARAMETERS_COMMENT, PARAMETERS_COMMENT + " {x")
@@ -590,7 +590,7 @@ def test_parameters_from_urdf_errors_name_the_source(tmp_path, right_params):
 def test_evaluation_json_and_table_layout(noisy):
     """Protects the evaluation's file layout (survivors of ``make mutation``): the JSON keys,
     units and two-space indent, the table's header and a row without a middle row."""
-    from handmodel.evaluation import format_table
+    from handmodel.evaluate.evaluation import format_table
 
     ev = evaluate(noisy.trial, noisy.truth, truth=noisy.truth, trial_name="S.trc")
     data = ev.to_dict()
@@ -667,7 +667,7 @@ def test_a_bad_time_cell_of_a_csv_trial_is_named(tmp_path, value, message):
     """Protects ``formats``' messages for the time column of a handmodel CSV (survivors of
     ``make mutation``): the column's name and the 0-based frame index of the bad cell."""
     from handmodel.errors import TrialError
-    from handmodel.formats import write_trial
+    from handmodel.trials.formats import write_trial
 
     sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
     write_trial(sim.trial, tmp_path / "t.csv")
@@ -685,7 +685,7 @@ def test_palm_quaternions_of_the_ik_table_are_the_rotations():
     """Protects the palm orientation written by ``ik_table`` (``ik._quaternions``, a survivor
     of ``make mutation``): the rotation matrix of each quaternion (closed form) is the input
     rotation, for rotations whose largest component is w, x, y or z."""
-    from handmodel.ik import _quaternions
+    from handmodel.motion.ik import _quaternions
 
     rng = _rng(5)
     q = rng.normal(size=(200, 4))
@@ -706,7 +706,7 @@ def test_landmarks_joint_normals_are_the_bisectors_of_the_true_chain():
     """Protects ``landmarks.joint_normals`` (no test of the subset called it once the
     simulator stopped using it): on a simulated chain, the unit bisector of the two segments'
     dorsal normals (frame z from the true FK), the base joint's proximal one the palm's z."""
-    from handmodel.landmarks import joint_normals
+    from handmodel.hand.landmarks import joint_normals
 
     sim = simulate_cohort(1, 33, "right", SPEC, CLEAN)[0]
     for k, digit in enumerate(FINGERS, start=1):
@@ -726,7 +726,7 @@ def test_landmarks_joint_normals_are_the_bisectors_of_the_true_chain():
 def test_marker_placements_round_trip_their_skin_terms():
     """Protects ``MarkerPlacement.to_dict`` / ``from_dict`` (survivors of ``make mutation``):
     a skin marker's depth change, excursion and reference bend survive a JSON round trip."""
-    from handmodel.markermodel import MarkerPlacement
+    from handmodel.hand.markermodel import MarkerPlacement
 
     p = MarkerPlacement("index_pip", "skin", "index_middle", (0.0, 0.0, 0.009), 0.5,
                         -0.0004, 0.0025, 0.21)  # fmt: skip
@@ -739,7 +739,7 @@ def test_marker_placements_round_trip_their_skin_terms():
 def test_a_marker_model_contains_only_its_labels():
     """Protects ``MarkerModel.__contains__`` (a survivor of ``make mutation``): its labels in
     any case, nothing else, and no non-string."""
-    from handmodel.markermodel import MarkerModel
+    from handmodel.hand.markermodel import MarkerModel
 
     model = MarkerModel.from_parameters(HandParameters.from_buchholz(0.19, 0.085))
     assert "INDEX_PIP" in model and "index_pip" in model
@@ -751,7 +751,7 @@ def test_the_myohand_grasp_moves_every_joint_it_places_markers_in():
     """Protects the MyoHand simulator's motion tables (a survivor of ``make mutation``): the
     grasp synergy names exactly the joints the rest posture names, the thumb's CMC abduction
     among them, each with a change of at least 0.05 rad but the middle finger's abduction."""
-    from handmodel import myohand
+    from handmodel.simulate import myohand
 
     rest, synergy = myohand._motion_tables()
     assert set(synergy) == set(rest)
@@ -782,7 +782,7 @@ def test_keypoint_trial_is_the_true_centres_in_the_lab():
 
 def _trc_variant(tmp_path, name: str, edit) -> Path:
     """A written TRC trial with its header lines (1-based 2 and 3) edited by ``edit``."""
-    from handmodel.formats import write_trial
+    from handmodel.trials.formats import write_trial
 
     sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
     write_trial(sim.trial, tmp_path / "t.trc")
@@ -832,7 +832,7 @@ def test_a_rate_that_is_not_a_number_names_the_file(tmp_path):
     """Protects ``load_trial``'s message for a bad ``rate_hz`` (a survivor of ``make
     mutation``): one sentence that starts with the file."""
     from handmodel.errors import TrialError
-    from handmodel.formats import write_trial
+    from handmodel.trials.formats import write_trial
 
     sim = simulate_cohort(1, 1, "right", GraspSpec(duration_s=0.2), CLEAN)[0]
     path = write_trial(sim.trial, tmp_path / "t.csv")
@@ -845,7 +845,7 @@ def test_myohand_subjects_keep_their_marker_lifts_within_two_sd():
     """Protects the MyoHand subject sampler's clipping of the marker lifts (a survivor of
     ``make mutation``): skin-marker and nail-marker lifts stay within 2 SD of their means, and
     both sides of that range are reached over 400 subjects."""
-    from handmodel import myohand
+    from handmodel.simulate import myohand
 
     nail, joint = [], []
     for seed in range(400):
@@ -866,7 +866,7 @@ def test_myohand_fingertips_touch_the_ball_at_the_grip():
     """Protects the MyoHand simulator's contact search (``_contact_scale``'s bisection, a
     survivor of ``make mutation``): at the grip every fingertip marker lies on the contact
     sphere (ball radius plus the pad offset), within a micrometre."""
-    from handmodel import myohand
+    from handmodel.simulate import myohand
 
     spec = GraspSpec(duration_s=3.0)
     sim = myohand.simulate_grasp(myohand.MyoHandSubject.nominal("N01"), _rng(1), spec, CLEAN)
@@ -884,10 +884,10 @@ def test_registered_start_is_the_palm_pose_of_the_palm_markers():
     of the subset called): the rigid pose that moves the model's palm markers onto the
     measured ones, the previous frame's pose where fewer than three are present (the first
     good frame's before any), and straight digits."""
-    from handmodel.ik import registered_start
-    from handmodel.kinematics import rpy_matrix
-    from handmodel.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
-    from handmodel.markers import MarkerTrial
+    from handmodel.hand.kinematics import rpy_matrix
+    from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
+    from handmodel.motion.ik import registered_start
+    from handmodel.trials.markers import MarkerTrial
 
     hand = HandParameters.from_buchholz(0.19, 0.085)
     palm = (
@@ -924,7 +924,7 @@ def test_the_closed_form_posture_is_exact_on_the_simulators_markers(side):
     """Protects ``posture.closed_form_posture`` on its own (the IK's start; the IK hides its
     errors by converging anyway; survivors of ``make mutation``): on noise-free markers of the
     independently written simulator it gives the true palm pose and every true joint angle."""
-    from handmodel.posture import closed_form_posture
+    from handmodel.motion.posture import closed_form_posture
 
     sim = simulate_cohort(1, 3, side, SPEC, CLEAN)[0]
     R, o, q = closed_form_posture(sim.trial, sim.truth)
@@ -939,8 +939,8 @@ def test_fill_rigid_puts_a_missing_point_back_where_the_rigid_set_has_it():
     """Protects ``landmarks.fill_rigid`` and its Kabsch fit (the translation's sign, a survivor
     of ``make mutation``): a rigid set moved through random poses, one point missing in some
     frames, gets that point back at its true place."""
-    from handmodel.kinematics import rpy_matrix
-    from handmodel.landmarks import fill_rigid
+    from handmodel.hand.kinematics import rpy_matrix
+    from handmodel.hand.landmarks import fill_rigid
 
     rng = _rng(9)
     shape = rng.normal(0, 0.04, (4, 3))
@@ -978,7 +978,7 @@ def test_a_fit_names_its_method_as_the_source_and_its_table_flags_only_skin_mode
 def test_bend_range_is_the_5_to_95_percentile_spread_of_the_summed_bends():
     """Protects ``fit._bend_range`` (what decides whether a digit moved enough to identify its
     depths): a planar chain whose three joints bend by theta / 3 each, theta known per frame."""
-    from handmodel.fit import _bend_range
+    from handmodel.estimate.fit import _bend_range
 
     theta = np.linspace(0.0, 2.0, 101)
     step = theta[:, None] / 3 * np.arange(3)[None]  # each segment's heading
@@ -993,7 +993,7 @@ def test_bend_range_is_the_5_to_95_percentile_spread_of_the_summed_bends():
 def test_least_squares_jacobian_never_steps_past_the_upper_bound():
     """Protects ``fit._least_squares``'s one-sided differences: at the upper bound the step
     goes backward, so the cost is never evaluated outside the box (a sampled survivor)."""
-    from handmodel.fit import _least_squares
+    from handmodel.estimate.fit import _least_squares
 
     lower, upper = np.zeros(3), np.full(3, 0.01)
     seen = []
@@ -1019,7 +1019,7 @@ def test_fit_options_accept_the_documented_minimum_generations():
 def test_cost_subset_keeps_every_frame_when_there_are_fewer_than_asked(short_esm_fit):
     """Protects ``_DigitCost.subset``: a budget at or above the frames (or 0) keeps them all,
     unrepeated; a smaller one keeps that many, evenly spread (a sampled survivor)."""
-    from handmodel.fit import _DigitCost, _prepare
+    from handmodel.estimate.fit import _DigitCost, _prepare
 
     _, trial = short_esm_fit
     chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}

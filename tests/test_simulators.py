@@ -12,10 +12,10 @@ import pytest
 
 from handmodel import anthropometry as anth
 from handmodel.errors import DependencyError, OutputExistsError
-from handmodel.export import export_mjcf, export_urdf, urdf_to_mjcf
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
-from handmodel.template import render_urdf
+from handmodel.export.urdf import export_mjcf, export_urdf, urdf_to_mjcf
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.hand.template import render_urdf
 
 N_CONFIGS = 50
 TOL_M = 1e-6

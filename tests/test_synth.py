@@ -1,4 +1,4 @@
-"""Tests of handmodel.synth: the simulated markers obey their stated geometry, seeds, the CLI."""
+"""Tests of handmodel.simulate.synth: the simulated markers obey their stated geometry, seeds, the CLI."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import synth
-from handmodel.cli import main
+from handmodel.apps.cli import main
 from handmodel.errors import HandModelError
-from handmodel.formats import load_trial
-from handmodel.kinematics import digit_fk
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
-from handmodel.synth import GraspSpec, SkinArtefacts
+from handmodel.hand.kinematics import digit_fk
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.simulate import synth
+from handmodel.simulate.synth import GraspSpec, SkinArtefacts
+from handmodel.trials.formats import load_trial
 
 SPEC = GraspSpec(duration_s=3.0)
 NONE = SkinArtefacts.none()
@@ -511,7 +511,7 @@ def test_a_joints_proximal_side_lies_in_its_hinge_plane():
 def test_a_side_other_than_right_or_left_is_refused_not_taken_for_left():
     """``sample_subject`` mirrors every side but "right": "RIGHT" gave a left hand."""
     from handmodel.errors import ParameterError
-    from handmodel.synth import sample_subject, simulate_cohort
+    from handmodel.simulate.synth import sample_subject, simulate_cohort
 
     for bad in ("RIGHT", "Left", "r", ""):
         with pytest.raises(ParameterError, match="side: must be 'right' or 'left'"):

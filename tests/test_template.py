@@ -17,8 +17,8 @@ import pytest
 
 from handmodel import anthropometry as anth
 from handmodel.errors import ModelError
-from handmodel.parameters import HandParameters
-from handmodel.template import parameters_from_urdf, render_urdf, template_path
+from handmodel.hand.parameters import HandParameters
+from handmodel.hand.template import parameters_from_urdf, render_urdf, template_path
 
 MEAN_HL, SD_HL = anth.POPULATION_HAND_LENGTH_M
 Z95 = 1.6448536269514722
@@ -278,7 +278,7 @@ def _nums(values: str, scale: float = 1.0) -> str:
 
 
 def _load(tmp_path: Path, text: str) -> tuple[Path, str]:
-    from handmodel.template import load_model_urdf
+    from handmodel.hand.template import load_model_urdf
 
     path = tmp_path / "S01.urdf"
     path.write_text(text, encoding="utf-8")
@@ -290,7 +290,7 @@ def _load(tmp_path: Path, text: str) -> tuple[Path, str]:
 def test_a_urdf_that_is_not_well_formed_names_the_file_and_the_line(tmp_path, rendered):
     """Protects the parse error of ``load_model_urdf`` / ``check_urdf``: the file and the
     line of the damage (the line the junk was put on), or the root element of a non-URDF."""
-    from handmodel.template import check_urdf
+    from handmodel.hand.template import check_urdf
 
     params, text = rendered
     lines = text.splitlines()
@@ -373,7 +373,7 @@ def test_missing_joints_are_named_the_first_five_then_dots(tmp_path, rendered):
 
 def test_corrupt_embedded_parameters_name_the_file(tmp_path, rendered):
     """Protects the embedded parameters' errors of ``load_model_urdf``: the file named."""
-    from handmodel.template import PARAMETERS_COMMENT
+    from handmodel.hand.template import PARAMETERS_COMMENT
 
     _, text = rendered
     path, message = _load(tmp_path, text.replace('"side":"right"', '"side":"up"', 1))

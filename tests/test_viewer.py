@@ -1,4 +1,4 @@
-"""Tests of handmodel.viewer: scene data, the standalone page and the live server in Chromium.
+"""Tests of handmodel.apps.viewer: scene data, the standalone page and the live server in Chromium.
 
 The browser helpers (:func:`chromium_path`, :func:`launch_chromium`, :func:`render_page`,
 :func:`assert_scene_pixels`, :func:`check_live_viewer`) are meant to be reused by other tests
@@ -26,10 +26,10 @@ import numpy as np
 import pytest
 
 from handmodel import anthropometry as anth
-from handmodel import viewer
+from handmodel.apps import viewer
 from handmodel.errors import DependencyError, HandModelError, OutputExistsError
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
 
 CHROMIUM_ARGS = [
     "--headless",

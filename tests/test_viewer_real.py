@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 from test_viewer import colour_counts, launch_chromium, render_page
 
-from handmodel import viewer
-from handmodel.evaluation import evaluate
-from handmodel.fit import fit_trial
-from handmodel.formats import load_trial
-from handmodel.kinematics import rot_x, rot_z
-from handmodel.model import HandModel
-from handmodel.study import viewer_data
+from handmodel.apps import viewer
+from handmodel.apps.study import viewer_data
+from handmodel.estimate.fit import fit_trial
+from handmodel.evaluate.evaluation import evaluate
+from handmodel.hand.kinematics import rot_x, rot_z
+from handmodel.hand.model import HandModel
+from handmodel.trials.formats import load_trial
 
 REPO = Path(__file__).resolve().parents[1]
 REAL = REPO.parent / "shared" / "data" / "real"  # shared/ lies beside the checkout

@@ -21,8 +21,8 @@ RENDER = r"""
 import sys, xml.etree.ElementTree as ET
 from pathlib import Path
 import handmodel
-from handmodel.parameters import HandParameters
-from handmodel.template import render_urdf, template_path
+from handmodel.hand.parameters import HandParameters
+from handmodel.hand.template import render_urdf, template_path
 target = Path(sys.argv[1]).resolve()
 assert Path(handmodel.__file__).resolve().is_relative_to(target), handmodel.__file__
 assert template_path().resolve().is_relative_to(target), template_path()

@@ -7,8 +7,8 @@ import pytest
 from helpers import wrist_postures
 
 from handmodel import anthropometry as anth
-from handmodel.markers import MarkerTrial
-from handmodel.posture import wrist_angles
+from handmodel.motion.posture import wrist_angles
+from handmodel.trials.markers import MarkerTrial
 
 
 @pytest.mark.parametrize("side", ["right", "left"])

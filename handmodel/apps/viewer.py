@@ -1,0 +1,722 @@
+"""Browser view of a trial: the hand model posed per frame, measured and predicted markers.
+
+The scene is a meshcat scene in the palm frame (metres). The hand is drawn from its URDF visuals
+(capsules and the palm box, skin colour) and animated with one keyframe per trial frame; every
+measured marker is a small blue sphere, every predicted fingertip an orange sphere joined by a
+thin dark rod to its measured fingertip. An optional translucent ghost shows a baseline hand.
+
+:func:`write_html` exports a standalone page (opens offline from disk) with a title, a colour
+legend and the per-digit error table as an overlay; :func:`serve` runs a live meshcat server.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import io
+import itertools
+import math
+import string
+import webbrowser
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .. import anthropometry as anth
+from ..errors import DependencyError, HandModelError
+from ..output import check_writable, write_atomic
+
+if TYPE_CHECKING:
+    import meshcat
+
+    from ..hand.model import HandModel
+
+MEASURED_COLOR = 0x0A64FF
+"""Measured skin markers and measured fingertips (saturated blue)."""
+PREDICTED_COLOR = 0xFF7F0E
+"""Model-predicted fingertips (saturated orange)."""
+ERROR_LINE_COLOR = 0x303030
+"""Rod from each predicted fingertip to its measured fingertip."""
+GHOST_COLOR = 0x7F8FA6
+"""Baseline ghost hand (drawn at :data:`GHOST_OPACITY`)."""
+GHOST_OPACITY = 0.3
+DEFAULT_SKIN_COLOR = 0xE3B599
+
+MARKER_RADIUS_M = 0.0025
+MEASURED_TIP_RADIUS_M = 0.0025
+PREDICTED_TIP_RADIUS_M = 0.0035
+ERROR_LINE_RADIUS_M = 0.0006
+
+_VIEW_DIRECTION = (-0.2, 0.6, 0.8)  # camera seen from the hand: proximal, radial, dorsal
+_VIEW_DISTANCE = 1.1  # camera distance / diagonal of the hand's box at the first frame
+_TINY = 1e-6
+_ROOT = "handmodel"
+_TABLE_ROWS = ("model", "baseline", "oracle")
+
+
+def _meshcat():
+    try:
+        import meshcat
+        import meshcat.animation
+        import meshcat.geometry
+        import meshcat.path
+    except ImportError:
+        raise DependencyError("meshcat", "the viewer") from None
+    return meshcat
+
+
+# ---------------------------------------------------------------------------------- data
+def _array(name: str, value: Any, shape: tuple[int | None, ...], allow_nan: bool) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise HandModelError(f"viewer data: {name} is not a numeric array") from None
+    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise HandModelError(f"viewer data: {name} has shape {a.shape}, expected {want}")
+    bad = np.isinf(a) if allow_nan else ~np.isfinite(a)
+    if bad.any():
+        raise HandModelError(
+            f"viewer data: {name} has {int(bad.sum())} "
+            f"{'infinite' if allow_nan else 'non-finite'} value(s)"
+        )
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ViewerData:
+    """Everything the viewer shows of one trial, in the palm frame (metres).
+
+    Attributes:
+        q: (T, 25) joint angles in HandModel joint order.
+        markers_m: (T, M, 3) measured skin markers; NaN marks a gap.
+        marker_labels: the M marker labels.
+        measured_tips_m: (T, 5, 3) measured fingertip markers (thumb .. little); NaN = gap.
+        predicted_tips_m: (T, 5, 3) model-predicted fingertips.
+        rate_hz: frame rate of the trial.
+        title: page title, e.g. ``"S01 - S01.trc"``.
+        error_table: ``{"model": {"digits": {digit: {"mean_mm", "sd_mm", "n"}},
+            "grand_mean_mm": x}, "baseline": ... | None, "oracle": ... | None}``.
+        baseline_q: optional (T, 25) posture of the baseline (ghost) hand.
+    """
+
+    q: np.ndarray
+    markers_m: np.ndarray
+    marker_labels: tuple[str, ...]
+    measured_tips_m: np.ndarray
+    predicted_tips_m: np.ndarray
+    rate_hz: float
+    title: str
+    error_table: dict
+    baseline_q: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        q = _array("q", self.q, (None, 25), allow_nan=False)
+        n = q.shape[0]
+        if n < 1:
+            raise HandModelError("viewer data: the trial has no frames")
+        set_ = object.__setattr__
+        set_(self, "q", q)
+        set_(self, "markers_m", _array("markers_m", self.markers_m, (n, None, 3), True))
+        labels = tuple(str(s) for s in self.marker_labels)
+        if len(labels) != self.markers_m.shape[1]:
+            raise HandModelError(
+                f"viewer data: {len(labels)} marker labels for {self.markers_m.shape[1]} markers"
+            )
+        if len(set(labels)) != len(labels):
+            raise HandModelError("viewer data: marker labels are not unique")
+        set_(self, "marker_labels", labels)
+        set_(
+            self,
+            "measured_tips_m",
+            _array("measured_tips_m", self.measured_tips_m, (n, 5, 3), True),
+        )
+        set_(
+            self,
+            "predicted_tips_m",
+            _array("predicted_tips_m", self.predicted_tips_m, (n, 5, 3), False),
+        )
+        try:
+            rate = float(self.rate_hz)
+        except (TypeError, ValueError):
+            rate = math.nan
+        if not (math.isfinite(rate) and rate > 0):
+            raise HandModelError(
+                f"viewer data: rate_hz must be a positive number, got {self.rate_hz!r}"
+            )
+        set_(self, "rate_hz", rate)
+        set_(self, "title", str(self.title))
+        if not isinstance(self.error_table, Mapping) or not isinstance(
+            self.error_table.get("model"), Mapping
+        ):
+            raise HandModelError("viewer data: error_table needs a 'model' entry")
+        for key in _TABLE_ROWS:
+            entry = self.error_table.get(key)
+            if entry is not None and not (
+                isinstance(entry, Mapping) and isinstance(entry.get("digits", {}), Mapping)
+            ):
+                raise HandModelError(f"viewer data: error_table[{key!r}] has no 'digits' mapping")
+        if self.baseline_q is not None:
+            set_(self, "baseline_q", _array("baseline_q", self.baseline_q, (n, 25), False))
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames T."""
+        return self.q.shape[0]
+
+
+# ---------------------------------------------------------------------------------- scene
+def _rgb_int(rgba: np.ndarray) -> int:
+    r, g, b = (round(float(np.clip(c, 0.0, 1.0)) * 255) for c in rgba[:3])
+    return (r << 16) | (g << 8) | b
+
+
+def _rot_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    t = np.eye(4)
+    t[1:3, 1:3] = [[c, -s], [s, c]]
+    return t
+
+
+_Y_TO_Z = _rot_x(math.pi / 2)  # meshcat cylinders run along y, URDF (coal) ones along z
+
+
+class _HandDrawing:
+    """The visuals of a HandModel grouped by parent joint, posed in the palm frame."""
+
+    def __init__(self, model: HandModel):
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = model
+        try:
+            geom = pin.buildGeomFromUrdfString(model.model, model.urdf, pin.GeometryType.VISUAL)
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError with C++ text
+            raise HandModelError(f"the URDF visuals cannot be read: {exc}") from None
+        self.joints: list[int] = []
+        self.visuals: list[tuple[int, str, Any, np.ndarray, np.ndarray]] = []
+        for obj in geom.geometryObjects:
+            kind = type(obj.geometry).__name__
+            if kind not in ("Cylinder", "Sphere", "Box"):
+                continue
+            j = int(obj.parentJoint)
+            if j not in self.joints:
+                self.joints.append(j)
+            self.visuals.append(
+                (j, obj.name, obj.geometry, obj.placement.homogeneous.copy(), obj.meshColor.copy())
+            )
+        self.data = model.model.createData()
+        self.palm_frame = model.model.getFrameId("palm")
+
+    def joint_names(self) -> list[str]:
+        return [self.model.model.names[j] for j in self.joints]
+
+    def poses(self, q: np.ndarray) -> list[np.ndarray]:
+        """4x4 placement in the palm frame of every joint that carries visuals."""
+        pin = self._pin
+        pin.forwardKinematics(self.model.model, self.data, q)
+        pin.updateFramePlacements(self.model.model, self.data)
+        palm_inv = self.data.oMf[self.palm_frame].inverse()
+        return [(palm_inv * self.data.oMi[j]).homogeneous for j in self.joints]
+
+    def draw(self, vis: meshcat.Visualizer, prefix: str, color: int | None, opacity: float):
+        """Create the meshcat objects under ``prefix/<joint>/<visual>``."""
+        g = _meshcat().geometry
+        for j, name, shape, placement, rgba in self.visuals:
+            kind = type(shape).__name__
+            if kind == "Cylinder":
+                geometry = g.Cylinder(2.0 * float(shape.halfLength), float(shape.radius))
+                placement = placement @ _Y_TO_Z
+            elif kind == "Sphere":
+                geometry = g.Sphere(float(shape.radius))
+            else:
+                geometry = g.Box([2.0 * float(h) for h in shape.halfSide])
+            c = _rgb_int(rgba) if color is None else color
+            if opacity < 1.0:
+                material = g.MeshLambertMaterial(
+                    color=c, opacity=opacity, transparent=True, depthWrite=False
+                )
+            else:
+                material = g.MeshLambertMaterial(color=c)
+            node = vis[f"{prefix}/{self.model.model.names[j]}/{name}"]
+            node.set_object(geometry, material)
+            node.set_transform(placement)
+
+
+def _translation(p: np.ndarray) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, 3] = p
+    return t
+
+
+def _rod(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Transform (without scale) and length of a unit y-cylinder from ``a`` to ``b``."""
+    d = b - a
+    length = float(np.linalg.norm(d))
+    t = _translation((a + b) / 2.0)
+    if length < 1e-9:
+        return t, 0.0
+    y = d / length
+    helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    x = np.cross(y, helper)
+    x /= np.linalg.norm(x)
+    z = np.cross(x, y)
+    t[:3, :3] = np.column_stack([x, y, z])
+    return t, length
+
+
+def _fill_gaps(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) positions with gaps filled from the next valid frame (the last at the end).
+
+    Returns the filled positions and the mask of valid frames.
+    """
+    valid = np.isfinite(points).all(axis=1)
+    out = points.copy()
+    if not valid.any():
+        return np.zeros_like(points), valid
+    idx = np.where(valid)[0]
+    nearest = idx[np.clip(np.searchsorted(idx, np.arange(len(points))), 0, len(idx) - 1)]
+    out[~valid] = points[nearest[~valid]]
+    return out, valid
+
+
+def marker_paths(labels: tuple[str, ...]) -> list[str]:
+    """Scene path of every marker, ``handmodel/markers/<label>`` made safe and unique."""
+    out: list[str] = []
+    for label in labels:
+        safe = "".join(c if c.isalnum() or c in "_-." else "_" for c in label) or "marker"
+        path, n = f"{_ROOT}/markers/{safe}", 1
+        while path in out:
+            n += 1
+            path = f"{_ROOT}/markers/{safe}_{n}"
+        out.append(path)
+    return out
+
+
+def _check_models(model: HandModel, data: ViewerData, baseline_model: HandModel | None) -> None:
+    if model.nq != data.q.shape[1]:
+        raise HandModelError(
+            f"viewer data: q has {data.q.shape[1]} angles; the hand has {model.nq}"
+        )
+    if data.baseline_q is not None and baseline_model is None:
+        raise HandModelError("viewer data has a baseline posture but no baseline model was given")
+
+
+def build_animation(
+    model: HandModel, data: ViewerData, baseline_model: HandModel | None = None
+) -> meshcat.animation.Animation:
+    """The meshcat animation of a trial: one keyframe per trial frame at ``data.rate_hz``.
+
+    Args:
+        model: the subject's hand.
+        data: the trial.
+        baseline_model: optional baseline hand, animated as a ghost in posture
+            ``data.baseline_q`` (``data.q`` if that is None).
+
+    Returns:
+        The animation; clip paths are the scene paths under ``/meshcat/handmodel``.
+    """
+    mc = _meshcat()
+    _check_models(model, data, baseline_model)
+    anim = mc.animation.Animation(default_framerate=data.rate_hz)
+    root = mc.path.Path(("meshcat",))
+    hands = [(f"{_ROOT}/hand", _HandDrawing(model), data.q)]
+    if baseline_model is not None:
+        ghost_q = data.q if data.baseline_q is None else data.baseline_q
+        hands.append((f"{_ROOT}/ghost", _HandDrawing(baseline_model), ghost_q))
+
+    def frame(i: int):
+        return mc.animation.AnimationFrameVisualizer(anim, root, i)
+
+    for prefix, drawing, qs in hands:
+        names = drawing.joint_names()
+        for i, qi in enumerate(qs):
+            f = frame(i)
+            for name, pose in zip(names, drawing.poses(qi)):
+                f[f"{prefix}/{name}"].set_transform(pose)
+
+    def animate_point(path: str, points: np.ndarray) -> None:
+        filled, valid = _fill_gaps(points)
+        for i in range(len(points)):
+            f = frame(i)[path]
+            f.set_transform(_translation(filled[i]))
+            f.set_property("visible", "boolean", bool(valid[i]))
+
+    for k, path in enumerate(marker_paths(data.marker_labels)):
+        animate_point(path, data.markers_m[:, k])
+    for k, digit in enumerate(anth.DIGITS):
+        animate_point(f"{_ROOT}/tips/measured/{digit}", data.measured_tips_m[:, k])
+        animate_point(f"{_ROOT}/tips/predicted/{digit}", data.predicted_tips_m[:, k])
+        filled, valid = _fill_gaps(data.measured_tips_m[:, k])
+        for i in range(data.n_frames):
+            t, length = _rod(data.predicted_tips_m[i, k], filled[i])
+            f = frame(i)[f"{_ROOT}/tips/error/{digit}"]
+            f.set_transform(t)
+            f.set_property("scale", "vector3", [1.0, max(length, _TINY), 1.0])
+            f.set_property("visible", "boolean", bool(valid[i] and length > 0))
+    return anim
+
+
+def _first_valid(points: np.ndarray) -> np.ndarray:
+    filled, _ = _fill_gaps(points)
+    return filled[0]
+
+
+def hand_box(model: HandModel, data: ViewerData) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box (low, high corners, palm frame) of the hand as the page opens.
+
+    The drawn hand at the first frame (its joint origins and predicted fingertips) and the
+    wrist: the markers are left out, because one outlier frame of a noisy recording
+    (markerless keypoints) would make the box, and so the view, many times the hand.
+    """
+    origins = model.joint_origins_in_palm(data.q[0])
+    pts = np.concatenate(
+        [np.array(list(origins.values()), dtype=float).reshape(-1, 3),
+         data.predicted_tips_m[0], np.zeros((1, 3))]
+    )  # fmt: skip
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def camera_placement(model: HandModel, data: ViewerData) -> tuple[np.ndarray, np.ndarray]:
+    """Target and camera offset (palm frame) that frame the hand at the first frame.
+
+    The scene is drawn in the palm frame (z dorsal up), so the view does not depend on the
+    capture system's axes (a lab with y up, caliscope's calibration-board frame, ...).
+    """
+    lo, hi = hand_box(model, data)
+    centre = (lo + hi) / 2.0
+    size = float(np.clip(np.linalg.norm(hi - lo), 0.08, 0.6))
+    offset = np.asarray(_VIEW_DIRECTION, dtype=float)
+    offset = offset * (_VIEW_DISTANCE * size / np.linalg.norm(offset))
+    if getattr(model.params, "side", "right") == "left":  # the radial side of either hand
+        offset[1] = -offset[1]
+    return centre, offset
+
+
+def _set_camera(vis: meshcat.Visualizer, model: HandModel, data: ViewerData) -> None:
+    """Orbit about the hand, seen from dorsal, radial and a little proximal, framing it."""
+    centre, offset = camera_placement(model, data)
+    lo, _ = hand_box(model, data)
+    vis["/Cameras/default"].set_transform(_translation(centre))
+    # the camera's "rotated" frame is y-up: world (x, y, z) -> (x, z, -y)
+    vis["/Cameras/default/rotated/<object>"].set_property(
+        "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+    )
+    grid = np.diag([0.1, 0.1, 0.1, 1.0])
+    grid[2, 3] = float(min(lo[2], -0.05)) - 0.03
+    vis["/Grid"].set_transform(grid)
+    vis["/Axes"].set_property("visible", False)
+    vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
+    vis["/Background"].set_property("bottom_color", [0.78, 0.8, 0.83])
+
+
+def build_scene(
+    model: HandModel,
+    data: ViewerData,
+    vis: meshcat.Visualizer | None = None,
+    baseline_model: HandModel | None = None,
+    play: bool = True,
+) -> meshcat.Visualizer:
+    """Draw a trial into a meshcat visualizer and start its looping animation.
+
+    Args:
+        model: the subject's hand.
+        data: the trial.
+        vis: the visualizer to draw into; a new one (with its own server on 127.0.0.1) if None.
+        baseline_model: optional baseline hand, drawn as a translucent ghost.
+        play: start the animation.
+
+    Returns:
+        The visualizer.
+
+    Raises:
+        DependencyError: meshcat is not installed.
+        HandModelError: the data do not fit the model.
+    """
+    mc = _meshcat()
+    g = mc.geometry
+    _check_models(model, data, baseline_model)
+    anim = build_animation(model, data, baseline_model)
+    if vis is None:
+        vis = _new_visualizer()
+    vis[_ROOT].delete()
+    hand = _HandDrawing(model)
+    hand.draw(vis, f"{_ROOT}/hand", None, 1.0)
+    for name, pose in zip(hand.joint_names(), hand.poses(data.q[0])):
+        vis[f"{_ROOT}/hand/{name}"].set_transform(pose)
+    if baseline_model is not None:
+        ghost = _HandDrawing(baseline_model)
+        ghost.draw(vis, f"{_ROOT}/ghost", GHOST_COLOR, GHOST_OPACITY)
+        q0 = data.q[0] if data.baseline_q is None else data.baseline_q[0]
+        for name, pose in zip(ghost.joint_names(), ghost.poses(q0)):
+            vis[f"{_ROOT}/ghost/{name}"].set_transform(pose)
+
+    def xray(color: int) -> Any:
+        # drawn after the opaque hand and without depth test: markers inside the skin show
+        return g.MeshLambertMaterial(
+            color=color, transparent=True, opacity=1.0, depthTest=False, depthWrite=False
+        )
+
+    def point(path: str, radius: float, color: int, points: np.ndarray) -> None:
+        node = vis[path]
+        node.set_object(g.Sphere(radius), xray(color))
+        node.set_transform(_translation(_first_valid(points)))
+
+    for k, path in enumerate(marker_paths(data.marker_labels)):
+        point(path, MARKER_RADIUS_M, MEASURED_COLOR, data.markers_m[:, k])
+    for k, digit in enumerate(anth.DIGITS):
+        measured = data.measured_tips_m[:, k]
+        point(f"{_ROOT}/tips/measured/{digit}", MEASURED_TIP_RADIUS_M, MEASURED_COLOR, measured)
+        point(
+            f"{_ROOT}/tips/predicted/{digit}",
+            PREDICTED_TIP_RADIUS_M,
+            PREDICTED_COLOR,
+            data.predicted_tips_m[:, k],
+        )
+        rod = vis[f"{_ROOT}/tips/error/{digit}"]
+        rod.set_object(g.Cylinder(1.0, ERROR_LINE_RADIUS_M), xray(ERROR_LINE_COLOR))
+        t, length = _rod(data.predicted_tips_m[0, k], _first_valid(measured))
+        rod.set_transform(t @ np.diag([1.0, max(length, _TINY), 1.0, 1.0]))
+    _set_camera(vis, model, data)
+    vis.set_animation(anim, play=play, repetitions=1_000_000)
+    return vis
+
+
+# ---------------------------------------------------------------------------------- server
+def _new_visualizer(host: str = "127.0.0.1", port: int = 0) -> meshcat.Visualizer:
+    """A visualizer with its own server (:mod:`handmodel.apps.meshcat_server`) on ``host:port``."""
+    from . import meshcat_server
+
+    mc = _meshcat()
+    proc, zmq_url, _ = meshcat_server.start(host, port)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; we print ours
+            window = mc.visualizer.ViewerWindow(zmq_url, start_server=False, server_args=[])
+    except BaseException:
+        meshcat_server.stop(proc)
+        raise
+    window.server_proc = proc
+    return mc.Visualizer(window=window)
+
+
+def close(vis: meshcat.Visualizer) -> None:
+    """Stop the meshcat server a visualizer started and close its socket.
+
+    meshcat 0.3.2's ``Visualizer.close`` is broken (its window has no ``close``); use this.
+    """
+    from . import meshcat_server
+
+    window = vis.window
+    socket = getattr(window, "zmq_socket", None)
+    if socket is not None:
+        socket.close(linger=0)
+    proc = getattr(window, "server_proc", None)
+    if proc is not None:
+        meshcat_server.stop(proc)
+        for stream in (proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
+
+
+def serve(
+    model: HandModel,
+    data: ViewerData,
+    open_browser: bool = True,
+    baseline_model: HandModel | None = None,
+    host: str = "127.0.0.1",
+    port: int = 0,
+) -> meshcat.Visualizer:
+    """Start a live meshcat server showing the trial, and print its URL.
+
+    The server runs in a child process that listens on ``host:port`` only (its control
+    socket on 127.0.0.1); the caller keeps this process alive and calls :func:`close` at the
+    end (the server also stops by itself when this process ends).
+
+    Args:
+        model: the subject's hand.
+        data: the trial.
+        open_browser: open the page in the default browser.
+        baseline_model: optional baseline hand, drawn as a translucent ghost.
+        host: the address to serve the page on (127.0.0.1: this machine only).
+        port: the TCP port; 0 for any free port. A busy port is an error.
+
+    Returns:
+        The visualizer (``vis.url()`` is the page).
+
+    Raises:
+        HandModelError: the port is busy or the address cannot be used.
+    """
+    vis = _new_visualizer(host, port)
+    try:
+        build_scene(model, data, vis, baseline_model)
+    except BaseException:
+        close(vis)
+        raise
+    print(data.title)
+    print(format_error_table(data.error_table))
+    print(f"viewer: {vis.url()}")
+    if open_browser:
+        webbrowser.open(vis.url(), new=2)
+    return vis
+
+
+# ---------------------------------------------------------------------------------- page
+def _cell(entry: Mapping | None, digit: str | None) -> str:
+    if entry is None:
+        return "–"
+    if digit is None:
+        value = entry.get("grand_mean_mm")
+        return "–" if value is None or not math.isfinite(float(value)) else f"{float(value):.1f}"
+    d = (entry.get("digits") or {}).get(digit)
+    if not d or d.get("mean_mm") is None or not math.isfinite(float(d["mean_mm"])):
+        return "–"
+    sd = d.get("sd_mm")
+    if sd is None or not math.isfinite(float(sd)):
+        return f"{float(d['mean_mm']):.1f}"
+    return f"{float(d['mean_mm']):.1f} ({float(sd):.1f})"
+
+
+def _table_columns(table: Mapping) -> list[str]:
+    return [k for k in _TABLE_ROWS if table.get(k) is not None]
+
+
+def _table_digits(table: Mapping) -> list[str]:
+    found = {d for k in _table_columns(table) for d in (table[k].get("digits") or {})}
+    return [d for d in anth.DIGITS if d in found] + sorted(found - set(anth.DIGITS))
+
+
+def format_error_table(table: Mapping) -> str:
+    """The fingertip error table as plain text, mean (SD) mm per digit and the grand mean."""
+    cols = _table_columns(table)
+    rows = [["digit", *cols]]
+    rows += [[d, *(_cell(table[c], d) for c in cols)] for d in _table_digits(table)]
+    rows.append(["grand mean", *(_cell(table[c], None) for c in cols)])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["fingertip error, mean (SD) mm"]
+    lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
+    return "\n".join(lines)
+
+
+def _table_html(table: Mapping) -> str:
+    cols = _table_columns(table)
+    e = html.escape
+    head = "".join(f"<th>{e(c)}</th>" for c in cols)
+    body = []
+    for d in _table_digits(table):
+        cells = "".join(f"<td>{e(_cell(table[c], d))}</td>" for c in cols)
+        body.append(f'<tr><th scope="row">{e(d)}</th>{cells}</tr>')
+    cells = "".join(f"<td>{e(_cell(table[c], None))}</td>" for c in cols)
+    body.append(f'<tr class="grand"><th scope="row">grand mean</th>{cells}</tr>')
+    return (
+        '<table id="hm-errors"><caption>fingertip error, mean (SD) mm</caption>'
+        f"<thead><tr><th>digit</th>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    )
+
+
+def _legend_html(skin: int, ghost: bool) -> str:
+    items = [
+        (MEASURED_COLOR, "measured marker", 1.0),
+        (PREDICTED_COLOR, "predicted fingertip", 1.0),
+        (skin, "model", 1.0),
+    ]
+    if ghost:
+        items.append((GHOST_COLOR, "baseline ghost", 0.5))
+    out = []
+    for color, label, opacity in items:
+        out.append(
+            f'<li><span class="hm-swatch" style="background:#{color:06x};'
+            f'opacity:{opacity}"></span>{html.escape(label)}</li>'
+        )
+    return '<ul id="hm-legend">' + "".join(out) + "</ul>"
+
+
+def _asset(name: str) -> str:
+    return resources.files("handmodel.viewer_assets").joinpath(name).read_text(encoding="utf-8")
+
+
+def page_html(
+    scene_html: str, data: ViewerData, skin_color: int = DEFAULT_SKIN_COLOR, ghost: bool = False
+) -> str:
+    """Wrap meshcat's standalone scene page with the title, legend and error table overlay."""
+    title = html.escape(data.title)
+    overlay = string.Template(_asset("page.html")).substitute(
+        title=title,
+        frames=html.escape(f"{data.n_frames} frames at {data.rate_hz:g} Hz"),
+        legend=_legend_html(skin_color, ghost),
+        table=_table_html(data.error_table),
+    )
+    head = f"<style>\n{_asset('style.css')}\n</style>\n"
+    script = f"<script>\n{_asset('page.js')}\n</script>\n"
+    page = scene_html.replace("<title>MeshCat</title>", f"<title>{title}</title>", 1)
+    i = page.find("</head>")
+    if i < 0:
+        raise HandModelError("meshcat's static page has an unexpected layout (no </head>)")
+    page = page[:i] + head + page[i:]
+    j = page.rfind("</body>")
+    if j < 0:
+        raise HandModelError("meshcat's static page has an unexpected layout (no </body>)")
+    return page[:j] + overlay + script + page[j:]
+
+
+@contextlib.contextmanager
+def _deterministic_uuids():
+    """meshcat names every geometry and material with a time-based uuid1; number them instead."""
+    import uuid
+
+    import meshcat.geometry as mg
+
+    counter = itertools.count(1)
+    original = mg.uuid.uuid1
+    mg.uuid.uuid1 = lambda *args, **kwargs: uuid.UUID(int=next(counter))
+    try:
+        yield
+    finally:
+        mg.uuid.uuid1 = original
+
+
+def write_html(
+    model: HandModel,
+    data: ViewerData,
+    path: str | Path,
+    baseline_model: HandModel | None = None,
+    force: bool = False,
+) -> Path:
+    """Write a standalone HTML page of the trial that opens offline from disk.
+
+    A temporary meshcat server (127.0.0.1) renders the scene; it is stopped before returning.
+
+    Args:
+        model: the subject's hand.
+        data: the trial.
+        path: the output file.
+        baseline_model: optional baseline hand, drawn as a translucent ghost.
+        force: overwrite an existing file.
+
+    Returns:
+        The written path.
+
+    Raises:
+        OutputExistsError: ``path`` exists and ``force`` is false.
+        DependencyError: meshcat is not installed.
+    """
+    check_writable(path, force)
+    _meshcat()
+    _check_models(model, data, baseline_model)
+    vis = _new_visualizer()
+    try:
+        with _deterministic_uuids():  # the same inputs give the same page
+            build_scene(model, data, vis, baseline_model)
+        scene = vis.static_html()
+    finally:
+        close(vis)
+    skins = Counter(_rgb_int(v[4]) for v in _HandDrawing(model).visuals)
+    skin = skins.most_common(1)[0][0] if skins else DEFAULT_SKIN_COLOR
+    page = page_html(scene, data, skin, ghost=baseline_model is not None)
+    return write_atomic(path, page, force=force)

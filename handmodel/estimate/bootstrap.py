@@ -1,0 +1,177 @@
+"""Intervals on every fitted length: a circular block bootstrap over the frames of a trial.
+
+Neighbouring frames are strongly correlated (a hand moves smoothly; keypoint errors persist
+for several frames), so resampling single frames would treat them as independent and give
+intervals that are too narrow. Instead blocks of consecutive frames (about a second,
+:data:`BLOCK_S`) are drawn with replacement until a replicate has as many frames as the trial
+(the circular block bootstrap of Politis and Romano: blocks may wrap from the last frame
+to the first, so that every frame is drawn equally often); the 95 % interval of a length is
+its estimate -/+ a Student quantile times the SD of its replicates (:func:`interval`).
+
+* Keypoint fit: each replicate re-runs the whole estimator (a Huber mean per link), exact.
+* Marker fit (refined or ESM): a full refit per replicate (CMA-ES, ~1.4 s) is too slow, so
+  each replicate starts from the full solution and runs only the local least-squares stage
+  of each digit on the resampled frames, with the palm axes of the full solution. The
+  global search is not repeated (a replicate cannot jump to another basin) and the palm
+  frame is not re-estimated, so these intervals can be narrower than a full refit's;
+  ``scripts/bench_coverage.py`` measures their coverage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .. import anthropometry as anth
+from ..trials.markers import MarkerTrial
+
+BLOCK_S = 1.0
+"""Block length of the bootstrap (seconds of frames)."""
+LEVEL = 0.95
+
+
+def block_rows(
+    n_frames: int, rate_hz: float, replicates: int, seed: int, block_s: float = BLOCK_S
+) -> np.ndarray:
+    """Frame indices (replicates, n_frames) of a circular block bootstrap.
+
+    Args:
+        n_frames: frames of the trial.
+        rate_hz: its frame rate (sets the block length).
+        replicates: number of replicates.
+        seed: seed of the draw.
+        block_s: block length in seconds (at least one frame, at most the trial).
+    """
+    b = int(min(max(1, round(block_s * rate_hz)), n_frames))
+    n_blocks = math.ceil(n_frames / b)
+    rng = np.random.default_rng(seed)
+    starts = rng.integers(0, n_frames, size=(replicates, n_blocks))
+    rows = (starts[..., None] + np.arange(b)).reshape(replicates, -1) % n_frames
+    return rows[:, :n_frames]
+
+
+def block_count(n_frames: int, rate_hz: float, block_s: float = BLOCK_S) -> float:
+    """How many blocks of :func:`block_rows` a trial holds (frames / block length)."""
+    return n_frames / int(min(max(1, round(block_s * rate_hz)), n_frames))
+
+
+def replicate_sd(samples: np.ndarray, n_blocks: float) -> np.ndarray:
+    """The SD of the replicates (axis 0) times ``sqrt(k / (k - 1))`` for a trial of k blocks:
+    the SD a new trial's estimate would have (see :func:`interval`)."""
+    k = max(float(n_blocks), 2.0)
+    return np.nanstd(np.asarray(samples, dtype=float), axis=0) * math.sqrt(k / (k - 1.0))
+
+
+def interval(
+    estimate: np.ndarray, samples: np.ndarray, n_blocks: float, level: float = LEVEL
+) -> np.ndarray:
+    """The interval ``estimate -/+ t * sd``: (..., 2) low and high.
+
+    ``sd`` is the SD of the replicates (axis 0), times ``sqrt(k / (k - 1))`` for a trial of
+    k blocks (a replicate of k blocks drawn from the trial's own k blocks varies less than a
+    new trial would, by ``(k - 1) / k`` in variance, the bootstrap's analogue of the
+    ``n - 1`` of a sample variance); ``t`` is Student's quantile with ``k - 1`` degrees of
+    freedom, because only about k blocks of the trial are independent, so the SD itself is
+    uncertain (with 46 blocks, as caliscope's 46 s, t = 2.01; with 6 blocks t = 2.57).
+    """
+    from scipy.stats import t as student
+
+    k = max(float(n_blocks), 2.0)
+    half = float(student.ppf(0.5 + level / 2.0, k - 1.0)) * replicate_sd(samples, k)
+    est = np.asarray(estimate, dtype=float)
+    return np.stack([est - half, est + half], axis=-1)
+
+
+def keypoint_replicates(trial: MarkerTrial, rows: np.ndarray) -> np.ndarray:
+    """Link lengths (B, 5, 4) of the keypoint fit on each replicate's frames."""
+    from .keypointfit import frame_steps, keypoint_distances, robust_lengths
+
+    dist, _ = keypoint_distances(trial)
+    steps = frame_steps(dist)
+    out = np.empty((rows.shape[0], 5, 4))
+    for i in range(0, rows.shape[0], 50):  # bounded memory on long trials
+        r = rows[i : i + 50]
+        out[i : i + 50] = robust_lengths(dist[r], steps[r])[0]
+    return out
+
+
+def _final_prep(trial: MarkerTrial, result, options):
+    """The fit's converged palm axes: MCP centres of the final solution, two fixed-point steps."""
+    from . import fit as F
+
+    s = 1 if result.params.side == "right" else -1
+    wrist = trial.marker(anth.WRIST_MARKER)
+    chains = {d: trial.chain(d)[:, 1:] for d in anth.DIGITS}
+    prep = F._prepare(wrist, chains, s, options.wrist_depth_m)
+    for _ in range(2):
+        mcp = {}
+        for f in ("index", "middle", "little"):
+            fit = result.digits[f]
+            method = "refined" if fit.skin_model else "esm"
+            cost = F._DigitCost(f, prep, method, options.slide_penalty, options.nail_height_ratio)
+            cost.iterations = 6
+            full = np.full((prep.wrist_centre.shape[0], 4, 3), np.nan)
+            full[cost.valid] = cost.centres(fit.x[None])[0]
+            mcp[f] = full[:, 0]
+        prep = F._prepare(wrist, chains, s, options.wrist_depth_m, mcp)
+    return prep
+
+
+def marker_replicates(trial: MarkerTrial, result, options, rows: np.ndarray) -> np.ndarray:
+    """Link lengths (B, 5, 4) of the marker fit on each replicate, warm-started locally."""
+    from ..hand.landmarks import palm_frame, to_frame
+    from . import fit as F
+
+    prep = _final_prep(trial, result, options)
+    out = np.full((rows.shape[0], 5, 4), np.nan)
+    for b, r in enumerate(rows):
+        sub = F._Prepared(
+            prep.side_sign, prep.wrist_centre[r], prep.rotation[r], prep.back[r],
+            {d: c[r] for d, c in prep.chains.items()},
+        )  # fmt: skip
+        centres = {}
+        for k, d in enumerate(anth.DIGITS):
+            fit = result.digits[d]
+            method = "refined" if fit.skin_model else "esm"
+            f, centres[d] = F._fit_digit(d, sub, method, options, options.seed, start=fit.x)
+            out[b, k, 1:] = [lk.length_m for lk in f.links[1:]]
+        rot, origin = palm_frame(
+            sub.wrist_centre, centres["index"][:, 0], centres["middle"][:, 0],
+            centres["little"][:, 0], sub.side_sign,
+        )  # fmt: skip
+        for k, d in enumerate(anth.DIGITS):
+            base = np.nanmean(to_frame(centres[d][:, 0], rot, origin), axis=0)
+            out[b, k, 0] = np.linalg.norm(base)
+    return out
+
+
+def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, options, progress=None):
+    """Fit (:func:`handmodel.estimate.fit.fit_trial`), then attach 95 % intervals to every length.
+
+    ``options.bootstrap`` replicates are drawn with seed ``options.seed``. The intervals go
+    to each digit's ``links_ci95_m``; the result's ``seconds`` include the bootstrap.
+    """
+    from .fit import combine_trials, fit_trial
+
+    if isinstance(trial, (list, tuple)):
+        trial = combine_trials(list(trial)) if len(trial) > 1 else trial[0]
+    t0 = time.perf_counter()
+    result = fit_trial(trial, subject, side, dataclasses.replace(options, bootstrap=0), progress)
+    rows = block_rows(trial.n_frames, trial.rate_hz, options.bootstrap, options.seed)
+    if result.method == "keypoints":
+        reps = keypoint_replicates(trial, rows)
+    else:
+        reps = marker_replicates(trial, result, options, rows)
+    est = np.array([result.params.digit(d).links_m for d in anth.DIGITS])
+    ci = interval(est, reps, block_count(trial.n_frames, trial.rate_hz))  # (5, 4, 2)
+    digits = {
+        d: dataclasses.replace(
+            result.params.digit(d), links_ci95_m=tuple(map(tuple, ci[k].tolist()))
+        )
+        for k, d in enumerate(anth.DIGITS)
+    }
+    params = result.params.replace(**digits)
+    return dataclasses.replace(result, params=params, seconds=time.perf_counter() - t0)
