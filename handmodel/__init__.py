@@ -23,13 +23,17 @@ from .errors import (
     TrialError,
     UnitsError,
 )
-from .estimate.fit import FitOptions, FitResult, fit_trial
-from .evaluate.evaluation import Evaluation, evaluate
-from .export.urdf import export_mjcf, export_urdf, urdf_to_mjcf
+from .estimate.fit import fit_trial
+from .estimate.result import FitOptions, FitResult
+from .evaluation.accuracy import Evaluation, evaluate
+from .export.mjcf import export_mjcf, urdf_to_mjcf
+from .export.urdf import export_urdf
+from .hand.digit import DigitParameters
 from .hand.model import HandModel
-from .hand.parameters import DigitParameters, HandParameters
+from .hand.parameters import HandParameters
 from .hand.template import parameters_from_urdf, render_urdf
-from .motion.posture import Posture, estimate_posture
+from .motion.ik import estimate_posture
+from .motion.posture import Posture
 from .simulate.synth import (
     GraspSpec,
     SimulatedTrial,
@@ -38,7 +42,8 @@ from .simulate.synth import (
     simulate_grasp,
 )
 from .trials.formats import load_trial, write_trial
-from .trials.markers import MarkerSet, MarkerTrial
+from .trials.markers import MarkerTrial
+from .trials.markerset import MarkerSet
 from .version import __version__
 
 # Documented module paths kept as attributes (README: ``handmodel.ik.solve``,

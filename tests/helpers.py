@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
+from handmodel.hand import anthropometry as anth
+from handmodel.names import DIGIT_JOINTS, DIGITS, WRIST_JOINTS
 
 
 def assert_one_line(exc: pytest.ExceptionInfo, *parts: str) -> str:
@@ -20,8 +21,8 @@ def assert_one_line(exc: pytest.ExceptionInfo, *parts: str) -> str:
 def assert_digit_jacobians_match_differences(kin, rng: np.random.Generator) -> None:
     """Every digit's analytic marker Jacobian of ``kin`` (a MarkerKinematics) equals central
     differences of its marker positions at random postures, and the markers do move."""
-    for d in anth.DIGITS:
-        n = len(anth.DIGIT_JOINTS[d])
+    for d in DIGITS:
+        n = len(DIGIT_JOINTS[d])
         q = rng.uniform(-0.1, 0.9, (6, n))
         _, J = kin.digit_positions_and_jacobian(d, q)
         h = 1e-6
@@ -57,7 +58,7 @@ def wrist_postures(side: str, seed: int, n: int):
     model = HandModel.from_parameters(params)
     rng = np.random.default_rng(seed)
     q = np.zeros((n, model.nq))
-    for name in anth.WRIST_JOINTS:
+    for name in WRIST_JOINTS:
         lo, hi = anth.JOINT_LIMITS_RAD[name]
         q[:, model.q_index(name)] = rng.uniform(0.8 * lo, 0.8 * hi, n)
     s = params.mirror_sign

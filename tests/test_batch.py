@@ -20,13 +20,15 @@ import numpy as np
 import pytest
 from helpers import assert_one_line
 
-from handmodel import anthropometry as anth
-from handmodel.apps.batch import _interval_of, combine, discover
+from handmodel.apps.batch import combine, discover
+from handmodel.apps.batch.subject import _interval_of
 from handmodel.apps.cli import main
 from handmodel.errors import HandModelError
-from handmodel.evaluate import report
-from handmodel.evaluate.evaluation import evaluate
+from handmodel.evaluation import report
+from handmodel.evaluation.accuracy import evaluate
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS
 from handmodel.simulate import synth
 from handmodel.trials.formats import load_trial
 
@@ -133,7 +135,7 @@ def test_table2_pools_every_frame(first, cohort):
     for row in ("model", "baseline", "oracle"):
         expected = report.pooled(evaluations, row)
         got = summary["pooled_fingertip_error_mm"][row]
-        for d in anth.DIGITS:
+        for d in DIGITS:
             assert got[d]["n"] == expected[d][2]
             assert got[d]["mean_mm"] == pytest.approx(expected[d][0], abs=1e-9)
             assert got[d]["sd_mm"] == pytest.approx(expected[d][1], abs=1e-9)
@@ -154,7 +156,7 @@ def test_lengths_csv_holds_every_length(first):
     for s in SUBJECTS:
         data = json.loads((out / "subjects" / s / f"{s}.params.json").read_text())
         mine = [r for r in rows if r["subject"] == s]
-        for d in anth.DIGITS:
+        for d in DIGITS:
             digit = data["digits"][d]
             links = [math.dist(digit["base_in_palm_m"], (0, 0, 0)), *digit["lengths_m"]]
             got = [float(r["length_m"]) for r in mine if r["digit"] == d]

@@ -1,6 +1,6 @@
 """Tests of the block bootstrap behind the 95 % intervals of the fitted lengths.
 
-The coverage of the intervals on simulated cohorts is measured by scripts/bench_coverage.py
+The coverage of the intervals on simulated cohorts is measured by benchmarks/bench_coverage.py
 (docs/results/coverage.md); here only the mechanism, on series whose mean is known.
 """
 
@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from handmodel import anthropometry as anth
 from handmodel.estimate.bootstrap import block_count, block_rows, interval
-from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.result import FitOptions
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS
 from handmodel.simulate import synth
 
 
@@ -61,7 +62,7 @@ def test_marker_fit_intervals_in_the_parameters_json():
     sim = synth.simulate_grasp(truth, rng, spec=spec, skin=synth.SkinArtefacts(gaps=False))
     result = fit_trial(sim.trial, options=FitOptions(method="esm", bootstrap=6, restarts=0))
     p = result.params
-    for d in anth.DIGITS:
+    for d in DIGITS:
         ci = np.array(p.digit(d).links_ci95_m)
         assert ci.shape == (4, 2) and np.all(ci[:, 0] <= ci[:, 1])
         assert np.all(ci[1:, 1] - ci[1:, 0] < 3e-3)  # millimetres, not centimetres

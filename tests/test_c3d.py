@@ -19,8 +19,8 @@ from helpers import assert_one_line
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from handmodel.anthropometry import DIGITS, REQUIRED_MARKERS, digit_markers
 from handmodel.errors import TrialError, TrialWarning
+from handmodel.names import DIGITS, REQUIRED_MARKERS, digit_markers
 from handmodel.trials import c3d
 from handmodel.trials.formats import load_trial, write_c3d
 from handmodel.trials.markers import MarkerTrial

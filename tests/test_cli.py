@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.apps.cli import main
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS
 from handmodel.trials.formats import load_trial, write_trial
 
 RING = ("RING_MCP", "RING_PIP", "RING_DIP", "RING_TIP")
@@ -274,7 +274,7 @@ def test_fit_writes_params_and_urdf(pipeline, files):
     model = HandModel.from_urdf(models / "S01.urdf")
     assert model.params == params and params.subject == "S01" and params.side == "right"
     truth = HandParameters.load(files["trial"].with_name("S01.truth.json"))
-    for d in anth.DIGITS:  # a sanity bound, not the accuracy bar (that is a benchmark)
+    for d in DIGITS:  # a sanity bound, not the accuracy bar (that is a benchmark)
         err = np.subtract(params.digit(d).lengths_m, truth.digit(d).lengths_m)
         assert np.abs(err).max() < 0.005, (d, err)
 
@@ -283,10 +283,10 @@ def test_evaluate_json_and_table_agree(pipeline):
     data = json.loads((pipeline["out"] / "S01.eval.json").read_text())
     assert data["subject"] == "S01"
     for row in ("model", "baseline", "oracle"):
-        assert set(data[row]["digits"]) == set(anth.DIGITS)
+        assert set(data[row]["digits"]) == set(DIGITS)
         for cell in data[row]["digits"].values():
             assert {"mean_mm", "sd_mm", "n"} <= set(cell) and cell["n"] > 0
-        means = [data[row]["digits"][d]["mean_mm"] for d in anth.DIGITS]
+        means = [data[row]["digits"][d]["mean_mm"] for d in DIGITS]
         assert data[row]["grand_mean_mm"] == pytest.approx(np.mean(means), rel=1e-12)
     rows = {}
     for line in pipeline["evaluate"].splitlines():
@@ -297,7 +297,7 @@ def test_evaluate_json_and_table_agree(pipeline):
     for row, m in rows.items():
         assert float(m.group(3)) == pytest.approx(data[row]["grand_mean_mm"], abs=0.01)
         cells = re.findall(r"(\d+\.\d+) \((\d+\.\d+)\)", m.group(2))
-        for d, (mean, sd) in zip(anth.DIGITS, cells):
+        for d, (mean, sd) in zip(DIGITS, cells):
             assert float(mean) == pytest.approx(data[row]["digits"][d]["mean_mm"], abs=0.01)
             assert float(sd) == pytest.approx(data[row]["digits"][d]["sd_mm"], abs=0.01)
     assert data["oracle"]["grand_mean_mm"] < data["baseline"]["grand_mean_mm"]
@@ -346,7 +346,7 @@ def test_export_urdf_and_mjcf_from_params(pipeline, tmp_path, capsys):
     mujoco = pytest.importorskip("mujoco")
     m = mujoco.MjModel.from_xml_path(str(tmp_path / "x.mjcf"))
     sites = {m.site(i).name for i in range(m.nsite)}
-    assert {f"{d}_tip" for d in anth.DIGITS} <= sites
+    assert {f"{d}_tip" for d in DIGITS} <= sites
     assert m.njnt == 25
 
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.apps.cli import main
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS
 
 SUBJECTS = [f"S{i:02d}" for i in range(1, 6)]
 CELL = re.compile(r"^(\d+\.\d) \((\d+\.\d)\)$")
@@ -78,14 +78,14 @@ def test_every_mjcf_compiles_in_mujoco(listed):
     for sid, path in mjcfs.items():
         m = mujoco.MjModel.from_xml_path(str(path))
         tips = [n for n in (m.site(i).name for i in range(m.nsite)) if n.endswith("_tip")]
-        assert sorted(tips) == sorted(f"{d}_tip" for d in anth.DIGITS), sid
+        assert sorted(tips) == sorted(f"{d}_tip" for d in DIGITS), sid
         assert m.njnt == 25
         # at q = 0 the MJCF's tips sit where the subject's URDF puts them (relative to the palm)
         data = mujoco.MjData(m)
         mujoco.mj_forward(m, data)
         palm = m.body("palm").id
         R, o = data.xmat[palm].reshape(3, 3), data.xpos[palm]
-        got = np.array([R.T @ (data.site(f"{d}_tip").xpos - o) for d in anth.DIGITS])
+        got = np.array([R.T @ (data.site(f"{d}_tip").xpos - o) for d in DIGITS])
         urdf = HandModel.from_urdf(path.with_name(f"{sid}.urdf"))
         np.testing.assert_allclose(got, urdf.fingertips(np.zeros(25)), atol=1e-6)
 
@@ -98,7 +98,7 @@ def test_every_params_file_loads(listed, demo_dir):
         assert p.subject == sid and p.side == "right"
         truth = HandParameters.load(demo_dir / "trials" / f"{sid}.truth.json")
         assert truth.subject == sid and truth.source == "synth"
-        for d in anth.DIGITS:  # a sanity bound only; accuracy is a benchmark
+        for d in DIGITS:  # a sanity bound only; accuracy is a benchmark
             err = np.subtract(p.digit(d).lengths_m, truth.digit(d).lengths_m)
             assert np.abs(err).max() < 0.005, (sid, d, err)
 
@@ -125,7 +125,7 @@ def _table(text: str) -> dict[str, list[str]]:
 def test_table2_markdown(demo_dir):
     rows = _table((demo_dir / "table2.md").read_text(encoding="utf-8"))
     head = rows.pop("hand model")
-    assert head[:5] == list(anth.DIGITS)
+    assert head[:5] == list(DIGITS)
     paper = rows["proposed (ESM), paper"]
     assert paper[:5] == ["n/a", "2.2 (2.5)", "3.6 (3.2)", "3.1 (2.8)", "1.8 (1.5)"]
     assert paper[5] == "2.7"
@@ -146,7 +146,7 @@ def test_table2_rows_pool_the_subject_evaluations(demo_dir):
     for key, label in labels.items():
         (row,) = [r for r in rows if r.startswith(label)]
         means = []
-        for k, d in enumerate(anth.DIGITS):
+        for k, d in enumerate(DIGITS):
             cells = [e[key]["digits"][d] for e in evals]
             n = sum(c["n"] for c in cells)
             mean = sum(c["mean_mm"] * c["n"] for c in cells) / n

@@ -1,4 +1,4 @@
-"""Tests of handmodel.evaluate.evaluation: the JSON shape, exact cases, and the ranking of hands."""
+"""Tests of handmodel.evaluation.accuracy: the JSON shape, exact cases, and the ranking of hands."""
 
 from __future__ import annotations
 
@@ -8,10 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.estimate.fit import fit_trial
-from handmodel.evaluate.evaluation import evaluate, format_table, oracle_markers
+from handmodel.evaluation.accuracy import evaluate, format_table, oracle_markers
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS, JOINT_NAMES, REQUIRED_MARKERS
 from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
@@ -35,14 +36,14 @@ def noisy_eval():
 
 def _check_summary(summary: dict) -> None:
     for block in (summary, summary["tip_left_out"]):
-        assert set(anth.DIGITS) == set(block["digits"])
-        for d in anth.DIGITS:
+        assert set(DIGITS) == set(block["digits"])
+        for d in DIGITS:
             cell = block["digits"][d]
             assert {"mean_mm", "sd_mm", "n", "median_mm", "p95_mm"} <= set(cell)
             assert isinstance(cell["n"], int) and not isinstance(cell["n"], bool)
         assert isinstance(block["grand_mean_mm"], float)
-    assert set(summary["tip_left_out"]["coupling"]) == set(anth.DIGITS)
-    assert set(anth.REQUIRED_MARKERS) <= set(summary["marker_residual_median_mm"])
+    assert set(summary["tip_left_out"]["coupling"]) == set(DIGITS)
+    assert set(REQUIRED_MARKERS) <= set(summary["marker_residual_median_mm"])
 
 
 def test_json_shape(noisy_eval):
@@ -66,7 +67,7 @@ def test_oracle_on_artefact_free_data_is_exact(side):
     per-frame error is the distance between the IK's tip marker and the measured one."""
     sim = synth.simulate_cohort(1, 5, side, SPEC, SkinArtefacts.none())[0]
     ev = evaluate(sim.trial, sim.truth, truth=sim.truth)
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert ev.oracle.digits[d].mean_mm <= 0.1
         assert ev.oracle.digits[d].n == sim.trial.n_frames
     tips = ev.oracle.posture.tips_in_palm_m
@@ -92,7 +93,7 @@ def test_a_longer_phalanx_misses_the_tip(clean):
 def test_fixed_coupling_is_stated(clean):
     ev = evaluate(clean.trial, clean.truth, coupling=2 / 3)
     data = ev.to_dict()
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert data["model"]["tip_left_out"]["coupling"][d] == [0.0, pytest.approx(2 / 3)]
     q = ev.model.strict_posture.q
     pip = q[:, ev.model.strict_posture.joint_names.index("middle_pip_flex")]
@@ -120,14 +121,14 @@ def test_format_table_shows_the_numbers(noisy_eval):
     data = ev.to_dict()
     lines = format_table(data).splitlines()
     assert len(lines) == 8
-    assert all(d in lines[0] for d in anth.DIGITS)
+    assert all(d in lines[0] for d in DIGITS)
     for k, row in enumerate(ROWS * 2):
         fields = lines[1 + k].split()
         block = data[row] if k < 3 else data[row]["tip_left_out"]
         assert fields[0] == row + ("*" if k >= 3 else "")
         assert float(fields[-1]) == pytest.approx(block["grand_mean_mm"], abs=0.005)
         means = [float(f) for f in fields[1:-1:2]]
-        assert means == pytest.approx([block["digits"][d]["mean_mm"] for d in anth.DIGITS],
+        assert means == pytest.approx([block["digits"][d]["mean_mm"] for d in DIGITS],
                                       abs=0.005)  # fmt: skip
     assert len(format_table({**data, "oracle": None}).splitlines()) == 6
 
@@ -136,7 +137,7 @@ def test_format_table_shows_the_numbers(noisy_eval):
 def test_digit_error_statistics_are_the_closed_form():
     """Protects ``DigitError.of``: NaN frames dropped; mean, population SD, median and the
     95th percentile (linear interpolation) of 1, 2, ..., 20 mm in closed form."""
-    from handmodel.evaluate.evaluation import DigitError
+    from handmodel.evaluation.accuracy import DigitError
 
     e = np.concatenate([[np.nan], np.arange(1.0, 21.0), [np.nan, np.inf]])
     got = DigitError.of(e)
@@ -155,14 +156,14 @@ def test_digit_error_statistics_are_the_closed_form():
 
 
 def _summary(frames_not_converged):
-    from handmodel.evaluate.evaluation import DigitError, ErrorSummary
+    from handmodel.evaluation.accuracy import DigitError, ErrorSummary
 
-    cells = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(anth.DIGITS, (9, 1, 2, 3, 4))}
-    strict = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(anth.DIGITS, (10, 2, 4, 6, 8))}
+    cells = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(DIGITS, (9, 1, 2, 3, 4))}
+    strict = {d: DigitError(m, 0.5, 10, m, m + 1) for d, m in zip(DIGITS, (10, 2, 4, 6, 8))}
     return ErrorSummary(
         name="model", source="fit:refined", digits=cells, grand_mean_mm=3.8,
         grand_mean_fingers_mm=2.5, error_mm=None, predicted_tips_m=None, tip_left_out=strict,
-        coupling={d: (0.0, 0.5) for d in anth.DIGITS}, marker_residual_mm={"WRIST": 1.0},
+        coupling={d: (0.0, 0.5) for d in DIGITS}, marker_residual_mm={"WRIST": 1.0},
         frames_not_converged=frames_not_converged,
     )  # fmt: skip
 
@@ -187,7 +188,7 @@ def _posture(converged):
 
     rng = np.random.default_rng(7)
     T = 40
-    names = tuple(reversed(anth.JOINT_NAMES))  # the order of q is the posture's own
+    names = tuple(reversed(JOINT_NAMES))  # the order of q is the posture's own
     q = rng.uniform(-0.3, 0.3, (T, len(names)))
     col = {n: k for k, n in enumerate(names)}
     valid = np.ones((T, 5), dtype=bool)
@@ -210,13 +211,13 @@ def test_measured_coupling_fits_the_line_over_measured_converged_frames():
     from PIP, the thumb's IP from its MCP flexion) over the frames where the digit was
     measured and the IK converged; the published 2/3 through the origin for a digit with
     fewer than 3 such frames or a proximal range below 10 degrees; every digit present."""
-    from handmodel.evaluate.evaluation import measured_coupling
+    from handmodel.evaluation.accuracy import measured_coupling
 
     converged = np.ones(40, dtype=bool)
     converged[20:23] = False
     posture, lines = _posture(converged)
     got = measured_coupling(posture)
-    assert list(got) == list(anth.DIGITS)
+    assert list(got) == list(DIGITS)
     assert got["thumb"] == (0.0, pytest.approx(2 / 3))
     assert got["index"] == (0.0, pytest.approx(2 / 3))
     for f, ab in lines.items():
@@ -238,7 +239,7 @@ def test_frame_blocks_of_a_long_trial():
     """Protects the blocks of an evaluation without postures: the whole trial up to
     ``WHOLE_FRAMES`` frames (or with postures), else blocks of ``CHUNK_FRAMES`` whose short
     last one (under half a block) joins its neighbour."""
-    from handmodel.evaluate.evaluation import CHUNK_FRAMES, WHOLE_FRAMES, _frame_chunks
+    from handmodel.evaluation.accuracy import CHUNK_FRAMES, WHOLE_FRAMES, _frame_chunks
 
     assert (CHUNK_FRAMES, WHOLE_FRAMES) == (2048, 8192)
     for n in (1, 500, 8192):
@@ -252,9 +253,8 @@ def test_frame_blocks_of_a_long_trial():
 def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
     """Protects the options of the tip-left-out IK: the caller's (every field), its fingertip
     markers excluded and the measured coupling, as when the IK is run directly with them."""
-    from handmodel.evaluate.evaluation import evaluate_hand
-    from handmodel.motion.ik import IKOptions
-    from handmodel.motion.posture import estimate_posture
+    from handmodel.evaluation.accuracy import evaluate_hand
+    from handmodel.motion.ik import IKOptions, estimate_posture
 
     trial = clean.trial  # 180 frames: streams of one frame differ from the default's three
     hand = HandParameters.from_buchholz(clean.truth.hand_length_m, clean.truth.hand_breadth_m)
@@ -262,8 +262,8 @@ def test_the_tip_left_out_ik_runs_with_the_callers_options(clean):
             "cost_tolerance": 1e-4, "weights": {"INDEX_PIP": 2.0}, "exclude": ("RING_DIP",),
             "stream_frames": 1, "stream_iterations": 1}  # fmt: skip
     summary = evaluate_hand(trial, hand, "model", options=IKOptions(**base))
-    tips = tuple(f"{d.upper()}_TIP" for d in anth.DIGITS)
-    direct = estimate_posture(trial, hand, anth.JOINT_NAMES, IKOptions(
+    tips = tuple(f"{d.upper()}_TIP" for d in DIGITS)
+    direct = estimate_posture(trial, hand, JOINT_NAMES, IKOptions(
         **{**base, "exclude": ("RING_DIP", *tips)}, coupling=summary.coupling))  # fmt: skip
     np.testing.assert_array_equal(summary.strict_posture.q, direct.q)
     np.testing.assert_array_equal(summary.strict_posture.converged, direct.converged)
@@ -275,16 +275,16 @@ def test_the_summary_holds_the_measured_coupling_and_the_tip_left_out_errors(noi
     errors): the coupling fitted to its own all-marker posture (``measured_coupling``), and
     per frame the distance (mm) of each predicted fingertip marker of the tip-left-out IK
     from the measured one, NaN where the digit was not measured."""
-    from handmodel.evaluate.evaluation import measured_coupling
+    from handmodel.evaluation.accuracy import measured_coupling
 
     _, ev = noisy_eval
     for summary in (ev.model, ev.baseline, ev.oracle):
         want = measured_coupling(summary.posture)
-        assert list(summary.coupling) == list(anth.DIGITS)
-        for d in anth.DIGITS:
+        assert list(summary.coupling) == list(DIGITS)
+        for d in DIGITS:
             assert summary.coupling[d] == pytest.approx(want[d], abs=1e-12), d
         strict = summary.strict_posture
-        cols = [strict.model_labels.index(f"{d.upper()}_TIP") for d in anth.DIGITS]
+        cols = [strict.model_labels.index(f"{d.upper()}_TIP") for d in DIGITS]
         dist = np.linalg.norm(strict.model_markers_in_palm_m[:, cols] - strict.tips_in_palm_m,
                               axis=-1) * 1000.0  # fmt: skip
         got = summary.tip_left_out_error_mm
@@ -292,7 +292,7 @@ def test_the_summary_holds_the_measured_coupling_and_the_tip_left_out_errors(noi
         np.testing.assert_array_equal(np.isnan(got), ~strict.valid)
         np.testing.assert_allclose(got[strict.valid], dist[strict.valid], atol=1e-9)
     # the measured lines are not the published 2/3 through the origin
-    assert any(abs(ev.model.coupling[d][1] - 2 / 3) > 0.01 for d in anth.DIGITS)
+    assert any(abs(ev.model.coupling[d][1] - 2 / 3) > 0.01 for d in DIGITS)
 
 
 def test_an_evaluation_without_postures_runs_the_ik_on_each_block(clean, monkeypatch):
@@ -301,9 +301,8 @@ def test_an_evaluation_without_postures_runs_the_ik_on_each_block(clean, monkeyp
     markers, tip left out) runs on each block of ``CHUNK_FRAMES`` frames, and the statistics
     are those of the errors of the IK run here on each block alone, pooled over the blocks;
     with them, on the whole trial, whose postures the summary keeps."""
-    from handmodel.evaluate import evaluation as E
-    from handmodel.motion.ik import IKOptions
-    from handmodel.motion.posture import estimate_posture
+    from handmodel.evaluation import accuracy as E
+    from handmodel.motion.ik import IKOptions, estimate_posture
 
     monkeypatch.setattr(E, "CHUNK_FRAMES", 64)
     monkeypatch.setattr(E, "WHOLE_FRAMES", 64)
@@ -324,20 +323,20 @@ def test_an_evaluation_without_postures_runs_the_ik_on_each_block(clean, monkeyp
     calls.clear()
     got = E.evaluate_hand(trial, hand, "model", keep_postures=False)
     assert calls == [64, 64, 52] * 2
-    tips = tuple(f"{d.upper()}_TIP" for d in anth.DIGITS)
+    tips = tuple(f"{d.upper()}_TIP" for d in DIGITS)
     strict_options = IKOptions(exclude=tips, coupling=got.coupling)
     err, serr, not_converged = [], [], 0
     for a, b in ((0, 64), (64, 128), (128, 180)):
         block = trial.slice_frames(a, b)
         for options, out in ((None, err), (strict_options, serr)):
-            post = estimate_posture(block, hand, anth.JOINT_NAMES, options)
+            post = estimate_posture(block, hand, JOINT_NAMES, options)
             cols = [post.model_labels.index(t) for t in tips]
             out.append(np.where(post.valid, post.residuals_m[:, cols] * 1000.0, np.nan))
             if options is None:
                 not_converged += int((~post.converged).sum())
     assert got.frames_not_converged == not_converged
     for which, e in (("digits", np.concatenate(err)), ("tip_left_out", np.concatenate(serr))):
-        for k, d in enumerate(anth.DIGITS):
+        for k, d in enumerate(DIGITS):
             x = e[:, k][np.isfinite(e[:, k])]
             cell = getattr(got, which)[d]
             assert cell.n == x.size == trial.n_frames

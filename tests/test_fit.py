@@ -7,9 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.errors import FitError
-from handmodel.estimate.fit import FitOptions, combine_trials, fit_trial, infer_side
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.markerfit import combine_trials
+from handmodel.estimate.result import FitOptions, infer_side
+from handmodel.hand import anthropometry as anth
+from handmodel.names import DIGITS, FINGERS, WRIST_MARKER, digit_markers
 from handmodel.simulate.synth import (
     GraspSpec,
     SkinArtefacts,
@@ -28,7 +31,7 @@ def phalanx_errors_mm(params, truth) -> np.ndarray:
     return np.array(
         [
             np.subtract(params.digit(d).lengths_m, truth.digit(d).lengths_m) * 1000
-            for d in anth.DIGITS
+            for d in DIGITS
         ]
     )
 
@@ -42,7 +45,7 @@ def test_noise_free_trials_recover_every_phalanx(side):
     for i in range(3):
         truth = sample_subject(rng, f"S{i + 1:02d}", side)
         truth = truth.replace(wrist_depth_m=FitOptions().wrist_depth_m)
-        for d in anth.DIGITS:
+        for d in DIGITS:
             truth = truth.with_digit(d, tip_height_m=ratio * truth.digit(d).marker_depths_m[2])
         sim = simulate_grasp(truth, rng, spec=SHORT, skin=SkinArtefacts.none())
         result = fit_trial(sim.trial)
@@ -55,7 +58,7 @@ def test_noise_free_trials_recover_every_phalanx(side):
 def test_noise_free_depths_and_mcp_centres_match_the_truth():
     sim = simulate_cohort(1, seed=5, spec=SHORT, skin=SkinArtefacts.none())[0]
     result = fit_trial(sim.trial, options=FitOptions(method="esm"))
-    for d in anth.FINGERS:
+    for d in FINGERS:
         fit, true = result.params.digit(d), sim.truth.digit(d)
         np.testing.assert_allclose(fit.marker_depths_m, true.marker_depths_m, atol=2e-4)
     # the MCP row in the palm frame: only the wrist depth prior may shift it, and rigidly
@@ -92,7 +95,7 @@ def test_occluding_one_marker_in_a_fifth_of_the_frames_barely_moves_the_lengths(
     diff = np.abs(
         [
             np.subtract(gapped.params.digit(d).lengths_m, full.params.digit(d).lengths_m)
-            for d in anth.DIGITS
+            for d in DIGITS
         ]
     )
     assert diff.max() < 2e-4, diff * 1000
@@ -105,7 +108,7 @@ def test_still_hand_is_reported_not_silently_fitted():
     trial = dataclasses.replace(sim.trial, positions_m=np.repeat(still, 60, axis=0))
     result = fit_trial(trial)
     assert any("moves too little" in w for w in result.warnings)
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert not result.digits[d].identifiable
         assert all(not link.constrained for link in result.digits[d].links)
         np.testing.assert_allclose(
@@ -194,7 +197,7 @@ def test_skin_model_is_kept_only_where_the_skin_slides():
     sim = simulate_cohort(1, seed=6, spec=SHORT, skin=quiet)[0]
     result = fit_trial(sim.trial)
     assert not any(fit.skin_model for fit in result.digits.values())
-    for d in anth.DIGITS:  # the ESM solution, in the palm frame of one more pass
+    for d in DIGITS:  # the ESM solution, in the palm frame of one more pass
         fit, esm = result.params.digit(d), result.esm.params.digit(d)
         assert fit.lengths_m == esm.lengths_m and fit.marker_depths_m == esm.marker_depths_m
         np.testing.assert_allclose(fit.base_in_palm_m, esm.base_in_palm_m, atol=1e-5)
@@ -217,20 +220,20 @@ def test_marker_offsets_along_the_digit_are_estimated_with_the_along_option():
     def moved(sim):
         pos, labels = sim.trial.positions_m.copy(), list(sim.trial.labels)
         z = np.broadcast_to([0.0, 0.0, 1.0], (pos.shape[0], 3))
-        for k, d in enumerate(anth.FINGERS, start=1):
+        for k, d in enumerate(FINGERS, start=1):
             c = sim.centres_in_palm_m[:, k]
             t = joint_tangents(c, flexion_axis(d, c, z), z, sim.truth.digit(d).tip_height_m)
             t_lab = np.einsum("tij,tkj->tki", sim.palm_rotation, t * shift[None, :, None])
-            for j, label in enumerate(anth.digit_markers(d)[:3]):
+            for j, label in enumerate(digit_markers(d)[:3]):
                 pos[:, labels.index(label)] += t_lab[:, j]
         return sim.trial.with_positions(pos)
 
     trials = [moved(grasp), moved(cal)]
-    fingers = [d for d in anth.DIGITS if d != "thumb"]
+    fingers = [d for d in DIGITS if d != "thumb"]
     errors = {}
     for sd in (0.0, 0.002):
         params = fit_trial(trials, options=FitOptions(along_prior_sd_m=sd)).params
-        errors[sd] = phalanx_errors_mm(params, grasp.truth)[[anth.DIGITS.index(d) for d in fingers]]
+        errors[sd] = phalanx_errors_mm(params, grasp.truth)[[DIGITS.index(d) for d in fingers]]
     assert errors[0.0][:, 0].min() > 1.5, errors[0.0]
     assert np.abs(errors[0.002]).max() < 0.8, errors[0.002]
 
@@ -250,7 +253,7 @@ def test_the_reported_cost_is_cost_1_of_the_reported_link_spread():
 def test_the_per_frame_geometry_is_computed_in_bounded_chunks_of_frames(monkeypatch):
     """Chunked over frames, the centres of every frame are those of one pass over the whole
     trial, and no call sees more frames than the chunk allows (the memory bound)."""
-    import handmodel.estimate.fit as fit_mod
+    import handmodel.estimate.markerfit as fit_mod
 
     sim = simulate_cohort(1, seed=2, spec=SHORT, skin=SkinArtefacts(gaps=False))[0]
     whole = fit_trial(sim.trial, options=FitOptions(method="esm", max_frames=10_000))
@@ -273,7 +276,7 @@ def test_a_least_squares_pass_evaluates_the_cost_at_most_its_cap():
     evaluations, each with at most one forward-difference Jacobian (one row per parameter and
     one at the point), counted by the cost itself. Subject 3's little finger needs more than
     the cap when uncapped (490 rows measured), so the bound is reached, not idle."""
-    from handmodel.estimate.fit import POLISH_MAX_EVALUATIONS
+    from handmodel.estimate.markerfit import POLISH_MAX_EVALUATIONS
 
     sim = simulate_cohort(1, seed=3, spec=SHORT)[0]
     result = fit_trial(sim.trial)
@@ -286,13 +289,13 @@ def test_the_palm_from_markers_is_not_filled_but_from_centres_it_is():
     """Protects ``fit._prepare``'s gap filling (a sampled survivor of ``make mutation``
     filled the markers' gaps too): from the MCP markers, a frame missing one has no palm frame
     (its digits wait for the centres); from the MCP centres, the rigid palm fills it."""
-    from handmodel.estimate.fit import _prepare
+    from handmodel.estimate.markerfit import _prepare
 
     sim = simulate_cohort(1, seed=4, spec=GraspSpec(duration_s=0.5), skin=SkinArtefacts.none())[0]
     trial = sim.trial
-    wrist = trial.marker(anth.WRIST_MARKER)
-    chains = {d: np.stack([trial.marker(m) for m in anth.digit_markers(d)], axis=1)
-              for d in anth.DIGITS}  # fmt: skip
+    wrist = trial.marker(WRIST_MARKER)
+    chains = {d: np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
+              for d in DIGITS}  # fmt: skip
     chains["index"][5, 0] = np.nan  # INDEX_MCP occluded in frame 5
     s = sim.truth.mirror_sign
     from_markers = _prepare(wrist, chains, s, 0.02)

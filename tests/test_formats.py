@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from helpers import assert_one_line
 
-from handmodel.anthropometry import REQUIRED_MARKERS
 from handmodel.errors import MissingMarkerError, OutputExistsError, TrialError, UnitsError
+from handmodel.names import REQUIRED_MARKERS
 from handmodel.trials.formats import (
     load_trial,
     read_c3d,

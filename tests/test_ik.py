@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 from helpers import assert_one_line
 
-from handmodel import anthropometry as anth
 from handmodel.apps.cli import main
-from handmodel.evaluate.evaluation import oracle_markers
+from handmodel.evaluation.accuracy import oracle_markers
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.markermodel import MarkerKinematics, MarkerModel
 from handmodel.hand.model import HandModel
-from handmodel.motion.ik import IKOptions, mot_text, solve, write_ik
+from handmodel.motion.ik import IKOptions, solve
+from handmodel.motion.motionfile import mot_text, write_ik
+from handmodel.names import DIGIT_JOINTS, DIGITS, digit_markers
 from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
@@ -82,7 +84,7 @@ def test_a_wild_marker_barely_moves_the_others(noisy):
 def test_joint_limits_are_bounds(clean):
     """Markers posed beyond a joint's limit: the IK holds that joint at the limit."""
     sim, _ = clean
-    q = {d: _true_q(sim, anth.DIGIT_JOINTS[d]) for d in anth.DIGITS}
+    q = {d: _true_q(sim, DIGIT_JOINTS[d]) for d in DIGITS}
     _, hi = anth.JOINT_LIMITS_RAD["index_dip_flex"]
     q["index"] = q["index"].copy()
     q["index"][:, 3] = hi + 0.3
@@ -120,7 +122,7 @@ def test_ik_postures_agree_in_pinocchio_mujoco_and_yourdfpy(noisy, tmp_path):
     """The IK's angles posed in three simulators give the same marker frames (1e-6 m)."""
     mujoco = pytest.importorskip("mujoco")
     yourdfpy = pytest.importorskip("yourdfpy")
-    from handmodel.export.urdf import urdf_to_mjcf
+    from handmodel.export.mjcf import urdf_to_mjcf
 
     sim, post = noisy
     model = HandModel.from_parameters(sim.truth)
@@ -148,7 +150,7 @@ def test_ik_postures_agree_in_pinocchio_mujoco_and_yourdfpy(noisy, tmp_path):
             x = robot.get_transform(frame_to=f, frame_from="palm")[:3, 3]
             assert np.linalg.norm(x - ref[t, k]) < 1e-6, ("yourdfpy", f, t)
     # rigid markers (the tips): the URDF frames are the IK's exact marker positions
-    tips = [post.model_labels.index(anth.digit_markers(d)[3]) for d in anth.DIGITS]
+    tips = [post.model_labels.index(digit_markers(d)[3]) for d in DIGITS]
     step = max(1, len(post.q) // 15)
     np.testing.assert_allclose(ref[:, tips], post.model_markers_in_palm_m[::step][:, tips],
                                atol=1e-6)  # fmt: skip
@@ -270,7 +272,7 @@ def test_a_heavily_damped_step_turns_the_palm_down_the_gradient_in_the_lab_frame
     from handmodel.estimate.scaling import keypoint_hand
     from handmodel.motion.posture import closed_form_posture
     from handmodel.trials.formats import load_trial
-    from handmodel.trials.markersets import builtin_markerset
+    from handmodel.trials.markerset import builtin_markerset
 
     data = Path(__file__).parent / "data" / "caliscope_left_frames" / "xyz_frames_10_29_left.csv"
     trial = load_trial(data, markerset=builtin_markerset("mediapipe"), side="left", rate_hz=15.0)

@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.estimate.scaling import keypoint_hand
 from handmodel.hand.markermodel import MarkerKinematics
 from handmodel.motion import ik
 from handmodel.motion.ik import IKOptions, _Problem, _rodrigues, solve
 from handmodel.motion.posture import closed_form_posture
+from handmodel.names import DIGIT_JOINTS, DIGITS, FINGERS
 from handmodel.trials.formats import load_trial
-from handmodel.trials.markersets import builtin_markerset
+from handmodel.trials.markerset import builtin_markerset
 
 DATA = Path(__file__).parent / "data" / "caliscope_left_frames" / "xyz_frames_10_29_left.csv"
 
@@ -50,8 +50,8 @@ def test_the_defaults_converge_where_gauss_newton_needs_more_than_30_iterations(
     # 1e-5 of it) and little left to gain: 300 more iterations lower no frame's cost by 0.1 %
     # (measured: at most 1.1e-4; the angles may still drift in a flat direction, a nearly
     # straight thumb's axial rotation by up to some degrees)
-    q = {d: post.q[:, [post.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
-         for d in anth.DIGITS}  # fmt: skip
+    q = {d: post.q[:, [post.joint_names.index(n) for n in DIGIT_JOINTS[d]]]
+         for d in DIGITS}  # fmt: skip
     more = ik._solve_frames(prob, q, post.palm_rotation, post.palm_origin_m, idx, 300)
     assert np.all(more[3] >= post.cost * (1 - 1e-3))
 
@@ -62,7 +62,7 @@ def _flexion_first(hand):
 
     tilt = np.array([0.1, -0.15, 0.05])
     digits = {}
-    for d in anth.FINGERS:
+    for d in FINGERS:
         axes = [tuple((a + tilt * (k + 1) / 4) / np.linalg.norm(a + tilt * (k + 1) / 4))
                 for k, a in enumerate(np.array(standard_axes(d, hand.mirror_sign)))]  # fmt: skip
         digits[d] = dataclasses.replace(hand.digit(d), mcp_flexion_first=True,

@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
 from handmodel.hand.model import HandModel
+from handmodel.names import DIGIT_JOINTS, DIGITS, WRIST_JOINTS
 from handmodel.simulate import synth
 
 SKIN = {d: {"compression_m_per_rad": [-0.001, -0.0005, 0.0003],
             "excursion_m_per_rad": [0.003, 0.002, 0.001],
-            "bend_ref_rad": [0.1, 0.2, 0.05]} for d in anth.DIGITS}  # fmt: skip
+            "bend_ref_rad": [0.1, 0.2, 0.05]} for d in DIGITS}  # fmt: skip
 
 
 def _mixed(params) -> MarkerModel:
@@ -50,10 +50,10 @@ def test_whole_hand_jacobians_match_finite_differences(side, kind):
     if kind == "mixed":  # the digits do not all share one structure
         assert len(kin._groups) > 2
     rng = np.random.default_rng(2)
-    q = {d: rng.uniform(-0.1, 0.9, (5, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    q = {d: rng.uniform(-0.1, 0.9, (5, len(DIGIT_JOINTS[d]))) for d in DIGITS}
     ev = kin.evaluate(q)
     h = 1e-6
-    for d in anth.DIGITS:
+    for d in DIGITS:
         pos, J = ev[d]
         n = q[d].shape[1]
         assert J.shape == (5, len(kin.labels(d)), 3, n)
@@ -65,7 +65,7 @@ def test_whole_hand_jacobians_match_finite_differences(side, kind):
         np.testing.assert_allclose(J, np.stack(fd, axis=-1), atol=1e-8, err_msg=(kind, d))
         assert np.abs(J).max() > 0.03
         # a digit's markers do not depend on the other digits' angles
-        other = next(x for x in anth.DIGITS if x != d)
+        other = next(x for x in DIGITS if x != d)
         moved = kin.evaluate({**q, other: q[other] + 0.1}, jacobian=False)[d][0]
         np.testing.assert_array_equal(moved, pos)
 
@@ -83,16 +83,16 @@ def test_rigid_markers_of_every_kind_match_pinocchio(side):
     kin = MarkerKinematics(hand)
     rng = np.random.default_rng(6)
     qs = model.random_configuration(rng, 8)
-    qs[:, [model.q_index(j) for j in anth.WRIST_JOINTS]] = 0.0  # forearm = palm frame
-    q = {d: qs[:, [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    qs[:, [model.q_index(j) for j in WRIST_JOINTS]] = 0.0  # forearm = palm frame
+    q = {d: qs[:, [model.q_index(j) for j in DIGIT_JOINTS[d]]] for d in DIGITS}
     ev = kin.evaluate(q)
     checked = 0
     for t in range(len(qs)):
         pin.computeJointJacobians(model.model, model.data, qs[t])
         pin.framesForwardKinematics(model.model, model.data, qs[t])
-        for d in anth.DIGITS:
+        for d in DIGITS:
             cols = [model.model.joints[model.model.getJointId(j)].idx_v
-                    for j in anth.DIGIT_JOINTS[d]]  # fmt: skip
+                    for j in DIGIT_JOINTS[d]]  # fmt: skip
             for k, lab in enumerate(kin.labels(d)):
                 if not markers[lab].rigid:
                     continue

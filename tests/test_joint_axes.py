@@ -14,14 +14,16 @@ import numpy as np
 import pytest
 from helpers import assert_digit_jacobians_match_differences
 
-from handmodel import anthropometry as anth
 from handmodel.errors import ModelError, ParameterError
+from handmodel.hand import anthropometry as anth
+from handmodel.hand.digit import DigitParameters
 from handmodel.hand.kinematics import digit_fk, rot_z, standard_axes
 from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
 from handmodel.hand.model import HandModel
-from handmodel.hand.parameters import DigitParameters, HandParameters
+from handmodel.hand.parameters import HandParameters
 from handmodel.hand.template import _joints, check_urdf, parameters_from_urdf, render_urdf
 from handmodel.motion.ik import solve
+from handmodel.names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, WRIST_JOINTS, digit_markers
 from handmodel.simulate import synth
 from handmodel.trials.markers import MarkerTrial
 
@@ -39,7 +41,7 @@ def _tilted(side: str, seed: int = 5, flexion_first: bool = True) -> HandParamet
     rng = np.random.default_rng(seed)
     right = synth.sample_subject(np.random.default_rng(11), "S", "right")
     digits = {}
-    for d in anth.DIGITS:
+    for d in DIGITS:
         p = right.digit(d)
         axes = []
         for a in standard_axes(d, 1):
@@ -83,8 +85,8 @@ def test_the_defaults_are_the_standard_chain():
         s = hand.mirror_sign
         explicit = hand.replace(**{d: dataclasses.replace(
             hand.digit(d), joint_axes=standard_axes(d, s),
-            joint_rpy_rad=((0.0, 0.0, 0.0),) * len(anth.DIGIT_JOINTS[d]),
-        ) for d in anth.DIGITS})  # fmt: skip
+            joint_rpy_rad=((0.0, 0.0, 0.0),) * len(DIGIT_JOINTS[d]),
+        ) for d in DIGITS})  # fmt: skip
         assert _joints(render_urdf(explicit), "") == _joints(render_urdf(hand), "")
         assert _joints(render_urdf(_tilted(side)), "") != _joints(render_urdf(hand), "")
 
@@ -96,8 +98,8 @@ def test_digit_fk_agrees_with_pinocchio(tilted):
     qs = model.random_configuration(np.random.default_rng(4), 12)
     tips = model.fingertips(qs)
     moved = 0.0
-    for k, d in enumerate(anth.DIGITS):
-        cols = [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]
+    for k, d in enumerate(DIGITS):
+        cols = [model.q_index(j) for j in DIGIT_JOINTS[d]]
         centres, frames = digit_fk(d, hand.digit(d), qs[:, cols], hand.mirror_sign)
         np.testing.assert_allclose(centres[:, 3], tips[:, k], atol=1e-9, err_msg=d)
         links = (
@@ -148,19 +150,19 @@ def test_marker_jacobians_match_finite_differences_and_pinocchio(tilted):
     assert_digit_jacobians_match_differences(kin, np.random.default_rng(1))
     full = HandModel.from_parameters(hand.replace(markers=markers))
     qs = full.random_configuration(np.random.default_rng(6), 4)
-    qs[:, [full.q_index(j) for j in anth.WRIST_JOINTS]] = 0.0  # forearm = palm frame
-    q = {d: qs[:, [full.q_index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    qs[:, [full.q_index(j) for j in WRIST_JOINTS]] = 0.0  # forearm = palm frame
+    q = {d: qs[:, [full.q_index(j) for j in DIGIT_JOINTS[d]]] for d in DIGITS}
     ev = kin.evaluate(q)
     for t in range(len(qs)):
         pin.computeJointJacobians(full.model, full.data, qs[t])
         pin.framesForwardKinematics(full.model, full.data, qs[t])
-        for d in anth.DIGITS:
+        for d in DIGITS:
             single = kin.digit_positions_and_jacobian(d, q[d][t])
             np.testing.assert_allclose(ev[d][0][t], single[0], atol=1e-12)
             np.testing.assert_allclose(ev[d][1][t], single[1], atol=1e-12)
             cols = [full.model.joints[full.model.getJointId(j)].idx_v
-                    for j in anth.DIGIT_JOINTS[d]]  # fmt: skip
-            lab = anth.digit_markers(d)[3]
+                    for j in DIGIT_JOINTS[d]]  # fmt: skip
+            lab = digit_markers(d)[3]
             k = kin.labels(d).index(lab)
             fid = full.model.getFrameId(f"marker_{lab}")
             np.testing.assert_allclose(ev[d][0][t, k], full.data.oMf[fid].translation,
@@ -174,7 +176,7 @@ def test_mujoco_and_yourdfpy_pose_the_tilted_urdf_like_pinocchio(tilted):
     our MJCF export) and yourdfpy, puts every marker frame where Pinocchio does (1e-6 m)."""
     mujoco = pytest.importorskip("mujoco")
     yourdfpy = pytest.importorskip("yourdfpy")
-    from handmodel.export.urdf import urdf_to_mjcf
+    from handmodel.export.mjcf import urdf_to_mjcf
 
     hand, model = tilted
     qs = model.random_configuration(np.random.default_rng(8), 5)
@@ -210,8 +212,8 @@ def test_ik_recovers_the_angles_of_a_tilted_hand(tilted):
     post = solve(trial, hand)
     assert post.converged.all()
     assert np.nanmax(post.residuals_m) < 1e-6
-    cols = [post.joint_names.index(j) for d in anth.DIGITS for j in anth.DIGIT_JOINTS[d]]
-    want = np.concatenate([q[d] for d in anth.DIGITS], axis=1)
+    cols = [post.joint_names.index(j) for d in DIGITS for j in DIGIT_JOINTS[d]]
+    want = np.concatenate([q[d] for d in DIGITS], axis=1)
     np.testing.assert_allclose(post.q[:, cols], want, atol=1e-5)
 
 
@@ -220,13 +222,13 @@ def _known_motion(hand, T=20, seed=9):
     by a known palm pose: (trial, angles per digit)."""
     kin = MarkerKinematics(hand)
     rng = np.random.default_rng(seed)
-    lo = np.array([anth.JOINT_LIMITS_RAD[j][0] for j in anth.JOINT_NAMES])
-    hi = np.array([anth.JOINT_LIMITS_RAD[j][1] for j in anth.JOINT_NAMES])
+    lo = np.array([anth.JOINT_LIMITS_RAD[j][0] for j in JOINT_NAMES])
+    hi = np.array([anth.JOINT_LIMITS_RAD[j][1] for j in JOINT_NAMES])
     phase = np.sin(np.linspace(0, np.pi, T))[:, None]
     mid, half = (lo + hi) / 2, 0.3 * (hi - lo)
     q_all = mid + half * phase * rng.uniform(-1, 1, len(lo))
-    q = {d: q_all[:, [anth.JOINT_NAMES.index(j) for j in anth.DIGIT_JOINTS[d]]]
-         for d in anth.DIGITS}  # fmt: skip
+    q = {d: q_all[:, [JOINT_NAMES.index(j) for j in DIGIT_JOINTS[d]]]
+         for d in DIGITS}  # fmt: skip
     labels, pos = kin.positions(q)
     R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     R = R * np.sign(np.linalg.det(R)) @ rot_z(np.linspace(0.0, 0.2, T))  # (T, 3, 3), moving
@@ -254,8 +256,8 @@ def test_cli_exports_and_poses_a_tilted_hand(tilted, tmp_path):
     names = lines[lines.index("endheader") + 1].split("\t")
     table = np.array([[float(v) for v in line.split("\t")]
                       for line in lines[lines.index("endheader") + 2:]])  # fmt: skip
-    for d in anth.DIGITS:
-        for k, j in enumerate(anth.DIGIT_JOINTS[d]):
+    for d in DIGITS:
+        for k, j in enumerate(DIGIT_JOINTS[d]):
             np.testing.assert_allclose(table[:, names.index(j)], np.degrees(q[d][:, k]),
                                        atol=1e-3, err_msg=j)  # fmt: skip
 

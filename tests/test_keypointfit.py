@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.apps.cli import main
 from handmodel.errors import FitError
-from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.keypointfit import huber_location
+from handmodel.estimate.result import FitOptions
 from handmodel.hand.kinematics import rpy_matrix
+from handmodel.names import DIGITS, digit_markers
 from handmodel.simulate import synth
 from handmodel.trials.formats import write_trial
 
@@ -26,11 +27,11 @@ def _sim(side: str = "right", seed: int = 4) -> synth.SimulatedTrial:
 
 
 def _true_links(truth) -> np.ndarray:
-    return np.array([truth.digit(d).links_m for d in anth.DIGITS])
+    return np.array([truth.digit(d).links_m for d in DIGITS])
 
 
 def _fitted_links(params) -> np.ndarray:
-    return np.array([params.digit(d).links_m for d in anth.DIGITS])
+    return np.array([params.digit(d).links_m for d in DIGITS])
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
@@ -41,7 +42,7 @@ def test_rigid_bones_noise_free_give_their_lengths(side):
     assert result.method == "keypoints" and p.side == side
     # every link, the base joints' positions in the palm frame, to 0.01 mm
     np.testing.assert_allclose(_fitted_links(p), _true_links(sim.truth), atol=1e-5)
-    for d in anth.DIGITS:
+    for d in DIGITS:
         np.testing.assert_allclose(
             p.digit(d).base_in_palm_m, sim.truth.digit(d).base_in_palm_m, atol=1e-5
         )
@@ -73,7 +74,7 @@ def test_noise_and_outlier_frames_are_down_weighted():
     pos = trial.positions_m.copy()
     rng = np.random.default_rng(2)
     bad = rng.choice(trial.n_frames, size=int(0.15 * trial.n_frames), replace=False)
-    tips = [trial.index(anth.digit_markers(d)[3]) for d in anth.DIGITS]
+    tips = [trial.index(digit_markers(d)[3]) for d in DIGITS]
     throw = rng.normal(size=(bad.size, 5, 3))
     pos[bad[:, None], tips] += 0.012 * throw / np.linalg.norm(throw, axis=-1, keepdims=True)
     pos[5:9, trial.index("RING_DIP")] = np.nan  # a gap: those ring frames are dropped
@@ -118,7 +119,7 @@ def test_cli_fit_markerset_keypoints_writes_intervals(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "method keypoints" in printed and "95% CI mm" in printed
     data = json.loads((out / "K01.params.json").read_text())
-    for d in anth.DIGITS:
+    for d in DIGITS:
         digit = data["digits"][d]
         assert digit["marker_depths_m"] == [0.0, 0.0, 0.0]
         ci = np.array(digit["links_ci95_m"])

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from helpers import assert_digit_jacobians_match_differences, assert_one_line
 
-from handmodel import anthropometry as anth
 from handmodel.errors import ParameterError
 from handmodel.hand.kinematics import digit_fk
 from handmodel.hand.landmarks import to_frame
@@ -22,13 +21,22 @@ from handmodel.hand.markermodel import (
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
 from handmodel.hand.template import render_urdf
+from handmodel.names import (
+    DIGIT_JOINTS,
+    DIGITS,
+    FINGERS,
+    REQUIRED_MARKERS,
+    WRIST_JOINTS,
+    WRIST_MARKER,
+    digit_markers,
+)
 from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
 
 def _q_by_digit(sim):
     return {
-        d: sim.q[:, [sim.joint_names.index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS
+        d: sim.q[:, [sim.joint_names.index(j) for j in DIGIT_JOINTS[d]]] for d in DIGITS
     }
 
 
@@ -44,7 +52,7 @@ def test_reproduces_the_simulators_markers(side, artefacts):
     labels, pos = MarkerKinematics(sim.truth, markers).positions(_q_by_digit(sim))
     measured = to_frame(sim.trial.positions_m, sim.palm_rotation, sim.palm_origin_m)
     cols = [sim.trial.labels.index(lab) for lab in labels]
-    assert set(labels) == set(anth.REQUIRED_MARKERS)
+    assert set(labels) == set(REQUIRED_MARKERS)
     np.testing.assert_allclose(pos, measured[:, cols], atol=1e-12)
     if artefacts:  # the skin terms matter: without them the markers are off by millimetres
         plain = MarkerKinematics(sim.truth).positions(_q_by_digit(sim))[1]
@@ -110,7 +118,7 @@ def test_jacobian_matches_finite_differences(side):
     truth = synth.sample_subject(np.random.default_rng(7), "S", side)
     skin = {d: {"compression_m_per_rad": [-0.001, -0.0005, 0.0003],
                 "excursion_m_per_rad": [0.003, 0.002, 0.001],
-                "bend_ref_rad": [0.1, 0.2, 0.05]} for d in anth.DIGITS}  # fmt: skip
+                "bend_ref_rad": [0.1, 0.2, 0.05]} for d in DIGITS}  # fmt: skip
     rng = np.random.default_rng(1)
     for markers in (None, MarkerModel.from_parameters(truth).with_skin_terms(skin)):
         assert_digit_jacobians_match_differences(MarkerKinematics(truth, markers), rng)
@@ -128,15 +136,15 @@ def test_rigid_markers_and_jacobians_match_pinocchio(side):
     rng = np.random.default_rng(5)
     for _ in range(10):
         q = model.random_configuration(rng)
-        q[[model.q_index(j) for j in anth.WRIST_JOINTS]] = 0.0
+        q[[model.q_index(j) for j in WRIST_JOINTS]] = 0.0
         pin.computeJointJacobians(model.model, model.data, q)
         pin.framesForwardKinematics(model.model, model.data, q)
-        for d in anth.DIGITS:
-            names = anth.DIGIT_JOINTS[d]
+        for d in DIGITS:
+            names = DIGIT_JOINTS[d]
             qd = q[[model.q_index(j) for j in names]]
             pos, J = kin.digit_positions_and_jacobian(d, qd)
-            k = kin.labels(d).index(anth.digit_markers(d)[3])
-            fid = model.model.getFrameId(f"marker_{anth.digit_markers(d)[3]}")
+            k = kin.labels(d).index(digit_markers(d)[3])
+            fid = model.model.getFrameId(f"marker_{digit_markers(d)[3]}")
             np.testing.assert_allclose(pos[k], model.data.oMf[fid].translation, atol=1e-9)
             Jp = pin.getFrameJacobian(model.model, model.data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
             cols = [model.model.joints[model.model.getJointId(j)].idx_v for j in names]
@@ -148,7 +156,7 @@ def test_urdf_frames_are_the_rest_posture(right_params):
     hand = synth.sample_subject(np.random.default_rng(2), "S", "right")
     model = HandModel.from_parameters(hand)
     labels, pos = MarkerKinematics(hand).positions(
-        {d: np.zeros(len(anth.DIGIT_JOINTS[d])) for d in anth.DIGITS}
+        {d: np.zeros(len(DIGIT_JOINTS[d])) for d in DIGITS}
     )
     for lab, p in zip(labels, pos):
         np.testing.assert_allclose(model.frame_in_palm(np.zeros(25), f"marker_{lab}")[:3, 3], p,
@@ -158,7 +166,7 @@ def test_urdf_frames_are_the_rest_posture(right_params):
     q = np.zeros(25)
     q[model.q_index("index_pip_flex")] = 1.2
     exact = MarkerKinematics(hand).digit_positions(
-        "index", q[[model.q_index(j) for j in anth.DIGIT_JOINTS["index"]]]
+        "index", q[[model.q_index(j) for j in DIGIT_JOINTS["index"]]]
     )
     frame = model.frame_in_palm(q, "marker_INDEX_PIP")[:3, 3]
     assert np.linalg.norm(frame - exact[1]) > 1e-3
@@ -172,7 +180,7 @@ def test_marker_frames_agree_across_simulators(side):
     yourdfpy = pytest.importorskip("yourdfpy")
     import io
 
-    from handmodel.export.urdf import urdf_to_mjcf
+    from handmodel.export.mjcf import urdf_to_mjcf
 
     hand = synth.sample_subject(np.random.default_rng(9), "S", side)
     model = HandModel.from_parameters(hand)
@@ -215,8 +223,8 @@ def test_each_skin_term_alone_moves_the_marker_by_its_rate_times_the_bend(side):
     plain = MarkerModel.from_parameters(hand)
     bend = np.linspace(0.2, 1.4, 5)
     ref = 0.3
-    for d in anth.DIGITS:
-        n = len(anth.DIGIT_JOINTS[d])
+    for d in DIGITS:
+        n = len(DIGIT_JOINTS[d])
         q = np.zeros((5, n))
         q[:, 3 if d == "thumb" else 2] = bend  # thumb MCP flexion, finger PIP: alone
         c, fr = digit_fk(d, hand.digit(d), q, hand.mirror_sign)
@@ -226,7 +234,7 @@ def test_each_skin_term_alone_moves_the_marker_by_its_rate_times_the_bend(side):
         for term, rate, direction in (("compression_m_per_rad", -0.002, depth_dir),
                                       ("excursion_m_per_rad", 0.003, along_dir)):  # fmt: skip
             skin = {dd: {"compression_m_per_rad": [0.0] * 3, "excursion_m_per_rad": [0.0] * 3,
-                         "bend_ref_rad": [0.0, ref, 0.0]} for dd in anth.DIGITS}  # fmt: skip
+                         "bend_ref_rad": [0.0, ref, 0.0]} for dd in DIGITS}  # fmt: skip
             skin[d][term] = [0.0, rate, 0.0]
             after = MarkerKinematics(hand, plain.with_skin_terms(skin)).digit_positions(d, q)
             expect = rate * (bend - ref)[:, None] * direction
@@ -239,12 +247,12 @@ def test_digit_placements_are_the_markers_on_that_digits_links(right_params):
     model = MarkerModel.from_parameters(right_params)
     links = {
         "thumb": ("thumb_metacarpal", "thumb_proximal", "thumb_distal"),
-        **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in anth.FINGERS},
+        **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in FINGERS},
     }
     for d, own in links.items():
         expect = tuple(p for p in model.placements if p.link in own)
         assert model.digit_placements(d) == expect and len(expect) == 4
-    assert [p.label for p in model.placements if p.link == "palm"] == [anth.WRIST_MARKER]
+    assert [p.label for p in model.placements if p.link == "palm"] == [WRIST_MARKER]
     for not_a_digit in ("", "palm", "XXXX"):
         assert model.digit_placements(not_a_digit) == ()
 
@@ -258,7 +266,7 @@ def test_rigid_markers_sit_at_their_offset_in_their_links_frame(side):
     base = MarkerModel.from_parameters(hand)
     rng = np.random.default_rng(4)
     extra = []
-    for d in anth.DIGITS:
+    for d in DIGITS:
         for k, link in enumerate(("thumb_metacarpal", "thumb_proximal", "thumb_distal")
                                  if d == "thumb" else
                                  (f"{d}_proximal", f"{d}_middle", f"{d}_distal")):  # fmt: skip
@@ -268,8 +276,8 @@ def test_rigid_markers_sit_at_their_offset_in_their_links_frame(side):
     model = HandModel.from_parameters(hand)
     kin = MarkerKinematics(hand, markers)
     qs = model.random_configuration(np.random.default_rng(5), 6)
-    qs[:, [model.q_index(j) for j in anth.WRIST_JOINTS]] = 0.0  # forearm = palm frame
-    q = {d: qs[:, [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    qs[:, [model.q_index(j) for j in WRIST_JOINTS]] = 0.0  # forearm = palm frame
+    q = {d: qs[:, [model.q_index(j) for j in DIGIT_JOINTS[d]]] for d in DIGITS}
     labels, pos = kin.positions(q)
     for t, qt in enumerate(qs):
         for p in extra:
@@ -290,9 +298,9 @@ def test_chain_fk_is_digit_fk_with_each_joints_axis(side):
     hand = synth.sample_subject(np.random.default_rng(6), "S", side)
     rng = np.random.default_rng(1)
     h = 1e-6
-    for d in anth.DIGITS:
+    for d in DIGITS:
         p = hand.digit(d)
-        n = len(anth.DIGIT_JOINTS[d])
+        n = len(DIGIT_JOINTS[d])
         q = rng.uniform(-0.2, 0.8, (4, n))
         centres, frames, axes, _ = chain_fk(d, p, q, hand.mirror_sign)
         c_ref, f_ref = digit_fk(d, p, q, hand.mirror_sign)
@@ -317,8 +325,8 @@ def test_a_skin_marker_turns_by_its_blend_of_the_joints_bend(side, blend):
     hand = synth.sample_subject(np.random.default_rng(7), "S", side)
     rng = np.random.default_rng(2)
     theta = np.linspace(0.1, 1.3, 4)
-    for d in anth.DIGITS:
-        n = len(anth.DIGIT_JOINTS[d])
+    for d in DIGITS:
+        n = len(DIGIT_JOINTS[d])
         base = MarkerModel.from_parameters(hand)
         offsets = {}
         out = []
@@ -337,7 +345,7 @@ def test_a_skin_marker_turns_by_its_blend_of_the_joints_bend(side, blend):
             part = q.copy()
             part[:, j] = blend * theta
             c, fr = digit_fk(d, hand.digit(d), part, hand.mirror_sign)
-            lab = anth.digit_markers(d)[k]
+            lab = digit_markers(d)[k]
             expect = c[:, k] + fr[:, k] @ offsets[lab]
             np.testing.assert_allclose(pos[:, labels.index(lab)], expect, atol=1e-12,
                                        err_msg=lab)  # fmt: skip
@@ -356,10 +364,10 @@ def test_digits_that_pair_up_are_evaluated_together_as_each_alone():
     kin = MarkerKinematics(hand, markers)
     assert sorted(len(g.digits) for g in kin._groups) == [1, 2, 2]
     rng = np.random.default_rng(0)
-    q = {d: rng.uniform(-0.1, 0.9, (3, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    q = {d: rng.uniform(-0.1, 0.9, (3, len(DIGIT_JOINTS[d]))) for d in DIGITS}
     together = kin.evaluate(q)
-    assert set(together) == set(anth.DIGITS)
-    for d in anth.DIGITS:
+    assert set(together) == set(DIGITS)
+    for d in DIGITS:
         pos, J = kin.digit_positions_and_jacobian(d, q[d])
         assert pos.shape[1] == (3 if d in ("ring", "little") else 4)
         np.testing.assert_allclose(together[d][0], pos, atol=1e-15, err_msg=d)

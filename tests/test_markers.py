@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 from helpers import assert_one_line
 
-from handmodel.anthropometry import REQUIRED_MARKERS
 from handmodel.errors import MissingMarkerError, TrialError, UnitsError
-from handmodel.trials.markers import MarkerSet, MarkerTrial, canonical_label, validate_trial
+from handmodel.names import REQUIRED_MARKERS
+from handmodel.trials.labels import canonical_label
+from handmodel.trials.markers import MarkerTrial, validate_trial
+from handmodel.trials.markerset import MarkerSet
 
 # Rest positions (metres) of a plausible right hand, palm frame: x distal, y radial, z dorsal.
 # Wrist to middle fingertip is 0.093 + 0.050 + 0.030 + 0.023 = 0.196 m.

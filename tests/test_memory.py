@@ -1,6 +1,6 @@
 """Long trials in bounded memory (issue 14, item 10): no second copy of the positions, the
 outlier tests in blocks with the same result as one pass, the fit's frame budget, the
-evaluation's IK in blocks. The 200k-frame figures are measured by scripts/bench_memory.py."""
+evaluation's IK in blocks. The 200k-frame figures are measured by benchmarks/bench_memory.py."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
+from handmodel.names import DIGITS
 from handmodel.trials.formats import load_trial, write_trc
-from handmodel.trials.markers import DEFAULT_LABELS, MarkerTrial
+from handmodel.trials.labels import DEFAULT_LABELS
+from handmodel.trials.markers import MarkerTrial
 
 
 def _moving_hand(n_frames: int, seed: int = 0) -> MarkerTrial:
@@ -134,7 +135,7 @@ def test_a_trial_handed_over_is_not_copied_and_becomes_read_only():
 
 
 def test_thin_frames_keeps_every_kth_frame_at_its_time():
-    from handmodel.estimate.fit import thin_frames
+    from handmodel.estimate.markerfit import thin_frames
 
     trial = _moving_hand(1001)
     same, note = thin_frames(trial, 1001)
@@ -148,7 +149,9 @@ def test_thin_frames_keeps_every_kth_frame_at_its_time():
 
 
 def test_a_fit_over_the_frame_budget_fits_the_thinned_trial_and_says_so():
-    from handmodel.estimate.fit import FitOptions, fit_trial, thin_frames
+    from handmodel.estimate.fit import fit_trial
+    from handmodel.estimate.markerfit import thin_frames
+    from handmodel.estimate.result import FitOptions
     from handmodel.simulate.synth import GraspSpec, simulate_study
 
     sim = simulate_study(1, seed=3, spec=GraspSpec(duration_s=8.0, rate_hz=100.0))[0][0]
@@ -157,17 +160,17 @@ def test_a_fit_over_the_frame_budget_fits_the_thinned_trial_and_says_so():
     thinned, note = thin_frames(sim.trial, 400)
     direct = fit_trial(thinned, options=options)
     assert note in result.warnings and note not in direct.warnings
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert result.params.digit(d).lengths_m == direct.params.digit(d).lengths_m
     # and it is the truth's hand to within what 2 s of a grasp allow
-    for d in anth.DIGITS:
+    for d in DIGITS:
         np.testing.assert_allclose(
             result.params.digit(d).lengths_m, sim.truth.digit(d).lengths_m, atol=0.004
         )
 
 
 def test_the_evaluation_in_blocks_is_that_of_the_whole_trial(monkeypatch):
-    from handmodel.evaluate import evaluation as E
+    from handmodel.evaluation import accuracy as E
     from handmodel.motion.ik import IKOptions
     from handmodel.simulate.synth import GraspSpec, simulate_cohort
 
@@ -183,14 +186,14 @@ def test_the_evaluation_in_blocks_is_that_of_the_whole_trial(monkeypatch):
     blocks = E.evaluate_hand(sim.trial, sim.truth, "oracle", options=options, keep_postures=False)
     assert blocks.error_mm is None and blocks.posture is None  # nothing per frame kept
     assert blocks.frames_not_converged == whole.frames_not_converged
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert blocks.coupling[d] == pytest.approx(whole.coupling[d], abs=1e-6)
     # within the IK's own convergence tolerance (IKOptions.tolerance, 1 um): the IK's
     # closed-form starts of frames with gaps and of its retried frames look back to earlier
     # frames of the same run, which a block cuts short
     tol = options.tolerance * 1e3
     for which in ("digits", "tip_left_out"):
-        for d in anth.DIGITS:
+        for d in DIGITS:
             a, b = getattr(whole, which)[d], getattr(blocks, which)[d]
             assert a.n == b.n
             for f in ("mean_mm", "sd_mm", "median_mm", "p95_mm"):

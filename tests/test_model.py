@@ -8,15 +8,16 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.errors import ModelError
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.kinematics import digit_fk
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGIT_JOINTS, DIGITS, FINGERS, JOINT_NAMES, WRIST_JOINTS
 
 CHAIN_ORIGINS = {
     "thumb": ("thumb_cmc_flex", "thumb_mcp_flex", "thumb_ip_flex", "thumb_tip"),
-    **{f: (f"{f}_mcp_abd", f"{f}_pip_flex", f"{f}_dip_flex", f"{f}_tip") for f in anth.FINGERS},
+    **{f: (f"{f}_mcp_abd", f"{f}_pip_flex", f"{f}_dip_flex", f"{f}_tip") for f in FINGERS},
 }
 
 
@@ -24,7 +25,7 @@ def _irregular(side: str) -> HandParameters:
     """A hand whose numbers are not the Buchholz ratios (every digit perturbed)."""
     rng = np.random.default_rng(42)
     p = HandParameters.from_buchholz(0.1873, 0.0838, side="right", subject="irregular")
-    for d in anth.DIGITS:
+    for d in DIGITS:
         dp = p.digit(d)
         lengths = tuple(v * (1 + rng.uniform(-0.08, 0.08)) for v in dp.lengths_m)
         base = tuple(v + rng.uniform(-0.002, 0.002) for v in dp.base_in_palm_m)
@@ -50,7 +51,7 @@ def test_nq_and_joint_names(models, which):
     m = models[which]
     assert m.nq == 25 and m.model.nq == 25 and m.model.nv == 25
     assert len(m.joint_names) == 25
-    assert set(m.joint_names) == set(anth.JOINT_NAMES)
+    assert set(m.joint_names) == set(JOINT_NAMES)
     assert sorted(m.q_index(n) for n in m.joint_names) == list(range(25))
     with pytest.raises(ModelError):
         m.q_index("index_mcp_rot")
@@ -61,9 +62,9 @@ def test_link_lengths_at_zero(models, which):
     m = models[which]
     p = m.params
     origins = m.joint_origins_in_palm()
-    for w in anth.WRIST_JOINTS:
+    for w in WRIST_JOINTS:
         assert np.linalg.norm(origins[w]) == pytest.approx(0.0, abs=1e-12)
-    for d in anth.DIGITS:
+    for d in DIGITS:
         dp = p.digit(d)
         points = [np.zeros(3)] + [origins[n] for n in CHAIN_ORIGINS[d]]
         dist = [np.linalg.norm(b - a) for a, b in itertools.pairwise(points)]
@@ -72,7 +73,7 @@ def test_link_lengths_at_zero(models, which):
     # the joints stacked at one point (multi-DOF joints) coincide
     for a, b in (("thumb_cmc_flex", "thumb_cmc_rot"), ("thumb_mcp_flex", "thumb_mcp_abd")):
         np.testing.assert_allclose(origins[a], origins[b], atol=1e-12)
-    for f in anth.FINGERS:
+    for f in FINGERS:
         np.testing.assert_allclose(origins[f"{f}_mcp_abd"], origins[f"{f}_mcp_flex"], atol=1e-12)
 
 
@@ -88,7 +89,7 @@ def _planar_tip(base, lengths, a1, a2, a3) -> np.ndarray:
 @pytest.mark.parametrize("which", ALL)
 def test_planar_finger_closed_form(models, which, rng):
     m = models[which]
-    for f in anth.FINGERS:
+    for f in FINGERS:
         dp = m.params.digit(f)
         assert dp.rest_rpy_rad == (0.0, 0.0, 0.0)
         for _ in range(10):
@@ -97,8 +98,8 @@ def test_planar_finger_closed_form(models, which, rng):
             ]
             q = {f"{f}_mcp_flex": a[0], f"{f}_pip_flex": a[1], f"{f}_dip_flex": a[2]}
             # the wrist does not move anything in the palm frame
-            q.update({w: rng.uniform(*anth.JOINT_LIMITS_RAD[w]) for w in anth.WRIST_JOINTS})
-            tip = m.fingertips(q)[anth.DIGITS.index(f)]
+            q.update({w: rng.uniform(*anth.JOINT_LIMITS_RAD[w]) for w in WRIST_JOINTS})
+            tip = m.fingertips(q)[DIGITS.index(f)]
             np.testing.assert_allclose(
                 tip, _planar_tip(dp.base_in_palm_m, dp.lengths_m, *a), atol=1e-9, err_msg=f
             )
@@ -108,7 +109,7 @@ def test_signs_of_flexion_and_abduction(models):
     for side in ("right", "left"):
         m = models[side]
         s = m.params.mirror_sign
-        i = anth.DIGITS.index("index")
+        i = DIGITS.index("index")
         rest = m.fingertips({})[i]
         flexed = m.fingertips({"index_mcp_flex": 0.3})[i]
         assert flexed[2] < rest[2] - 0.01  # toward the palm (-z)
@@ -169,8 +170,8 @@ def test_digit_fk_agrees_with_pinocchio(models, which, rng):
     p = m.params
     qs = m.random_configuration(rng, 30)
     tips = m.fingertips(qs)
-    for k, d in enumerate(anth.DIGITS):
-        cols = [m.q_index(j) for j in anth.DIGIT_JOINTS[d]]
+    for k, d in enumerate(DIGITS):
+        cols = [m.q_index(j) for j in DIGIT_JOINTS[d]]
         centres, frames = digit_fk(d, p.digit(d), qs[:, cols], side_sign=p.mirror_sign)
         assert centres.shape == (30, 4, 3) and frames.shape == (30, 3, 3, 3)
         np.testing.assert_allclose(centres[:, -1], tips[:, k], rtol=0, atol=1e-9, err_msg=d)
@@ -207,7 +208,7 @@ def test_random_configurations_within_limits(models, which, rng):
     assert m.random_configuration(rng).shape == (25,)
     # within the limits every fingertip stays within reach of its digit's base
     tips = m.fingertips(qs[:200])
-    for k, d in enumerate(anth.DIGITS):
+    for k, d in enumerate(DIGITS):
         dp = m.params.digit(d)
         reach = np.linalg.norm(tips[:, k] - np.asarray(dp.base_in_palm_m), axis=-1)
         assert np.all(reach <= sum(dp.lengths_m) + 1e-12)

@@ -17,9 +17,10 @@ import pytest
 from helpers import assert_one_line
 from myo_sim.build import compose
 
-from handmodel import anthropometry as anth
 from handmodel.apps.cli import main
-from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.result import FitOptions
+from handmodel.names import DIGITS, FINGERS, REQUIRED_MARKERS, WRIST_MARKER, digit_markers
 from handmodel.simulate import myohand, synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 from handmodel.trials.markers import validate_trial
@@ -37,7 +38,7 @@ BONES = {
 FLEX = {
     "thumb": ("cmc_flexion_r", "mp_flexion_r", "ip_flexion_r"),
     **{f: (f"mcp{k}_flexion_r", f"pm{k}_flexion_r", f"md{k}_flexion_r")
-       for k, f in enumerate(anth.FINGERS, start=2)},
+       for k, f in enumerate(FINGERS, start=2)},
 }  # fmt: skip
 
 
@@ -142,15 +143,15 @@ def test_truth_lengths_are_distances_of_myohand_anchors(nominal, clean_study):
         nominal.at(grasp.joint_names, grasp.q[t])
         o, r = nominal.palm()
         world = _to_world(grasp, nominal, t)
-        for d in anth.DIGITS:
+        for d in DIGITS:
             a = [nominal.anchor(j) for j in FLEX[d]]
-            tip = world[_marker(grasp, anth.digit_markers(d)[3])]
+            tip = world[_marker(grasp, digit_markers(d)[3])]
             expected = [np.linalg.norm(a[1] - a[0]), np.linalg.norm(a[2] - a[1]),
                         np.linalg.norm(tip - a[2])]  # fmt: skip
             np.testing.assert_allclose(truth.digit(d).lengths_m, expected, atol=1e-9, err_msg=d)
             np.testing.assert_allclose(truth.digit(d).base_in_palm_m, r.T @ (a[0] - o), atol=1e-9)
             np.testing.assert_allclose(
-                grasp.centres_in_palm_m[t, anth.DIGITS.index(d)],
+                grasp.centres_in_palm_m[t, DIGITS.index(d)],
                 np.stack([*(r.T @ (x - o) for x in a), r.T @ (tip - o)]),
                 atol=1e-9,
             )
@@ -163,7 +164,7 @@ def test_scaled_subject_scales_myohand_bones(nominal):
     nominal.at([], [])
     scaled.at([], [])
     assert abs(subject.scale - 1.0) > 0.01
-    for d in anth.DIGITS:
+    for d in DIGITS:
         for k in (0, 1):  # link k runs inside bone k + 1 of the chain
             j0, j1 = FLEX[d][k], FLEX[d][k + 1]
             base = np.linalg.norm(nominal.anchor(j1) - nominal.anchor(j0))
@@ -208,7 +209,7 @@ def test_markers_at_rest_lie_their_lift_above_the_bones(nominal, clean_study):
         if not label.startswith("THUMB"):
             assert (r.T @ (m - surface))[2] > 0.6 * lift, f"{label} is not on the back"
         depth = arrays["marker_depth_m"][i]
-        if label == anth.WRIST_MARKER:
+        if label == WRIST_MARKER:
             assert 0.015 <= depth <= 0.025
             np.testing.assert_allclose(np.linalg.norm(m - o), depth, atol=1e-9)
             np.testing.assert_allclose(cal.truth.wrist_depth_m, depth, atol=1e-12)
@@ -218,8 +219,8 @@ def test_marker_depths_are_distances_to_the_anchors(nominal, clean_study):
     _, cal = clean_study
     nominal.at(cal.joint_names, cal.q[0])
     world = _to_world(cal, nominal, 0)
-    for d in anth.DIGITS:
-        for k, label in enumerate(anth.digit_markers(d)[:3]):
+    for d in DIGITS:
+        for k, label in enumerate(digit_markers(d)[:3]):
             depth = np.linalg.norm(world[_marker(cal, label)] - nominal.anchor(FLEX[d][k]))
             np.testing.assert_allclose(cal.truth.digit(d).marker_depths_m[k], depth, atol=1e-9)
             assert 0.004 < depth < 0.016, label
@@ -233,7 +234,7 @@ def test_without_artefacts_a_marker_turns_by_half_its_joint(nominal, clean_study
     nominal.at(names, cal.q[0])
     world0 = _to_world(cal, nominal, 0)
     rest = {}
-    for d in anth.DIGITS:
+    for d in DIGITS:
         for k in range(3):
             b = nominal.model.body(BONES[d][k]).id
             rest[d, k] = (nominal.data.xmat[b].reshape(3, 3).copy(), nominal.anchor(FLEX[d][k]))
@@ -241,8 +242,8 @@ def test_without_artefacts_a_marker_turns_by_half_its_joint(nominal, clean_study
     for t in range(0, cal.q.shape[0], 7):
         nominal.at(names, cal.q[t])
         world = _to_world(cal, nominal, t)
-        for d in anth.DIGITS:
-            for k, label in enumerate(anth.digit_markers(d)[:3]):
+        for d in DIGITS:
+            for k, label in enumerate(digit_markers(d)[:3]):
                 if d == "thumb" and k == 0:
                     continue  # the CMC's two joints move together
                 joint = FLEX[d][k]
@@ -322,7 +323,7 @@ def test_truth_files_hold_the_marker_placement(tmp_path, clean_study):
     assert list(arrays["joint_names"]) == list(grasp.joint_names)
     np.testing.assert_array_equal(arrays["q"], grasp.q)
     labels = list(arrays["marker_labels"])
-    assert sorted(labels) == sorted(anth.REQUIRED_MARKERS)
+    assert sorted(labels) == sorted(REQUIRED_MARKERS)
     assert str(arrays["marker_joints"][labels.index("INDEX_MCP")]).split(",") == [
         "mcp2_flexion_r",
         "mcp2_abduction_r",
@@ -351,7 +352,7 @@ def test_trial_validates_and_fits(right_left):
     validate_trial(sim.trial)
     result = fit_trial(sim.trial, options=FitOptions(method="esm", restarts=0, max_iterations=15))
     assert result.params.side == "left"
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert np.all(np.isfinite(result.params.digit(d).lengths_m))
 
 
@@ -382,16 +383,16 @@ def test_bad_requests_are_one_sentence():
 
 
 # ------------------------------------------------------------------ the motions (mutation tests)
-ABDUCTION = {f: f"mcp{k}_abduction_r" for k, f in enumerate(anth.FINGERS, start=2)}
+ABDUCTION = {f: f"mcp{k}_abduction_r" for k, f in enumerate(FINGERS, start=2)}
 
 
 def test_the_grasp_synergy_stays_inside_myohands_joint_ranges(nominal):
     """From natural extension (the rest posture) to full grip (rest + synergy) every joint the
     motions drive lies strictly inside its range in myo-sim's MyoHand, so the clip to the
     ranges never shapes a grasp or a calibration (both run between the two)."""
-    rest, synergy = myohand._motion_tables()
+    rest, synergy = myohand.model._motion_tables()
     m = nominal.model
-    driven = {j for d in anth.DIGITS for j in FLEX[d]} | set(ABDUCTION.values())
+    driven = {j for d in DIGITS for j in FLEX[d]} | set(ABDUCTION.values())
     assert set(rest) == set(synergy) and driven <= set(rest)
     for j in rest:
         lo, hi = m.jnt_range[m.joint(j).id]
@@ -409,8 +410,8 @@ def test_calibration_flexes_each_joint_level_alone():
     names = list(sim.joint_names)
     q, rest = sim.q, sim.q[0]
     for level in range(3):
-        others = [names.index(FLEX[d][k]) for d in anth.DIGITS for k in range(3) if k != level]
-        for d in anth.DIGITS:
+        others = [names.index(FLEX[d][k]) for d in DIGITS for k in range(3) if k != level]
+        for d in DIGITS:
             c = names.index(FLEX[d][level])
             t = int(np.argmax(np.abs(q[:, c] - rest[c])))
             assert abs(q[t, c] - rest[c]) > 0.3, (d, level)
@@ -441,7 +442,7 @@ def test_the_truth_carries_the_subjects_wrist_marker_depth(nominal):
                                   np.random.default_rng(0), skin=NONE)  # fmt: skip
     nominal.at(sim.joint_names, sim.q[0])
     world = _to_world(sim, nominal, 0)
-    depth = np.linalg.norm(world[_marker(sim, anth.WRIST_MARKER)] - nominal.anchor("flexion_r"))
+    depth = np.linalg.norm(world[_marker(sim, WRIST_MARKER)] - nominal.anchor("flexion_r"))
     assert depth == pytest.approx(0.017, abs=1e-9)
     assert sim.truth.wrist_depth_m == pytest.approx(depth, abs=1e-12)
 
@@ -521,7 +522,7 @@ def test_only_the_joint_markers_carry_the_skin_compression():
     sim = myohand.simulate_motion(myohand.MyoHandSubject.nominal("N01"),
                                   {"pm3_flexion_r": np.zeros(2)}, np.random.default_rng(0),
                                   skin=skin)  # fmt: skip
-    rigid = {anth.WRIST_MARKER, *(anth.digit_markers(d)[3] for d in anth.DIGITS)}
+    rigid = {WRIST_MARKER, *(digit_markers(d)[3] for d in DIGITS)}
     arrays = sim.truth_arrays()
     for p, c in zip(sim.placements, arrays["marker_compression_per_rad"]):
         assert (not p.joints) == (p.label in rigid), p.label
@@ -552,8 +553,8 @@ def test_joint_markers_lift_perpendicular_to_their_flexion_axis(nominal, clean_s
     nominal.at(cal.joint_names, cal.q[0])
     mp, ip = nominal.axis("mp_flexion_r"), nominal.axis("ip_flexion_r")
     assert abs(mp @ ip) < 0.99  # the thumb's MCP and IP axes are not parallel
-    for d in anth.DIGITS:
-        for k, label in enumerate(anth.digit_markers(d)[:3]):
+    for d in DIGITS:
+        for k, label in enumerate(digit_markers(d)[:3]):
             i = labels.index(label)
             b = nominal.model.body(str(arrays["marker_body"][i])).id
             lift = nominal.data.xmat[b].reshape(3, 3) @ arrays["marker_lift_in_body"][i]
@@ -566,29 +567,31 @@ def test_joint_markers_lift_perpendicular_to_their_flexion_axis(nominal, clean_s
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_every_myohand_digit_can_reach_the_ball(seed):
-    """Protects ``myohand._ball_centre`` (a sampled survivor of ``make mutation`` shortened
+    """Protects ``myohand.trials._ball_centre`` (a sampled survivor of ``make mutation`` shortened
     its steps, so that the search stopped short): along its synergy path every digit's
     fingertip marker comes at least 0.9 mm inside the contact sphere (the search aims 1 mm
     inside), the path computed here with MuJoCo, at finer steps, in the palm frame of the
     anchors."""
     spec = GraspSpec()
     radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
-    hand = myohand._Hand.build(myohand.sample_subject(np.random.default_rng(seed), "S"), NONE)
-    coarse = myohand._synergy_qpos(hand, myohand._PATH_S)
-    ball = myohand._ball_centre(hand, radius, myohand._tips_in_palm(hand, coarse))
+    hand = myohand.trials._Hand.build(
+        myohand.sample_subject(np.random.default_rng(seed), "S"), NONE
+    )
+    coarse = myohand.trials._synergy_qpos(hand, myohand.trials._PATH_S)
+    ball = myohand.trials._ball_centre(hand, radius, myohand.trials._tips_in_palm(hand, coarse))
     myo = Myo(hand.model)
     tips = {p.label: p for p in hand.placements}
-    closest = dict.fromkeys(anth.DIGITS, np.inf)
-    for q in myohand._synergy_qpos(hand, np.linspace(0.0, 1.0, 1201)):
+    closest = dict.fromkeys(DIGITS, np.inf)
+    for q in myohand.trials._synergy_qpos(hand, np.linspace(0.0, 1.0, 1201)):
         myo.data.qpos[:] = q
         mujoco.mj_kinematics(myo.model, myo.data)
         o, r = myo.palm()
-        for d in anth.DIGITS:
-            p = tips[anth.digit_markers(d)[3]]
+        for d in DIGITS:
+            p = tips[digit_markers(d)[3]]
             b = myo.model.body(p.body).id
             world = myo.data.xpos[b] + myo.data.xmat[b].reshape(3, 3) @ p.offset_in_body_m
             closest[d] = min(closest[d], float(np.linalg.norm(r.T @ (world - o) - ball)))
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert closest[d] < radius - 0.0009, d
 
 
@@ -617,10 +620,10 @@ def test_skin_slides_along_the_distal_bone():
     placements = {p.label: p for p in myohand.place_markers(model, subject, SkinArtefacts())}
     firsts = {"thumb": ("cmc_flexion_r", "mp_flexion_r", "ip_flexion_r"),
               **{f: (f"mcp{k}_flexion_r", f"pm{k}_flexion_r", f"md{k}_flexion_r")
-                 for k, f in enumerate(anth.FINGERS, start=2)}}  # fmt: skip
+                 for k, f in enumerate(FINGERS, start=2)}}  # fmt: skip
     for d, joints in firsts.items():
         anchors = [data.xanchor[model.joint(j).id] for j in joints]
-        for k, label in enumerate(anth.digit_markers(d)[:3]):
+        for k, label in enumerate(digit_markers(d)[:3]):
             p = placements[label]
             slide = data.xmat[model.body(p.body).id].reshape(3, 3) @ np.asarray(p.slide_in_body)
             lift = data.xmat[model.body(p.body).id].reshape(3, 3) @ np.asarray(p.lift_in_body)

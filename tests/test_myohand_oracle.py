@@ -16,13 +16,21 @@ import pytest
 from helpers import assert_digit_jacobians_match_differences
 
 import handmodel.estimate.fit
+import handmodel.estimate.markerfit
 import handmodel.hand.landmarks
-from handmodel import anthropometry as anth
 from handmodel.errors import ParameterError
-from handmodel.evaluate.evaluation import evaluate_hand, oracle_hand, oracle_markers
+from handmodel.evaluation.accuracy import evaluate_hand, oracle_hand, oracle_markers
 from handmodel.hand.kinematics import digit_fk
 from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement
 from handmodel.motion.ik import solve
+from handmodel.names import (
+    DIGIT_JOINTS,
+    DIGITS,
+    FINGERS,
+    JOINT_NAMES,
+    REQUIRED_MARKERS,
+    WRIST_MARKER,
+)
 from handmodel.simulate import myohand, synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
@@ -76,16 +84,16 @@ def test_oracle_carries_myohand_geometry(clean):
     assert hand.markers is not None and hand.markers == oracle_markers(sim)
     firsts = {"thumb": ("cmc_flexion_r", "mp_flexion_r", "ip_flexion_r"),
               **{f: (f"mcp{k}_flexion_r", f"pm{k}_flexion_r", f"md{k}_flexion_r")
-                 for k, f in enumerate(anth.FINGERS, start=2)}}  # fmt: skip
+                 for k, f in enumerate(FINGERS, start=2)}}  # fmt: skip
     for d, joints in firsts.items():
         a = [palm.T @ (anchor(j) - o) for j in joints]
         np.testing.assert_allclose(hand.digit(d).base_in_palm_m, a[0], atol=1e-9)
         np.testing.assert_allclose(hand.digit(d).lengths_m[:2],
                                    [np.linalg.norm(a[1] - a[0]), np.linalg.norm(a[2] - a[1])],
                                    atol=1e-9)  # fmt: skip
-    wrist = hand.markers[anth.WRIST_MARKER]
+    wrist = hand.markers[WRIST_MARKER]
     assert (wrist.kind, wrist.link) == ("segment", "palm")
-    true_wrist = _palm_markers(sim, [anth.WRIST_MARKER])[0, 0]
+    true_wrist = _palm_markers(sim, [WRIST_MARKER])[0, 0]
     np.testing.assert_allclose(wrist.offset_m, true_wrist, atol=1e-9)
 
 
@@ -101,7 +109,7 @@ def test_oracle_reproduces_myohand_markers_at_rest(clean, side):
     trial = dataclasses.replace(sim.trial, positions_m=sim.trial.positions_m[frames])
     post = solve(trial, hand)
     labels = post.model_labels
-    assert set(labels) == set(anth.REQUIRED_MARKERS)
+    assert set(labels) == set(REQUIRED_MARKERS)
     # residuals: the oracle's markers against the trial's (MyoHand's, from MuJoCo) in the lab
     assert np.nanmax(post.residuals_m) < 1e-4, dict(zip(labels, np.nanmax(post.residuals_m, 0)))
     true_q = myohand.true_joint_angles(sim, post.joint_names)[frames]
@@ -119,8 +127,12 @@ def test_oracle_follows_every_myohand_joint(clean, joint):
     (its axes, the finger MCP's flexion before abduction and the blend from rest are
     MyoHand's)."""
     subject = clean["right"].subject_info
-    rest = myohand._REST_Q[joint]
-    amp = 0.15 if "abduction" in joint and joint.startswith("mcp") else myohand._SYNERGY_Q[joint]
+    rest = myohand.model._REST_Q[joint]
+    amp = (
+        0.15
+        if "abduction" in joint and joint.startswith("mcp")
+        else myohand.model._SYNERGY_Q[joint]
+    )
     traj = rest + amp * np.sin(np.linspace(0, np.pi, 40)) ** 2
     sim = myohand.simulate_motion(subject, {joint: traj}, np.random.default_rng(0), skin=NONE)
     post = solve(sim.trial, myohand.oracle_parameters(sim))
@@ -139,7 +151,7 @@ def test_oracle_is_exact_on_the_whole_clean_grasp(clean, side):
     q = myohand.true_joint_angles(sim)
     kin = MarkerKinematics(hand)
     labels, pos = kin.positions(
-        {d: q[:, [anth.JOINT_NAMES.index(n) for n in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+        {d: q[:, [JOINT_NAMES.index(n) for n in DIGIT_JOINTS[d]]] for d in DIGITS}
     )
     np.testing.assert_allclose(pos, _palm_markers(sim, labels), atol=1e-9)
     post = solve(sim.trial, hand)
@@ -160,13 +172,13 @@ def test_oracle_beats_our_marker_geometry_on_myohand(clean):
 
 def test_oracle_is_built_from_myohand_alone(clean, monkeypatch):
     """The oracle's code imports nothing from the fitter's geometry, and building it calls
-    no function of handmodel.hand.landmarks or handmodel.estimate.fit."""
-    fitter = ("handmodel.hand.landmarks", "handmodel.estimate.fit")
-    for fn in (myohand._build_oracle, myohand.oracle_parameters, myohand.true_joint_angles,
-               myohand._oracle_of):  # fmt: skip
+    no function of handmodel.hand.landmarks or handmodel.estimate.fit (markerfit)."""
+    fitter = ("handmodel.hand.landmarks", "handmodel.estimate.fit", "handmodel.estimate.markerfit")
+    for fn in (myohand.oracle._build_oracle, myohand.oracle_parameters, myohand.true_joint_angles,
+               myohand.oracle._oracle_of):  # fmt: skip
         tree = ast.parse(inspect.getsource(fn))
         mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-        assert not {m for m in mods if m and m.split(".")[-1] in ("landmarks", "fit")}
+        assert not {m for m in mods if m and m.split(".")[-1] in ("landmarks", "fit", "markerfit")}
         used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} & set(fn.__globals__)
         origins = {getattr(fn.__globals__[n], "__module__", None) for n in used}
         assert not origins & set(fitter), fn.__name__
@@ -174,12 +186,12 @@ def test_oracle_is_built_from_myohand_alone(clean, monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("the oracle used the fitter's geometry")
 
-    for module in (handmodel.hand.landmarks, handmodel.estimate.fit):
+    for module in (handmodel.hand.landmarks, handmodel.estimate.fit, handmodel.estimate.markerfit):
         for name, obj in list(vars(module).items()):
             if callable(obj) and getattr(obj, "__module__", "") == module.__name__:
                 monkeypatch.setattr(module, name, refuse)
     hand = myohand.oracle_parameters(clean["right"])
-    assert len(hand.markers) == len(anth.REQUIRED_MARKERS)
+    assert len(hand.markers) == len(REQUIRED_MARKERS)
 
 
 # ------------------------------------------------------------------ the "blend" marker kind
@@ -206,8 +218,8 @@ def test_blend_marker_turns_by_its_weight_of_the_joint(side):
     for w in (0.0, 0.35, 1.0):
         hand, markers = _blend_hand(side, w)
         kin = MarkerKinematics(hand, markers)
-        for d in anth.DIGITS:
-            n = len(anth.DIGIT_JOINTS[d])
+        for d in DIGITS:
+            n = len(DIGIT_JOINTS[d])
             q = rng.uniform(-0.1, 1.0, (5, n))
             pos = kin.digit_positions(d, q)
             starts = np.array([0, 0, 0, 1, 1, 2] if d == "thumb" else [0, 0, 1, 2])
@@ -217,10 +229,7 @@ def test_blend_marker_turns_by_its_weight_of_the_joint(side):
                 expect = c[:, k] + fr[:, k] @ np.array(p.offset_m)
                 np.testing.assert_allclose(pos[:, k], expect, atol=1e-12, err_msg=f"{d} {w}")
                 grouped = kin.evaluate(
-                    {
-                        dd: q if dd == d else np.zeros((5, len(anth.DIGIT_JOINTS[dd])))
-                        for dd in anth.DIGITS
-                    },
+                    {dd: q if dd == d else np.zeros((5, len(DIGIT_JOINTS[dd]))) for dd in DIGITS},
                     jacobian=False,
                 )[d][0]
                 np.testing.assert_allclose(grouped[:, k], expect, atol=1e-12)  # IK's path

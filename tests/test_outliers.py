@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handmodel.estimate.fit import FitOptions, fit_trial
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.result import FitOptions
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts, simulate_study
 
 SPEC = GraspSpec(duration_s=3.0)

@@ -7,9 +7,11 @@ import math
 
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.errors import HandModelError, OutputExistsError, ParameterError
-from handmodel.hand.parameters import DigitParameters, HandParameters
+from handmodel.hand import anthropometry as anth
+from handmodel.hand.digit import DigitParameters
+from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS
 
 
 def _raises_on(field: str, fn, *args, **kwargs) -> ParameterError:
@@ -115,7 +117,7 @@ def test_json_round_trip_is_exact(side):
     text = p.to_json()
     q = HandParameters.from_json(text)
     assert q == p
-    for d in anth.DIGITS:  # == on the dataclass already compares floats exactly; be explicit
+    for d in DIGITS:  # == on the dataclass already compares floats exactly; be explicit
         for f in ("base_in_palm_m", "lengths_m", "marker_depths_m", "rest_rpy_rad"):
             assert getattr(q.digit(d), f) == getattr(p.digit(d), f)
     assert q.subject == p.subject and q.side == side and q.source == p.source
@@ -128,8 +130,8 @@ def test_json_key_order_is_stable(right_params):
         "format", "version", "units", "frame", "subject", "side", "source",
         "hand_length_m", "hand_breadth_m", "wrist_depth_m", "digits",
     ]  # fmt: skip
-    assert list(data["digits"]) == list(anth.DIGITS)
-    for d in anth.DIGITS:
+    assert list(data["digits"]) == list(DIGITS)
+    for d in DIGITS:
         assert list(data["digits"][d]) == [
             "base_in_palm_m", "lengths_m", "marker_depths_m", "rest_rpy_rad", "tip_height_m",
         ]  # fmt: skip
@@ -196,7 +198,7 @@ def test_from_buchholz_metadata_and_priors(hl, hb):
     """The Buchholz hand's size, source and priors; its coefficients are pinned against the
     publication in tests/test_published.py."""
     p = HandParameters.from_buchholz(hl, hb)
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert p.digit(d).marker_depths_m == anth.NOMINAL_MARKER_DEPTH_M[d]
     assert p.index.base_in_palm_m[1] > 0 > p.little.base_in_palm_m[1]  # radial is +y (right)
     assert p.hand_length_m == hl and p.hand_breadth_m == hb
@@ -205,7 +207,7 @@ def test_from_buchholz_metadata_and_priors(hl, hb):
 
 
 def test_links_are_base_distance_then_segments(right_params):
-    for d in anth.DIGITS:
+    for d in DIGITS:
         dp = right_params.digit(d)
         assert dp.links_m[0] == pytest.approx(math.hypot(*dp.base_in_palm_m), abs=1e-15)
         assert dp.links_m[1:] == dp.lengths_m
@@ -215,7 +217,7 @@ def test_links_are_base_distance_then_segments(right_params):
 def test_left_is_mirror_of_right(right_params, left_params):
     assert left_params.side == "left" and left_params.mirror_sign == -1
     assert right_params.mirror_sign == 1
-    for d in anth.DIGITS:
+    for d in DIGITS:
         r, lp = right_params.digit(d), left_params.digit(d)
         x, y, z = r.base_in_palm_m
         assert lp.base_in_palm_m == (x, -y, z)
@@ -266,7 +268,7 @@ def test_load_invalid_value_names_file_and_field(tmp_path, right_params):
 
 def test_digit_lookup(right_params):
     assert right_params.digit("ring") is right_params.ring
-    assert list(right_params.digits) == list(anth.DIGITS)
+    assert list(right_params.digits) == list(DIGITS)
     _raises_on("digit", right_params.digit, "pinky")
     assert isinstance(right_params.thumb, DigitParameters)
 

@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from helpers import index_abduction_past_a_limit, wrist_postures
 
-from handmodel import anthropometry as anth
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.model import HandModel
-from handmodel.motion.ik import IKOptions
-from handmodel.motion.posture import estimate_posture
+from handmodel.motion.ik import IKOptions, estimate_posture
+from handmodel.names import (
+    DIGIT_JOINTS,
+    DIGITS,
+    FOREARM_MARKERS,
+    REQUIRED_MARKERS,
+    WRIST_JOINTS,
+    digit_markers,
+)
 from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
@@ -68,7 +75,7 @@ def test_wrong_lengths_give_a_least_squares_posture(case):
         "index", lengths_m=tuple(v * 1.1 for v in sim.truth.index.lengths_m)
     )
     post = estimate_posture(sim.trial, other, model.joint_names, IKOptions(loss="l2"))
-    qd = {d: true_q[:, [model.q_index(j) for j in anth.DIGIT_JOINTS[d]]] for d in anth.DIGITS}
+    qd = {d: true_q[:, [model.q_index(j) for j in DIGIT_JOINTS[d]]] for d in DIGITS}
     labels, pos = MarkerKinematics(other).positions(qd)
     lab = np.einsum("tij,tmj->tmi", sim.palm_rotation, pos) + sim.palm_origin_m[:, None]
     meas = sim.trial.positions_m[:, [sim.trial.index(x) for x in labels]]
@@ -85,11 +92,11 @@ def test_gap_marks_the_digit_invalid_and_the_other_markers_pose_it(case):
     pos[100:104, sim.trial.index("THUMB_TIP")] = np.nan
     post = estimate_posture(sim.trial.with_positions(pos), sim.truth, model.joint_names)
     expected = np.ones_like(post.valid)
-    expected[40:55, anth.DIGITS.index("ring")] = False
-    expected[100:104, anth.DIGITS.index("thumb")] = False
+    expected[40:55, DIGITS.index("ring")] = False
+    expected[100:104, DIGITS.index("thumb")] = False
     np.testing.assert_array_equal(post.valid, expected)
-    ring = [model.q_index(j) for j in anth.DIGIT_JOINTS["ring"]]
-    thumb = [model.q_index(j) for j in anth.DIGIT_JOINTS["thumb"]]
+    ring = [model.q_index(j) for j in DIGIT_JOINTS["ring"]]
+    thumb = [model.q_index(j) for j in DIGIT_JOINTS["thumb"]]
     assert np.isfinite(post.q).all()
     # noise-free: the digit's remaining markers still determine its angles
     np.testing.assert_allclose(post.q[40:55][:, ring], true_q[40:55][:, ring], atol=1e-5)
@@ -97,7 +104,7 @@ def test_gap_marks_the_digit_invalid_and_the_other_markers_pose_it(case):
     assert np.isnan(post.residual("RING_DIP")[40:55]).all()
     ok = expected.all(axis=1)
     np.testing.assert_allclose(post.q[ok], true_q[ok], atol=1e-6)
-    others = [model.q_index(j) for d in ("index", "middle", "little") for j in anth.DIGIT_JOINTS[d]]
+    others = [model.q_index(j) for d in ("index", "middle", "little") for j in DIGIT_JOINTS[d]]
     np.testing.assert_allclose(post.q[:, others], true_q[:, others], atol=1e-6)
 
 
@@ -107,8 +114,8 @@ def test_simulated_gaps_are_invalid_frames():
     post = estimate_posture(sim.trial, sim.truth, model.joint_names)
     seen = np.isfinite(sim.trial.positions_m).all(axis=2)
     assert not seen.all()
-    for k, d in enumerate(anth.DIGITS):
-        cols = [sim.trial.index(m) for m in anth.digit_markers(d)]
+    for k, d in enumerate(DIGITS):
+        cols = [sim.trial.index(m) for m in digit_markers(d)]
         assert not post.valid[~seen[:, cols].all(axis=1), k].any(), d
     assert post.valid[seen.all(axis=1)].all()
     assert np.isfinite(post.q).all()
@@ -124,9 +131,9 @@ def test_missing_palm_finger_marker_invalidates_only_its_digit(case, label):
     pos[60:70, sim.trial.index(label)] = np.nan
     post = estimate_posture(sim.trial.with_positions(pos), sim.truth, model.joint_names)
     expected = np.ones_like(post.valid)
-    expected[60:70, anth.DIGITS.index(digit)] = False
+    expected[60:70, DIGITS.index(digit)] = False
     np.testing.assert_array_equal(post.valid, expected)
-    others = [model.q_index(j) for d in anth.DIGITS if d != digit for j in anth.DIGIT_JOINTS[d]]
+    others = [model.q_index(j) for d in DIGITS if d != digit for j in DIGIT_JOINTS[d]]
     np.testing.assert_allclose(post.q[:, others], true_q[:, others], atol=1e-6)
     ok = post.valid
     np.testing.assert_allclose(model.fingertips(post.q)[ok], post.tips_in_palm_m[ok], atol=1e-6)
@@ -174,13 +181,13 @@ def test_closed_form_gaps_hold_the_last_palm_and_angles():
     src[0:3], src[100:104] = 3, 99
     np.testing.assert_allclose(R, sim.palm_rotation[src], atol=1e-8)
     np.testing.assert_allclose(o, sim.palm_origin_m[src], atol=1e-9)
-    for d in anth.DIGITS:
-        true_q = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+    for d in DIGITS:
+        true_q = sim.q[:, [sim.joint_names.index(n) for n in DIGIT_JOINTS[d]]]
         want = true_q[src]
         if d == "ring":
             want[40:50] = true_q[39]
         np.testing.assert_allclose(q[d][3:], want[3:], atol=1e-8, err_msg=d)
-    ring = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS["ring"]]]
+    ring = sim.q[:, [sim.joint_names.index(n) for n in DIGIT_JOINTS["ring"]]]
     assert np.abs(ring[39] - ring[0]).max() > 0.1  # frame 0's angles would be told apart
 
 
@@ -240,14 +247,14 @@ def test_wrist_angles_do_not_depend_on_the_lab_frame(side):
     G = np.stack([_rotation(rng) for _ in range(n)])  # the forearm in the lab
     t = rng.normal(0, 0.5, (n, 3))
     palm_in_forearm = np.stack([model.frame_in_palm(qi, "forearm")[:3, :3].T for qi in q])
-    labels = tuple(anth.REQUIRED_MARKERS) + anth.FOREARM_MARKERS
+    labels = tuple(REQUIRED_MARKERS) + FOREARM_MARKERS
     positions = np.zeros((n, len(labels), 3))
-    positions[:, : len(anth.REQUIRED_MARKERS)] = rng.normal(0, 0.05, (n, 21, 3))
-    for name in anth.FOREARM_MARKERS:
+    positions[:, : len(REQUIRED_MARKERS)] = rng.normal(0, 0.05, (n, 21, 3))
+    for name in FOREARM_MARKERS:
         positions[:, labels.index(name)] = np.einsum("tij,j->ti", G, in_forearm[name]) + t
     trial = MarkerTrial(positions, labels, 60.0, side)
     angles = wrist_angles(trial, np.einsum("tij,tjk->tik", G, palm_in_forearm), s)
-    for name in anth.WRIST_JOINTS:
+    for name in WRIST_JOINTS:
         np.testing.assert_allclose(angles[name], q[:, model.q_index(name)], atol=1e-9)
 
 

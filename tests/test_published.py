@@ -2,7 +2,7 @@
 
 Every literal below is copied from a publication (as reproduced in the project's
 ``shared/reference/anthropometry.md`` and ``shared/paper/hand-fk-model-paper.txt``), never
-read from :mod:`handmodel.anthropometry`: a changed coefficient or limit in the package fails
+read from :mod:`handmodel.hand.anthropometry`: a changed coefficient or limit in the package fails
 here even when the package stays consistent with itself.
 """
 
@@ -13,11 +13,12 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from handmodel import anthropometry as anth
-from handmodel.evaluate import report
+from handmodel.evaluation import report
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
 from handmodel.hand.template import render_urdf, template_path
+from handmodel.names import JOINT_NAMES
 from handmodel.simulate.synth import GraspSpec
 
 DIGITS = ("thumb", "index", "middle", "ring", "little")
@@ -158,8 +159,8 @@ def test_template_defaults_are_a_186_mm_buchholz_hand():
 # ---------------------------------------------------------------------- joint limits
 def test_every_joint_is_pinned_or_declared_unsourced():
     """Protects the completeness of the limit table below (25 joints)."""
-    assert set(_SOURCED_LIMITS_DEG) | UNSOURCED == set(anth.JOINT_NAMES)
-    assert len(anth.JOINT_NAMES) == 25
+    assert set(_SOURCED_LIMITS_DEG) | UNSOURCED == set(JOINT_NAMES)
+    assert len(JOINT_NAMES) == 25
 
 
 @pytest.fixture(scope="module")

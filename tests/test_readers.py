@@ -17,7 +17,8 @@ from helpers import assert_one_line
 
 from handmodel.errors import MissingMarkerError, TrialError
 from handmodel.trials.formats import load_trial, write_csv, write_trc
-from handmodel.trials.markers import MarkerSet, MarkerTrial, validate_trial
+from handmodel.trials.markers import MarkerTrial, validate_trial
+from handmodel.trials.markerset import MarkerSet
 
 REPO = Path(__file__).resolve().parents[1]
 REAL = REPO.parent / "shared" / "data" / "real"  # shared/ lies beside the checkout

@@ -60,7 +60,8 @@ def w(tmp_path_factory) -> dict[str, Path]:
     assert main(["synth", "--out", str(root / "left"), *common, *left]) == 0
     trial = root / "right" / "S01.trc"
     assert main(["fit", str(trial), "--out", str(root / "models"), "--quiet"]) == 0
-    from handmodel.estimate.fit import FitOptions, fit_trial
+    from handmodel.estimate.fit import fit_trial
+    from handmodel.estimate.result import FitOptions
 
     cached = fit_trial(load_trial(trial), options=FitOptions(method="esm", restarts=0))
     return {
@@ -417,10 +418,10 @@ def test_out_that_is_a_file_is_named(w, tmp_path, capsys):
 
 
 def test_json_into_a_folder_is_found_before_the_evaluation(w, tmp_path, capsys, monkeypatch):
-    import handmodel.evaluate.evaluation
+    import handmodel.evaluation.accuracy
 
     monkeypatch.setattr(
-        handmodel.evaluate.evaluation, "evaluate", lambda *a, **k: pytest.fail("ran")
+        handmodel.evaluation.accuracy, "evaluate", lambda *a, **k: pytest.fail("ran")
     )
     (tmp_path / "e.json").mkdir()
     rc, _, err = run(capsys, "evaluate", w["trial"], "--model", w["model"], "--json",

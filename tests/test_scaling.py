@@ -1,12 +1,11 @@
-"""Tests of handmodel.estimate.scaling: a hand scaled and its markers placed from sparse markers, and
-the IK on joint-centre (keypoint) markers, both against a simulated hand's truth."""
+"""Tests of handmodel.estimate.scaling: a hand scaled and its markers placed from sparse markers,
+and the IK on joint-centre (keypoint) markers, both against a simulated hand's truth."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.estimate.scaling import (
     NOMINAL_HAND_BREADTH_M,
     NOMINAL_HAND_LENGTH_M,
@@ -18,10 +17,11 @@ from handmodel.estimate.scaling import (
 from handmodel.hand.markermodel import MarkerKinematics, MarkerModel, MarkerPlacement, chain_fk
 from handmodel.hand.parameters import HandParameters
 from handmodel.motion.ik import IKOptions, solve
+from handmodel.names import DIGIT_JOINTS, DIGITS, WRIST_MARKER, digit_markers
 from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 from handmodel.trials.markers import MarkerTrial
-from handmodel.trials.markersets import builtin_markerset
+from handmodel.trials.markerset import builtin_markerset
 
 TRUE_SCALE = 1.06
 
@@ -35,7 +35,7 @@ def _glove_model(hand: HandParameters) -> MarkerModel:
         MarkerPlacement("HAND_LEFT", "segment", "palm", (0.025, 0.018, 0.026)),
         MarkerPlacement("HAND_RIGHT", "segment", "palm", (0.024, -0.015, 0.027)),
     ]
-    for d in anth.DIGITS:
+    for d in DIGITS:
         for kind in ("PHALANX", "TIP"):
             label = f"{d.upper()}_{kind}"
             link = ms.segments[label]
@@ -60,8 +60,8 @@ def _glove_trial(seed: int):
     kin = MarkerKinematics(hand, model)
     parts = []
     for sim in (grasp, cal):
-        q = {d: sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
-             for d in anth.DIGITS}  # fmt: skip
+        q = {d: sim.q[:, [sim.joint_names.index(n) for n in DIGIT_JOINTS[d]]]
+             for d in DIGITS}  # fmt: skip
         labels, P = kin.positions(q)
         parts.append(np.einsum("tij,tmj->tmi", sim.palm_rotation, P)
                      + sim.palm_origin_m[:, None])  # fmt: skip
@@ -122,19 +122,19 @@ def test_ik_on_keypoint_centres_reproduces_true_angles():
                                 SkinArtefacts.none())[0]  # fmt: skip
     truth = sim.truth
     # true joint centres as keypoints: WRIST at the palm origin, the chain's centres per digit
-    labels = [anth.WRIST_MARKER]
+    labels = [WRIST_MARKER]
     pts = [sim.palm_origin_m[:, None]]
-    for k, d in enumerate(anth.DIGITS):
+    for k, d in enumerate(DIGITS):
         c = np.einsum("tij,tmj->tmi", sim.palm_rotation, sim.centres_in_palm_m[:, k])
         pts.append(c + sim.palm_origin_m[:, None])
-        labels.extend(anth.digit_markers(d))
+        labels.extend(digit_markers(d))
     trial = MarkerTrial(
         positions_m=np.concatenate(pts, axis=1), labels=tuple(labels),
         rate_hz=sim.trial.rate_hz, side="right", markerset=builtin_markerset("keypoints"),
     )  # fmt: skip
     hand = keypoint_hand(trial, "right", "S")
     # the keypoint hand's links are the (constant) true distances
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert np.allclose(hand.digit(d).lengths_m, truth.digit(d).lengths_m, atol=1e-9)
     # with the true geometry and the centre markers the IK gives the true angles; the true
     # tip keypoint (the end of the distal segment) in the true distal frame, from the truth
@@ -142,8 +142,8 @@ def test_ik_on_keypoint_centres_reproduces_true_angles():
     for pl in hand.markers.placements:
         if pl.label.endswith("_TIP"):
             d = pl.label.split("_")[0].lower()
-            k = anth.DIGITS.index(d)
-            qd = sim.q[0, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+            k = DIGITS.index(d)
+            qd = sim.q[0, [sim.joint_names.index(n) for n in DIGIT_JOINTS[d]]]
             centres, frames, _, _ = chain_fk(d, truth.digit(d), qd, truth.mirror_sign)
             local = frames[2].T @ (sim.centres_in_palm_m[0, k, 3] - centres[2])
             pl = MarkerPlacement(pl.label, "centre", pl.link, tuple(local))
@@ -151,7 +151,7 @@ def test_ik_on_keypoint_centres_reproduces_true_angles():
     true_hand = truth.replace(markers=MarkerModel(tuple(placements)))
     post = solve(trial, true_hand)
     assert post.converged.all()
-    names = [n for d in anth.DIGITS for n in anth.DIGIT_JOINTS[d]]
+    names = [n for d in DIGITS for n in DIGIT_JOINTS[d]]
     q = post.q[:, [post.joint_names.index(n) for n in names]]
     q_true = sim.q[:, [sim.joint_names.index(n) for n in names]]
     assert np.degrees(np.abs(q - q_true)).max() < 0.5

@@ -19,13 +19,15 @@ import pytest
 from helpers import index_abduction_past_a_limit
 
 import handmodel
-from handmodel import anthropometry as anth
-from handmodel import evaluate, fit_trial, load_trial, simulate_grasp, synth
-from handmodel.estimate.fit import FitOptions
+from handmodel import evaluate, fit_trial, load_trial, simulate_grasp
+from handmodel.estimate.result import FitOptions
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.kinematics import digit_fk
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
-from handmodel.motion.posture import estimate_posture
+from handmodel.motion.ik import estimate_posture
+from handmodel.names import DIGIT_JOINTS, WRIST_MARKER, digit_markers
+from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts, simulate_cohort
 
 DIGITS = ("thumb", "index", "middle", "ring", "little")
@@ -109,7 +111,7 @@ def test_each_seed_changes_the_cma_es_run(clean):
 def test_length_noise_estimator_recovers_a_known_sigma():
     """Protects the noise that weighs the refined method's data against its priors: white
     noise of a known SD on slowly varying link lengths is estimated to within 5 %."""
-    from handmodel.estimate.fit import _DigitCost
+    from handmodel.estimate.markerfit import _DigitCost
 
     sigma = 4e-4
     t = np.linspace(0.0, 6.0, 6000)[:, None]
@@ -285,7 +287,7 @@ def _finger_geometry(sim, digit: str):
     a /= np.linalg.norm(a, axis=-1, keepdims=True)  # flexion axis (DH: abduction first)
     u0 = np.cross(a, z)  # horizontal, distal, in the flexion plane
     assert np.all(u0[:, 0] > 0.9)  # the palm side points distally
-    qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+    qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in DIGIT_JOINTS[digit]], 1)
     bone = digit_fk(digit, sim.truth.digit(digit), qd, sim.truth.mirror_sign)[1][:, 2, :, 0]
     u = np.concatenate([u[:, :2], bone[:, None]], axis=1)
     sides = np.concatenate([u0[:, None], u], axis=1)  # (T, 4, 3)
@@ -364,7 +366,7 @@ def test_without_artefacts_each_marker_is_on_its_bisector_at_its_depth(digit):
     plane (the back of the metacarpals); from the true FK frames, not the simulator's code."""
     truth, sim = _simulate(CLEAN)
     k = DIGITS.index(digit)
-    qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+    qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in DIGIT_JOINTS[digit]], 1)
     frames = digit_fk(digit, truth.digit(digit), qd, truth.mirror_sign)[1]  # (T, 3, 3, 3)
     dorsal = frames[..., :, 2]
     axis = frames[:, 0, :, 1]
@@ -372,7 +374,7 @@ def test_without_artefacts_each_marker_is_on_its_bisector_at_its_depth(digit):
     proximal = np.concatenate([z[:, None], dorsal[:, :2]], axis=1)
     bisector = proximal / np.linalg.norm(proximal, axis=-1, keepdims=True) + dorsal
     bisector /= np.linalg.norm(bisector, axis=-1, keepdims=True)
-    labels = anth.digit_markers(digit)[:3]
+    labels = digit_markers(digit)[:3]
     m = _in_palm(sim)[:, [sim.trial.index(lab) for lab in labels]]
     want = sim.centres_in_palm_m[:, k, :3] + np.array(truth.digit(digit).marker_depths_m)[
         :, None] * bisector  # fmt: skip
@@ -386,7 +388,7 @@ def test_the_wrist_marker_is_on_the_back_normal_at_its_depth(side):
     marker itself to the middle MCP (the back of the hand; DESIGN.md)."""
     sim = simulate_cohort(1, 32, side, SPEC, CLEAN)[0]
     p = sim.truth
-    w = _in_palm(sim)[:, sim.trial.index(anth.WRIST_MARKER)]
+    w = _in_palm(sim)[:, sim.trial.index(WRIST_MARKER)]
     np.testing.assert_allclose(np.linalg.norm(w, axis=-1), p.wrist_depth_m, atol=1e-12)
     mcp = {d: np.array(p.digit(d).base_in_palm_m) for d in ("index", "middle", "little")}
     n = w / p.wrist_depth_m
@@ -413,7 +415,7 @@ def test_the_fitters_geometry_inverts_the_simulators_marker_model(side):
     z = np.broadcast_to([0.0, 0.0, 1.0], (palm.shape[0], 3))
     ref = np.broadcast_to(thumb_axis_reference(truth.mirror_sign), z.shape)
     for k, digit in enumerate(DIGITS):
-        m = palm[:, [sim.trial.index(lab) for lab in anth.digit_markers(digit)]]
+        m = palm[:, [sim.trial.index(lab) for lab in digit_markers(digit)]]
         skin = sim.skin_in_palm[digit]
         p = truth.digit(digit)
         c = centres_from_markers(
@@ -427,8 +429,12 @@ def test_the_fitters_geometry_inverts_the_simulators_marker_model(side):
         np.testing.assert_allclose(c, sim.centres_in_palm_m[:, k], atol=1e-9, err_msg=digit)
 
 
-SIMULATOR_MODULES = ("synth.py",)
-FITTER_MODULES = {"handmodel.estimate.fit", "handmodel.hand.landmarks"}
+SIMULATOR_MODULES = ("simulate/synth.py",)
+FITTER_MODULES = {
+    "handmodel.estimate.fit",
+    "handmodel.estimate.markerfit",
+    "handmodel.hand.landmarks",
+}
 
 
 def _imports(path: Path) -> set[str]:
@@ -590,7 +596,7 @@ def test_parameters_from_urdf_errors_name_the_source(tmp_path, right_params):
 def test_evaluation_json_and_table_layout(noisy):
     """Protects the evaluation's file layout (survivors of ``make mutation``): the JSON keys,
     units and two-space indent, the table's header and a row without a middle row."""
-    from handmodel.evaluate.evaluation import format_table
+    from handmodel.evaluation.accuracy import format_table
 
     ev = evaluate(noisy.trial, noisy.truth, truth=noisy.truth, trial_name="S.trc")
     data = ev.to_dict()
@@ -685,7 +691,7 @@ def test_palm_quaternions_of_the_ik_table_are_the_rotations():
     """Protects the palm orientation written by ``ik_table`` (``ik._quaternions``, a survivor
     of ``make mutation``): the rotation matrix of each quaternion (closed form) is the input
     rotation, for rotations whose largest component is w, x, y or z."""
-    from handmodel.motion.ik import _quaternions
+    from handmodel.motion.motionfile import _quaternions
 
     rng = _rng(5)
     q = rng.normal(size=(200, 4))
@@ -710,7 +716,7 @@ def test_landmarks_joint_normals_are_the_bisectors_of_the_true_chain():
 
     sim = simulate_cohort(1, 33, "right", SPEC, CLEAN)[0]
     for k, digit in enumerate(FINGERS, start=1):
-        qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[digit]], 1)
+        qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in DIGIT_JOINTS[digit]], 1)
         p = sim.truth.digit(digit)
         frames = digit_fk(digit, p, qd, sim.truth.mirror_sign)[1]
         c = sim.centres_in_palm_m[:, k]
@@ -753,7 +759,7 @@ def test_the_myohand_grasp_moves_every_joint_it_places_markers_in():
     among them, each with a change of at least 0.05 rad but the middle finger's abduction."""
     from handmodel.simulate import myohand
 
-    rest, synergy = myohand._motion_tables()
+    rest, synergy = myohand.model._motion_tables()
     assert set(synergy) == set(rest)
     assert "cmc_abduction_r" in synergy
     moving = {k for k, v in synergy.items() if abs(v) >= 0.05}
@@ -765,10 +771,10 @@ def test_keypoint_trial_is_the_true_centres_in_the_lab():
     origin, every other keypoint the true joint centre moved into the lab (computed here)."""
     sim = simulate_cohort(1, 34, "left", GraspSpec(duration_s=0.5), CLEAN)[0]
     kp = synth.keypoint_trial(sim)
-    np.testing.assert_allclose(kp.positions_m[:, kp.index(anth.WRIST_MARKER)], sim.palm_origin_m,
+    np.testing.assert_allclose(kp.positions_m[:, kp.index(WRIST_MARKER)], sim.palm_origin_m,
                                atol=1e-12)  # fmt: skip
     for k, digit in enumerate(DIGITS):
-        for j, lab in enumerate(anth.digit_markers(digit)):
+        for j, lab in enumerate(digit_markers(digit)):
             c = sim.centres_in_palm_m[:, k, j]
             want = np.array([R @ v for R, v in zip(sim.palm_rotation, c)]) + sim.palm_origin_m
             np.testing.assert_allclose(kp.positions_m[:, kp.index(lab)], want, atol=1e-12)
@@ -851,12 +857,12 @@ def test_myohand_subjects_keep_their_marker_lifts_within_two_sd():
     for seed in range(400):
         s = myohand.sample_subject(_rng(seed), "S01")
         for d in DIGITS:
-            labels = anth.digit_markers(d)
+            labels = digit_markers(d)
             nail.append(s.lift_m[labels[3]])
-            means = myohand._LIFT_MEAN_M["thumb" if d == "thumb" else "finger"]
+            means = myohand.model._LIFT_MEAN_M["thumb" if d == "thumb" else "finger"]
             joint += [s.lift_m[labels[k]] - means[k] for k in range(3)]
-    nail_dev = (np.array(nail) - myohand._NAIL_LIFT_MEAN_M) / myohand._NAIL_LIFT_SD_M
-    joint_dev = np.array(joint) / myohand._LIFT_SD_M
+    nail_dev = (np.array(nail) - myohand.model._NAIL_LIFT_MEAN_M) / myohand.model._NAIL_LIFT_SD_M
+    joint_dev = np.array(joint) / myohand.model._LIFT_SD_M
     for dev in (nail_dev, joint_dev):
         assert dev.max() <= 2 + 1e-9 and dev.min() >= -2 - 1e-9
         assert dev.max() > 1.999 and dev.min() < -1.999  # the clip is reached (2.3 % a side)
@@ -874,7 +880,7 @@ def test_myohand_fingertips_touch_the_ball_at_the_grip():
     radius = spec.ball_diameter_m / 2 + spec.pad_offset_m
     assert sim.grip_frames.size > 0
     for d in DIGITS:
-        tip = palm[sim.grip_frames, sim.trial.index(anth.digit_markers(d)[3])]
+        tip = palm[sim.grip_frames, sim.trial.index(digit_markers(d)[3])]
         dist = np.linalg.norm(tip - sim.ball_centre_in_palm_m, axis=1)
         np.testing.assert_allclose(dist, radius, atol=1e-6, err_msg=d)
 
@@ -916,7 +922,7 @@ def test_registered_start_is_the_palm_pose_of_the_palm_markers():
     np.testing.assert_allclose(o0, o[source], atol=1e-9)
     assert set(q0) == set(DIGITS)
     for d in DIGITS:
-        assert q0[d].shape == (T, len(anth.DIGIT_JOINTS[d])) and not q0[d].any()
+        assert q0[d].shape == (T, len(DIGIT_JOINTS[d])) and not q0[d].any()
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
@@ -931,7 +937,7 @@ def test_the_closed_form_posture_is_exact_on_the_simulators_markers(side):
     np.testing.assert_allclose(R, sim.palm_rotation, atol=1e-8)
     np.testing.assert_allclose(o, sim.palm_origin_m, atol=1e-9)
     for d in DIGITS:
-        true_q = sim.q[:, [sim.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]]
+        true_q = sim.q[:, [sim.joint_names.index(n) for n in DIGIT_JOINTS[d]]]
         np.testing.assert_allclose(q[d], true_q, atol=1e-8, err_msg=d)
 
 
@@ -978,7 +984,7 @@ def test_a_fit_names_its_method_as_the_source_and_its_table_flags_only_skin_mode
 def test_bend_range_is_the_5_to_95_percentile_spread_of_the_summed_bends():
     """Protects ``fit._bend_range`` (what decides whether a digit moved enough to identify its
     depths): a planar chain whose three joints bend by theta / 3 each, theta known per frame."""
-    from handmodel.estimate.fit import _bend_range
+    from handmodel.estimate.markerfit import _bend_range
 
     theta = np.linspace(0.0, 2.0, 101)
     step = theta[:, None] / 3 * np.arange(3)[None]  # each segment's heading
@@ -993,7 +999,7 @@ def test_bend_range_is_the_5_to_95_percentile_spread_of_the_summed_bends():
 def test_least_squares_jacobian_never_steps_past_the_upper_bound():
     """Protects ``fit._least_squares``'s one-sided differences: at the upper bound the step
     goes backward, so the cost is never evaluated outside the box (a sampled survivor)."""
-    from handmodel.estimate.fit import _least_squares
+    from handmodel.estimate.markerfit import _least_squares
 
     lower, upper = np.zeros(3), np.full(3, 0.01)
     seen = []
@@ -1019,11 +1025,11 @@ def test_fit_options_accept_the_documented_minimum_generations():
 def test_cost_subset_keeps_every_frame_when_there_are_fewer_than_asked(short_esm_fit):
     """Protects ``_DigitCost.subset``: a budget at or above the frames (or 0) keeps them all,
     unrepeated; a smaller one keeps that many, evenly spread (a sampled survivor)."""
-    from handmodel.estimate.fit import _DigitCost, _prepare
+    from handmodel.estimate.markerfit import _DigitCost, _prepare
 
     _, trial = short_esm_fit
     chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}
-    prep = _prepare(trial.marker(anth.WRIST_MARKER), chains, 1, anth.NOMINAL_WRIST_DEPTH_M)
+    prep = _prepare(trial.marker(WRIST_MARKER), chains, 1, anth.NOMINAL_WRIST_DEPTH_M)
     cost = _DigitCost("index", prep, "esm", 1.0, 0.75)
     n = cost.markers.shape[0]
     for budget in (0, n, n + 7):

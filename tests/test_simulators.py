@@ -10,16 +10,17 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.errors import DependencyError, OutputExistsError
-from handmodel.export.urdf import export_mjcf, export_urdf, urdf_to_mjcf
+from handmodel.export.mjcf import export_mjcf, urdf_to_mjcf
+from handmodel.export.urdf import export_urdf
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
 from handmodel.hand.template import render_urdf
+from handmodel.names import DIGITS, JOINT_NAMES, REQUIRED_MARKERS
 
 N_CONFIGS = 50
 TOL_M = 1e-6
-TIPS = tuple(f"{d}_tip" for d in anth.DIGITS)
+TIPS = tuple(f"{d}_tip" for d in DIGITS)
 
 
 def _hand(side: str) -> HandParameters:
@@ -83,7 +84,7 @@ def test_pinocchio_root_frame_is_consistent(hand):
 def test_yourdfpy(hand):
     yourdfpy = pytest.importorskip("yourdfpy")
     robot = yourdfpy.URDF.load(str(hand["path"]), load_meshes=False)
-    assert sorted(robot.actuated_joint_names) == sorted(anth.JOINT_NAMES)
+    assert sorted(robot.actuated_joint_names) == sorted(JOINT_NAMES)
     got = np.zeros_like(hand["ref"])
     for t, cfg in _configs(hand):
         robot.update_cfg(cfg)
@@ -101,7 +102,7 @@ def _mujoco_tips(model, data, hand: dict, kind: str) -> np.ndarray:
     import mujoco
 
     names = {model.joint(i).name for i in range(model.njnt)}
-    assert names == set(anth.JOINT_NAMES)
+    assert names == set(JOINT_NAMES)
     assert all(model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE for i in range(model.njnt))
     assert model.nq == 25
     got = np.zeros_like(hand["ref"])
@@ -133,7 +134,7 @@ def test_mujoco_loads_the_mjcf_export(hand, tmp_path):
         body = root.find(f".//body[@name='{tip}']")
         assert body is not None and body.find(f"site[@name='{tip}']") is not None
     model = mujoco.MjModel.from_xml_path(str(path))
-    assert model.nsite == 5 + len(anth.REQUIRED_MARKERS)  # tips and marker frames
+    assert model.nsite == 5 + len(REQUIRED_MARKERS)  # tips and marker frames
     data = mujoco.MjData(model)
     _assert_agree(_mujoco_tips(model, data, hand, "site"), hand, "MuJoCo (MJCF)")
     # the URDF's limits survive the conversion at full precision (the published values are
@@ -161,7 +162,7 @@ def test_pybullet(hand):
             if info[2] == pb.JOINT_REVOLUTE:
                 joints[info[1].decode()] = i
             links[info[12].decode()] = i
-        assert set(joints) == set(anth.JOINT_NAMES)
+        assert set(joints) == set(JOINT_NAMES)
         # the base pose is that of the forearm's inertial frame; recover the link frame
         com = pb.getBasePositionAndOrientation(body, physicsClientId=client)
         local = pb.getDynamicsInfo(body, -1, physicsClientId=client)[3:5]

@@ -1,4 +1,5 @@
-"""Tests of handmodel.simulate.synth: the simulated markers obey their stated geometry, seeds, the CLI."""
+"""Tests of handmodel.simulate.synth: the simulated markers obey their stated geometry, seeds, the
+CLI."""
 
 from __future__ import annotations
 
@@ -8,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.apps.cli import main
 from handmodel.errors import HandModelError
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.kinematics import digit_fk
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, WRIST_MARKER, digit_markers
 from handmodel.simulate import synth
 from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 from handmodel.trials.formats import load_trial
@@ -65,17 +67,17 @@ def test_palm_rotation_is_a_rotation(clean):
 def test_markers_sit_at_their_depths(which, request):
     for sim in request.getfixturevalue(which):
         palm = _in_palm(sim)
-        for k, d in enumerate(anth.DIGITS):
-            for j, label in enumerate(anth.digit_markers(d)[:3]):
+        for k, d in enumerate(DIGITS):
+            for j, label in enumerate(digit_markers(d)[:3]):
                 dist = np.linalg.norm(
                     palm[:, sim.trial.index(label)] - sim.centres_in_palm_m[:, k, j], axis=-1
                 )
                 np.testing.assert_allclose(
                     dist, sim.truth.digit(d).marker_depths_m[j], atol=1e-9, err_msg=label
                 )
-            tip = palm[:, sim.trial.index(anth.digit_markers(d)[3])]
+            tip = palm[:, sim.trial.index(digit_markers(d)[3])]
             np.testing.assert_allclose(tip, sim.centres_in_palm_m[:, k, 3], atol=1e-9)
-        wrist = np.linalg.norm(palm[:, sim.trial.index(anth.WRIST_MARKER)], axis=-1)
+        wrist = np.linalg.norm(palm[:, sim.trial.index(WRIST_MARKER)], axis=-1)
         np.testing.assert_allclose(wrist, sim.truth.wrist_depth_m, atol=1e-9)
 
 
@@ -83,16 +85,16 @@ def test_markers_lie_on_the_joint_bisectors(clean):
     """Each digit is a planar chain; its markers lie in that plane, dorsal, on the bisectors."""
     for sim in clean:
         palm = _in_palm(sim)
-        for k, d in enumerate(anth.DIGITS):
+        for k, d in enumerate(DIGITS):
             c = sim.centres_in_palm_m[:, k]
-            qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in anth.DIGIT_JOINTS[d]], 1)
+            qd = np.stack([sim.q[:, sim.joint_names.index(j)] for j in DIGIT_JOINTS[d]], 1)
             bones = digit_fk(d, sim.truth.digit(d), qd, sim.truth.mirror_sign)[1][..., :, 0]
             u = np.diff(c, axis=1)
             u /= np.linalg.norm(u, axis=-1, keepdims=True)
             normal = np.cross(u[:, 0], u[:, 1])
             normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
             np.testing.assert_allclose(np.einsum("ti,ti->t", normal, u[:, 2]), 0.0, atol=1e-9)
-            for j, label in enumerate(anth.digit_markers(d)[:3]):
+            for j, label in enumerate(digit_markers(d)[:3]):
                 off = palm[:, sim.trial.index(label)] - c[:, j]
                 np.testing.assert_allclose(
                     np.einsum("ti,ti->t", off, normal),
@@ -110,7 +112,7 @@ def test_markers_lie_on_the_joint_bisectors(clean):
                         err_msg=label,
                     )
             if d != "thumb":  # a finger's markers are on the back of the hand
-                off = palm[:, sim.trial.index(anth.digit_markers(d)[1])] - c[:, 1]
+                off = palm[:, sim.trial.index(digit_markers(d)[1])] - c[:, 1]
                 assert (off[:, 2] > 0).all(), f"{d}: the marker is not on the back of the hand"
 
 
@@ -129,7 +131,7 @@ def test_fingertips_touch_the_ball_at_the_grip(clean, clean_left):
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_true_angles_within_joint_limits(side):
     for sim in _cohort(side, SkinArtefacts(), n=4, seed=7):
-        assert sorted(sim.joint_names) == sorted(anth.JOINT_NAMES)
+        assert sorted(sim.joint_names) == sorted(JOINT_NAMES)
         for i, name in enumerate(sim.joint_names):
             lo, hi = anth.JOINT_LIMITS_RAD[name]
             assert lo <= sim.q[:, i].min() and sim.q[:, i].max() <= hi, name
@@ -143,7 +145,7 @@ def test_true_centres_match_pinocchio(clean, clean_left):
         np.testing.assert_allclose(tips, sim.centres_in_palm_m[:, :, 3], atol=1e-9)
         for t in (0, sim.trial.n_frames // 2):
             origins = model.joint_origins_in_palm(_q_by_name(sim, model.joint_names)[t])
-            for k, d in enumerate(anth.DIGITS):
+            for k, d in enumerate(DIGITS):
                 base = "thumb_cmc_flex" if d == "thumb" else f"{d}_mcp_abd"
                 second = "thumb_mcp_flex" if d == "thumb" else f"{d}_pip_flex"
                 third = "thumb_ip_flex" if d == "thumb" else f"{d}_dip_flex"
@@ -176,7 +178,7 @@ def test_subjects_vary_and_stay_plausible():
     for s in sims:
         assert s.truth.source == "synth" and s.truth.side == "right"
         buch = HandParameters.from_buchholz(s.truth.hand_length_m, s.truth.hand_breadth_m)
-        for d in anth.DIGITS:
+        for d in DIGITS:
             ratio = np.array(s.truth.digit(d).lengths_m) / np.array(buch.digit(d).lengths_m)
             assert ((ratio > 0.8) & (ratio < 1.2)).all(), (s.truth.subject, d, ratio)
     assert [s.truth.subject for s in sims] == [f"S{i:02d}" for i in range(1, 7)]
@@ -356,7 +358,7 @@ def test_every_digit_can_reach_the_ball(seed):
     truth = synth.sample_subject(np.random.default_rng(seed), "S", ("right", "left")[seed % 2])
     ball = synth.ball_centre(truth, radius)
     s = np.linspace(0.0, 1.0, 2001)[:, None]
-    for d in anth.DIGITS:
+    for d in DIGITS:
         q = np.array(synth._EXTENSION[d]) + s * np.array(synth._SYNERGY[d])
         tips = digit_fk(d, truth.digit(d), q, truth.mirror_sign)[0][:, -1]
         assert np.linalg.norm(tips - ball, axis=1).min() < radius - 0.0009, d
@@ -378,7 +380,7 @@ def test_only_index_and_little_mcps_share_their_height():
     ring's is its own (about -2 mm), in every subject."""
     for seed in range(8):
         p = synth.sample_subject(np.random.default_rng(seed), "S")
-        z = {d: p.digit(d).base_in_palm_m[2] for d in anth.DIGITS}
+        z = {d: p.digit(d).base_in_palm_m[2] for d in DIGITS}
         assert z["index"] == z["little"] and z["middle"] == 0.0
         assert z["ring"] != z["index"] and -0.006 < z["ring"] < 0.002
 
@@ -399,7 +401,7 @@ def test_contact_scale_is_the_first_touch_of_the_contact_sphere(side):
         q = np.array(synth._EXTENSION[d]) + np.multiply.outer(scale, synth._SYNERGY[d])
         return digit_fk(d, truth.digit(d), q, s)[0][..., -1, :]
 
-    for d in anth.DIGITS:
+    for d in DIGITS:
         found = synth._contact_scale(d, truth.digit(d), s, ball, radius)
         assert 0.0 < found < 1.0, d
         assert np.linalg.norm(tip(d, found) - ball) == pytest.approx(radius, abs=1e-9), d
@@ -423,10 +425,10 @@ def test_every_joint_of_a_digit_has_its_own_onset_within_a_tenth_of_a_second():
     close at its own time, the joints of a digit within 0.2 s of each other."""
     sim = _cohort(n=1, seed=3)[0]
     t = np.arange(sim.trial.n_frames) / sim.trial.rate_hz
-    for d in anth.DIGITS:
+    for d in DIGITS:
         ext, syn = np.array(synth._EXTENSION[d]), np.array(synth._SYNERGY[d])
         moving = syn != 0
-        prof = (_q_by_name(sim, anth.DIGIT_JOINTS[d])[:, moving] - ext[moving]) / syn[moving]
+        prof = (_q_by_name(sim, DIGIT_JOINTS[d])[:, moving] - ext[moving]) / syn[moving]
         prof = prof / prof.max(axis=0)
         onset = np.array([t[np.argmax(p > 0.05)] for p in prof.T])
         assert np.abs(prof - prof[:, :1]).max() > 0.05, d  # not one profile
@@ -442,7 +444,7 @@ def test_sampled_joint_positions_vary_by_a_few_percent_around_buchholz(side):
     for seed in range(12):
         truth = synth.sample_subject(np.random.default_rng(seed), "S", side)
         buch = HandParameters.from_buchholz(truth.hand_length_m, truth.hand_breadth_m, side)
-        for d in anth.DIGITS:
+        for d in DIGITS:
             got, want = truth.digit(d).base_in_palm_m, buch.digit(d).base_in_palm_m
             axes = (0,) if d == "middle" else (0, 1)
             ratio = np.array([got[i] / want[i] for i in axes])
@@ -457,11 +459,11 @@ def test_each_joint_level_of_a_calibration_moves_alone():
     for seed in range(4):
         truth = synth.sample_subject(np.random.default_rng(seed), "S")
         sim = synth.simulate_calibration(truth, np.random.default_rng(seed + 10), skin=NONE)
-        for d in anth.DIGITS:
+        for d in DIGITS:
             # one moving joint per level: thumb CMC (its rotation), MCP, IP; finger MCP, PIP, DIP
             levels = (2, 3, 5) if d == "thumb" else (1, 2, 3)
             ext = np.array(synth._EXTENSION[d])[list(levels)]
-            bend = np.abs(_q_by_name(sim, anth.DIGIT_JOINTS[d])[:, list(levels)] - ext)
+            bend = np.abs(_q_by_name(sim, DIGIT_JOINTS[d])[:, list(levels)] - ext)
             bend = bend / bend.max(axis=0)
             for k in range(3):
                 others = np.delete(bend, k, axis=1)[bend[:, k] > 0.5]
@@ -493,9 +495,9 @@ def test_a_joints_proximal_side_lies_in_its_hinge_plane():
     metacarpal and that axis."""
     truth = synth.sample_subject(np.random.default_rng(1), "S")
     rng = np.random.default_rng(2)
-    n = len(anth.DIGIT_JOINTS["thumb"])
+    n = len(DIGIT_JOINTS["thumb"])
     q = rng.uniform(-0.3, 0.6, (20, n))
-    q[:, anth.DIGIT_JOINTS["thumb"].index("thumb_mcp_abd")] = 0.4
+    q[:, DIGIT_JOINTS["thumb"].index("thumb_mcp_abd")] = 0.4
     frames = digit_fk("thumb", truth.thumb, q, 1)[1]
     axes, proximal, _ = synth.joint_frames(frames)
     meta = frames[..., 0, :, 0]  # the metacarpal's direction: the MCP's proximal segment

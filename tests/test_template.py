@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.errors import ModelError
+from handmodel.hand import anthropometry as anth
 from handmodel.hand.parameters import HandParameters
 from handmodel.hand.template import parameters_from_urdf, render_urdf, template_path
+from handmodel.names import DIGITS, FINGERS, JOINT_NAMES, REQUIRED_MARKERS
 
 MEAN_HL, SD_HL = anth.POPULATION_HAND_LENGTH_M
 Z95 = 1.6448536269514722
@@ -50,7 +51,7 @@ def test_check_urdf_accepts_rendered(tmp_path, side, hl):
     assert res.returncode == 0, res.stdout + res.stderr
     assert "Successfully Parsed XML" in res.stdout
     assert "root Link: forearm" in res.stdout
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert f"{d}_tip" in res.stdout
 
 
@@ -154,20 +155,20 @@ def test_joint_and_link_names(side):
     joints = _joints(root)
     revolute = [n for n, j in joints.items() if j.get("type") == "revolute"]
     assert len(revolute) == 25
-    assert sorted(revolute) == sorted(anth.JOINT_NAMES)
+    assert sorted(revolute) == sorted(JOINT_NAMES)
     others = {n: j.get("type") for n, j in joints.items() if j.get("type") != "revolute"}
-    markers = {f"marker_{m}_joint": "fixed" for m in anth.REQUIRED_MARKERS}
-    assert others == {**{f"{d}_tip_joint": "fixed" for d in anth.DIGITS}, **markers}
+    markers = {f"marker_{m}_joint": "fixed" for m in REQUIRED_MARKERS}
+    assert others == {**{f"{d}_tip_joint": "fixed" for d in DIGITS}, **markers}
     links = {link.get("name") for link in root.findall("link")}
-    assert {"forearm", "palm", *(f"{d}_tip" for d in anth.DIGITS)} <= links
+    assert {"forearm", "palm", *(f"{d}_tip" for d in DIGITS)} <= links
     children = {j.find("child").get("link") for j in joints.values()}
     assert links - children == {"forearm"}  # the single root
     assert joints["wrist_flex"].find("parent").get("link") == "forearm"
     assert joints["wrist_rot"].find("child").get("link") == "palm"
-    for d in anth.DIGITS:
+    for d in DIGITS:
         assert joints[f"{d}_tip_joint"].find("child").get("link") == f"{d}_tip"
     assert joints["thumb_cmc_flex"].find("parent").get("link") == "palm"
-    for f in anth.FINGERS:
+    for f in FINGERS:
         assert joints[f"{f}_mcp_abd"].find("parent").get("link") == "palm"
 
 
@@ -192,7 +193,7 @@ def test_inertias_are_physical(side, hl):
     root = ET.fromstring(render_urdf(_hand(hl, side)))
     links = {link.get("name"): link for link in root.findall("link")}
     moving = {j.find("child").get("link") for j in root.findall("joint")}
-    assert len(moving) == 30 + len(anth.REQUIRED_MARKERS)  # links, tips and marker frames
+    assert len(moving) == 30 + len(REQUIRED_MARKERS)  # links, tips and marker frames
     for name in sorted(moving | {"forearm"}):
         mass, tensor = _inertia(links[name])
         assert mass > 0, name

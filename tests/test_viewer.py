@@ -25,11 +25,11 @@ from urllib.parse import urlparse
 import numpy as np
 import pytest
 
-from handmodel import anthropometry as anth
 from handmodel.apps import viewer
 from handmodel.errors import DependencyError, HandModelError, OutputExistsError
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
+from handmodel.names import DIGITS, FINGERS
 
 CHROMIUM_ARGS = [
     "--headless",
@@ -56,7 +56,7 @@ def baseline_hand() -> HandModel:
 def _table(offset: float) -> dict:
     digits = {
         d: {"mean_mm": offset + i, "sd_mm": 0.5 + 0.1 * i, "n": N_FRAMES}
-        for i, d in enumerate(anth.DIGITS)
+        for i, d in enumerate(DIGITS)
     }
     return {"digits": digits, "grand_mean_mm": offset + 2.0}
 
@@ -65,7 +65,7 @@ def make_data(model: HandModel, n: int = N_FRAMES, baseline: bool = False) -> vi
     """A grasp-like trial: MCP/PIP/DIP flex from 0 to ~1 rad; measured tips offset a little."""
     s = np.linspace(0.0, 1.0, n)
     q = np.zeros((n, model.nq))
-    for f in anth.FINGERS:
+    for f in FINGERS:
         q[:, model.q_index(f"{f}_mcp_flex")] = 1.0 * s
         q[:, model.q_index(f"{f}_pip_flex")] = 1.0 * s
         q[:, model.q_index(f"{f}_dip_flex")] = 0.7 * s
@@ -73,7 +73,7 @@ def make_data(model: HandModel, n: int = N_FRAMES, baseline: bool = False) -> vi
     q[:, model.q_index("thumb_ip_flex")] = 0.6 * s
     predicted = model.fingertips(q)
     measured = predicted + np.array([0.002, -0.0015, 0.0025])
-    joints = [f"{f}_pip_flex" for f in anth.FINGERS] + ["thumb_ip_flex", "wrist_rot"]
+    joints = [f"{f}_pip_flex" for f in FINGERS] + ["thumb_ip_flex", "wrist_rot"]
     origins = [model.joint_origins_in_palm(qi) for qi in q]
     markers = np.array([[o[j] + [0.0, 0.0, 0.011] for j in joints] for o in origins])
     markers[5:9, 1] = np.nan  # a gap
@@ -300,7 +300,7 @@ def test_animation_has_one_keyframe_per_frame(hand, baseline_hand):
             assert track.frames == list(range(N_FRAMES)), (path.lower(), name)
     tips = {p.lower(): c for p, c in anim.clips.items() if "/tips/predicted/" in p.lower()}
     assert len(tips) == 5
-    for k, digit in enumerate(anth.DIGITS):
+    for k, digit in enumerate(DIGITS):
         pos = np.array(tips[f"/meshcat/handmodel/tips/predicted/{digit}"].tracks["position"].values)
         np.testing.assert_allclose(pos, data.predicted_tips_m[:, k])
         assert np.linalg.norm(pos[-1] - pos[0]) > 0.005
@@ -460,7 +460,7 @@ def test_the_server_stops_when_its_parent_dies(tmp_path):
     import psutil
 
     script = (
-        "from handmodel import meshcat_server as m\n"
+        "from handmodel.apps import meshcat_server as m\n"
         "proc, _, url = m.start(port=0)\n"
         "print(proc.pid, url, flush=True)\n"
         "import time; time.sleep(600)\n"

@@ -18,7 +18,7 @@ from test_viewer import colour_counts, launch_chromium, render_page
 from handmodel.apps import viewer
 from handmodel.apps.study import viewer_data
 from handmodel.estimate.fit import fit_trial
-from handmodel.evaluate.evaluation import evaluate
+from handmodel.evaluation.accuracy import evaluate
 from handmodel.hand.kinematics import rot_x, rot_z
 from handmodel.hand.model import HandModel
 from handmodel.trials.formats import load_trial

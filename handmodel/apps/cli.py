@@ -94,7 +94,7 @@ def _subject_id(args, trial, path: Path) -> str:
 
 def _marker_side(trial) -> str | None:
     from ..errors import HandModelError as _E
-    from ..estimate.fit import infer_side
+    from ..estimate.result import infer_side
 
     try:
         return infer_side(trial)
@@ -180,7 +180,8 @@ def cmd_synth(args) -> int:
 def cmd_fit(args) -> int:
     from tqdm import tqdm
 
-    from ..estimate.fit import FitOptions, fit_trial
+    from ..estimate.fit import fit_trial
+    from ..estimate.result import FitOptions
     from ..hand.template import render_urdf
     from ..output import check_outputs, output_set, write_atomic
 
@@ -248,7 +249,7 @@ def cmd_fit(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from ..evaluate.evaluation import evaluate
+    from ..evaluation.accuracy import evaluate
     from ..output import check_outputs, output_set, write_atomic
     from ..simulate import synth
 
@@ -287,7 +288,8 @@ def cmd_evaluate(args) -> int:
 def cmd_ik(args) -> int:
     import numpy as np
 
-    from ..motion.ik import OUTPUT_FORMATS, IKOptions, solve, write_ik
+    from ..motion.ik import IKOptions, solve
+    from ..motion.motionfile import OUTPUT_FORMATS, write_ik
     from ..output import check_writable
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
@@ -310,7 +312,7 @@ def cmd_ik(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from ..evaluate.evaluation import evaluate
+    from ..evaluation.accuracy import evaluate
     from ..hand.model import HandModel
     from . import viewer
     from .meshcat_server import LOOPBACK
@@ -375,7 +377,8 @@ def _check_port(host: str, port: int) -> None:
 
 
 def cmd_export(args) -> int:
-    from ..export.urdf import export_mjcf, export_urdf
+    from ..export.mjcf import export_mjcf
+    from ..export.urdf import export_urdf
     from ..hand.parameters import HandParameters
     from ..output import check_outputs, output_set
 
@@ -408,7 +411,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from ..evaluate.report import table2_markdown
+    from ..evaluation.report import table2_markdown
     from .study import run_demo
 
     result = run_demo(args.out, args.subjects, args.seed, force=args.force,
@@ -433,7 +436,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_batch(args) -> int:
-    from ..estimate.fit import FitOptions
+    from ..estimate.result import FitOptions
     from .batch import BatchSettings, run_batch
 
     options = FitOptions(method=args.method, seed=args.seed, max_iterations=args.max_iterations,
@@ -505,7 +508,7 @@ def check_ranges(args) -> None:
 
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    from ..estimate.fit import FitOptions
+    from ..estimate.result import FitOptions
 
     parser = argparse.ArgumentParser(
         prog="handmodel",

@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DependencyError
-from ..estimate.fit import FitOptions, FitResult, fit_trial
-from ..evaluate import report
-from ..evaluate.evaluation import Evaluation, evaluate
-from ..export.urdf import urdf_to_mjcf
+from ..estimate.fit import fit_trial
+from ..estimate.result import FitOptions, FitResult
+from ..evaluation import report
+from ..evaluation.accuracy import Evaluation, evaluate
+from ..export.mjcf import urdf_to_mjcf
 from ..hand.model import HandModel
 from ..hand.template import render_urdf
 from ..output import check_outputs, output_set, write_atomic
@@ -223,13 +224,13 @@ def _run_demo(out_dir, n_subjects, seed, force, viewer, options, progress, calib
 
 def study_summary(results: list[SubjectResult], sims: list[synth.SimulatedTrial]) -> dict:
     """Accuracy of lengths and fingertips over a simulated cohort (mm), both methods."""
-    from .. import anthropometry as anth
+    from ..names import DIGITS
 
     def length_rms(getter) -> float:
         errs = [
             getter(r).digit(d).lengths_m[i] - s.truth.digit(d).lengths_m[i]
             for r, s in zip(results, sims)
-            for d in anth.DIGITS
+            for d in DIGITS
             for i in range(3)
         ]
         return float(np.sqrt(np.mean(np.square(errs))) * 1000)

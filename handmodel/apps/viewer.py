@@ -27,8 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import DependencyError, HandModelError
+from ..names import DIGITS
 from ..output import check_writable, write_atomic
 
 if TYPE_CHECKING:
@@ -350,7 +350,7 @@ def build_animation(
 
     for k, path in enumerate(marker_paths(data.marker_labels)):
         animate_point(path, data.markers_m[:, k])
-    for k, digit in enumerate(anth.DIGITS):
+    for k, digit in enumerate(DIGITS):
         animate_point(f"{_ROOT}/tips/measured/{digit}", data.measured_tips_m[:, k])
         animate_point(f"{_ROOT}/tips/predicted/{digit}", data.predicted_tips_m[:, k])
         filled, valid = _fill_gaps(data.measured_tips_m[:, k])
@@ -471,7 +471,7 @@ def build_scene(
 
     for k, path in enumerate(marker_paths(data.marker_labels)):
         point(path, MARKER_RADIUS_M, MEASURED_COLOR, data.markers_m[:, k])
-    for k, digit in enumerate(anth.DIGITS):
+    for k, digit in enumerate(DIGITS):
         measured = data.measured_tips_m[:, k]
         point(f"{_ROOT}/tips/measured/{digit}", MEASURED_TIP_RADIUS_M, MEASURED_COLOR, measured)
         point(
@@ -589,7 +589,7 @@ def _table_columns(table: Mapping) -> list[str]:
 
 def _table_digits(table: Mapping) -> list[str]:
     found = {d for k in _table_columns(table) for d in (table[k].get("digits") or {})}
-    return [d for d in anth.DIGITS if d in found] + sorted(found - set(anth.DIGITS))
+    return [d for d in DIGITS if d in found] + sorted(found - set(DIGITS))
 
 
 def format_error_table(table: Mapping) -> str:

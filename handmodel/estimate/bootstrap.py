@@ -14,19 +14,21 @@ its estimate -/+ a Student quantile times the SD of its replicates (:func:`inter
   of each digit on the resampled frames, with the palm axes of the full solution. The
   global search is not repeated (a replicate cannot jump to another basin) and the palm
   frame is not re-estimated, so these intervals can be narrower than a full refit's;
-  ``scripts/bench_coverage.py`` measures their coverage.
+  ``benchmarks/bench_coverage.py`` measures their coverage.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 
-from .. import anthropometry as anth
+from ..hand.landmarks import palm_frame, to_frame
+from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
+from . import markerfit as F
+from .keypointfit import frame_steps, keypoint_distances, robust_lengths
 
 BLOCK_S = 1.0
 """Block length of the bootstrap (seconds of frames)."""
@@ -87,8 +89,6 @@ def interval(
 
 def keypoint_replicates(trial: MarkerTrial, rows: np.ndarray) -> np.ndarray:
     """Link lengths (B, 5, 4) of the keypoint fit on each replicate's frames."""
-    from .keypointfit import frame_steps, keypoint_distances, robust_lengths
-
     dist, _ = keypoint_distances(trial)
     steps = frame_steps(dist)
     out = np.empty((rows.shape[0], 5, 4))
@@ -100,11 +100,9 @@ def keypoint_replicates(trial: MarkerTrial, rows: np.ndarray) -> np.ndarray:
 
 def _final_prep(trial: MarkerTrial, result, options):
     """The fit's converged palm axes: MCP centres of the final solution, two fixed-point steps."""
-    from . import fit as F
-
     s = 1 if result.params.side == "right" else -1
-    wrist = trial.marker(anth.WRIST_MARKER)
-    chains = {d: trial.chain(d)[:, 1:] for d in anth.DIGITS}
+    wrist = trial.marker(WRIST_MARKER)
+    chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}
     prep = F._prepare(wrist, chains, s, options.wrist_depth_m)
     for _ in range(2):
         mcp = {}
@@ -122,9 +120,6 @@ def _final_prep(trial: MarkerTrial, result, options):
 
 def marker_replicates(trial: MarkerTrial, result, options, rows: np.ndarray) -> np.ndarray:
     """Link lengths (B, 5, 4) of the marker fit on each replicate, warm-started locally."""
-    from ..hand.landmarks import palm_frame, to_frame
-    from . import fit as F
-
     prep = _final_prep(trial, result, options)
     out = np.full((rows.shape[0], 5, 4), np.nan)
     for b, r in enumerate(rows):
@@ -133,7 +128,7 @@ def marker_replicates(trial: MarkerTrial, result, options, rows: np.ndarray) -> 
             {d: c[r] for d, c in prep.chains.items()},
         )  # fmt: skip
         centres = {}
-        for k, d in enumerate(anth.DIGITS):
+        for k, d in enumerate(DIGITS):
             fit = result.digits[d]
             method = "refined" if fit.skin_model else "esm"
             f, centres[d] = F._fit_digit(d, sub, method, options, options.seed, start=fit.x)
@@ -142,36 +137,32 @@ def marker_replicates(trial: MarkerTrial, result, options, rows: np.ndarray) -> 
             sub.wrist_centre, centres["index"][:, 0], centres["middle"][:, 0],
             centres["little"][:, 0], sub.side_sign,
         )  # fmt: skip
-        for k, d in enumerate(anth.DIGITS):
+        for k, d in enumerate(DIGITS):
             base = np.nanmean(to_frame(centres[d][:, 0], rot, origin), axis=0)
             out[b, k, 0] = np.linalg.norm(base)
     return out
 
 
-def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, options, progress=None):
-    """Fit (:func:`handmodel.estimate.fit.fit_trial`), then attach 95 % intervals to every length.
+def attach_intervals(trial: MarkerTrial, result, options):
+    """``result`` (a point fit of ``trial``) with 95 % intervals on every length.
 
-    ``options.bootstrap`` replicates are drawn with seed ``options.seed``. The intervals go
-    to each digit's ``links_ci95_m``; the result's ``seconds`` include the bootstrap.
+    ``options.bootstrap`` replicates are drawn with seed ``options.seed``: the keypoint fit
+    re-run on each (:func:`keypoint_replicates`), or the marker fit's local stage warm-started
+    from ``result`` (:func:`marker_replicates`). The intervals go to each digit's
+    ``links_ci95_m``.
     """
-    from .fit import combine_trials, fit_trial
-
-    if isinstance(trial, (list, tuple)):
-        trial = combine_trials(list(trial)) if len(trial) > 1 else trial[0]
-    t0 = time.perf_counter()
-    result = fit_trial(trial, subject, side, dataclasses.replace(options, bootstrap=0), progress)
     rows = block_rows(trial.n_frames, trial.rate_hz, options.bootstrap, options.seed)
     if result.method == "keypoints":
         reps = keypoint_replicates(trial, rows)
     else:
         reps = marker_replicates(trial, result, options, rows)
-    est = np.array([result.params.digit(d).links_m for d in anth.DIGITS])
+    est = np.array([result.params.digit(d).links_m for d in DIGITS])
     ci = interval(est, reps, block_count(trial.n_frames, trial.rate_hz))  # (5, 4, 2)
     digits = {
         d: dataclasses.replace(
             result.params.digit(d), links_ci95_m=tuple(map(tuple, ci[k].tolist()))
         )
-        for k, d in enumerate(anth.DIGITS)
+        for k, d in enumerate(DIGITS)
     }
     params = result.params.replace(**digits)
-    return dataclasses.replace(result, params=params, seconds=time.perf_counter() - t0)
+    return dataclasses.replace(result, params=params)

@@ -28,12 +28,13 @@ import warnings
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import FitError
+from ..hand.digit import DigitParameters, size_from_digits
 from ..hand.landmarks import flexion_axis, palm_frame, thumb_axis_reference, to_frame, unit
-from ..hand.parameters import DigitParameters, HandParameters, size_from_digits
+from ..hand.parameters import HandParameters
+from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
-from .fit import LINK_NAMES, DigitFit, FitResult, LinkDiagnostics, resolve_side_and_subject
+from .result import LINK_NAMES, DigitFit, FitResult, LinkDiagnostics, resolve_side_and_subject
 
 METHOD = "keypoints"
 HUBER_K = 1.345
@@ -91,7 +92,7 @@ def keypoint_distances(trial: MarkerTrial) -> tuple[np.ndarray, np.ndarray]:
         (T, 5) mask of kept frames.
     """
     dist = np.stack(
-        [np.linalg.norm(np.diff(trial.chain(d), axis=1), axis=-1) for d in anth.DIGITS], axis=1
+        [np.linalg.norm(np.diff(trial.chain(d), axis=1), axis=-1) for d in DIGITS], axis=1
     )  # (T, 5, 4)
     ok = np.isfinite(dist).all(axis=-1)
     if ok.any():
@@ -179,7 +180,7 @@ def _rpy(r: np.ndarray) -> tuple[float, float, float]:
 
 def _palm(trial: MarkerTrial, side_sign: int, kept: np.ndarray):
     """Palm frame per frame from the WRIST and MCP points (NaN where a point is missing)."""
-    wrist = trial.marker(anth.WRIST_MARKER)
+    wrist = trial.marker(WRIST_MARKER)
     mcp = {f: trial.marker(f"{f.upper()}_MCP") for f in ("index", "middle", "little")}
     rot, origin = palm_frame(wrist, mcp["index"], mcp["middle"], mcp["little"], side_sign)
     palm_ok = kept[:, [1, 2, 4]].all(axis=1) & np.isfinite(rot).all(axis=(1, 2))
@@ -218,7 +219,7 @@ def fit_keypoints(
     s = 1 if side == "right" else -1
     dist, kept = keypoint_distances(trial)
     source = f"{trial.source}: " if trial.source else ""
-    for k, d in enumerate(anth.DIGITS):
+    for k, d in enumerate(DIGITS):
         if kept[:, k].sum() < MIN_FRAMES:
             raise FitError(
                 f"{source}the {d} has only {int(kept[:, k].sum())} frames with all its points "
@@ -229,7 +230,7 @@ def fit_keypoints(
     if palm_ok.sum() < MIN_FRAMES:
         raise FitError(f"{source}only {int(palm_ok.sum())} frames show the whole palm")
     digits, fits = {}, {}
-    for k, d in enumerate(anth.DIGITS):
+    for k, d in enumerate(DIGITS):
         base = to_frame(trial.chain(d)[:, 1], rot, origin)[palm_ok & kept[:, k]]
         direction, _ = huber_location(base)
         direction = unit(direction) if d != "middle" else np.array([1.0, 0.0, 0.0])

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import FitError, TrialError
 from ..hand.markermodel import SEGMENT_LINKS, MarkerModel, MarkerPlacement, chain_fk, link_digit
 from ..hand.parameters import HandParameters
+from ..names import DIGIT_JOINTS, DIGITS, FINGERS, WRIST_MARKER, digit_markers
 from ..trials.markers import MarkerTrial
 
 NOMINAL_HAND_LENGTH_M = 0.19
@@ -119,7 +119,7 @@ def segment_labels(trial: MarkerTrial) -> dict[str, str]:
 
 def is_sparse(trial: MarkerTrial) -> bool:
     """Whether the trial's marker set has no joint markers (a hand to scale, not to fit)."""
-    return not trial.has(anth.WRIST_MARKER) and bool(segment_labels(trial))
+    return not trial.has(WRIST_MARKER) and bool(segment_labels(trial))
 
 
 def _hand(scale: float, side: str, subject: str, markers: MarkerModel | None):
@@ -164,7 +164,7 @@ def _start_offsets(trial: MarkerTrial, links: dict[str, str], params: HandParame
                if lab in links]  # fmt: skip
         return np.nanmedian(np.concatenate(pts), axis=0) if pts else None
 
-    fingers = cloud([lb for lb in links if lb.split("_")[0].lower() in anth.FINGERS])
+    fingers = cloud([lb for lb in links if lb.split("_")[0].lower() in FINGERS])
     thumb = cloud([lb for lb in links if lb.startswith("THUMB_")])
     if fingers is None or thumb is None:
         raise TrialError("a sparse marker set needs markers on the thumb and the fingers",
@@ -174,7 +174,7 @@ def _start_offsets(trial: MarkerTrial, links: dict[str, str], params: HandParame
     yv = params.mirror_sign * yv / np.linalg.norm(yv)
     z = np.cross(x, yv)
     Rp = np.stack([x, yv, z])  # rows: palm axes in the triad frame -> triad to palm
-    mid = np.mean([params.digit(d).base_in_palm_m for d in anth.FINGERS], axis=0)
+    mid = np.mean([params.digit(d).base_in_palm_m for d in FINGERS], axis=0)
     centre = np.array([0.5 * mid[0], 0.0, _TRIAD_HEIGHT_M])
     for k, lab in enumerate(palm):
         offsets[lab] = centre + Rp @ shape[k]
@@ -228,7 +228,7 @@ def _offset_step(sub, params, links, posture, scale, fit_scale):
             a, g = z, np.zeros_like(z)
         else:
             d, i = ld
-            cols = [posture.joint_names.index(n) for n in anth.DIGIT_JOINTS[d]]
+            cols = [posture.joint_names.index(n) for n in DIGIT_JOINTS[d]]
             centres, frames, _, _ = chain_fk(d, params.digit(d), posture.q[:, cols],
                                              params.mirror_sign)  # fmt: skip
             Rl = frames[:, i]
@@ -316,17 +316,17 @@ def keypoint_hand(trial: MarkerTrial, side: str | None = None, subject: str = "s
     side = side or trial.side or "right"
     base = HandParameters.from_buchholz(NOMINAL_HAND_LENGTH_M, NOMINAL_HAND_BREADTH_M, side,
                                         subject)  # fmt: skip
-    wrist = trial.marker(anth.WRIST_MARKER)
+    wrist = trial.marker(WRIST_MARKER)
     ratios = []
-    for d in anth.DIGITS:
-        first = trial.marker(anth.digit_markers(d)[0])
+    for d in DIGITS:
+        first = trial.marker(digit_markers(d)[0])
         measured = np.nanmedian(np.linalg.norm(first - wrist, axis=1))
         ratios.append(measured / np.linalg.norm(base.digit(d).base_in_palm_m))
     scale = float(np.clip(np.median(ratios), *SCALE_RANGE))
     hand = HandParameters.from_buchholz(NOMINAL_HAND_LENGTH_M * scale,
                                         NOMINAL_HAND_BREADTH_M * scale, side, subject)  # fmt: skip
-    for d in anth.DIGITS:
-        chain = [trial.marker(lab) for lab in anth.digit_markers(d)]
+    for d in DIGITS:
+        chain = [trial.marker(lab) for lab in digit_markers(d)]
         lengths = tuple(
             float(np.nanmedian(np.linalg.norm(chain[j + 1] - chain[j], axis=1))) for j in range(3)
         )
@@ -340,13 +340,13 @@ def centre_markers(params: HandParameters) -> MarkerModel:
     ``WRIST`` at the palm origin, each joint's point at the origin of its distal link, the tip
     at the end of the distal segment (its position in the distal frame at q = 0).
     """
-    placements = [MarkerPlacement(anth.WRIST_MARKER, "centre", "palm", (0.0, 0.0, 0.0))]
-    for d in anth.DIGITS:
-        labels = anth.digit_markers(d)
+    placements = [MarkerPlacement(WRIST_MARKER, "centre", "palm", (0.0, 0.0, 0.0))]
+    for d in DIGITS:
+        labels = digit_markers(d)
         for j, link in enumerate(SEGMENT_LINKS[d]):
             placements.append(MarkerPlacement(labels[j], "centre", link, (0.0, 0.0, 0.0)))
         centres, frames, _, _ = chain_fk(d, params.digit(d),
-                                         np.zeros(len(anth.DIGIT_JOINTS[d])),
+                                         np.zeros(len(DIGIT_JOINTS[d])),
                                          params.mirror_sign)  # fmt: skip
         tip = frames[2].T @ (centres[3] - centres[2])
         placements.append(MarkerPlacement(labels[3], "centre", SEGMENT_LINKS[d][2],

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .parameters import DigitParameters
+from .digit import DigitParameters
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:

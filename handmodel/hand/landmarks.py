@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .digit import THUMB_REST_RPY_RIGHT
 from .kinematics import rpy_matrix
-from .parameters import THUMB_REST_RPY_RIGHT
 
 EPS = 1e-12
 

@@ -40,8 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import ParameterError
+from ..names import DIGIT_JOINTS, DIGITS, WRIST_MARKER, digit_markers
 from .kinematics import digit_chain, digit_fk, digit_fk_axes, joint_segments, rpy_matrix
 from .landmarks import back_normal
 
@@ -53,12 +53,12 @@ SEGMENT_LINKS: dict[str, tuple[str, str, str]] = {
         if d == "thumb"
         else (f"{d}_proximal", f"{d}_middle", f"{d}_distal")
     )
-    for d in anth.DIGITS
+    for d in DIGITS
 }
 """Per digit the URDF links of its three segments, proximal to distal."""
 
-LINKS: tuple[str, ...] = ("palm", *(lk for d in anth.DIGITS for lk in SEGMENT_LINKS[d]))
-_LINK_DIGIT = {lk: (d, i) for d in anth.DIGITS for i, lk in enumerate(SEGMENT_LINKS[d])}
+LINKS: tuple[str, ...] = ("palm", *(lk for d in DIGITS for lk in SEGMENT_LINKS[d]))
+_LINK_DIGIT = {lk: (d, i) for d in DIGITS for i, lk in enumerate(SEGMENT_LINKS[d])}
 
 
 def link_digit(link: str) -> tuple[str, int] | None:
@@ -312,12 +312,10 @@ def derived_marker_model(params) -> MarkerModel:
     palm frame's z (the back of the metacarpals).
     """
     back = derived_back_normal(params)
-    out = [
-        MarkerPlacement(anth.WRIST_MARKER, "segment", "palm", tuple(params.wrist_depth_m * back))
-    ]
-    for d in anth.DIGITS:
+    out = [MarkerPlacement(WRIST_MARKER, "segment", "palm", tuple(params.wrist_depth_m * back))]
+    for d in DIGITS:
         p = params.digit(d)
-        labels = anth.digit_markers(d)
+        labels = digit_markers(d)
         for j, link in enumerate(SEGMENT_LINKS[d]):
             out.append(
                 MarkerPlacement(labels[j], "skin", link, (0.0, 0.0, p.marker_depths_m[j]), 0.5)
@@ -631,11 +629,11 @@ class MarkerKinematics:
         self.back = np.array(self.markers.back_normal)
         self.palm = [p for p in self.markers.placements if p.link == "palm"]
         self.by_digit: dict[str, list[MarkerPlacement]] = {
-            d: list(self.markers.digit_placements(d)) for d in anth.DIGITS
+            d: list(self.markers.digit_placements(d)) for d in DIGITS
         }
-        self._single = {d: _Group((d,), self) for d in anth.DIGITS}
+        self._single = {d: _Group((d,), self) for d in DIGITS}
         sig: dict = {}
-        for d in anth.DIGITS:
+        for d in DIGITS:
             kinds = tuple((p.kind == "skin", p.kind == "blend", link_digit(p.link)[1])
                           for p in self.by_digit[d])  # fmt: skip
             key = (d == "thumb", self.params.digit(d).mcp_flexion_first, kinds)
@@ -705,7 +703,7 @@ class MarkerKinematics:
         flat = {d: np.asarray(q, dtype=float).reshape(-1, np.shape(q)[-1])
                 for d, q in q_by_digit.items()}  # fmt: skip
         ev = self.evaluate(flat, jacobian=False)  # the digits of one structure together
-        for d in anth.DIGITS:
+        for d in DIGITS:
             parts.append(ev[d][0].reshape(*batch, -1, 3))
             labels.extend(self.labels(d))
         return tuple(labels), np.concatenate(parts, axis=-2)
@@ -717,8 +715,8 @@ class MarkerKinematics:
         markers, the rest-posture value for skin markers.
         """
         out = {p.label: (p.link, p.offset_m) for p in self.palm}
-        for d in anth.DIGITS:
-            n = len(anth.DIGIT_JOINTS[d])
+        for d in DIGITS:
+            n = len(DIGIT_JOINTS[d])
             centres, frames = digit_fk(d, self.params.digit(d), np.zeros(n), self.side_sign)
             pos = self.digit_positions(d, np.zeros(n))
             for p, x in zip(self.by_digit[d], pos):

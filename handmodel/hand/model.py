@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import ModelError
+from ..names import DIGITS, JOINT_NAMES
 from .parameters import HandParameters
 from .template import _read_urdf, parameters_from_urdf, render_urdf
 
@@ -37,7 +37,7 @@ class HandModel:
             raise ModelError(f"Pinocchio cannot build the URDF: {exc}") from None
         self.data = self.model.createData()
         self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
-        missing = sorted(set(anth.JOINT_NAMES) - set(self.joint_names))
+        missing = sorted(set(JOINT_NAMES) - set(self.joint_names))
         if missing or self.model.nq != 25:
             raise ModelError(
                 f"the URDF is not a 25-DOF handmodel hand (nq = {self.model.nq}, "
@@ -47,7 +47,7 @@ class HandModel:
             n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names
         }
         self._tip_ids = []
-        for d in anth.DIGITS:
+        for d in DIGITS:
             name = f"{d}_tip"
             if not self.model.existFrame(name):
                 raise ModelError(f"the URDF has no fingertip frame {name}")
@@ -155,6 +155,6 @@ class HandModel:
             if jid == 0:
                 continue
             out[name] = (palm_inv * self.data.oMi[jid]).translation.copy()
-        for d, fid in zip(anth.DIGITS, self._tip_ids):
+        for d, fid in zip(DIGITS, self._tip_ids):
             out[f"{d}_tip"] = (palm_inv * self.data.oMf[fid]).translation.copy()
         return out

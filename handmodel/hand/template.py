@@ -10,8 +10,8 @@ from importlib import resources
 from pathlib import Path
 from xml.dom import minidom
 
-from .. import anthropometry as anth
 from ..errors import HandModelError, ModelError
+from . import anthropometry as anth
 from .kinematics import standard_axes
 from .parameters import HandParameters
 

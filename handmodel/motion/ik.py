@@ -42,12 +42,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import HandModelError
+from ..hand import anthropometry as anth
 from ..hand.kinematics import chain_positions
 from ..hand.markermodel import MarkerKinematics, MarkerModel, chain_fk
 from ..hand.parameters import HandParameters
+from ..names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, WRIST_MARKER
 from ..trials.markers import MarkerTrial
+from .posture import Posture, closed_form_posture, wrist_angles
 
 LAMBDA_START = 1e-3
 """The damping at a frame's first step (times the Hessian's diagonal)."""
@@ -112,7 +114,7 @@ class IKOptions:
         if self.max_iterations < 1 or not self.tolerance > 0:
             raise HandModelError("IKOptions needs max_iterations >= 1 and a positive tolerance")
         for d in self.coupling:
-            if d not in anth.DIGITS:
+            if d not in DIGITS:
                 raise HandModelError(f"IKOptions.coupling: unknown digit {d!r}")
         object.__setattr__(self, "exclude", tuple(x.upper() for x in self.exclude))
 
@@ -141,10 +143,10 @@ class _Problem:
     def __init__(self, trial: MarkerTrial, kin: MarkerKinematics, options: IKOptions):
         self.kin = kin
         # per digit each joint's place in its chain (the second-order term's order)
-        self.chain_pos = {d: chain_positions(d, kin.params.digit(d)) for d in anth.DIGITS}
+        self.chain_pos = {d: chain_positions(d, kin.params.digit(d)) for d in DIGITS}
         self.options = options
         self.second_order = False  # the full Hessian model (set by _solve_frames)
-        self.digits = anth.DIGITS
+        self.digits = DIGITS
         self.labels = list(kin.labels(None))
         self.slices = {}
         start = len(self.labels)
@@ -171,7 +173,7 @@ class _Problem:
         self.hi: dict[str, np.ndarray] = {}
         self.coupling: dict[str, tuple[int, int, float, float]] = {}
         for d in self.digits:
-            names = anth.DIGIT_JOINTS[d]
+            names = DIGIT_JOINTS[d]
             lim = np.array([anth.JOINT_LIMITS_RAD[n] for n in names])
             free = np.arange(len(names))
             if d in options.coupling:
@@ -525,7 +527,7 @@ def _solve_streams(prob: _Problem, heads, seg, T, init, iterations, store):
 def solve(
     trial: MarkerTrial,
     params: HandParameters,
-    joint_names: tuple[str, ...] = anth.JOINT_NAMES,
+    joint_names: tuple[str, ...] = JOINT_NAMES,
     options: IKOptions | None = None,
     markers: MarkerModel | None = None,
 ):
@@ -539,17 +541,16 @@ def solve(
         markers: the marker model (default: the hand's own).
 
     Returns:
-        A :class:`handmodel.motion.posture.Posture` (palm pose, q, per-marker residuals, convergence).
+        A :class:`handmodel.motion.posture.Posture` (palm pose, q, per-marker residuals,
+        convergence).
     """
-    from .posture import Posture, closed_form_posture, wrist_angles
-
     options = options or IKOptions()
     kin = MarkerKinematics(params, markers)
     T = trial.n_frames
-    lo = {d: np.array([anth.JOINT_LIMITS_RAD[n][0] for n in anth.DIGIT_JOINTS[d]])
-          for d in anth.DIGITS}  # fmt: skip
-    hi = {d: np.array([anth.JOINT_LIMITS_RAD[n][1] for n in anth.DIGIT_JOINTS[d]])
-          for d in anth.DIGITS}  # fmt: skip
+    lo = {d: np.array([anth.JOINT_LIMITS_RAD[n][0] for n in DIGIT_JOINTS[d]])
+          for d in DIGITS}  # fmt: skip
+    hi = {d: np.array([anth.JOINT_LIMITS_RAD[n][1] for n in DIGIT_JOINTS[d]])
+          for d in DIGITS}  # fmt: skip
 
     def frames_of(idx) -> MarkerTrial:
         return dataclasses.replace(trial, positions_m=trial.positions_m[idx])
@@ -557,7 +558,7 @@ def solve(
     def start(prob, idx):
         """The closed-form start of some frames (over exactly those frames), in the bounds."""
         sub = frames_of(idx)
-        if trial.has(anth.WRIST_MARKER):
+        if trial.has(WRIST_MARKER):
             R0, o0, q0 = closed_form_posture(sub, params)
         else:  # a sparse marker set (no joint markers): the palm markers registered
             R0, o0, q0 = registered_start(sub, kin)
@@ -573,7 +574,7 @@ def solve(
     prob = _Problem(frames_of(slice(0, 0)), kin, options)
     h_q, h_R, h_o = start(prob, heads_all)  # the closed form over all heads at once
     M = len(prob.labels)
-    q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    q = {d: np.zeros((T, len(DIGIT_JOINTS[d]))) for d in DIGITS}
     R, o = np.zeros((T, 3, 3)), np.zeros((T, 3))
     cost, conv = np.zeros(T), np.zeros(T, dtype=bool)
     chunk = seg * max(1, IK_CHUNK_FRAMES // seg)
@@ -619,9 +620,9 @@ def solve(
         lab = np.einsum("tij,tmj->tmi", R[a:b], P[a:b]) + o[a:b, None, :]
         residual[a:b] = np.linalg.norm(lab - _measured(frames_of(slice(a, b)), prob), axis=-1)
     angles = {}
-    for d in anth.DIGITS:
+    for d in DIGITS:
         qd = prob.full_q(d, q[d])
-        for j, name in enumerate(anth.DIGIT_JOINTS[d]):
+        for j, name in enumerate(DIGIT_JOINTS[d]):
             angles[name] = qd[:, j]
     angles.update(wrist_angles(trial, R, params.mirror_sign))
     qout = np.stack([angles[n] for n in joint_names], axis=1)
@@ -630,7 +631,7 @@ def solve(
         params=params,
         joint_names=tuple(joint_names),
         q=qout,
-        q_by_digit={d: prob.full_q(d, q[d]) for d in anth.DIGITS},
+        q_by_digit={d: prob.full_q(d, q[d]) for d in DIGITS},
         palm_rotation=R,
         palm_origin_m=o,
         model_labels=tuple(prob.labels),
@@ -639,6 +640,25 @@ def solve(
         converged=conv,
         cost=cost,
     )
+
+
+def estimate_posture(
+    trial: MarkerTrial,
+    params: HandParameters,
+    joint_names: tuple[str, ...] = JOINT_NAMES,
+    options=None,
+    markers=None,
+) -> Posture:
+    """Palm pose and joint angles of every frame of a trial for a hand, by IK.
+
+    Args:
+        trial: the markers.
+        params: the hand.
+        joint_names: the order of q (``HandModel.joint_names``).
+        options: :class:`IKOptions`.
+        markers: the hand's marker model (default: its own).
+    """
+    return solve(trial, params, joint_names, options, markers)
 
 
 def registered_start(trial: MarkerTrial, kin: MarkerKinematics):
@@ -677,7 +697,7 @@ def registered_start(trial: MarkerTrial, kin: MarkerKinematics):
         R, o = R[idx], o[idx]
     else:
         o[:] = np.nan_to_num(np.nanmean(trial.positions_m.reshape(-1, 3), axis=0))
-    q = {d: np.zeros((T, len(anth.DIGIT_JOINTS[d]))) for d in anth.DIGITS}
+    q = {d: np.zeros((T, len(DIGIT_JOINTS[d]))) for d in DIGITS}
     return R, o, q
 
 
@@ -689,94 +709,3 @@ def _measured(trial: MarkerTrial, prob: _Problem) -> np.ndarray:
         if lab in index:
             out[:, m] = trial.positions_m[:, index[lab]]
     return out
-
-
-OUTPUT_FORMATS = (".mot", ".csv", ".npz")
-
-
-def ik_table(posture, rate_hz: float) -> tuple[list[str], np.ndarray]:
-    """Columns and rows (T x columns) of an IK result: time, joint angles (rad), palm pose
-    (origin in m, rotation as a unit quaternion w x y z), convergence flag, residuals (m)."""
-    T = posture.q.shape[0]
-    t = np.arange(T) / rate_hz
-    quat = _quaternions(posture.palm_rotation)
-    cols = ["time_s", *(f"{n}_rad" for n in posture.joint_names)]
-    cols += ["palm_x_m", "palm_y_m", "palm_z_m", "palm_qw", "palm_qx", "palm_qy", "palm_qz"]
-    cols += ["converged", *(f"residual_{lab}_m" for lab in posture.model_labels)]
-    rows = np.column_stack(
-        [t, posture.q, posture.palm_origin_m, quat, posture.converged.astype(float),
-         posture.residuals_m]
-    )  # fmt: skip
-    return cols, rows
-
-
-def _quaternions(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z) of rotation matrices (T, 3, 3)."""
-    w = np.sqrt(np.maximum(0.0, 1 + R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2])) / 2
-    x = np.sqrt(np.maximum(0.0, 1 + R[:, 0, 0] - R[:, 1, 1] - R[:, 2, 2])) / 2
-    y = np.sqrt(np.maximum(0.0, 1 - R[:, 0, 0] + R[:, 1, 1] - R[:, 2, 2])) / 2
-    z = np.sqrt(np.maximum(0.0, 1 - R[:, 0, 0] - R[:, 1, 1] + R[:, 2, 2])) / 2
-    x = np.copysign(x, R[:, 2, 1] - R[:, 1, 2])
-    y = np.copysign(y, R[:, 0, 2] - R[:, 2, 0])
-    z = np.copysign(z, R[:, 1, 0] - R[:, 0, 1])
-    return np.stack([w, x, y, z], axis=1)
-
-
-def mot_text(posture, rate_hz: float, name: str = "handmodel_ik") -> str:
-    """OpenSim motion (.mot) text: a header ending ``endheader``, a ``time`` column and one
-    column per joint in degrees (OpenSim's coordinate convention), tab-separated."""
-    T = posture.q.shape[0]
-    t = np.arange(T) / rate_hz
-    deg = np.degrees(posture.q)
-    header = [
-        name,
-        "version=1",
-        f"nRows={T}",
-        f"nColumns={deg.shape[1] + 1}",
-        "inDegrees=yes",
-        "endheader",
-        "\t".join(["time", *posture.joint_names]),
-    ]
-    body = ["\t".join([f"{t[i]:.6f}", *(f"{v:.8f}" for v in deg[i])]) for i in range(T)]
-    return "\n".join(header + body) + "\n"
-
-
-def write_ik(posture, rate_hz: float, path, force: bool = False):
-    """Write an IK result as OpenSim ``.mot`` (degrees), ``.csv`` or ``.npz`` (SI units).
-
-    Raises:
-        HandModelError: an unknown suffix.
-        OutputExistsError: ``path`` exists and ``force`` is false.
-    """
-    import io
-    from pathlib import Path
-
-    from ..output import check_writable, write_atomic
-
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in OUTPUT_FORMATS:
-        raise HandModelError(
-            f"{path}: unknown IK output format '{path.suffix}'; use one of "
-            f"{', '.join(OUTPUT_FORMATS)}"
-        )
-    check_writable(path, force)
-    if suffix == ".mot":
-        return write_atomic(path, mot_text(posture, rate_hz, path.stem), force=force)
-    if suffix == ".csv":
-        cols, rows = ik_table(posture, rate_hz)
-        lines = [",".join(cols)] + [",".join(f"{v:.10g}" for v in row) for row in rows]
-        return write_atomic(path, "\n".join(lines) + "\n", force=force)
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        time_s=np.arange(posture.q.shape[0]) / rate_hz,
-        joint_names=np.array(posture.joint_names),
-        q_rad=posture.q,
-        palm_rotation=posture.palm_rotation,
-        palm_origin_m=posture.palm_origin_m,
-        marker_labels=np.array(posture.model_labels),
-        residuals_m=posture.residuals_m,
-        converged=posture.converged,
-    )
-    return write_atomic(path, buf.getvalue(), force=force)

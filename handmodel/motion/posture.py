@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import anthropometry as anth
+from ..hand import anthropometry as anth
 from ..hand.kinematics import digit_fk, rot_x, rot_y, rot_z, rpy_matrix
 from ..hand.landmarks import (
     centres_from_markers,
@@ -24,6 +24,15 @@ from ..hand.landmarks import (
     unit,
 )
 from ..hand.parameters import HandParameters
+from ..names import (
+    DIGIT_JOINTS,
+    DIGITS,
+    FINGERS,
+    FOREARM_MARKERS,
+    WRIST_JOINTS,
+    WRIST_MARKER,
+    digit_markers,
+)
 from ..trials.markers import MarkerTrial
 
 
@@ -85,14 +94,14 @@ class Posture:
         s = params.mirror_sign
         n = trial.n_frames
         centres = np.stack(
-            [digit_fk(d, params.digit(d), q_by_digit[d], s)[0] for d in anth.DIGITS], axis=1
+            [digit_fk(d, params.digit(d), q_by_digit[d], s)[0] for d in DIGITS], axis=1
         )
         markers_palm = to_frame(trial.positions_m, palm_rotation, palm_origin_m)
         tips = np.full((n, 5, 3), np.nan)
         valid = np.zeros((n, 5), dtype=bool)
         index = {lab: i for i, lab in enumerate(trial.labels)}
-        for k, d in enumerate(anth.DIGITS):
-            labels = anth.digit_markers(d)
+        for k, d in enumerate(DIGITS):
+            labels = digit_markers(d)
             if labels[3] in index:
                 tips[:, k] = markers_palm[:, index[labels[3]]]
             cols = [index[lab] for lab in labels if lab in index]
@@ -104,7 +113,7 @@ class Posture:
         lo = np.array([anth.JOINT_LIMITS_RAD[j][0] for j in joint_names])
         hi = np.array([anth.JOINT_LIMITS_RAD[j][1] for j in joint_names])
         at = (q <= lo + 1e-9) | (q >= hi - 1e-9)
-        wrist = [joint_names.index(j) for j in anth.WRIST_JOINTS]
+        wrist = [joint_names.index(j) for j in WRIST_JOINTS]
         at[:, wrist] = False  # the wrist angles are measured in closed form, not bounded
         clipped = {j: int(at[:, i].sum()) for i, j in enumerate(joint_names) if at[:, i].any()}
         return cls(
@@ -130,8 +139,8 @@ def palm_and_centres(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Palm frame per frame and the lab-frame centres of every digit, with the hand's depths."""
     s = params.mirror_sign
-    w = trial.marker(anth.WRIST_MARKER)
-    chains = {d: trial.chain(d)[:, 1:] for d in anth.DIGITS}  # the digit's four markers
+    w = trial.marker(WRIST_MARKER)
+    chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}  # the digit's four markers
     centres: dict[str, np.ndarray] = {d: chains[d] for d in ("index", "middle", "little")}
     for it in range(iterations):
         # the first pass takes the MCP markers; later ones the MCP centres (gaps filled)
@@ -139,7 +148,7 @@ def palm_and_centres(
             w, *(centres[f][:, 0] for f in ("index", "middle", "little")),
             params.wrist_depth_m, s, fill_gaps=it > 0,
         )  # fmt: skip
-        for d in anth.FINGERS if it + 1 < iterations else anth.DIGITS:
+        for d in FINGERS if it + 1 < iterations else DIGITS:
             thumb_ref = np.einsum("tij,j->ti", R, thumb_axis_reference(s)) if d == "thumb" else None
             axis = flexion_axis(d, chains[d], R[..., :, 2], thumb_ref)
             depths = np.array(params.digit(d).marker_depths_m)
@@ -246,12 +255,12 @@ def closed_form_posture(
         idx = np.where(idx < 0, np.argmax(ok_palm), idx)
         R, o = R[idx], o[idx]
     angles: dict[str, np.ndarray] = {}
-    for d in anth.DIGITS:
+    for d in DIGITS:
         c = to_frame(centres[d], R, o)
         ok = np.isfinite(c).all(axis=(1, 2))
         u = unit(np.diff(c, axis=-2))
         p = params.digit(d)
-        qd = np.zeros((n, len(anth.DIGIT_JOINTS[d])))
+        qd = np.zeros((n, len(DIGIT_JOINTS[d])))
         if ok.any():
             if d == "thumb":
                 qd[ok] = _thumb_angles(u[ok], p, s)
@@ -265,27 +274,6 @@ def closed_form_posture(
     return R, o, angles
 
 
-def estimate_posture(
-    trial: MarkerTrial,
-    params: HandParameters,
-    joint_names: tuple[str, ...] = anth.JOINT_NAMES,
-    options=None,
-    markers=None,
-) -> Posture:
-    """Palm pose and joint angles of every frame of a trial for a hand, by IK.
-
-    Args:
-        trial: the markers.
-        params: the hand.
-        joint_names: the order of q (``HandModel.joint_names``).
-        options: :class:`handmodel.motion.ik.IKOptions`.
-        markers: the hand's marker model (default: its own).
-    """
-    from .ik import solve
-
-    return solve(trial, params, joint_names, options, markers)
-
-
 def wrist_angles(trial: MarkerTrial, palm_rotation: np.ndarray, s: int) -> dict[str, np.ndarray]:
     """Wrist flexion, deviation and rotation from forearm markers, or zeros without them.
 
@@ -294,9 +282,9 @@ def wrist_angles(trial: MarkerTrial, palm_rotation: np.ndarray, s: int) -> dict[
     is decomposed as Ry(flex) Rz(s dev) Rx(s rot), the URDF's joint order.
     """
     n = trial.n_frames
-    if not all(trial.has(m) for m in anth.FOREARM_MARKERS):
-        return {j: np.zeros(n) for j in anth.WRIST_JOINTS}
-    rad, uln, fore = (trial.marker(m) for m in anth.FOREARM_MARKERS)
+    if not all(trial.has(m) for m in FOREARM_MARKERS):
+        return {j: np.zeros(n) for j in WRIST_JOINTS}
+    rad, uln, fore = (trial.marker(m) for m in FOREARM_MARKERS)
     x = unit(0.5 * (rad + uln) - fore)
     radial = s * (rad - uln)
     z = unit(np.cross(x, radial))

@@ -23,12 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import anthropometry as anth
 from ..errors import HandModelError
+from ..hand import anthropometry as anth
+from ..hand.digit import THUMB_REST_RPY_RIGHT, DigitParameters
 from ..hand.kinematics import digit_fk, rot_x, rot_y, rot_z
-from ..hand.parameters import THUMB_REST_RPY_RIGHT, DigitParameters, HandParameters
+from ..hand.parameters import HandParameters
+from ..names import DIGIT_JOINTS, DIGITS, WRIST_JOINTS, WRIST_MARKER, digit_markers
 from ..output import write_atomic
-from ..trials.markers import MarkerSet, MarkerTrial
+from ..trials.markers import MarkerTrial
+from ..trials.markerset import MarkerSet
 
 # Natural full extension and the direction of the grasp synergy (radians), per joint.
 _EXTENSION = {
@@ -243,7 +246,7 @@ def ball_centre(truth: HandParameters, contact_radius_m: float = 0.04) -> np.nda
     for _ in range(60):
         pull = np.zeros(3)
         count = 0
-        for d in anth.DIGITS:
+        for d in DIGITS:
             dist, tip = _closest_approach(d, truth.digit(d), truth.mirror_sign, ball)
             if dist > contact_radius_m - 0.001:  # aim 1 mm inside so that contact happens
                 pull += (tip - ball) / dist * (dist - contact_radius_m + 0.0015)
@@ -257,10 +260,10 @@ def ball_centre(truth: HandParameters, contact_radius_m: float = 0.04) -> np.nda
 def skin_excursions(rng: np.random.Generator, skin: SkinArtefacts) -> dict[str, np.ndarray]:
     """One subject's skin excursion coefficients (m/rad) per digit and joint."""
     if skin.sliding_m_per_rad == 0 and skin.sliding_sd_m_per_rad == 0:
-        return {d: np.zeros(3) for d in anth.DIGITS}
+        return {d: np.zeros(3) for d in DIGITS}
     return {
         d: skin.sliding_m_per_rad + skin.sliding_sd_m_per_rad * rng.standard_normal(3)
-        for d in anth.DIGITS
+        for d in DIGITS
     }
 
 
@@ -292,7 +295,7 @@ def simulate_grasp(
 
     q_digits: dict[str, np.ndarray] = {}
     grip = np.ones(n, dtype=bool)
-    for k, d in enumerate(anth.DIGITS):
+    for k, d in enumerate(DIGITS):
         p = truth.digit(d)
         scale = _contact_scale(d, p, s, ball, radius)
         delay = rng.uniform(0.0, 0.06) + (0.03 * k if d != "thumb" else 0.0)
@@ -333,7 +336,7 @@ def simulate_calibration(
         "finger": ((1,), (2,), (3,)),
     }
     q_digits = {}
-    for d in anth.DIGITS:
+    for d in DIGITS:
         ext = np.array(_EXTENSION[d])
         syn = np.array(_SYNERGY[d])
         q = np.tile(ext, (n, 1))
@@ -488,8 +491,8 @@ def _simulate_markers(
     q_by_joint: dict[str, np.ndarray] = {}
     centres = np.zeros((n, 5, 4, 3))
     frames = np.zeros((n, 5, 3, 3, 3))
-    for k, d in enumerate(anth.DIGITS):
-        for j, name in enumerate(anth.DIGIT_JOINTS[d]):
+    for k, d in enumerate(DIGITS):
+        for j, name in enumerate(DIGIT_JOINTS[d]):
             q_by_joint[name] = q_digits[d][:, j]
         centres[:, k], frames[:, k] = digit_fk(d, truth.digit(d), q_digits[d], s)
 
@@ -497,10 +500,10 @@ def _simulate_markers(
 
     mcp = {d: np.array(truth.digit(d).base_in_palm_m) for d in ("index", "middle", "little")}
     wrist = wrist_marker(mcp["index"], mcp["middle"], mcp["little"], truth.wrist_depth_m, s)
-    labels = [anth.WRIST_MARKER]
+    labels = [WRIST_MARKER]
     pts = [np.broadcast_to(wrist, (n, 3))]
     skin_truth: dict[str, dict[str, np.ndarray]] = {}
-    for k, d in enumerate(anth.DIGITS):
+    for k, d in enumerate(DIGITS):
         p = truth.digit(d)
         # Skin excursion and compression grow with the flexion away from the posture in which
         # the markers were placed (natural full extension), where both are zero.
@@ -513,10 +516,10 @@ def _simulate_markers(
             "excursion_m_per_rad": excursions[d],
             "bend_ref_rad": np.abs(flexion_ref),
         }
-        for j, lab in enumerate(anth.digit_markers(d)[:3]):
+        for j, lab in enumerate(digit_markers(d)[:3]):
             labels.append(lab)
             pts.append(m[:, j])
-        labels.append(anth.digit_markers(d)[3])
+        labels.append(digit_markers(d)[3])
         pts.append(centres[:, k, 3])
     markers_palm = np.stack(pts, axis=1)
     markers_lab = np.einsum("tij,tmj->tmi", R, markers_palm) + origin[:, None, :]
@@ -529,7 +532,7 @@ def _simulate_markers(
         source=None,
         subject=truth.subject,
     )
-    names = anth.WRIST_JOINTS + tuple(j for d in anth.DIGITS for j in anth.DIGIT_JOINTS[d])
+    names = WRIST_JOINTS + tuple(j for d in DIGITS for j in DIGIT_JOINTS[d])
     q = np.stack([q_by_joint.get(j, np.zeros(n)) for j in names], axis=1)
     return SimulatedTrial(
         trial=trial,
@@ -646,7 +649,7 @@ def keypoint_trial(sim: SimulatedTrial, noise_m: float = 0.0, seed: int = 0) -> 
     lab = np.einsum("tij,tmj->tmi", sim.palm_rotation, c) + sim.palm_origin_m[:, None, :]
     if noise_m > 0:
         lab = lab + np.random.default_rng(seed).normal(0.0, noise_m, lab.shape)
-    labels = (anth.WRIST_MARKER, *(m for d in anth.DIGITS for m in anth.digit_markers(d)))
+    labels = (WRIST_MARKER, *(m for d in DIGITS for m in digit_markers(d)))
     t = sim.trial
     return MarkerTrial(
         lab, labels, t.rate_hz, t.side, None, t.subject, MarkerSet.from_name("keypoints")

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import DependencyError, TrialError, TrialWarning
 from ..output import atomic_path
-from .markers import DEFAULT_LABELS, canonical_label
+from .labels import DEFAULT_LABELS, canonical_label
 
 TIMEOUT_S = 20.0
 """Time ezc3d may take for one file, plus :data:`TIMEOUT_S_PER_MB` per megabyte of it."""

@@ -29,7 +29,7 @@ from ..textio import (
     plain_line,
     shown,
 )
-from .markers import SIDES
+from .labels import SIDES
 
 UNITS = "m"
 """The unit of caliscope's triangulated points."""

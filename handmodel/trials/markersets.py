@@ -1,4 +1,8 @@
-"""Built-in marker sets, chosen by name (``--markerset mediapipe``).
+"""The catalogue of built-in marker sets, chosen by name (``--markerset mediapipe``).
+
+Each entry is the keyword arguments of a :class:`~handmodel.trials.markerset.MarkerSet`
+(:func:`builtin_spec`); ``MarkerSet.from_name`` and
+:func:`~handmodel.trials.markerset.builtin_markerset` build them.
 
 - ``mediapipe``: the 21 hand keypoints of MediaPipe Hands / Holistic, which OpenPose, MMPose's
   COCO-WholeBody hand and Pose2Sim's ``HAND_21`` / ``COCO_133`` skeletons share (wrist; thumb
@@ -18,9 +22,9 @@
 
 from __future__ import annotations
 
-from ..anthropometry import DIGITS, FINGERS, REQUIRED_MARKERS
 from ..errors import TrialError
-from .markers import SEGMENT_MARKER_LABELS, MarkerSet
+from ..names import DIGITS, FINGERS, REQUIRED_MARKERS
+from .labels import SEGMENT_MARKER_LABELS
 
 MEDIAPIPE_HAND_LANDMARKS: tuple[str, ...] = (
     "WRIST",
@@ -58,7 +62,7 @@ _MMPOSE_DIGITS = ("thumb", "forefinger", "middle_finger", "ring_finger", "pinky_
 _POSE2SIM_DIGITS = ("Thumb", "Index", "Middle", "Ring", "Pinky")
 
 
-def _mediapipe() -> MarkerSet:
+def _mediapipe() -> dict:
     common: dict[str, str] = {}
     sided: dict[str, dict[str, str]] = {"right": {}, "left": {}}
     for index, (mp_name, ours) in enumerate(zip(MEDIAPIPE_HAND_LANDMARKS, _CANONICAL_BY_INDEX)):
@@ -86,8 +90,8 @@ def _mediapipe() -> MarkerSet:
         side: {offset + i: ours for i, ours in enumerate(_CANONICAL_BY_INDEX)}
         for side, offset in CALISCOPE_ID_OFFSETS.items()
     }
-    return MarkerSet(
-        common,
+    return dict(
+        mapping=common,
         name="mediapipe",
         default_kind="centre",
         side_mappings=sided,
@@ -96,11 +100,11 @@ def _mediapipe() -> MarkerSet:
     )
 
 
-def _keypoints() -> MarkerSet:
-    return MarkerSet({}, name="keypoints", default_kind="centre", required=REQUIRED_MARKERS)
+def _keypoints() -> dict:
+    return dict(mapping={}, name="keypoints", default_kind="centre", required=REQUIRED_MARKERS)
 
 
-def _dfki_glove() -> MarkerSet:
+def _dfki_glove() -> dict:
     mapping = {"hand_top": "HAND_TOP", "hand_left": "HAND_LEFT", "hand_right": "HAND_RIGHT"}
     segments = {"HAND_TOP": "palm", "HAND_LEFT": "palm", "HAND_RIGHT": "palm"}
     for digit in DIGITS:
@@ -115,8 +119,8 @@ def _dfki_glove() -> MarkerSet:
         *SEGMENT_MARKER_LABELS[:3],
         *(f"{d.upper()}_{j}" for d in DIGITS for j in ("PHALANX", "TIP")),
     )
-    return MarkerSet(
-        mapping,
+    return dict(
+        mapping=mapping,
         name="dfki-glove",
         kinds={label: "segment" for label in segments},
         segments=segments,
@@ -130,8 +134,8 @@ BUILTIN_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 """Names of the built-in marker sets."""
 
 
-def builtin_markerset(name: str) -> MarkerSet:
-    """The built-in marker set of that name (case-insensitive).
+def builtin_spec(name: str) -> dict:
+    """The keyword arguments of the built-in marker set of that name (case-insensitive).
 
     Raises:
         TrialError: no built-in marker set has that name.

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import anthropometry as anth
+from ..names import DIGITS, FINGERS, REQUIRED_MARKERS, WRIST_MARKER, digit_markers
 from .markers import MarkerTrial
 
 _WINDOW = 7  # frames of the running median
@@ -65,10 +65,10 @@ class OutlierLimits:
 def rigid_pairs() -> tuple[tuple[str, str], ...]:
     """The marker pairs whose distance a hand keeps nearly constant."""
     pairs = []
-    for d in anth.DIGITS:
-        chain = (anth.WRIST_MARKER, *anth.digit_markers(d))
+    for d in DIGITS:
+        chain = (WRIST_MARKER, *digit_markers(d))
         pairs += list(itertools.pairwise(chain))
-    mcps = [anth.digit_markers(f)[0] for f in anth.FINGERS]
+    mcps = [digit_markers(f)[0] for f in FINGERS]
     pairs += list(itertools.pairwise(mcps))
     return tuple(pairs)
 
@@ -235,7 +235,7 @@ def find_outliers(
     step = max(int(chunk_frames), _WINDOW)
     blocks = [(a, min(a + step, n_frames)) for a in range(0, n_frames, step)]
     index = {label: i for i, label in enumerate(trial.labels)}
-    hand = [index[m] for m in anth.REQUIRED_MARKERS if m in index]
+    hand = [index[m] for m in REQUIRED_MARKERS if m in index]
     pairs = [(index[a], index[b]) for a, b in rigid_pairs() if a in index and b in index]
     # first pass: places no hand reaches, and the rigid distances of the rest (whole trial)
     far = np.zeros(pos.shape[:2], bool)
@@ -312,7 +312,7 @@ def absurd_links(
     limits = limits or OutlierLimits()
     out = []
     for d, digit in fit.digits.items():
-        chain = (anth.WRIST_MARKER, *anth.digit_markers(d))
+        chain = (WRIST_MARKER, *digit_markers(d))
         for k, link in enumerate(digit.links):
             if not link.sd_m > limits.absurd_sd_m:
                 continue

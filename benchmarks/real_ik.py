@@ -1,0 +1,217 @@
+"""The real recordings through the IK: docs/results/glove.md and docs/results/real_ik.md.
+
+Result: docs/results/real_ik.md and docs/results/glove.md.
+
+* The DFKI glove (sparse markers): a Buchholz hand scaled and its markers placed
+  (:func:`handmodel.estimate.scaling.scale_hand`), then the IK over all frames; marker residual
+  median and 95th percentile per marker; frames with every hand marker present that fail.
+* caliscope (markerless keypoints, both hands): a Buchholz hand whose links are the median
+  keypoint distances, with joint-centre markers (:func:`handmodel.estimate.scaling.keypoint_hand`),
+  through the IK on every frame; the fingertip error with the tip left out of its digit's IK
+  (:mod:`handmodel.evaluation.accuracy`), per digit, median and 95th percentile.
+
+Usage: python benchmarks/real_ik.py [--data DIR] [--out docs/results] [--force]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from real_data import default_data  # the same ../shared/data/real as real_data.py
+
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.result import FitOptions
+from handmodel.estimate.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
+from handmodel.evaluation.accuracy import evaluate_hand
+from handmodel.motion.ik import IKOptions, solve
+from handmodel.names import DIGITS, REQUIRED_MARKERS
+from handmodel.output import write_atomic
+from handmodel.trials.formats import load_trial
+from handmodel.trials.markerset import builtin_markerset
+from handmodel.trials.outliers import drop_outliers
+
+IK_OPTIONS = IKOptions()
+"""The IK's default options (what a user gets)."""
+
+MACHINE = f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python " \
+          f"{platform.python_version()}"  # fmt: skip
+
+
+def glove(data: Path) -> str:
+    path = data / "dfki_hand_embodiment" / "recording.tsv"
+    trial = load_trial(path, markerset=builtin_markerset("dfki-glove"), side="right")
+    t0 = time.perf_counter()
+    scaled = scale_hand(trial, side="right", subject="dfki")
+    t_scale = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    post = solve(trial, scaled.params, options=IK_OPTIONS)
+    t_ik = time.perf_counter() - t0
+    labels = list(segment_labels(trial))
+    cols = [trial.labels.index(lab) for lab in labels]
+    present = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
+    fail_full = int((~post.converged & present).sum())
+    fail_any = int((~post.converged).sum())
+    rows = []
+    for lab in labels:
+        r = post.residual(lab) * 1e3
+        r = r[np.isfinite(r)]
+        rows.append(f"| {lab} | {scaled.params.markers[lab].link} | {r.size} | "
+                    f"{np.median(r):.2f} | {np.percentile(r, 95):.2f} |")  # fmt: skip
+    return "\n".join(
+        [
+            "# The DFKI glove: a hand scaled and posed from sparse markers",
+            "",
+            "Produced by `benchmarks/real_ik.py` (machine: " + MACHINE + ").",
+            "Data: `dfki_hand_embodiment/recording.tsv` (DFKI `hand_embodiment`, BSD 3-Clause, see",
+            "its LICENSE): 6000 frames at 100 Hz, a right-hand glove with a rigid triad on the "
+            "back",
+            "of the hand and a phalanx and a tip marker per digit; no joint markers.",
+            "",
+            "Commands (the same as the script):",
+            "",
+            "```",
+            "handmodel fit ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
+            "    --markerset dfki-glove --side right --subject dfki --out OUT",
+            "handmodel ik ../shared/data/real/dfki_hand_embodiment/recording.tsv \\",
+            "    --markerset dfki-glove --side right --model OUT/dfki.params.json -o OUT/dfki.mot",
+            "```",
+            "",
+            "(the IK's default options, as in the script.)",
+            "",
+            "Method (`handmodel/estimate/scaling.py`): a Buchholz hand of one global scale, "
+            "every marker rigid",
+            "on the segment the `dfki-glove` marker set names, scale and offsets fitted by",
+            f"alternating IK and weighted linear least squares on {len(scaled.frames)} frames",
+            f"evenly spaced over those with every hand marker present ({len(scaled.rms_m)}",
+            f"alternations, {t_scale:.1f} s), then the IK over all {trial.n_frames} frames"
+            f" ({t_ik:.1f} s).",
+            "",
+            "```",
+            scaled.table(),
+            "```",
+            "",
+            f"Frames with every hand marker present: {int(present.sum())} of {trial.n_frames};",
+            f"of those, **{fail_full} did not converge**; over all frames {fail_any} did not.",
+            "",
+            "Marker residual over all frames in which the marker is present (mm):",
+            "",
+            "| marker | segment | frames | median | 95th pct |",
+            "|---|---|---|---|---|",
+            *rows,
+            "",
+            "No ground truth: the scale and the offsets are what these markers constrain (link",
+            "lengths only through one global scale). On a simulated hand (tests/test_scaling.py)",
+            "the scale is only weakly determined by such markers (from 1.0 the fit moves to 1.016",
+            "for a true 1.06, the offsets absorbing the rest) and the alternation converges slowly",
+            "(offsets within 3.2 mm at the true scale after 30 alternations): read the scale and",
+            "the offsets as a posing model, not as measured anatomy. The fitted tip offsets lie",
+            "15-20 mm beyond the Buchholz distal segments and 13-22 mm dorsal: the glove's tip",
+            "markers stand off the nail, or the scaled hand's digits are short for this subject",
+            "(the measured tip-to-phalanx-marker distances of index, middle and ring are 60-66 mm,",
+            "long for a marker on the middle phalanx: the segment the marker set names is kept).",
+            "",
+        ]
+    )
+
+
+def caliscope(data: Path) -> str:
+    path = data / "caliscope_holistic" / "xyz_SIMPLE_HOLISTIC.csv"
+    lines = [
+        "# Real markerless keypoints through the IK (caliscope, both hands)",
+        "",
+        "Produced by `benchmarks/real_ik.py` (machine: " + MACHINE + ").",
+        "Data: `caliscope_holistic/xyz_SIMPLE_HOLISTIC.csv` (mprib/caliscope, BSD 2-Clause, see",
+        "its LICENSE): 21 MediaPipe keypoints per hand, triangulated, 691 frames at about 15 Hz.",
+        "",
+        "Two hands per side, each with `centre` markers at its joint origins",
+        "(`handmodel.estimate.scaling.centre_markers`): **buchholz-median**, a Buchholz hand "
+        "whose palm",
+        "is scaled by the median wrist-to-base keypoint distances and whose 15 link lengths are",
+        "the median keypoint distances (`handmodel.estimate.scaling.keypoint_hand`); "
+        "**keypoint-fit**, what",
+        "`handmodel fit --markerset mediapipe` gives on this branch (main's keypoint fit, from",
+        "the `realfit` branch; here without its bootstrap intervals, which do not change the",
+        "lengths). The IK then runs on every frame; the fingertip error is evaluation.py's",
+        "strict definition: the tip left out of its digit's IK, the distal joint following the",
+        "proximal one by the coupling measured on the trial (all-marker residual for reference).",
+        "The IK runs with its default options, on the trial after the outlier screen that",
+        "`handmodel evaluate` applies first (keypoints in frames that break the hand's rigid",
+        "distances or jump are dropped and count as gaps).",
+        "",
+        "Commands: `python benchmarks/real_ik.py` (the IK is "
+        "`handmodel.evaluation.accuracy.evaluate_hand`,",
+        "what `handmodel evaluate` runs). The keypoint-fit hand alone, as a user would:",
+        "`handmodel fit ../shared/data/real/caliscope_holistic/xyz_SIMPLE_HOLISTIC.csv",
+        "--markerset mediapipe --side right --out OUT --subject caliscope_right`.",
+        "",
+    ]
+    for side in ("right", "left"):
+        raw = load_trial(path, markerset=builtin_markerset("mediapipe"), side=side)
+        # what `handmodel evaluate` and `fit` do first: keypoints in frames that break the
+        # hand's rigid distances or jump are dropped (handmodel.trials.outliers), then counted
+        # as gaps
+        trial, _ = drop_outliers(raw)
+        cols = [trial.labels.index(lab) for lab in REQUIRED_MARKERS]
+        raw_full = np.isfinite(raw.positions_m[:, cols]).all(axis=(1, 2))
+        full = np.isfinite(trial.positions_m[:, cols]).all(axis=(1, 2))
+        fitted = fit_trial([trial], subject=f"caliscope_{side}", side=side,
+                           options=FitOptions(bootstrap=0)).params  # fmt: skip
+        hands = {
+            "buchholz-median": keypoint_hand(trial, side=side, subject=f"caliscope_{side}"),
+            "keypoint-fit": fitted.replace(markers=centre_markers(fitted)),
+        }
+        lines += [
+            f"## {side} hand",
+            "",
+            f"Frames with all 21 keypoints: {int(raw_full.sum())} of {trial.n_frames}; "
+            f"{int(full.sum())} after the outlier screen of `handmodel evaluate`.",
+            "",
+        ]
+        for name, hand in hands.items():
+            t0 = time.perf_counter()
+            ev = evaluate_hand(trial, hand, "model", options=IK_OPTIONS)
+            seconds = time.perf_counter() - t0
+            fails = [int((~p.converged & full).sum()) for p in (ev.posture, ev.strict_posture)]
+            unscreened = solve(raw, hand, options=IK_OPTIONS)  # the all-marker IK alone
+            raw_fails = [int(f) for f in np.nonzero(~unscreened.converged & raw_full)[0]]
+            lines += [
+                f"### {name} ({hand.source}), {side}",
+                "",
+                f"Of the frames with all keypoints **{fails[0]} did not converge** (all-marker "
+                f"IK) and **{fails[1]}** (tip left out); {seconds:.1f} s for both IK runs. "
+                "Without the outlier screen, frames with all keypoints that do not converge "
+                f"(all-marker IK): {raw_fails or 'none'}.",
+                "",
+                "| digit | frames | tip left out: median mm | 95th pct mm | all markers: median mm"
+                " |",
+                "|---|---|---|---|---|",
+            ]
+            for d in DIGITS:
+                st, a = ev.tip_left_out[d], ev.digits[d]
+                lines.append(f"| {d} | {st.n} | {st.median_mm:.2f} | {st.p95_mm:.2f} | "
+                             f"{a.median_mm:.2f} |")  # fmt: skip
+            lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(default_data()))
+    ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    data, out = Path(args.data), Path(args.out)
+    texts = {"glove.md": glove(data), "real_ik.md": caliscope(data)}
+    for name, text in texts.items():
+        write_atomic(out / name, text, force=args.force)
+        print(out / name)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""The names the whole package shares: digits, joints and default marker labels (DESIGN.md).
+
+The vocabulary of trials, the hand model and every reader; the published numbers that go with
+them (Buchholz, ranges of motion) are in :mod:`handmodel.hand.anthropometry`.
+"""
+
+from __future__ import annotations
+
+DIGITS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
+"""The five digits, in the order every array of the package uses."""
+
+FINGERS: tuple[str, ...] = DIGITS[1:]
+"""Digits II-V (the paper fits only these)."""
+
+JOINT_LABELS: dict[str, tuple[str, str, str, str]] = {
+    "thumb": ("CMC", "MCP", "IP", "TIP"),
+    "index": ("MCP", "PIP", "DIP", "TIP"),
+    "middle": ("MCP", "PIP", "DIP", "TIP"),
+    "ring": ("MCP", "PIP", "DIP", "TIP"),
+    "little": ("MCP", "PIP", "DIP", "TIP"),
+}
+"""Per digit the landmark names from proximal to distal (the paper's M_MCP .. M_FT)."""
+
+WRIST_MARKER = "WRIST"
+FOREARM_MARKERS: tuple[str, ...] = ("WRIST_RAD", "WRIST_ULN", "FOREARM")
+
+
+def digit_markers(digit: str) -> tuple[str, str, str, str]:
+    """Default marker labels of one digit, proximal to distal (``INDEX_MCP`` .. ``INDEX_TIP``)."""
+    return tuple(f"{digit.upper()}_{j}" for j in JOINT_LABELS[digit])  # type: ignore[return-value]
+
+
+REQUIRED_MARKERS: tuple[str, ...] = (
+    WRIST_MARKER,
+    *(m for d in DIGITS for m in digit_markers(d)),
+)
+"""The 21 markers every trial needs (DESIGN.md)."""
+
+
+WRIST_JOINTS: tuple[str, str, str] = ("wrist_flex", "wrist_dev", "wrist_rot")
+
+DIGIT_JOINTS: dict[str, tuple[str, ...]] = {
+    "thumb": (
+        "thumb_cmc_flex",
+        "thumb_cmc_abd",
+        "thumb_cmc_rot",
+        "thumb_mcp_flex",
+        "thumb_mcp_abd",
+        "thumb_ip_flex",
+    ),
+    **{f: (f"{f}_mcp_abd", f"{f}_mcp_flex", f"{f}_pip_flex", f"{f}_dip_flex") for f in FINGERS},
+}
+
+JOINT_NAMES: tuple[str, ...] = WRIST_JOINTS + tuple(j for d in DIGITS for j in DIGIT_JOINTS[d])
+"""The 25 joint names of DESIGN.md (this order is documentation; use Pinocchio's for q)."""
