@@ -37,35 +37,42 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check .
 
 bench: $(STAMP)
-	$(PY) scripts/bench_fit.py
+	$(PY) benchmarks/bench_fit.py
 
 reproduce: $(STAMP)
-	$(PY) scripts/reproduce_table2.py
+	$(PY) benchmarks/reproduce_table2.py
 
 # Mutation testing (mutmut; slow, not part of `make test`): mutate the numerical modules one
 # change at a time and run the fast test subset of pyproject's [tool.mutmut] on each mutant.
-# The fitter's tests (marker "fit", seconds each) run only for fit.py's mutants. Writes
-# docs/results/mutation.md (MUTATION_OUT). `make mutation MUTATION_MODULES="kinematics parameters"` for some;
+# The fitter's tests (marker "fit", seconds each) run only for the fitter's mutants
+# (MUTATION_FIT). Writes docs/results/mutation.md (MUTATION_OUT). Modules are named by their
+# path under handmodel/: `make mutation MUTATION_MODULES="hand.kinematics hand.parameters"`;
 # `MUTATION_SAMPLE=60 MUTATION_SEED=0` runs a seeded random sample of 60 mutants per module
 # (a sampled estimate with its interval; the whole set takes hours on this machine).
-MUTATION_MODULES ?= kinematics parameters template evaluation landmarks posture ik markermodel \
-	formats synth myohand fit
+MUTATION_MODULES ?= hand.kinematics hand.digit hand.parameters hand.template evaluation.accuracy \
+	hand.landmarks motion.posture motion.ik motion.motionfile hand.markermodel trials.formats trials.fileformat trials.trc \
+	trials.markercsv simulate.synth \
+	simulate.myohand.model \
+	simulate.myohand.subject simulate.myohand.placement simulate.myohand.truth \
+	simulate.myohand.trials simulate.myohand.oracle estimate.markerfit estimate.result estimate.fit
+# the fitter's modules: their mutants run the "fit" tests too
+MUTATION_FIT     := estimate.markerfit estimate.result estimate.fit
 MUTATION_JOBS    ?= 1
 MUTATION_SAMPLE  ?= 0
 MUTATION_SEED    ?= 0
 MUTATION_OUT     ?= docs/results/mutation.md
-MUTATION_PICK     = $(PY) scripts/mutation_report.py --sample $(MUTATION_SAMPLE) \
+MUTATION_PICK     = $(PY) benchmarks/mutation_report.py --sample $(MUTATION_SAMPLE) \
 	--seed $(MUTATION_SEED) --names
 mutation: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[test,mutation]"
-	@set -f; others="$(filter-out fit,$(MUTATION_MODULES))"; \
+	@set -f; others="$(filter-out $(MUTATION_FIT),$(MUTATION_MODULES))"; \
 	if [ -n "$$others" ]; then names=$$($(MUTATION_PICK) $$others) || exit 1; \
 	  PYTEST_ADDOPTS='-m "not fit"' $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) \
 	    $$names || exit 1; fi
-	@set -f; if [ -n "$(filter fit,$(MUTATION_MODULES))" ]; then \
-	  names=$$($(MUTATION_PICK) fit) || exit 1; \
+	@set -f; fit="$(filter $(MUTATION_FIT),$(MUTATION_MODULES))"; if [ -n "$$fit" ]; then \
+	  names=$$($(MUTATION_PICK) $$fit) || exit 1; \
 	  $(VENV)/bin/mutmut run --max-children $(MUTATION_JOBS) $$names || exit 1; fi
-	$(PY) scripts/mutation_report.py --sample $(MUTATION_SAMPLE) --seed $(MUTATION_SEED) \
+	$(PY) benchmarks/mutation_report.py --sample $(MUTATION_SAMPLE) --seed $(MUTATION_SEED) \
 	  --out $(MUTATION_OUT) $(MUTATION_MODULES)
 
 clean:
