@@ -17,6 +17,7 @@ from helpers import assert_digit_jacobians_match_differences
 
 import handmodel.estimate.fit
 import handmodel.estimate.markerfit
+import handmodel.estimate.result
 import handmodel.hand.landmarks
 from handmodel.errors import ParameterError
 from handmodel.evaluation.accuracy import evaluate_hand, oracle_hand, oracle_markers
@@ -172,13 +173,16 @@ def test_oracle_beats_our_marker_geometry_on_myohand(clean):
 
 def test_oracle_is_built_from_myohand_alone(clean, monkeypatch):
     """The oracle's code imports nothing from the fitter's geometry, and building it calls
-    no function of handmodel.hand.landmarks or handmodel.estimate.fit (markerfit)."""
-    fitter = ("handmodel.hand.landmarks", "handmodel.estimate.fit", "handmodel.estimate.markerfit")
+    no function of handmodel.hand.landmarks or of the fit (estimate.fit, markerfit, result)."""
+    fitter = ("handmodel.hand.landmarks", "handmodel.estimate.fit", "handmodel.estimate.markerfit",
+              "handmodel.estimate.result")  # fmt: skip
     for fn in (myohand.oracle._build_oracle, myohand.oracle_parameters, myohand.true_joint_angles,
                myohand.oracle._oracle_of):  # fmt: skip
         tree = ast.parse(inspect.getsource(fn))
         mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-        assert not {m for m in mods if m and m.split(".")[-1] in ("landmarks", "fit", "markerfit")}
+        assert not {
+            m for m in mods if m and m.split(".")[-1] in ("landmarks", "fit", "markerfit", "result")
+        }
         used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} & set(fn.__globals__)
         origins = {getattr(fn.__globals__[n], "__module__", None) for n in used}
         assert not origins & set(fitter), fn.__name__
@@ -186,7 +190,8 @@ def test_oracle_is_built_from_myohand_alone(clean, monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("the oracle used the fitter's geometry")
 
-    for module in (handmodel.hand.landmarks, handmodel.estimate.fit, handmodel.estimate.markerfit):
+    for module in (handmodel.hand.landmarks, handmodel.estimate.fit, handmodel.estimate.markerfit,
+                   handmodel.estimate.result):  # fmt: skip
         for name, obj in list(vars(module).items()):
             if callable(obj) and getattr(obj, "__module__", "") == module.__name__:
                 monkeypatch.setattr(module, name, refuse)

@@ -78,7 +78,7 @@ def test_wheel_ships_data_and_runs_outside_the_tree(tmp_path):
     for required in ("hand.urdf.xacro", "common.xacro", "finger.xacro", "thumb.xacro"):
         assert f"handmodel/urdf_templates/{required}" in names
     assert any(n.startswith("handmodel/viewer_assets/") for n in names)
-    for module in ("template.py", "parameters.py", "export.py", "model.py"):
+    for module in ("hand/template.py", "hand/parameters.py", "export/urdf.py", "hand/model.py"):
         assert f"handmodel/{module}" in names
     assert not any("__pycache__" in n or n.startswith("tests/") for n in names)
 
