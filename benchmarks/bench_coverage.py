@@ -1,8 +1,6 @@
 #!/usr/bin/env python
 """Coverage of the 95 % bootstrap intervals on simulated cohorts (keypoints and markers).
 
-Result: docs/results/coverage.md and docs/results/coverage.json (the README's interval coverage).
-
 Usage: python benchmarks/bench_coverage.py [--subjects 8] [--replicates 200]
        [--marker-subjects 7] [--marker-replicates 30] [--out docs/results/coverage.md]
        [--force]
@@ -13,9 +11,9 @@ Nominal 95 %; the target is 90-98 % over at least 100 pairs.
 * Keypoint fit: the simulator's true joint centres (synth.keypoint_trial) with white
   Gaussian noise per coordinate, at two noise levels; all 20 links per subject (the base
   link included).
-* Marker fit (refined method, default skin artefacts): the 15 phalanges per subject; each
-  replicate is warm-started from the full solution with the local least-squares stage only
-  (handmodel.estimate.bootstrap). The cost of a replicate is measured against a full fit.
+* Marker fit (default options, default skin artefacts): the 15 phalanges per subject, per
+  simulator (ours, MyoHand), motion (grasp, grasp + calibration) and protocol (the paper's
+  markers; the same with a placements file).
 
 Runs on one core (BLAS threads pinned) and writes a Markdown report and its JSON beside it.
 """
@@ -28,7 +26,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import dataclasses  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -38,7 +35,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from handmodel.estimate.fit import fit_trial  # noqa: E402
-from handmodel.estimate.result import FitOptions  # noqa: E402
+from handmodel.estimate.result import (  # noqa: E402
+    SOURCES,
+    FitOptions,
+)
 from handmodel.names import DIGITS  # noqa: E402
 from handmodel.output import check_writable, write_atomic  # noqa: E402
 from handmodel.simulate import synth  # noqa: E402
@@ -86,37 +86,76 @@ def keypoint_coverage(n_subjects: int, replicates: int, noise_m: float, seed: in
     return out
 
 
-def marker_coverage(n_subjects: int, replicates: int, seed: int) -> dict:
-    sims = synth.simulate_cohort(n_subjects, seed=seed, spec=MARKER_SPEC)
-    true, est, ci = [], [], []
-    fit_s, boot_s = [], []
-    for k, sim in enumerate(sims):
-        opts = FitOptions(seed=seed + k)
+MOTIONS = ("grasp", "grasp+calibration")
+PROTOCOLS = ("paper", "paper + placements file")
+PLACEMENT_SD_M = 0.0005  # the measurement SD of a lab's placements file in the benchmark
+
+
+def _simulator(name):
+    if name == "ours":
+        return synth
+    from handmodel.simulate import myohand
+
+    return myohand
+
+
+def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
+                    motion: str, protocol: str) -> dict:  # fmt: skip
+    """One row: the marker fit (default options and intervals) on simulated subjects."""
+    from handmodel.hand.placements import simulated_placements
+
+    study = _simulator(simulator).simulate_study(n_subjects, seed, "right", MARKER_SPEC)
+    true, est, ci, per_link, shares = [], [], [], [], []
+    fit_s = []
+    for k, (grasp, cal) in enumerate(study):
+        trials = [grasp.trial] + ([cal.trial] if motion != "grasp" else [])
+        placements = ()
+        if protocol != "paper":
+            placements = simulated_placements(
+                grasp, PLACEMENT_SD_M, seed * 1000 + k, FitOptions().nail_height_ratio
+            )
+        opts = FitOptions(seed=seed + k, bootstrap=replicates, placements=placements)
         t0 = time.perf_counter()
-        fit_trial(sim.trial, options=opts)
-        t1 = time.perf_counter()
-        p = fit_trial(sim.trial, options=dataclasses.replace(opts, bootstrap=replicates)).params
-        t2 = time.perf_counter()
-        fit_s.append(t1 - t0)
-        boot_s.append((t2 - t1) - (t1 - t0))
+        p = fit_trial(trials, options=opts).params
+        fit_s.append(time.perf_counter() - t0)
         for d in DIGITS:
-            true.extend(sim.truth.digit(d).lengths_m)
+            true.extend(grasp.truth.digit(d).lengths_m)
             est.extend(p.digit(d).lengths_m)
             ci.extend(p.digit(d).links_ci95_m[1:])
-        print(f"  marker fit {sim.truth.subject}: fit {t1 - t0:.1f} s, "
-              f"bootstrap {t2 - t1 - (t1 - t0):.1f} s", file=sys.stderr)  # fmt: skip
-    out = _summary(np.array(true), np.array(est), np.array(ci))
-    out["fit_seconds"] = float(np.median(fit_s))
-    out["seconds_per_replicate"] = float(np.median(boot_s) / replicates)
+            lo_hi = np.array(p.digit(d).links_ci95_m[1:])
+            per_link.append((lo_hi[:, 1] - lo_hi[:, 0]) / 2)
+            by = p.digit(d).links_sd_by_source_m
+            shares.append({s: np.array(v[1:]) ** 2 for s, v in by.items()})
+        print(f"  {simulator} {motion} {protocol} {grasp.truth.subject}: "
+              f"{fit_s[-1]:.1f} s", file=sys.stderr)  # fmt: skip
+    true_a, est_a, ci_a = np.array(true), np.array(est), np.array(ci)
+    out = _summary(true_a, est_a, ci_a)
+    err = (est_a - true_a).reshape(n_subjects, 5, 3) * 1e3
+    out["bias_per_segment_mm"] = err.mean(axis=(0, 1)).tolist()
+    out["half_width_per_link_mm"] = (
+        np.median(np.array(per_link).reshape(n_subjects, 5, 3), axis=0) * 1e3
+    ).tolist()
+    total = sum(sum(v.sum() for v in sh.values()) for sh in shares)
+    out["variance_share"] = {s: float(sum(sh[s].sum() for sh in shares) / total) for s in shares[0]}
+    out["fit_seconds_median"] = float(np.median(fit_s))
+    out["simulator"], out["motion"], out["protocol"] = simulator, motion, protocol
     out["replicates"] = replicates
     return out
 
 
 def _row(name: str, s: dict) -> str:
+    ratio = s["median_half_width_mm"] / max(s["rms_error_mm"], 1e-9)
     return (
         f"| {name} | {s['pairs']} | {100 * s['coverage']:.1f} % | {s['mean_error_mm']:+.3f} | "
-        f"{s['rms_error_mm']:.3f} | {s['median_half_width_mm']:.3f} |"
+        f"{s['rms_error_mm']:.3f} | {s['median_half_width_mm']:.3f} | {ratio:.1f} |"
     )
+
+
+def _verdict(s: dict) -> str:
+    cov = 0.90 <= s["coverage"] <= 0.98
+    width = s["median_half_width_mm"] <= 2.5 * s["rms_error_mm"]
+    misses = [w for w, ok in (("coverage", cov), ("half-width > 2.5 x RMS", width)) if not ok]
+    return "met" if not misses else "not met: " + ", ".join(misses)
 
 
 def main(argv=None) -> int:
@@ -124,7 +163,8 @@ def main(argv=None) -> int:
     ap.add_argument("--subjects", type=int, default=8)
     ap.add_argument("--replicates", type=int, default=200, help="keypoint fit replicates")
     ap.add_argument("--marker-subjects", type=int, default=7, help="7 x 15 phalanges = 105")
-    ap.add_argument("--marker-replicates", type=int, default=30)
+    ap.add_argument("--marker-replicates", type=int, default=200)
+    ap.add_argument("--simulators", default="ours,MyoHand")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("docs/results/coverage.md"))
     ap.add_argument("--force", action="store_true")
@@ -134,65 +174,70 @@ def main(argv=None) -> int:
         check_writable(p, args.force)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    results = {"keypoints": [], "markers": None}
+    load_before = os.getloadavg()[0]
+    results = {"keypoints": [], "markers": []}
     for noise in NOISE_LEVELS_M:
         r = keypoint_coverage(args.subjects, args.replicates, noise, args.seed)
         results["keypoints"].append(r)
         print(f"keypoints {noise * 1e3:.0f} mm: coverage {100 * r['coverage']:.1f} % "
               f"of {r['pairs']}", file=sys.stderr)  # fmt: skip
-    m = marker_coverage(args.marker_subjects, args.marker_replicates, args.seed)
-    results["markers"] = m
-    print(f"markers: coverage {100 * m['coverage']:.1f} % of {m['pairs']}", file=sys.stderr)
+    for sim in args.simulators.split(","):
+        for motion in MOTIONS:
+            for protocol in PROTOCOLS:
+                m = marker_coverage(args.marker_subjects, args.marker_replicates, args.seed,
+                                    sim, motion, protocol)  # fmt: skip
+                results["markers"].append(m)
+                print(f"markers {sim} {motion} {protocol}: coverage "
+                      f"{100 * m['coverage']:.1f} % of {m['pairs']}, RMS "
+                      f"{m['rms_error_mm']:.2f}, half-width {m['median_half_width_mm']:.2f}",
+                      file=sys.stderr)  # fmt: skip
     machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
     results["machine"] = machine
+    results["load_average_1min"] = {"before": load_before, "after": os.getloadavg()[0]}
     results["args"] = {k: str(v) for k, v in vars(args).items()}
     lines = [
         "# Coverage of the 95 % length intervals on simulated cohorts",
         "",
         f"`python benchmarks/bench_coverage.py --subjects {args.subjects} --replicates "
         f"{args.replicates} --marker-subjects {args.marker_subjects} --marker-replicates "
-        f"{args.marker_replicates} --seed {args.seed}` ({machine}, one core). Circular block "
-        "bootstrap over frames, blocks of 1 s, interval = estimate -/+ Student t (k - 1 "
-        "degrees of freedom, k blocks) x replicate SD (`handmodel/estimate/bootstrap.py`). "
-        "Keypoint "
-        "trials: simulated grasps of 20 s at 30 Hz (6 grasps), the true joint centres plus "
-        "white noise; marker trials: 10 s at 60 Hz, default skin artefacts (0.3 mm noise, "
-        "sliding, compression, gaps). Target: the nominal 95 % interval covers the true "
-        "length in 90-98 % of (subject, link) pairs, over at least 100 pairs.",
+        f"{args.marker_replicates} --seed {args.seed}` ({machine}, one core, load average "
+        f"{load_before:.1f} before, {results['load_average_1min']['after']:.1f} after). "
+        "Intervals with every source (`handmodel/estimate/uncertainty.py`, docs/method.md "
+        '"Intervals"): frame noise (circular block bootstrap, 1 s blocks; for the marker fit '
+        "linearised), the stated priors propagated through the estimator's sensitivity, and "
+        "drift between time blocks of at least 5 s. Keypoint trials: simulated grasps of 20 s "
+        "at 30 Hz (6 grasps), the true joint centres plus white noise; marker trials: the "
+        "10 s grasp at 60 Hz (3 grasps) alone or with the 3.9 s calibration motion, default "
+        "skin artefacts (0.3 mm noise, sliding, compression, gaps), every fit with its default "
+        'options. Protocol "paper": the paper\'s 21 markers, placements at their priors; '
+        '"placements file": the same markers plus each joint marker\'s offset along the digit '
+        f"as a lab would measure it (the simulator's true offset plus an error of SD "
+        f"{PLACEMENT_SD_M * 1e3:.1f} mm, stated with that SD; "
+        "`handmodel.hand.placements.simulated_placements`). Target: the 95 % interval covers the "
+        "true length in 90-98 % of (subject, link) pairs (>= 100 pairs) and its median "
+        "half-width is at most 2.5 x the RMS error.",
         "",
-        "| fit, data | pairs | coverage | mean error mm | RMS error mm | median half-width mm |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| fit, data | pairs | coverage | mean error mm | RMS error mm | median half-width mm "
+        "| half-width / RMS |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results["keypoints"]:
         lines.append(_row(f"keypoints, {r['noise_mm']:.0f} mm white noise, 20 links", r))
-    lines.append(_row("markers (refined), default artefacts, 15 phalanges", m))
+    for m in results["markers"]:
+        lines.append(_row(f"markers, {m['simulator']}, {m['motion']}, {m['protocol']}", m))
     lines += [
         "",
-        f"Marker fit cost: a full fit takes {m['fit_seconds']:.2f} s (median), one warm-started "
-        f"replicate {m['seconds_per_replicate']:.3f} s ({m['replicates']} replicates: "
-        f"{m['seconds_per_replicate'] * m['replicates']:.1f} s per subject), measured on this "
-        "shared machine.",
-        "",
+        "| row | verdict | bias prox / mid / dist mm | variance share (frames, drift, "
+        "depth, skin, placement, nail, wrist) | fit + intervals s (median) |",
+        "|---|---|---|---|---:|",
     ]
+    for m in results["markers"]:
+        b = " / ".join(f"{v:+.2f}" for v in m["bias_per_segment_mm"])
+        sh = ", ".join(f"{100 * m['variance_share'][k]:.0f}" for k in SOURCES)
+        lines.append(f"| {m['simulator']}, {m['motion']}, {m['protocol']} | {_verdict(m)} | "
+                     f"{b} | {sh} % | {m['fit_seconds_median']:.2f} |")  # fmt: skip
     kp_ok = all(0.90 <= r["coverage"] <= 0.98 for r in results["keypoints"])
-    mk_ok = 0.90 <= m["coverage"] <= 0.98
-    lines.append(
-        f"Keypoint fit: {'within' if kp_ok else 'outside'} the 90-98 % target. Marker fit: "
-        f"{'within' if mk_ok else 'outside'} the target"
-        + (
-            ""
-            if mk_ok
-            else (
-                f": its intervals (median half-width {m['median_half_width_mm']:.2f} mm) are "
-                f"narrower than its errors (median |error| {m['median_abs_error_mm']:.2f} mm, "
-                f"mean {m['mean_error_mm']:+.2f} mm). A bootstrap measures the variability of "
-                "the estimate over the frames, not the bias of the skin model (depth, "
-                "sliding and length trade off on one grasp), and the warm-started replicates "
-                "do not repeat the global search"
-            )
-        )
-        + "."
-    )
+    lines += ["", f"Keypoint fit: {'within' if kp_ok else 'outside'} the 90-98 % target.", ""]
     write_atomic(args.out, "\n".join(lines) + "\n", force=args.force)
     write_atomic(json_path, json.dumps(results, indent=2) + "\n", force=args.force)
     print(args.out)

@@ -1,14 +1,14 @@
 #!/usr/bin/env python
 """Benchmark: fit time and accuracy of one subject (five digits, 10 s at 60 Hz) on one core.
 
-Result: docs/results/bench_fit.json (``--json``; ``make bench``), the README's fit time row.
-
 Usage: python benchmarks/bench_fit.py [--subjects 5] [--repeats 2] [--json out/bench_fit.json]
 
 Runs on one core with BLAS threads pinned to one (set before numpy loads), simulates subjects
 with the default skin artefacts (0.3 mm noise, sliding, compression, gaps), and times
 ``fit_trial`` for both methods on the 10 s grasp alone and on the grasp plus the 3.9 s
-calibration motion; reports the phalanx length errors (15 per subject) against the truth.
+calibration motion, and the default fit with its default intervals (``handmodel fit``:
+every source of uncertainty, :mod:`handmodel.estimate.uncertainty`); reports the phalanx
+length errors (15 per subject) against the truth.
 """
 
 from __future__ import annotations
@@ -28,8 +28,15 @@ import numpy as np  # noqa: E402
 
 from handmodel.estimate.fit import fit_trial  # noqa: E402
 from handmodel.estimate.result import FitOptions  # noqa: E402
+from handmodel.estimate.uncertainty import REPLICATES  # noqa: E402
 from handmodel.names import DIGITS  # noqa: E402
 from handmodel.simulate.synth import GraspSpec, simulate_study  # noqa: E402
+
+METHODS = {  # row name -> options: both methods, and the default fit with its intervals
+    "refined": {"method": "refined"},
+    "esm": {"method": "esm"},
+    "refined+intervals": {"method": "refined", "bootstrap": REPLICATES},
+}
 
 
 def main(argv=None) -> int:
@@ -45,14 +52,14 @@ def main(argv=None) -> int:
     study = simulate_study(args.subjects, args.seed, spec=GraspSpec(duration_s=10.0))
     rows = []
     for trials in ("grasp", "grasp+calibration"):
-        for method in ("refined", "esm"):
+        for method, kw in METHODS.items():
             times, cpu, errs = [], [], []
             for grasp, cal in study:
                 data = [grasp.trial] if trials == "grasp" else [grasp.trial, cal.trial]
                 best, best_cpu = np.inf, np.inf
                 for _ in range(args.repeats):
                     t0, c0 = time.perf_counter(), time.process_time()
-                    result = fit_trial(data, options=FitOptions(method=method, seed=args.seed))
+                    result = fit_trial(data, options=FitOptions(seed=args.seed, **kw))
                     best = min(best, time.perf_counter() - t0)
                     best_cpu = min(best_cpu, time.process_time() - c0)
                 times.append(best)

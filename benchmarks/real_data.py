@@ -55,6 +55,12 @@ def phalanges_mm(params) -> np.ndarray:
     return np.array([params.digit(d).lengths_m for d in DIGITS]) * 1e3
 
 
+def half_widths_mm(params) -> np.ndarray:
+    """The 15 phalanx lengths' 95 % half-widths (mm) of a fit with intervals."""
+    ci = np.array([params.digit(d).links_ci95_m[1:] for d in DIGITS]) * 1e3
+    return ((ci[..., 1] - ci[..., 0]) / 2).reshape(15)
+
+
 def rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
 
@@ -126,9 +132,14 @@ def main(argv=None) -> int:
         fits[side] = fit
         n = trial.n_frames
         first_half, second_half = trial.slice_frames(0, n // 2), trial.slice_frames(n // 2, None)
-        a = fit_trial(first_half, side=side).params
-        b = fit_trial(second_half, side=side).params
+        a = fit_trial(first_half, side=side, options=opts).params
+        b = fit_trial(second_half, side=side, options=opts).params
         halves[side] = (phalanges_mm(a), phalanges_mm(b))
+        # the halves against their combined 95 % intervals (every source: frame noise and
+        # drift between time blocks, handmodel.uncertainty)
+        half_a, half_b = half_widths_mm(a), half_widths_mm(b)
+        combined = np.hypot(half_a, half_b)
+        diff = np.abs(halves[side][0] - halves[side][1]).reshape(15)
         # what the halves would differ by if the frames were one stationary process: each
         # half's bootstrap SD, combined; against it, how many phalanges differ by more
         sd = np.hypot(
@@ -140,6 +151,10 @@ def main(argv=None) -> int:
         others[side] = {k: (first[k], second[k]) for k in first}
         whole_sd[side] = half_sd_mm(trial, args.replicates, args.seed)
         noise[side] = {
+            "beyond_combined_interval": int(np.sum(diff > combined)),
+            "half_width_first_median_mm": float(np.median(half_a)),
+            "half_width_second_median_mm": float(np.median(half_b)),
+            "half_width_whole_median_mm": float(np.median(half_widths_mm(fit.params))),
             "expected_rms_mm": float(np.sqrt(np.mean(sd**2))),
             "beyond_95_interval": int(np.sum(z > 1.96)),
             "median_z": float(np.median(z)),
@@ -297,6 +312,24 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         lines.append(
             f"| {s} | {st['expected_rms_mm']:.2f} | {f['split_half_rms_mm'][s]:.2f} | "
             f"{st['beyond_95_interval']} of 15 | {st['median_z']:.1f} |"
+        )
+    lines += [
+        "",
+        "With the intervals the fit reports (`handmodel.uncertainty`: frame noise plus the "
+        "drift between time blocks of at least 5 s within each half, beyond what frame noise "
+        "explains), each half's 95 % interval and the test of their difference against the "
+        "combined half-width:",
+        "",
+        "| hand | median half-width, 1st / 2nd half / whole (mm) | phalanges differing by more "
+        "than their combined 95 % intervals (bar: at most 2) |",
+        "|---|---:|---:|",
+    ]
+    for s in ("right", "left"):
+        st = f["split_half_stationary"][s]
+        lines.append(
+            f"| {s} | {st['half_width_first_median_mm']:.2f} / "
+            f"{st['half_width_second_median_mm']:.2f} / {st['half_width_whole_median_mm']:.2f} "
+            f"| {st['beyond_combined_interval']} of 15 |"
         )
     st = f["split_half_stationary"]
     o = f["split_half_other_estimators_rms_mm"]

@@ -27,6 +27,7 @@ from real_data import default_data  # the same ../shared/data/real as real_data.
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.result import FitOptions
 from handmodel.estimate.scaling import centre_markers, keypoint_hand, scale_hand, segment_labels
+from handmodel.estimate.uncertainty import scaling_uncertainty
 from handmodel.evaluation.accuracy import evaluate_hand
 from handmodel.motion.ik import IKOptions, solve
 from handmodel.names import DIGITS, REQUIRED_MARKERS
@@ -48,6 +49,19 @@ def glove(data: Path) -> str:
     t0 = time.perf_counter()
     scaled = scale_hand(trial, side="right", subject="dfki")
     t_scale = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    unc = scaling_uncertainty(trial, scaled)
+    t_unc = time.perf_counter() - t0
+    lo, hi = unc.scale_ci95
+    interval_rows = [
+        f"| {lab} | {scaled.params.markers[lab].link} | "
+        + " | ".join(
+            f"{c * 1e3:.2f} ({a * 1e3:.2f}-{b * 1e3:.2f})"
+            for c, (a, b) in zip(scaled.params.markers[lab].offset_m, unc.offsets_ci95_m[lab])
+        )
+        + f" | {np.max(unc.offsets_sd_by_source_m[lab]['drift']) * 1e3:.2f} |"
+        for lab in segment_labels(trial)
+    ]
     t0 = time.perf_counter()
     post = solve(trial, scaled.params, options=IK_OPTIONS)
     t_ik = time.perf_counter() - t0
@@ -94,6 +108,20 @@ def glove(data: Path) -> str:
             "```",
             scaled.table(),
             "```",
+            "",
+            "95 % intervals (`handmodel.estimate.uncertainty.scaling_uncertainty`, "
+            f"{t_unc:.1f} s): frame noise by a block bootstrap (1 s blocks) of the last linear",
+            "step with the final hand's postures held, plus the drift between time blocks of at",
+            "least 5 s beyond that noise. The postures' own uncertainty is not propagated",
+            "(held), so these are lower bounds on what the glove leaves open. Scale "
+            f"{scaled.scale:.4f} (95 % {lo:.4f}-{hi:.4f}; SD frames "
+            f"{unc.scale_sd_by_source['frames']:.4f}, drift "
+            f"{unc.scale_sd_by_source['drift']:.4f}).",
+            "",
+            "| marker | segment | offset x mm (95 %) | y mm (95 %) | z mm (95 %) "
+            "| largest drift SD mm |",
+            "|---|---|---|---|---|---:|",
+            *interval_rows,
             "",
             f"Frames with every hand marker present: {int(present.sum())} of {trial.n_frames};",
             f"of those, **{fail_full} did not converge**; over all frames {fail_any} did not.",

@@ -80,6 +80,10 @@ class FitError(HandModelError):
     """Link-length estimation cannot run on the given data."""
 
 
+class PlacementError(HandModelError, ValueError):
+    """A placements file (or rows) that cannot be used; the file and marker are named."""
+
+
 class OutputExistsError(HandModelError, FileExistsError):
     """An output file exists and overwriting was not allowed.
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from handmodel.estimate.bootstrap import block_count, block_rows, interval
 from handmodel.estimate.fit import fit_trial
-from handmodel.estimate.result import FitOptions
+from handmodel.estimate.result import SOURCES, FitOptions
+from handmodel.estimate.uncertainty import LEVEL_Z
 from handmodel.hand.parameters import HandParameters
 from handmodel.names import DIGITS
 from handmodel.simulate import synth
@@ -65,9 +66,21 @@ def test_marker_fit_intervals_in_the_parameters_json():
     for d in DIGITS:
         ci = np.array(p.digit(d).links_ci95_m)
         assert ci.shape == (4, 2) and np.all(ci[:, 0] <= ci[:, 1])
-        assert np.all(ci[1:, 1] - ci[1:, 0] < 3e-3)  # millimetres, not centimetres
+        # millimetres, not centimetres: a placement prior of 1.5 mm per marker at each end
+        assert np.all(ci[1:, 1] - ci[1:, 0] < 12e-3)
+        by = p.digit(d).links_sd_by_source_m
+        assert set(by) == set(SOURCES)
+        # the half-width is the per-source SDs combined (t on the frame noise, z on the rest)
+        rest = sum(np.array(by[k]) ** 2 for k in SOURCES if k != "frames")
+        half = (ci[:, 1] - ci[:, 0]) / 2
+        t = half**2 - LEVEL_Z**2 * rest
+        assert np.all(t >= -1e-15)
+        frames = np.array(by["frames"])
+        ok = frames > 1e-6
+        assert np.all(np.sqrt(t[ok]) / frames[ok] > 1.96)  # Student t with few blocks
     back = HandParameters.from_json(p.to_json())
     assert back.index.links_ci95_m == p.index.links_ci95_m
-    assert "95% CI mm" in result.table()
+    assert back.index.links_sd_by_source_m == p.index.links_sd_by_source_m
+    assert "95% CI mm" in result.table() and "placement" in result.table()
     plain = HandParameters.from_buchholz(0.19, 0.085)
     assert "links_ci95_m" not in plain.to_json()  # optional: absent unless bootstrapped

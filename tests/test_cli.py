@@ -205,8 +205,18 @@ def test_other_errors_are_one_line(files, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
 
 
+def test_bad_placements_file_is_one_line(files, tmp_path, capsys):
+    bad = tmp_path / "placements.toml"
+    bad.write_text("[markers.RING_DIP]\noffset_m = 2.0\nsd_m = 0.0005\n")
+    out = tmp_path / "out"
+    rc, _, err = run(capsys, "fit", files["trial"], "--out", out, "--placements", bad, "--quiet")
+    assert_one_line_error(rc, err, "fit", "placements.toml", "RING_DIP", "metres")
+    assert not out.exists() or not any(out.iterdir())
+
+
 # ------------------------------------------------------------------ --help
 HELP_WORDS = {
+    "plan": ("--markerset", "--placements", "half-width", "both simulators"),
     "synth": (".trc", ".c3d", "truth.json", "truth.npz", "--out"),
     "fit": (".c3d", ".trc", ".csv", "params.json", ".urdf", "--out"),
     "evaluate": ("URDF", ".params.json", "--json", "trial", "baseline", "oracle"),

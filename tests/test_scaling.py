@@ -155,3 +155,30 @@ def test_ik_on_keypoint_centres_reproduces_true_angles():
     q = post.q[:, [post.joint_names.index(n) for n in names]]
     q_true = sim.q[:, [sim.joint_names.index(n) for n in names]]
     assert np.degrees(np.abs(q - q_true)).max() < 0.5
+
+
+def test_glove_intervals_hold_their_estimate_and_grow_with_noise(glove_scaled, glove_sim):
+    """The scale and offsets get 95 % intervals (estimate.uncertainty.scaling_uncertainty);
+    they widen when the markers carry more noise (the frame-noise term sees the data)."""
+    import dataclasses
+
+    from handmodel.estimate.uncertainty import scaling_uncertainty
+
+    trial = glove_sim[0]
+    clean = scaling_uncertainty(trial, glove_scaled, replicates=50, seed=1)
+    lo, hi = clean.scale_ci95
+    assert lo <= glove_scaled.scale <= hi
+    for pl in glove_scaled.params.markers.placements:
+        ci = clean.offsets_ci95_m[pl.label]
+        assert np.all(ci[:, 0] <= np.asarray(pl.offset_m)) and np.all(
+            np.asarray(pl.offset_m) <= ci[:, 1]
+        )
+    rng = np.random.default_rng(2)
+    noisy = dataclasses.replace(
+        trial, positions_m=trial.positions_m + rng.normal(0.0, 0.002, trial.positions_m.shape)
+    )
+    more = scaling_uncertainty(noisy, glove_scaled, replicates=50, seed=1)
+    def frames_sd(u):
+        return np.median([v["frames"] for v in u.offsets_sd_by_source_m.values()])
+
+    assert frames_sd(more) > 2 * frames_sd(clean)

@@ -210,9 +210,14 @@ def cmd_fit(args) -> int:
         print(urdf_path)
         return 0
     boot = args.bootstrap
-    if boot is None:  # a keypoint replicate is a Huber mean, a marker one a local refit
-        boot = 200 if set(trial.point_kinds.values()) == {"centre"} else 30
-    options = FitOptions(method=args.method, seed=args.seed, bootstrap=boot)
+    if boot is None:  # a keypoint replicate is a Huber mean, a marker one a linear step
+        from ..estimate.uncertainty import REPLICATES as boot
+    placements = ()
+    if args.placements is not None:
+        from ..hand.placements import load_placements
+
+        placements = load_placements(args.placements)
+    options = FitOptions(method=args.method, seed=args.seed, bootstrap=boot, placements=placements)
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
 
@@ -245,6 +250,26 @@ def cmd_fit(args) -> int:
         _warn(args, w)
     print(params_path)
     print(urdf_path)
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from ..output import check_writable, write_atomic
+    from .planning import SIMULATORS, plan
+
+    if args.json is not None:
+        check_writable(args.json, args.force)
+    placements = ()
+    if args.placements is not None:
+        from ..hand.placements import load_placements
+
+        placements = load_placements(args.placements)
+    sims = SIMULATORS if args.simulator == "both" else (args.simulator,)
+    result = plan(args.markerset, args.motion, placements, args.subjects, sims, args.seed)
+    print(result.table())
+    if args.json is not None:
+        write_atomic(args.json, result.to_json(), force=args.force)
+        print(args.json)
     return 0
 
 
@@ -554,12 +579,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bootstrap", type=int, metavar="N",
                    help="block-bootstrap replicates for the 95%% interval of every length "
-                   "(default 200 for joint-centre keypoints, 30 for skin markers; 0: "
-                   "none)")  # fmt: skip
+                   "with every source of uncertainty (default 200; 0: none)")  # fmt: skip
+    p.add_argument("--placements", type=Path, metavar="FILE",
+                   help="TOML of measured marker placements (each joint marker's offset along "
+                   "the digit and its SD, docs/method.md): the fit puts the markers there and "
+                   "the intervals use those SDs")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     _add_trial_options(p)
     p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("plan", help="expected interval of every link for a protocol",
+                       description="Before a session: simulate subjects of the anthropometric "
+                       "population on both simulators with a protocol (marker set, motion, "
+                       "measured placements), fit each with its default intervals and print "
+                       "per link the median 95 %% half-width and what it rests on.")  # fmt: skip
+    p.add_argument("--markerset", choices=("paper", "keypoints"), default="paper",
+                   help="the paper's 21 skin markers, or keypoints (3 mm noise)")  # fmt: skip
+    p.add_argument("--motion", choices=("grasp", "grasp+calibration"),
+                   default="grasp+calibration")  # fmt: skip
+    p.add_argument("--placements", type=Path, metavar="FILE",
+                   help="a placements file: the SDs the lab will measure with")  # fmt: skip
+    p.add_argument("--simulator", choices=("ours", "myohand", "both"), default="both")
+    p.add_argument("--subjects", type=int, default=5, help="simulated subjects per simulator")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--json", type=Path, help="write the plan as JSON here")
+    p.add_argument("--force", action="store_true", help="overwrite the JSON file")
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("evaluate", help="fingertip prediction error vs SANTOS and the oracle",
                        description="Predict the fingertips of a trial with a fitted model "

@@ -9,17 +9,15 @@ to the first, so that every frame is drawn equally often); the 95 % interval of 
 its estimate -/+ a Student quantile times the SD of its replicates (:func:`interval`).
 
 * Keypoint fit: each replicate re-runs the whole estimator (a Huber mean per link), exact.
-* Marker fit (refined or ESM): a full refit per replicate (CMA-ES, ~1.4 s) is too slow, so
-  each replicate starts from the full solution and runs only the local least-squares stage
-  of each digit on the resampled frames, with the palm axes of the full solution. The
-  global search is not repeated (a replicate cannot jump to another basin) and the palm
-  frame is not re-estimated, so these intervals can be narrower than a full refit's;
-  ``benchmarks/bench_coverage.py`` measures their coverage.
+* Marker fit (refined or ESM): :func:`marker_replicates` starts each replicate from the full
+  solution and runs the local least-squares stage of each digit on the resampled frames
+  (~0.1 s a replicate). The fit's intervals use a linearised step instead, with every other
+  source of uncertainty (:mod:`handmodel.estimate.uncertainty`);
+  ``benchmarks/bench_linearisation.py`` compares the two.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -141,28 +139,3 @@ def marker_replicates(trial: MarkerTrial, result, options, rows: np.ndarray) -> 
             base = np.nanmean(to_frame(centres[d][:, 0], rot, origin), axis=0)
             out[b, k, 0] = np.linalg.norm(base)
     return out
-
-
-def attach_intervals(trial: MarkerTrial, result, options):
-    """``result`` (a point fit of ``trial``) with 95 % intervals on every length.
-
-    ``options.bootstrap`` replicates are drawn with seed ``options.seed``: the keypoint fit
-    re-run on each (:func:`keypoint_replicates`), or the marker fit's local stage warm-started
-    from ``result`` (:func:`marker_replicates`). The intervals go to each digit's
-    ``links_ci95_m``.
-    """
-    rows = block_rows(trial.n_frames, trial.rate_hz, options.bootstrap, options.seed)
-    if result.method == "keypoints":
-        reps = keypoint_replicates(trial, rows)
-    else:
-        reps = marker_replicates(trial, result, options, rows)
-    est = np.array([result.params.digit(d).links_m for d in DIGITS])
-    ci = interval(est, reps, block_count(trial.n_frames, trial.rate_hz))  # (5, 4, 2)
-    digits = {
-        d: dataclasses.replace(
-            result.params.digit(d), links_ci95_m=tuple(map(tuple, ci[k].tolist()))
-        )
-        for k, d in enumerate(DIGITS)
-    }
-    params = result.params.replace(**digits)
-    return dataclasses.replace(result, params=params)

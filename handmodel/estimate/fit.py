@@ -11,14 +11,16 @@ import functools
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from ..errors import FitError
 from ..names import WRIST_MARKER
 from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_fit
-from .bootstrap import attach_intervals
 from .keypointfit import fit_keypoints
 from .markerfit import combine_trials, fit_markers, thin_frames
 from .result import FitOptions, FitResult
+from .uncertainty import attach, keypoint_uncertainty, marker_uncertainty
 
 
 def _with_note(result: FitResult, note: str) -> FitResult:
@@ -33,12 +35,20 @@ def _frame_budget(fit):
     @functools.wraps(fit)
     def wrapper(trial, subject=None, side=None, options=None, progress=None):
         budget = (options or FitOptions()).frame_budget
-        if isinstance(trial, (list, tuple)) and len(trial) > 1:
+        if isinstance(trial, (list, tuple)) and len(trial) > 1:  # the trials' own frames kept
+            frames = tuple(t.n_frames for t in trial)
+            options = dataclasses.replace(options or FitOptions(), trial_frames=frames)
             trial = combine_trials(list(trial))
         one = trial[0] if isinstance(trial, (list, tuple)) and trial else trial
         if not isinstance(one, MarkerTrial) or not budget or one.n_frames <= budget:
             return fit(trial, subject, side, options, progress)  # as it is
         thinned, note = thin_frames(one, budget)
+        if options is not None and options.trial_frames:  # every k-th frame of each trial
+            kept = np.arange(0, one.n_frames, -(-one.n_frames // budget))
+            ends = np.cumsum(options.trial_frames)
+            counts = np.bincount(np.searchsorted(ends, kept, side="right"),
+                                 minlength=len(ends))  # fmt: skip
+            options = dataclasses.replace(options, trial_frames=tuple(int(n) for n in counts if n))
         return _with_note(fit(thinned, subject, side, options, progress), note)
 
     return wrapper
@@ -84,15 +94,25 @@ def fit_trial(
 
 
 def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, options, progress=None):
-    """Fit (:func:`fit_trial` without the bootstrap), then attach 95 % intervals to every length
-    (:func:`handmodel.estimate.bootstrap.attach_intervals`).
+    """Fit (:func:`fit_trial` without intervals), then attach 95 % intervals to every length
+    with every source of uncertainty (:mod:`handmodel.estimate.uncertainty`: frame noise by
+    ``options.bootstrap`` block-bootstrap replicates drawn with seed ``options.seed``, the
+    priors, drift between time blocks within each trial).
 
-    ``options.bootstrap`` replicates are drawn with seed ``options.seed``. The intervals go
-    to each digit's ``links_ci95_m``; the result's ``seconds`` include the bootstrap.
+    The intervals go to each digit's ``links_ci95_m``, the per-source SDs to
+    ``links_sd_by_source_m``; the result's ``seconds`` include them.
     """
-    if isinstance(trial, (list, tuple)):
-        trial = combine_trials(list(trial)) if len(trial) > 1 else trial[0]
+    trials = list(trial) if isinstance(trial, (list, tuple)) else [trial]
+    frames = tuple(options.trial_frames) or tuple(t.n_frames for t in trials)
+    trial = combine_trials(trials) if len(trials) > 1 else trials[0]
+    if sum(frames) != trial.n_frames:  # frames dropped since: blocks over the whole
+        frames = (trial.n_frames,)
     t0 = time.perf_counter()
     result = fit_trial(trial, subject, side, dataclasses.replace(options, bootstrap=0), progress)
-    result = attach_intervals(trial, result, options)
+    if result.method == "keypoints":
+        unc = keypoint_uncertainty(trial, list(frames), options.seed, options.bootstrap)
+    else:
+        unc = marker_uncertainty(trial, result, options, list(frames),
+                                 replicates=options.bootstrap)  # fmt: skip
+    result = attach(result, unc)
     return dataclasses.replace(result, seconds=time.perf_counter() - t0)

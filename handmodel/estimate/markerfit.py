@@ -35,6 +35,7 @@ from ..hand.landmarks import (
     unit,
 )
 from ..hand.parameters import HandParameters
+from ..hand.placements import digit_offsets, with_marker_offsets
 from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
 from .result import (
@@ -121,6 +122,7 @@ class _DigitCost:
         slide_penalty: float,
         nail_ratio: float,
         along_sd_m: float = 0.0,
+        along_fixed_m=None,
     ):
         chain = prep.chains[digit]
         ok = np.isfinite(chain).all(axis=(1, 2)) & np.isfinite(prep.wrist_centre).all(axis=1)
@@ -167,6 +169,9 @@ class _DigitCost:
             ]
         )
         self.noise_m = 1.0
+        # measured placements (a placements file): each joint marker's offset along the digit
+        self.along_fixed = None if along_fixed_m is None or not np.any(along_fixed_m) else (
+            np.asarray(along_fixed_m, dtype=float))  # fmt: skip
 
     def subset(self, max_frames: int) -> _DigitCost:
         """The same cost on an even subset of at most ``max_frames`` of its frames."""
@@ -196,6 +201,8 @@ class _DigitCost:
         if self.method != "esm":
             skin = (x[:, None, 3:6], x[:, None, 6:9], self.bend_ref)
             along = x[:, None, 9:12] if x.shape[1] > 9 else None
+        if self.along_fixed is not None:
+            along = self.along_fixed if along is None else along + self.along_fixed
         return _by_chunks(self.markers.shape[0], lambda c: centres_from_markers(
             self.digit, self.markers[None, c], x[:, None, :3], self.z[None, c],
             axis=self.axis[None, c], start=self.start[None, c], iterations=self.iterations,
@@ -395,6 +402,13 @@ def fit_markers(
     return FitResult(params, options.method, digit_fits, tuple(warns + w), seconds, esm)
 
 
+def placement_offsets(options: FitOptions, digit: str):
+    """The measured offsets along the digit (3,) of a digit's joint markers, or None."""
+    if not options.placements:
+        return None
+    return np.array(digit_offsets(options.placements, digit))
+
+
 def _phalanx_variance(fit: DigitFit) -> float:
     """Summed variance over the frames of a digit's three phalanx lengths (m^2)."""
     return sum(link.sd_m**2 for link in fit.links[1:])
@@ -405,7 +419,7 @@ def _fit_digit(
 ):
     full_cost = _DigitCost(  # every complete frame
         digit, prep, method, options.slide_penalty, options.nail_height_ratio,
-        options.along_prior_sd_m,
+        options.along_prior_sd_m, placement_offsets(options, digit),
     )  # fmt: skip
     cost = full_cost.subset(options.max_frames)  # what the optimizer iterates on
     n = int(full_cost.valid.sum())
@@ -552,4 +566,6 @@ def _assemble(prep, subject, side, fits, centres, options, method):
         source=f"fit:{method}",
         **digits,
     )
+    if options.placements:  # the fitted hand's markers (and so the IK) at their offsets
+        params = with_marker_offsets(params, options.placements)
     return params, digit_fits, warns

@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import FitError
 from ..hand import anthropometry as anth
 from ..hand.parameters import HandParameters
+from ..hand.placements import check_placements
 from ..names import FINGERS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
 
@@ -23,6 +24,35 @@ LINK_NAMES = {
     "thumb": ("wrist-CMC", "metacarpal", "proximal", "distal"),
     **{f: ("wrist-MCP", "proximal", "middle", "distal") for f in FINGERS},
 }
+
+
+SOURCES = ("frames", "drift", "depth", "skin", "placement", "nail", "wrist")
+"""Variance sources, in the order of the fit's table."""
+PRIOR_SOURCES = ("depth", "skin", "placement", "nail", "wrist")
+SOURCE_WORDS = {
+    "frames": "frame noise",
+    "drift": "drift between time blocks",
+    "depth": "marker-depth prior",
+    "skin": "skin-model prior (compression, sliding)",
+    "placement": "marker-placement prior (offset along the digit)",
+    "nail": "nail-height prior",
+    "wrist": "wrist-depth prior",
+}
+
+
+def rests_on(sd_by_source: dict[str, float]) -> tuple[str, float]:
+    """What an interval rests on, in words, and the share of its variance held by priors.
+
+    E.g. ``("placement 71 %, frames 20 %, skin 9 %", 0.80)``: the sources with at least 5 %
+    of the variance, largest first.
+    """
+    var = {k: float(np.nan_to_num(v)) ** 2 for k, v in sd_by_source.items()}
+    total = sum(var.values())
+    if total <= 0:
+        return "-", 0.0
+    shares = sorted(((v / total, k) for k, v in var.items() if v / total >= 0.05), reverse=True)
+    prior = sum(var[k] for k in PRIOR_SOURCES if k in var) / total
+    return ", ".join(f"{k} {100 * s:.0f} %" for s, k in shares), prior
 
 
 @dataclass(frozen=True)
@@ -79,6 +109,12 @@ class FitOptions:
             longer trial is thinned to every k-th frame (the smallest k that fits, times kept:
             the rate becomes rate / k) and the fit says so in its warnings; a trial of at most
             this many frames is fitted exactly as it is. 0: no budget.
+        placements: measured placements ``(marker, offset_m, sd_m)`` of joint markers
+            (:mod:`handmodel.hand.placements`): each such marker is put at its offset along
+            the digit, and the intervals use its SD as that marker's placement prior.
+        trial_frames: the frames of each trial when several were put together (set by
+            :func:`handmodel.estimate.fit.fit_trial`): the intervals compare time blocks
+            within each trial, never across trials. Empty: one trial.
     """
 
     method: str = "refined"
@@ -100,8 +136,14 @@ class FitOptions:
     points: str = "markers"
     bootstrap: int = 0
     frame_budget: int = FRAME_BUDGET
+    placements: tuple[tuple[str, float, float], ...] = ()
+    trial_frames: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "placements", check_placements(self.placements))
+        object.__setattr__(self, "trial_frames", tuple(int(n) for n in self.trial_frames))
+        if any(n < 1 for n in self.trial_frames):
+            raise FitError(f"trial_frames must be positive frame counts, not {self.trial_frames}")
         if self.points not in POINTS or self.bootstrap < 0:
             raise FitError(f"points must be one of {', '.join(POINTS)} and bootstrap >= 0")
         if self.frame_budget != 0 and self.frame_budget < 100:
@@ -179,16 +221,21 @@ class FitResult:
     esm: FitResult | None = field(default=None, repr=False)
 
     def table(self) -> str:
-        """A per-link text table of fitted lengths, their 95 % intervals (when bootstrapped)
-        and their variation over frames."""
+        """A per-link text table of fitted lengths, their 95 % intervals (when computed) with
+        what each rests on (:func:`rests_on`), and their variation over frames."""
         lines = [
             f"{'digit':<7} {'link':<11} {'length mm':>9} {'95% CI mm':>13} {'SD mm':>6} "
-            f"{'frames':>6}  note",
+            f"{'frames':>6}  interval rests on; note",
         ]
         for d, fit in self.digits.items():
-            ci = self.params.digit(d).links_ci95_m or ((math.nan, math.nan),) * 4
-            for link, (lo, hi) in zip(fit.links, ci):
+            p = self.params.digit(d)
+            ci = p.links_ci95_m or ((math.nan, math.nan),) * 4
+            by = p.links_sd_by_source_m
+            for j, (link, (lo, hi)) in enumerate(zip(fit.links, ci)):
                 flag = "" if link.constrained else f"weak: {link.note}"
+                if by:
+                    words, _ = rests_on({k: v[j] for k, v in by.items()})
+                    flag = words + (f"; {flag}" if flag else "")
                 cell = f"{lo * 1e3:6.2f}-{hi * 1e3:6.2f}" if math.isfinite(lo) else "-"
                 lines.append(
                     f"{d:<7} {link.name:<11} {link.length_m * 1e3:9.2f} {cell:>13} "

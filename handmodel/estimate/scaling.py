@@ -213,8 +213,9 @@ def _subset(trial: MarkerTrial, labels, n: int) -> np.ndarray:
     return full[take]
 
 
-def _offset_step(sub, params, links, posture, scale, fit_scale):
-    """Scale and offsets by weighted linear least squares with the postures fixed."""
+def _offset_step(sub, params, links, posture, scale, fit_scale, frame_weights=None):
+    """Scale and offsets by weighted linear least squares with the postures fixed;
+    ``frame_weights`` (T,) reweight the frames (a bootstrap replicate, a time block)."""
     R, o = posture.palm_rotation, posture.palm_origin_m
     model_index = {lab: m for m, lab in enumerate(posture.model_labels)}
     res = posture.residuals_m
@@ -237,6 +238,8 @@ def _offset_step(sub, params, links, posture, scale, fit_scale):
         r = res[:, model_index[lab]]
         w = np.where(np.isfinite(r) & np.isfinite(a).all(axis=1), 1.0 / (1.0 + (r / c) ** 2),
                      0.0)  # fmt: skip
+        if frame_weights is not None:
+            w = w * frame_weights
         rows[lab] = (np.nan_to_num(a), g, w)
     if fit_scale:
         num = den = 0.0

@@ -63,7 +63,10 @@ class DigitParameters:
             segment's axis, dorsal; the distal length runs from the DIP (IP) centre to the
             marker, so the marker sits at ``tip_in_distal_m`` in the distal segment's frame.
         links_ci95_m: optional 95 % interval (low, high) of each of the four links (palm origin
-            to base joint, then the three segments), from a block bootstrap over frames.
+            to base joint, then the three segments), with every source of uncertainty
+            (:mod:`handmodel.estimate.uncertainty`).
+        links_sd_by_source_m: optional per source of uncertainty (frame noise, drift, each
+            prior: ``estimate.result.SOURCES``) the SD (m) it gives each of the four links.
         joint_axes: optional unit axis of each joint (``DIGIT_JOINTS`` order, the hand's own
             coordinates), in the joint's frame: the frame its link has when this joint and
             the ones distal to it are at zero. None: the standard axes of the paper's D-H
@@ -82,6 +85,7 @@ class DigitParameters:
     tip_height_m: float = 0.0
     name: str = field(default="digit", compare=False)
     links_ci95_m: tuple[tuple[float, float], ...] | None = field(default=None, compare=False)
+    links_sd_by_source_m: dict[str, tuple[float, ...]] | None = field(default=None, compare=False)
     joint_axes: tuple[tuple[float, float, float], ...] | None = None
     joint_rpy_rad: tuple[tuple[float, float, float], ...] | None = None
     mcp_flexion_first: bool = False
@@ -105,6 +109,14 @@ class DigitParameters:
             if any(lo > hi for lo, hi in ci):
                 raise ParameterError(f"{n}.links_ci95_m", "an interval has low > high")
             object.__setattr__(self, "links_ci95_m", ci)
+        if self.links_sd_by_source_m is not None:
+            by = self.links_sd_by_source_m
+            if not isinstance(by, dict):
+                raise ParameterError(f"{n}.links_sd_by_source_m", "expected an object")
+            by = {str(k): _vec(v, 4, f"{n}.links_sd_by_source_m.{k}") for k, v in by.items()}
+            if any(x < 0 for v in by.values() for x in v):
+                raise ParameterError(f"{n}.links_sd_by_source_m", "an SD is negative")
+            object.__setattr__(self, "links_sd_by_source_m", by)
         _in_range(f"{n}.lengths_m", self.lengths_m, *_SEGMENT_RANGE_M)
         _in_range(
             f"{n}.base_in_palm_m (distance from the wrist)", (self.base_length_m,), *_BASE_RANGE_M
@@ -184,6 +196,8 @@ class DigitParameters:
         }
         if self.links_ci95_m is not None:
             out["links_ci95_m"] = [list(pair) for pair in self.links_ci95_m]
+        if self.links_sd_by_source_m is not None:
+            out["links_sd_by_source_m"] = {k: list(v) for k, v in self.links_sd_by_source_m.items()}
         for attr in ("joint_axes", "joint_rpy_rad"):
             if getattr(self, attr) is not None:
                 out[attr] = [list(r) for r in getattr(self, attr)]

@@ -1,0 +1,557 @@
+"""Intervals with every source of uncertainty, and what each link's interval rests on.
+
+A length's 95 % interval combines three kinds of uncertainty (docs/method.md, "Intervals"):
+
+* **frame noise**: a circular block bootstrap over the frames (:mod:`handmodel.bootstrap`).
+  For the marker fit each replicate is one Gauss-Newton step of the digit's own estimator
+  (its cost, its priors, its weights) from the full solution, computed from the per-frame
+  Jacobian of the link lengths: linear algebra instead of 30 local refits.
+* **what the motion does not identify**: every parameter the estimator holds at a stated
+  prior (each joint marker's offset along the digit, the nail marker's height, the wrist
+  marker's depth, and for a digit fitted without the skin model its compression and
+  sliding), and the pull of the priors on the parameters it fits (marker depths, skin
+  model). Each is propagated into the lengths with its prior's SD through the estimator's
+  own sensitivity (the implicit-function theorem on its normal equations: a held parameter
+  moves the fitted ones as a refit would).
+* **non-stationarity**: the spread of the estimate between time blocks of at least
+  :data:`DRIFT_BLOCK_S` within each trial, beyond what frame noise explains.
+
+Per link the variance of every source is kept (``DigitParameters.links_sd_by_source_m``);
+:func:`handmodel.estimate.result.rests_on` says in words what an interval rests on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import FitError
+from ..hand.landmarks import centres_from_markers
+from ..names import DIGITS, WRIST_MARKER, digit_markers
+from ..trials.markers import MarkerTrial
+from . import markerfit as F
+from .bootstrap import block_count, block_rows, keypoint_replicates
+from .keypointfit import frame_steps, keypoint_distances, robust_lengths
+from .result import PRIOR_SOURCES, SOURCES, LinkDiagnostics, rests_on
+
+LEVEL_Z = 1.959963984540054  # the normal 95 % quantile (Gaussian prior and drift terms)
+DRIFT_BLOCK_S = 5.0
+"""Shortest time block whose estimate is compared with the others' (seconds)."""
+REPLICATES = 200
+"""Replicates of the linearised block bootstrap (cheap: a small linear solve each)."""
+
+PRIOR_SHARE_FLAG = 0.5
+"""A link whose interval owes at least this share of its variance to priors is flagged."""
+
+
+@dataclass(frozen=True)
+class PriorWidths:
+    """SDs of the stated priors that the estimator holds or leans on (docs/method.md).
+
+    Attributes:
+        placement_m: a joint marker's offset along the digit from the bisector through the
+            joint centre (where over the joint it was stuck), one SD, every joint.
+        nail_height_m: the nail marker's height above the distal axis, around its prior
+            (``FitOptions.nail_height_ratio`` x the DIP marker's depth).
+        wrist_depth_m: the wrist marker's depth above the wrist joint centre.
+        depth_m, compression_m_per_rad, slide_m_per_rad: the refined method's skin-model
+            priors (``fit.PRIOR_*``); the same widths hold the skin terms of a digit that the
+            estimator fits without them.
+        placement_by_marker_m: optional per-marker (label -> SD) placement widths, e.g.
+            measured at placement (a placements file); missing labels use ``placement_m``.
+    """
+
+    placement_m: float = 0.0015
+    nail_height_m: float = 0.0015
+    wrist_depth_m: float = 0.0030
+    depth_m: float | None = None
+    compression_m_per_rad: float | None = None
+    slide_m_per_rad: float | None = None
+    placement_by_marker_m: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("placement_m", "nail_height_m", "wrist_depth_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 <= v < 0.02):
+                raise FitError(f"prior width {name} must lie in [0, 0.02) m, not {v}")
+        for label, v in self.placement_by_marker_m:
+            if not (math.isfinite(v) and 0 <= v < 0.02):
+                raise FitError(f"placement SD of {label} must lie in [0, 0.02) m, not {v}")
+
+    def placement_sd(self, digit: str) -> np.ndarray:
+        """The three joint markers' placement SDs (m) of a digit."""
+        by = dict(self.placement_by_marker_m)
+        labels = digit_markers(digit)[:3]
+        return np.array([by.get(lab, self.placement_m) for lab in labels])
+
+
+def _skin_sds(widths: PriorWidths):
+    return (
+        widths.depth_m if widths.depth_m is not None else F.PRIOR_DEPTH_SD_M,
+        widths.compression_m_per_rad
+        if widths.compression_m_per_rad is not None
+        else F.PRIOR_COMPRESSION_SD,
+        widths.slide_m_per_rad if widths.slide_m_per_rad is not None else F.PRIOR_SLIDE_SD,
+    )
+
+
+# ------------------------------------------------------------------ the digit's linear model
+N_THETA = 14  # depths (3), compression (3), sliding (3), placement (3), nail height, wrist depth
+GROUP_OF = ["depth"] * 3 + ["skin"] * 6 + ["placement"] * 3 + ["nail", "wrist"]
+
+
+@dataclass(frozen=True)
+class _DigitModel:
+    """A digit's per-frame observables and their Jacobian at the fitted solution."""
+
+    obs: np.ndarray  # (T, C) observables: 4 lengths then the D term's 3 distances
+    jac: np.ndarray  # (T, C, N_THETA)
+    channels: np.ndarray  # which observables the estimator's cost uses
+    fitted: np.ndarray  # indices of theta the estimator fits
+    prior_sd: np.ndarray  # (N_THETA,) prior SD of every parameter
+    prior_weight: np.ndarray  # (N_THETA,) 1/SD where the estimator's cost holds a prior, else 0
+    noise_m: float  # the estimator's weight of the data (length noise)
+    n_opt: int  # frames the estimator iterates on (sets the data's weight against the priors)
+    rows: np.ndarray  # (T,) frame index of every row in the trial
+
+
+def _observables(cost, theta: np.ndarray, wc: np.ndarray) -> np.ndarray:
+    """(P, T, 7) link lengths and marker-to-centre distances of a population theta (P, 14)."""
+    x = theta[:, :12]
+    skin = (x[:, None, 3:6], x[:, None, 6:9], cost.bend_ref)
+    tip_h = cost.nail_ratio * x[:, None, 2] + theta[:, None, 12]
+    along = x[:, None, 9:12]
+    if cost.along_fixed is not None:
+        along = along + cost.along_fixed
+    centres = centres_from_markers(
+        cost.digit, cost.markers[None], x[:, None, :3], cost.z[None], axis=cost.axis[None],
+        start=cost.start[None], iterations=6, skin=skin, tip_height_m=tip_h, along_m=along,
+    )  # fmt: skip
+    l0 = np.linalg.norm(centres[..., 0, :] - wc[None], axis=-1)
+    rest = np.linalg.norm(np.diff(centres, axis=-2), axis=-1)
+    lengths = np.concatenate([l0[..., None], rest], axis=-1)
+    depth, slide = cost.offsets(x)
+    dist = np.sqrt(depth**2 + slide**2) * math.sqrt(cost.slide_penalty)
+    return np.concatenate([lengths, dist], axis=-1)
+
+
+def digit_model(digit, prep, fit, options, widths: PriorWidths) -> _DigitModel:
+    """The linear model of one digit's estimator around its fitted solution ``fit``."""
+    fixed = F.placement_offsets(options, digit)
+    cost = F._DigitCost(digit, prep, "refined", options.slide_penalty, options.nail_height_ratio,
+                        along_sd_m=1e-3, along_fixed_m=fixed)  # fmt: skip
+    cost.iterations = 6
+    theta = np.zeros(N_THETA)
+    theta[: fit.x.size] = fit.x
+    refined = bool(fit.skin_model)
+    if refined:
+        fitted = np.arange(12 if fit.x.size > 9 else 9)
+    elif fit.identifiable:
+        fitted = np.arange(3)
+    else:
+        fitted = np.arange(0)
+    dsd, csd, ssd = _skin_sds(widths)
+    prior_sd = np.concatenate(
+        [np.full(3, dsd), np.full(3, csd), np.full(3, ssd), widths.placement_sd(digit),
+         [widths.nail_height_m, widths.wrist_depth_m]]
+    )  # fmt: skip
+    prior_weight = np.zeros(N_THETA)
+    if refined:  # the refined cost's own priors
+        prior_weight[:9] = 1.0 / np.concatenate(
+            [np.full(3, F.PRIOR_DEPTH_SD_M), np.full(3, F.PRIOR_COMPRESSION_SD),
+             np.full(3, F.PRIOR_SLIDE_SD)]
+        )  # fmt: skip
+        if fit.x.size > 9:
+            prior_weight[9:12] = 1.0 / options.along_prior_sd_m
+    h = np.full(13, 1e-5)
+    pop = np.vstack([theta[None], theta[None] + np.diag(np.r_[h, 0.0])[:13]])
+    obs = _observables(cost, pop, cost.wc)  # (14, T, 7)
+    jac = np.empty((*obs.shape[1:], N_THETA))
+    jac[..., :13] = np.moveaxis((obs[1:] - obs[0]) / h[:, None, None], 0, -1)
+    # the wrist depth: the palm axes and the wrist centre move with it
+    dw = 1e-4
+    prep_w = F._prepare(prep.wrist_marker, prep.chains, prep.side_sign, prep.wrist_depth_m + dw,
+                        prep.mcp_centres)  # fmt: skip
+    cost_w = F._DigitCost(digit, prep_w, "refined", options.slide_penalty,
+                          options.nail_height_ratio, 1e-3, fixed)  # fmt: skip
+    if cost_w.markers.shape != cost.markers.shape:  # a frame's validity changed: skip it
+        jac[..., 13] = 0.0
+    else:
+        cost_w.start, cost_w.bend_ref = cost.start, cost.bend_ref
+        jac[..., 13] = (_observables(cost_w, theta[None], cost_w.wc)[0] - obs[0]) / dw
+    noise = 1.0
+    if refined:
+        noise = max(cost.length_noise(theta[None, :12]), options.min_length_noise_m)
+    channels = np.arange(7) if refined else np.arange(4)
+    return _DigitModel(
+        obs[0], jac, channels, fitted, prior_sd, prior_weight, noise,
+        min(options.max_frames or 10**9, obs.shape[1]), np.flatnonzero(cost.valid),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Prep:
+    """A fit's converged palm axes plus what rebuilding them needs (for the wrist depth)."""
+
+    side_sign: int
+    wrist_centre: np.ndarray
+    rotation: np.ndarray
+    back: np.ndarray
+    chains: dict
+    wrist_marker: np.ndarray
+    wrist_depth_m: float
+    mcp_centres: dict
+
+
+def final_prep(trial: MarkerTrial, result, options) -> _Prep:
+    """The fit's converged palm axes (MCP centres of the final solution, two fixed-point
+    steps), with the wrist marker and MCP centres kept to rebuild them."""
+    s = 1 if result.params.side == "right" else -1
+    wrist = trial.marker(WRIST_MARKER)
+    chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}
+    prep = F._prepare(wrist, chains, s, options.wrist_depth_m)
+    mcp = None
+    for _ in range(2):
+        mcp = {}
+        for f in ("index", "middle", "little"):
+            fit = result.digits[f]
+            method = "refined" if fit.skin_model else "esm"
+            cost = F._DigitCost(
+                f,
+                prep,
+                method,
+                options.slide_penalty,
+                options.nail_height_ratio,
+                options.along_prior_sd_m,
+                F.placement_offsets(options, f),
+            )
+            cost.iterations = 6
+            full = np.full((prep.wrist_centre.shape[0], 4, 3), np.nan)
+            full[cost.valid] = cost.centres(fit.x[None])[0]
+            mcp[f] = full[:, 0]
+        prep = F._prepare(wrist, chains, s, options.wrist_depth_m, mcp)
+    return _Prep(prep.side_sign, prep.wrist_centre, prep.rotation, prep.back, prep.chains,
+                 wrist, options.wrist_depth_m, mcp)  # fmt: skip
+
+
+# ------------------------------------------------------------------ the estimator, linearised
+def _normal_terms(m: _DigitModel, weights: np.ndarray):
+    """Weighted sums of the estimator's normal equations; weights (B, T) (any scale)."""
+    G = m.jac[:, m.channels]  # (T, C, N)
+    Fo = m.obs[:, m.channels]  # (T, C)
+    w = weights * (m.n_opt / weights.sum(axis=1, keepdims=True))  # the estimator's weight
+    W = w.sum(axis=1)  # (B,)
+    T, C, N = G.shape
+    s_g = (w @ G.reshape(T, C * N)).reshape(-1, C, N)
+    s_f = w @ Fo
+    s_gg = (w @ np.einsum("tcn,tcm->tnm", G, G).reshape(T, N * N)).reshape(-1, N, N)
+    s_gf = w @ np.einsum("tcn,tc->tn", G, Fo)
+    A = (s_gg - np.einsum("bcn,bcm->bnm", s_g, s_g) / W[:, None, None]) / m.noise_m**2
+    b = (s_gf - np.einsum("bcn,bc->bn", s_g, s_f) / W[:, None]) / m.noise_m**2
+    Gl = (w @ m.jac[:, :4].reshape(T, 4 * N)).reshape(-1, 4, N) / W[:, None, None]
+    lengths = (w @ m.obs[:, :4]) / W[:, None]
+    return A, b, lengths, Gl
+
+
+def _solve_fitted(m: _DigitModel, A, b) -> np.ndarray:
+    """The Gauss-Newton step (B, N) of the fitted parameters (zero for held ones)."""
+    f = m.fitted
+    step = np.zeros(b.shape)
+    if f.size == 0:
+        return step
+    P2 = np.diag(m.prior_weight[f] ** 2)
+    Aff = A[:, f][:, :, f] + P2 + 1e-12 * np.eye(f.size)
+    step[:, f] = -np.linalg.solve(Aff, b[:, f][..., None])[..., 0]
+    return step
+
+
+def optimizer_weights(m: _DigitModel, n_frames: int, rows_list) -> np.ndarray:
+    """(B, T) weights of the frames the estimator iterates on, for each frame selection in
+    ``rows_list`` (trial frame indices in order, e.g. a replicate's draw): at most
+    ``n_opt`` evenly spaced among the digit's complete frames, as ``_DigitCost.subset``."""
+    pos = np.full(n_frames, -1)
+    pos[m.rows] = np.arange(m.rows.size)
+    out = np.zeros((len(rows_list), m.rows.size))
+    for i, r in enumerate(rows_list):
+        p = pos[np.asarray(r)]
+        p = p[p >= 0]
+        if p.size > m.n_opt:
+            p = p[np.linspace(0, p.size - 1, m.n_opt).round().astype(int)]
+        np.add.at(out[i], p, 1.0)
+    return out
+
+
+def resampled_lengths(m: _DigitModel, weights: np.ndarray, opt_weights, full_opt) -> np.ndarray:
+    """The digit's four lengths (B, 4) the estimator would give on frames reweighted by
+    ``weights`` (B, T) (a bootstrap replicate, a time block): one Gauss-Newton step of its
+    cost from the full solution on the frames it iterates on (``opt_weights``, B, T), the
+    lengths averaged over all (``weights``), relative to the full data's own step (its
+    frames ``full_opt``, 1 x T)."""
+    A, b, _, _ = _normal_terms(m, opt_weights)
+    _, _, lengths, Gl = _normal_terms(m, weights)
+    step = _solve_fitted(m, A, b)
+    A1, b1, _, _ = _normal_terms(m, full_opt)
+    _, _, l1, Gl1 = _normal_terms(m, np.ones((1, weights.shape[1])))
+    step1 = _solve_fitted(m, A1, b1)
+    return lengths + np.einsum("bkn,bn->bk", Gl, step) - (l1 + Gl1[0] @ step1[0])
+
+
+def prior_variances(m: _DigitModel) -> dict[str, np.ndarray]:
+    """Per source group the variance (4,) of the four lengths from the priors.
+
+    A held parameter j moves the lengths by ``g_j - g_F A_FF^-1 A_Fj`` per unit (the fitted
+    parameters follow it, as in a refit), times its prior SD; a fitted parameter with a prior
+    in the estimator's cost pulls the estimate toward the prior mean by
+    ``g_F A_FF^-1 P_j^2 (mu_j - truth_j)``.
+    """
+    A, _, _, Gl = _normal_terms(m, np.ones((1, m.obs.shape[0])))
+    A, g = A[0], Gl[0]  # (N, N), (4, N)
+    f = m.fitted
+    held = np.setdiff1d(np.arange(N_THETA), f)
+    out = {k: np.zeros(4) for k in PRIOR_SOURCES}
+    if f.size:
+        Aff = A[np.ix_(f, f)] + np.diag(m.prior_weight[f] ** 2) + 1e-12 * np.eye(f.size)
+        gA = np.linalg.solve(Aff, g[:, f].T).T  # (4, F): g_F A_FF^-1
+        k_held = g[:, held] - gA @ A[np.ix_(f, held)]
+        pulled = (gA * m.prior_weight[f] ** 2 * m.prior_sd[f]) ** 2  # (4, F)
+        for i, j in enumerate(f):
+            out[GROUP_OF[j]] += pulled[:, i]
+    else:
+        k_held = g[:, held]
+    for i, j in enumerate(held):
+        out[GROUP_OF[j]] += (k_held[:, i] * m.prior_sd[j]) ** 2
+    return out
+
+
+# ------------------------------------------------------------------ time blocks
+def time_blocks(lengths_s: list[float], rate_hz: float, block_s: float = DRIFT_BLOCK_S):
+    """Contiguous blocks of at least ``block_s`` within each trial: a list (one per trial)
+    of lists of (start, stop) frame ranges of the trials put together."""
+    out, start = [], 0
+    for n in lengths_s:
+        k = int(n / rate_hz // block_s)
+        edges = np.linspace(start, start + n, k + 1).round().astype(int) if k >= 2 else []
+        out.append([(int(a), int(b)) for a, b in itertools.pairwise(edges)])
+        start += n
+    return out
+
+
+def drift_variance(
+    block_estimates: list[np.ndarray], block_frames: list[list[int]], n_frames: int,
+    frame_var: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """Between-block variance beyond frame noise, pooled over trials.
+
+    Args:
+        block_estimates: per trial (K_i, ...) estimates of its K_i blocks.
+        block_frames: per trial the frames of each block.
+        n_frames: frames of the whole fit.
+        frame_var: the whole fit's frame-noise variance (...); a block of n frames is taken
+            to have ``frame_var * n_frames / n``.
+
+    Returns:
+        (...) the drift variance (zero where the blocks agree within their frame noise), or
+        NaN where no trial has two blocks.
+    """
+    ss, dof, expected = 0.0, 0, 0.0
+    for est, frames in zip(block_estimates, block_frames):
+        if len(frames) < 2:
+            continue
+        est = np.asarray(est)
+        ss = ss + np.sum((est - est.mean(axis=0)) ** 2, axis=0)
+        dof += len(frames) - 1
+        expected = expected + frame_var * sum(n_frames / n for n in frames) * (
+            (len(frames) - 1) / len(frames)
+        )
+    if dof == 0:
+        return np.full(np.shape(frame_var), np.nan)
+    return np.maximum(0.0, (ss - expected) / dof)
+
+
+# ------------------------------------------------------------------ the whole fit
+@dataclass(frozen=True)
+class LinkUncertainty:
+    """Every digit's four links: SD per source (5, 4) each, and the 95 % interval."""
+
+    sd_by_source_m: dict[str, np.ndarray]
+    half_width_m: np.ndarray  # (5, 4)
+    student_t: float
+
+
+def combine(sd: dict[str, np.ndarray], t_frames: float) -> np.ndarray:
+    """The 95 % half-width from per-source SDs: Student t on the frame noise (its SD is
+    estimated from k blocks), the normal quantile on the rest."""
+    rest = sum(np.nan_to_num(sd[k]) ** 2 for k in sd if k != "frames")
+    return np.sqrt((t_frames * sd["frames"]) ** 2 + LEVEL_Z**2 * rest)
+
+
+def marker_uncertainty(trial, result, options, trial_frames, widths=None, replicates=REPLICATES):
+    """Per-source SDs and 95 % half-widths of every link of a marker fit."""
+    from scipy.stats import t as student
+
+    if widths is None:
+        widths = PriorWidths(
+            placement_by_marker_m=tuple((m, sd) for m, _, sd in options.placements)
+        )
+    prep = final_prep(trial, result, options)
+    n = trial.n_frames
+    rows = block_rows(n, trial.rate_hz, replicates, options.seed)
+    counts = np.zeros((replicates, n))
+    np.add.at(counts, (np.repeat(np.arange(replicates), rows.shape[1]), rows.ravel()), 1.0)
+    k_blocks = block_count(n, trial.rate_hz)
+    blocks = time_blocks(trial_frames, trial.rate_hz)
+    var = {k: np.zeros((5, 4)) for k in SOURCES}
+    var["drift"] = np.full((5, 4), np.nan)
+    for i, d in enumerate(DIGITS):
+        m = digit_model(d, prep, result.digits[d], options, widths)
+        full_opt = optimizer_weights(m, n, [np.arange(n)])
+        reps = resampled_lengths(m, counts[:, m.rows], optimizer_weights(m, n, rows), full_opt)
+        kk = max(k_blocks, 2.0)
+        var["frames"][i] = np.var(reps, axis=0) * kk / (kk - 1.0)
+        for k, v in prior_variances(m).items():
+            var[k][i] = v
+        est, frames = [], []
+        for trial_blocks in blocks:
+            w = np.array([(m.rows >= a) & (m.rows < b) for a, b in trial_blocks], dtype=float)
+            w = w.reshape(len(trial_blocks), m.rows.size)
+            keep = w.sum(axis=1) >= 10
+            w = w[keep]
+            sel = [np.arange(a, b) for (a, b), k in zip(trial_blocks, keep) if k]
+            est.append(
+                resampled_lengths(m, w, optimizer_weights(m, n, sel), full_opt)
+                if len(w)
+                else np.zeros((0, 4))
+            )
+            frames.append(list(w.sum(axis=1).astype(int)))
+        var["drift"][i] = drift_variance(est, frames, m.rows.size, var["frames"][i])
+    t = float(student.ppf(0.975, max(k_blocks, 2.0) - 1.0))
+    sd = {k: np.sqrt(v) for k, v in var.items()}
+    return LinkUncertainty(sd, combine(sd, t), t)
+
+
+def keypoint_uncertainty(trial, trial_frames, seed: int, replicates: int = REPLICATES):
+    """Per-source SDs and 95 % half-widths of every link of a keypoint fit (frame noise by
+    the exact block bootstrap of the Huber means, drift between time blocks; no priors)."""
+    from scipy.stats import t as student
+
+    n = trial.n_frames
+    rows = block_rows(n, trial.rate_hz, replicates, seed)
+    k_blocks = max(block_count(n, trial.rate_hz), 2.0)
+    reps = keypoint_replicates(trial, rows)
+    frame_var = np.nanvar(reps, axis=0) * k_blocks / (k_blocks - 1.0)
+    dist, _ = keypoint_distances(trial)
+    steps = frame_steps(dist)
+    est, frames = [], []
+    for trial_blocks in time_blocks(trial_frames, trial.rate_hz):
+        est.append([robust_lengths(dist[a:b], steps[a:b])[0] for a, b in trial_blocks])
+        frames.append([b - a for a, b in trial_blocks])
+    var = {k: np.zeros((5, 4)) for k in SOURCES}
+    var["frames"] = frame_var
+    var["drift"] = drift_variance(est, frames, n, frame_var)
+    t = float(student.ppf(0.975, k_blocks - 1.0))
+    sd = {k: np.sqrt(v) for k, v in var.items()}
+    return LinkUncertainty(sd, combine(sd, t), t)
+
+
+def attach(result, unc: LinkUncertainty):
+    """The fit ``result`` with intervals and per-source SDs on every digit, and its link
+    diagnostics flagged where an interval rests mostly on priors."""
+    digits, fits = {}, {}
+    for i, d in enumerate(DIGITS):
+        p = result.params.digit(d)
+        est = np.array(p.links_m)
+        half = unc.half_width_m[i]
+        ci = tuple((float(e - h), float(e + h)) for e, h in zip(est, half))
+        by = {k: tuple(float(np.nan_to_num(v[i, j])) for j in range(4))
+              for k, v in unc.sd_by_source_m.items()}  # fmt: skip
+        digits[d] = dataclasses.replace(p, links_ci95_m=ci, links_sd_by_source_m=by)
+        fit = result.digits.get(d)
+        if fit is None:
+            continue
+        links = []
+        for j, lk in enumerate(fit.links):
+            _, prior = rests_on({k: by[k][j] for k in by})
+            note, ok = lk.note, lk.constrained
+            if prior >= PRIOR_SHARE_FLAG:
+                ok = False
+                note = (f"{note}; " if note else "") + f"{100 * prior:.0f} % prior"
+            links.append(LinkDiagnostics(lk.name, lk.length_m, lk.sd_m, lk.n_frames, ok, note))
+        fits[d] = dataclasses.replace(fit, links=tuple(links))
+    params = result.params.replace(**digits)
+    return dataclasses.replace(result, params=params, digits={**result.digits, **fits})
+
+
+# ------------------------------------------------------------------ a scaled hand (a glove)
+@dataclass(frozen=True)
+class ScalingUncertainty:
+    """95 % intervals of a scaled hand's global scale and marker offsets.
+
+    Attributes:
+        scale_ci95: (low, high) of the scale.
+        scale_sd_by_source: "frames" and "drift" SDs of the scale.
+        offsets_ci95_m: marker label -> (3, 2) low and high of its offset (m, link frame).
+        offsets_sd_by_source_m: marker label -> source -> (3,) SDs (m).
+    """
+
+    scale_ci95: tuple[float, float]
+    scale_sd_by_source: dict[str, float]
+    offsets_ci95_m: dict[str, np.ndarray]
+    offsets_sd_by_source_m: dict[str, dict[str, np.ndarray]]
+
+
+def scaling_uncertainty(trial, result, replicates: int = REPLICATES, seed: int = 0):
+    """Intervals of a :func:`handmodel.scaling.scale_hand` result: frame noise by a block
+    bootstrap of its last linear step (the postures of the final hand fixed, frames of its
+    subset resampled in 1 s blocks) and drift between time blocks of at least
+    :data:`DRIFT_BLOCK_S`. The postures' own uncertainty is not propagated (they are held)."""
+    from scipy.stats import t as student
+
+    from ..motion.ik import solve
+    from .scaling import _offset_step, segment_labels
+
+    links = segment_labels(trial)
+    frames = np.asarray(result.frames)
+    sub = dataclasses.replace(trial, positions_m=trial.positions_m[frames])
+    posture = solve(sub, result.params)
+    times_s = frames / trial.rate_hz
+    n = frames.size
+    rate = n / max(float(times_s[-1] - times_s[0]), 1e-9)  # the subset's mean rate
+    rows = block_rows(n, rate, replicates, seed)
+    labels = list(links)
+
+    def step(weights):
+        s, off = _offset_step(sub, result.params, links, posture, result.scale, True, weights)
+        return np.r_[s, np.concatenate([off[lab] for lab in labels])]
+
+    reps = np.array([step(np.bincount(r, minlength=n).astype(float)) for r in rows])
+    k = max(block_count(n, rate), 2.0)
+    frame_var = np.var(reps, axis=0) * k / (k - 1.0)
+    span = float(times_s[-1] - times_s[0])
+    n_blocks = int(span // DRIFT_BLOCK_S)
+    drift = np.zeros_like(frame_var)
+    if n_blocks >= 2:
+        edges = np.linspace(times_s[0], times_s[-1] + 1e-9, n_blocks + 1)
+        idx = np.searchsorted(edges, times_s, side="right") - 1
+        est = np.array([step((idx == b).astype(float)) for b in range(n_blocks)])
+        counts = [int((idx == b).sum()) for b in range(n_blocks)]
+        drift = np.nan_to_num(drift_variance([est], [counts], n, frame_var))
+    t = float(student.ppf(0.975, k - 1.0))
+    sd = {"frames": np.sqrt(frame_var), "drift": np.sqrt(drift)}
+    half = combine(sd, t)
+    est0 = np.r_[result.scale, np.concatenate(
+        [np.asarray(pl.offset_m) for lab in labels for pl in result.params.markers.placements
+         if pl.label == lab]
+    )]  # fmt: skip
+    ci = np.stack([est0 - half, est0 + half], axis=-1)
+    offsets_ci = {lab: ci[1 + 3 * i : 4 + 3 * i] for i, lab in enumerate(labels)}
+    offsets_sd = {
+        lab: {s: v[1 + 3 * i : 4 + 3 * i] for s, v in sd.items()} for i, lab in enumerate(labels)
+    }
+    return ScalingUncertainty(
+        (float(ci[0, 0]), float(ci[0, 1])), {s: float(v[0]) for s, v in sd.items()},
+        offsets_ci, offsets_sd,
+    )  # fmt: skip

@@ -1,0 +1,129 @@
+"""Intervals with every source (handmodel.uncertainty) and measured placements.
+
+The linear sensitivities are checked against real refits of the fitter (a placement moved by
+a millimetre through a placements file), the placements file against its bad inputs.
+"""
+
+import numpy as np
+import pytest
+
+from handmodel.errors import PlacementError
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.result import FitOptions
+from handmodel.estimate.uncertainty import (
+    digit_model,
+    drift_variance,
+    final_prep,
+    prior_variances,
+)
+from handmodel.hand.placements import load_placements, placements_toml, with_marker_offsets
+from handmodel.names import digit_markers
+from handmodel.simulate import synth
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(5)
+    truth = synth.sample_subject(rng, "U01")
+    spec = synth.GraspSpec(duration_s=6.0, rate_hz=30.0)
+    sim = synth.simulate_grasp(truth, rng, spec=spec, skin=synth.SkinArtefacts(gaps=False))
+    cal = synth.simulate_calibration(truth, rng, 30.0, skin=synth.SkinArtefacts(gaps=False))
+    from handmodel.estimate.markerfit import combine_trials
+
+    both = combine_trials([sim.trial, cal.trial])
+    opts = FitOptions(restarts=0)
+    return both, opts, fit_trial(both, options=opts)
+
+
+def test_placement_sensitivity_matches_a_refit(fitted):
+    """Moving the INDEX_PIP marker 1 mm distally in a placements file moves the lengths as
+    the linear model of the estimator predicts (sign and size), not by an unrelated amount."""
+    trial, opts, result = fitted
+    prep = final_prep(trial, result, opts)
+    m = digit_model("index", prep, result.digits["index"], opts, _widths(1e-3))
+    # the linear model's response to the PIP placement alone (column 10 of theta)
+    var = prior_variances(_only(m, 10))
+    predicted = np.sqrt(var["placement"][1:])  # |change| per mm of the three phalanges
+    moved = fit_trial(
+        trial, options=FitOptions(restarts=0, placements=(("INDEX_PIP", 1e-3, 1e-3),))
+    )
+    change = np.abs(np.subtract(moved.params.index.lengths_m, result.params.index.lengths_m))
+    # proximal gains ~1 mm, middle loses ~1 mm, the distal barely moves
+    assert change[0] > 0.5e-3 and change[1] > 0.5e-3 and change[2] < 0.3e-3
+    np.testing.assert_allclose(predicted[:2], change[:2], rtol=0.25)
+
+
+def _widths(sd):
+    from handmodel.estimate.uncertainty import PriorWidths
+
+    return PriorWidths(placement_m=sd)
+
+
+def _only(m, j):
+    """The model with every prior SD zero but parameter j's."""
+    import dataclasses
+
+    sd = np.zeros_like(m.prior_sd)
+    sd[j] = m.prior_sd[j]
+    return dataclasses.replace(m, prior_sd=sd, prior_weight=np.zeros_like(m.prior_weight),
+                               fitted=m.fitted[m.fitted < 9])  # fmt: skip
+
+
+def test_drift_is_zero_when_blocks_agree_and_positive_when_they_do_not():
+    frame_var = np.array([1e-8])
+    same = [np.array([[1.0], [1.0 + 1e-5]])]
+    assert drift_variance(same, [[100, 100]], 200, frame_var)[0] == 0.0
+    apart = [np.array([[1.0], [1.002]])]
+    v = drift_variance(apart, [[100, 100]], 200, frame_var)[0]
+    assert 1e-6 < v < 2.1e-6  # (0.002^2 / 2) less the noise a block of half the frames has
+    assert np.isnan(drift_variance([np.zeros((1, 1))], [[100]], 100, frame_var)[0])
+
+
+def test_placements_file_round_trip_and_bad_input(tmp_path):
+    rows = (("INDEX_MCP", -0.001, 0.0005), ("thumb_ip", 0.0012, 0.0004))
+    path = tmp_path / "p.toml"
+    path.write_text(placements_toml(rows))
+    back = load_placements(path)
+    assert back == (("INDEX_MCP", -0.001, 0.0005), ("THUMB_IP", 0.0012, 0.0004))
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[markers.INDEX_PIP]\noffset_m = 1.5\nsd_m = 0.0005\n")
+    with pytest.raises(PlacementError, match=r"bad\.toml.*INDEX_PIP.*metres"):
+        load_placements(bad)
+    bad.write_text("[markers.INDEX_TIP]\noffset_m = 0.001\nsd_m = 0.0005\n")
+    with pytest.raises(PlacementError, match=r"INDEX_TIP.*not a joint marker"):
+        load_placements(bad)
+    bad.write_text("[markers.INDEX_PIP]\noffset_m = 0.001\n")
+    with pytest.raises(PlacementError, match="INDEX_PIP: needs offset_m and sd_m"):
+        load_placements(bad)
+
+
+def test_marker_model_carries_the_offsets():
+    from handmodel.hand.markermodel import MarkerModel
+    from handmodel.hand.parameters import HandParameters
+
+    p = HandParameters.from_buchholz(0.19, 0.085)
+    moved = with_marker_offsets(p, (("MIDDLE_PIP", 0.002, 0.0005),))
+    before = {m.label: m for m in MarkerModel.from_parameters(p).placements}
+    after = {m.label: m for m in MarkerModel.from_parameters(moved).placements}
+    assert after["MIDDLE_PIP"].offset_m[0] == pytest.approx(
+        before["MIDDLE_PIP"].offset_m[0] + 0.002
+    )
+    assert all(after[k] == before[k] for k in before if k != "MIDDLE_PIP")
+    assert digit_markers("middle")[1] == "MIDDLE_PIP"
+
+
+def test_plan_shows_what_a_placements_file_buys():
+    """The paper's markers leave the placement open (phalanx half-widths of millimetres,
+    resting on it); measuring every placement to 0.3 mm must narrow them more than twofold."""
+    from handmodel.apps.planning import plan
+    from handmodel.hand.placements import JOINT_MARKERS
+
+    paper = plan("paper", "grasp", (), 1, ("ours",))
+    measured = plan("paper", "grasp", tuple((m, 0.0, 3e-4) for m in JOINT_MARKERS), 1, ("ours",))
+    hw_paper = paper.half_width_m["ours"][:, 1:]
+    hw_measured = measured.half_width_m["ours"][:, 1:]
+    assert np.all(hw_paper > 1.5e-3)
+    assert np.median(hw_measured) < 0.5 * np.median(hw_paper)
+    assert np.median(paper.shares["ours"]["placement"][:, 1:]) > 0.5
+    assert len(paper.table().splitlines()) == 22
+    assert '"half_width_m"' in measured.to_json()
