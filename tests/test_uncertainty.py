@@ -127,3 +127,13 @@ def test_plan_shows_what_a_placements_file_buys():
     assert np.median(paper.shares["ours"]["placement"][:, 1:]) > 0.5
     assert len(paper.table().splitlines()) == 22
     assert '"half_width_m"' in measured.to_json()
+
+
+def test_time_blocks_stay_within_each_trial():
+    """A grasp of 10 s and a calibration of 3.9 s at 60 Hz: two 5 s blocks in the grasp, none
+    across the boundary and none in the calibration (too short for two)."""
+    from handmodel.estimate.uncertainty import time_blocks
+
+    assert time_blocks([600, 234], 60.0) == [[(0, 300), (300, 600)], []]
+    assert time_blocks([900], 60.0) == [[(0, 300), (300, 600), (600, 900)]]
+    assert time_blocks([200], 60.0) == [[]]

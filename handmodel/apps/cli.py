@@ -209,14 +209,11 @@ def cmd_fit(args) -> int:
         print(params_path)
         print(urdf_path)
         return 0
-    boot = args.bootstrap
-    if boot is None:  # a keypoint replicate is a Huber mean, a marker one a linear step
-        from ..estimate.uncertainty import REPLICATES as boot
-    placements = ()
-    if args.placements is not None:
-        from ..hand.placements import load_placements
+    from ..estimate.uncertainty import REPLICATES
+    from ..hand.placements import load_placements
 
-        placements = load_placements(args.placements)
+    boot = REPLICATES if args.bootstrap is None else args.bootstrap
+    placements = () if args.placements is None else load_placements(args.placements)
     options = FitOptions(method=args.method, seed=args.seed, bootstrap=boot, placements=placements)
     with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
@@ -254,23 +251,10 @@ def cmd_fit(args) -> int:
 
 
 def cmd_plan(args) -> int:
-    from ..output import check_writable, write_atomic
-    from .planning import SIMULATORS, plan
+    from .planning import run_plan
 
-    if args.json is not None:
-        check_writable(args.json, args.force)
-    placements = ()
-    if args.placements is not None:
-        from ..hand.placements import load_placements
-
-        placements = load_placements(args.placements)
-    sims = SIMULATORS if args.simulator == "both" else (args.simulator,)
-    result = plan(args.markerset, args.motion, placements, args.subjects, sims, args.seed)
-    print(result.table())
-    if args.json is not None:
-        write_atomic(args.json, result.to_json(), force=args.force)
-        print(args.json)
-    return 0
+    return run_plan(args.markerset, args.motion, args.placements, args.simulator, args.subjects,
+                    args.seed, args.json, args.force)  # fmt: skip
 
 
 def cmd_evaluate(args) -> int:
@@ -580,10 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bootstrap", type=int, metavar="N",
                    help="block-bootstrap replicates for the 95%% interval of every length "
                    "with every source of uncertainty (default 200; 0: none)")  # fmt: skip
-    p.add_argument("--placements", type=Path, metavar="FILE",
-                   help="TOML of measured marker placements (each joint marker's offset along "
-                   "the digit and its SD, docs/method.md): the fit puts the markers there and "
-                   "the intervals use those SDs")  # fmt: skip
+    p.add_argument("--placements", type=Path, metavar="FILE", help="TOML of measured marker "
+                   "placements (offset along the digit, SD; docs/method.md)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     _add_trial_options(p)
@@ -596,10 +578,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "per link the median 95 %% half-width and what it rests on.")  # fmt: skip
     p.add_argument("--markerset", choices=("paper", "keypoints"), default="paper",
                    help="the paper's 21 skin markers, or keypoints (3 mm noise)")  # fmt: skip
-    p.add_argument("--motion", choices=("grasp", "grasp+calibration"),
-                   default="grasp+calibration")  # fmt: skip
-    p.add_argument("--placements", type=Path, metavar="FILE",
-                   help="a placements file: the SDs the lab will measure with")  # fmt: skip
+    p.add_argument("--motion", choices=("grasp", "grasp+calibration"), default="grasp+calibration")
+    p.add_argument("--placements", type=Path, metavar="FILE", help="a placements file: its SDs")
     p.add_argument("--simulator", choices=("ours", "myohand", "both"), default="both")
     p.add_argument("--subjects", type=int, default=5, help="simulated subjects per simulator")
     p.add_argument("--seed", type=int, default=1)

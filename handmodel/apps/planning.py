@@ -20,8 +20,9 @@ from ..errors import DependencyError, HandModelError
 from ..estimate.fit import fit_trial
 from ..estimate.result import FitOptions
 from ..estimate.uncertainty import REPLICATES
-from ..hand.placements import simulated_placements
+from ..hand.placements import load_placements, simulated_placements
 from ..names import DIGITS, FINGERS
+from ..output import check_writable, write_atomic
 from ..simulate import synth
 
 MARKERSETS = ("paper", "keypoints")
@@ -128,7 +129,7 @@ def plan(
     Args:
         markerset: one of :data:`MARKERSETS`.
         motion: one of :data:`MOTIONS` (keypoints: the grasp only).
-        placements: rows of a placements file (:func:`handmodel.placements.load_placements`):
+        placements: rows of a placements file (:func:`handmodel.hand.placements.load_placements`):
             their SDs are the planned measurement SDs (the offsets are the subject's own).
         subjects: simulated subjects per simulator.
         simulators: which simulators (MyoHand needs the ``myohand`` extra; skipped, with the
@@ -175,3 +176,18 @@ def plan(
     if not half:
         raise HandModelError(f"plan: no simulator could run ({'; '.join(skipped.values())})")
     return Plan(markerset, motion, sds, subjects, half, shares, skipped)
+
+
+def run_plan(markerset, motion, placements_path, simulator, subjects, seed, json_path, force):
+    """``handmodel plan``: print the plan's table, write its JSON to ``json_path`` (if given;
+    checked before anything runs, never overwritten without ``force``); returns 0."""
+    if json_path is not None:
+        check_writable(json_path, force)
+    placements = load_placements(placements_path) if placements_path is not None else ()
+    sims = SIMULATORS if simulator == "both" else (simulator,)
+    result = plan(markerset, motion, placements, subjects, sims, seed)
+    print(result.table())
+    if json_path is not None:
+        write_atomic(json_path, result.to_json(), force=force)
+        print(json_path)
+    return 0
