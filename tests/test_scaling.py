@@ -178,6 +178,7 @@ def test_glove_intervals_hold_their_estimate_and_grow_with_noise(glove_scaled, g
         trial, positions_m=trial.positions_m + rng.normal(0.0, 0.002, trial.positions_m.shape)
     )
     more = scaling_uncertainty(noisy, glove_scaled, replicates=50, seed=1)
+
     def frames_sd(u):
         return np.median([v["frames"] for v in u.offsets_sd_by_source_m.values()])
 
