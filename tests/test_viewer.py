@@ -81,6 +81,7 @@ def make_data(model: HandModel, n: int = N_FRAMES, baseline: bool = False) -> vi
     table = {"model": _table(2.0), "baseline": _table(5.0), "oracle": _table(1.5)}
     return viewer.ViewerData(
         q=q,
+        joint_names=model.joint_names,
         markers_m=markers,
         marker_labels=labels,
         measured_tips_m=measured,

@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from meshcat_scene import Scene, page_commands
 from test_viewer import colour_counts, launch_chromium, render_page
+from test_viewer_pose import check_scene_poses_the_hand
 
 from handmodel.apps import viewer
 from handmodel.apps.study import viewer_data
@@ -37,7 +39,7 @@ def _scene(trial):
     fit = fit_trial(trial, subject="caliscope")
     ev = evaluate(trial, fit.params, trial_name=CALISCOPE.name)
     data = dataclasses.replace(viewer_data(trial, ev), baseline_q=None)
-    return HandModel.from_parameters(fit.params), data
+    return HandModel.from_parameters(fit.params), data, ev
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +56,7 @@ def scene(trial):
 def test_real_recording_page_shows_the_hand_large(scene, tmp_path):
     from PIL import Image
 
-    model, data = scene
+    model, data, _ = scene
     page = viewer.write_html(model, data, tmp_path / "real.html")
     with launch_chromium() as browser:
         png, errors, _, _ = render_page(
@@ -70,10 +72,10 @@ def test_real_recording_page_shows_the_hand_large(scene, tmp_path):
 
 def test_view_does_not_depend_on_the_capture_systems_axes(trial, scene):
     """The same recording in a lab with another up axis (and origin) gives the same view."""
-    model, data = scene
+    model, data, _ = scene
     rot = rot_z(np.float64(0.7)) @ rot_x(np.float64(np.pi / 2))  # y up -> z up, turned
     moved = trial.with_positions(trial.positions_m @ rot.T + np.array([1.0, -2.0, 0.5]))
-    model2, data2 = _scene(moved)
+    model2, data2, _ = _scene(moved)
     # the palm pose comes from an iterative IK that stops in the flat valleys of these noisy
     # keypoints at slightly different places for different lab frames: the view agrees to
     # 0.1 mm in nine frames of ten, and the camera, placed from the first frame, to 0.1 mm
@@ -92,7 +94,7 @@ def test_view_does_not_depend_on_the_capture_systems_axes(trial, scene):
 def test_gaps_of_the_recording_are_shown(trial, scene):
     """A keypoint missing from the recording is hidden in exactly the frames it is missing
     (and where the palm cannot be located, as no point can be placed in its frame)."""
-    model, data = scene
+    model, data, _ = scene
     anim = viewer.build_animation(model, data)
     missing = ~trial.visible()
     assert missing.any(axis=0).sum() >= 1  # the recording has gaps in these frames
@@ -103,3 +105,12 @@ def test_gaps_of_the_recording_are_shown(trial, scene):
     for k, path in enumerate(viewer.marker_paths(data.marker_labels)):
         visible = clips[f"/meshcat/{path}"].tracks["visible"].values
         assert visible == list(~unplaced[:, k]), data.marker_labels[k]
+
+
+def test_page_draws_the_predicted_fingertips_of_the_recording(scene, tmp_path):
+    """Decoded from the page: the drawn hand's fingertips are the predicted ones and sit on
+    the measured keypoints at the table's error (the right hand, first 10 s)."""
+    model, data, ev = scene
+    page = viewer.write_html(model, data, tmp_path / "real.html")
+    scene_ = Scene(page_commands(page.read_text(encoding="utf-8")))
+    check_scene_poses_the_hand(scene_, model, data, ev.model.error_mm)

@@ -53,8 +53,12 @@ def viewer_data(trial: MarkerTrial, evaluation: Evaluation, title: str | None = 
     from .viewer import ViewerData
 
     post = evaluation.posture
+    base = evaluation.baseline.posture
+    column = {n: i for i, n in enumerate(base.joint_names)}
+    baseline_q = base.q[:, [column[n] for n in post.joint_names]]  # in the posture's order
     return ViewerData(
         q=post.q,
+        joint_names=post.joint_names,
         markers_m=post.markers_in_palm_m,
         marker_labels=tuple(trial.labels),
         measured_tips_m=post.tips_in_palm_m,
@@ -62,7 +66,7 @@ def viewer_data(trial: MarkerTrial, evaluation: Evaluation, title: str | None = 
         rate_hz=trial.rate_hz,
         title=title or f"{evaluation.subject} - {evaluation.trial}",
         error_table=evaluation.to_dict(),
-        baseline_q=evaluation.baseline.posture.q,
+        baseline_q=baseline_q,
     )
 
 

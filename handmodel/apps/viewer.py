@@ -93,8 +93,14 @@ def _array(name: str, value: Any, shape: tuple[int | None, ...], allow_nan: bool
 class ViewerData:
     """Everything the viewer shows of one trial, in the palm frame (metres).
 
+    The joint order of ``q`` is the data's own, named by ``joint_names`` (an IK posture's,
+    the documentation's, Pinocchio's: any); the viewer maps it onto each drawn hand's order by
+    name (:meth:`q_for`), so a q whose order is not stated cannot be drawn.
+
     Attributes:
-        q: (T, 25) joint angles in HandModel joint order.
+        q: (T, 25) joint angles (radians), columns named by ``joint_names``.
+        joint_names: the 25 joint names (``anthropometry.JOINT_NAMES`` in any order), the
+            columns of ``q`` and ``baseline_q``.
         markers_m: (T, M, 3) measured skin markers; NaN marks a gap.
         marker_labels: the M marker labels.
         measured_tips_m: (T, 5, 3) measured fingertip markers (thumb .. little); NaN = gap.
@@ -107,6 +113,7 @@ class ViewerData:
     """
 
     q: np.ndarray
+    joint_names: tuple[str, ...]
     markers_m: np.ndarray
     marker_labels: tuple[str, ...]
     measured_tips_m: np.ndarray
@@ -123,6 +130,21 @@ class ViewerData:
             raise HandModelError("viewer data: the trial has no frames")
         set_ = object.__setattr__
         set_(self, "q", q)
+        names = self.joint_names
+        if isinstance(names, str) or not isinstance(names, (tuple, list)):
+            raise HandModelError(
+                "viewer data: joint_names must name the 25 columns of q (a tuple of names)"
+            )
+        names = tuple(str(n) for n in names)
+        if len(names) != 25 or sorted(names) != sorted(anth.JOINT_NAMES):
+            unknown = sorted(set(names) - set(anth.JOINT_NAMES))
+            missing = sorted(set(anth.JOINT_NAMES) - set(names))
+            raise HandModelError(
+                f"viewer data: joint_names is not an order of the 25 hand joints "
+                f"(unknown: {', '.join(unknown) or 'none'}; "
+                f"missing: {', '.join(missing) or 'none'})"
+            )
+        set_(self, "joint_names", names)
         set_(self, "markers_m", _array("markers_m", self.markers_m, (n, None, 3), True))
         labels = tuple(str(s) for s in self.marker_labels)
         if len(labels) != self.markers_m.shape[1]:
@@ -169,6 +191,26 @@ class ViewerData:
     def n_frames(self) -> int:
         """Number of frames T."""
         return self.q.shape[0]
+
+    def _in_order(self, q: np.ndarray, joint_names: tuple[str, ...]) -> np.ndarray:
+        if tuple(joint_names) == self.joint_names:
+            return q
+        column = {n: i for i, n in enumerate(self.joint_names)}
+        try:
+            return q[:, [column[n] for n in joint_names]]
+        except KeyError as exc:
+            raise HandModelError(
+                f"viewer data: the hand has a joint {exc} that q does not name"
+            ) from None
+
+    def q_for(self, model: HandModel) -> np.ndarray:
+        """(T, 25) ``q`` in ``model``'s joint order (Pinocchio's), mapped by joint name."""
+        return self._in_order(self.q, model.joint_names)
+
+    def baseline_q_for(self, model: HandModel) -> np.ndarray:
+        """(T, 25) the ghost's posture (``baseline_q``, else ``q``) in ``model``'s order."""
+        q = self.q if self.baseline_q is None else self.baseline_q
+        return self._in_order(q, model.joint_names)
 
 
 # ---------------------------------------------------------------------------------- scene
@@ -326,9 +368,9 @@ def build_animation(
     _check_models(model, data, baseline_model)
     anim = mc.animation.Animation(default_framerate=data.rate_hz)
     root = mc.path.Path(("meshcat",))
-    hands = [(f"{_ROOT}/hand", _HandDrawing(model), data.q)]
+    hands = [(f"{_ROOT}/hand", _HandDrawing(model), data.q_for(model))]
     if baseline_model is not None:
-        ghost_q = data.q if data.baseline_q is None else data.baseline_q
+        ghost_q = data.baseline_q_for(baseline_model)
         hands.append((f"{_ROOT}/ghost", _HandDrawing(baseline_model), ghost_q))
 
     def frame(i: int):
@@ -375,7 +417,7 @@ def hand_box(model: HandModel, data: ViewerData) -> tuple[np.ndarray, np.ndarray
     wrist: the markers are left out, because one outlier frame of a noisy recording
     (markerless keypoints) would make the box, and so the view, many times the hand.
     """
-    origins = model.joint_origins_in_palm(data.q[0])
+    origins = model.joint_origins_in_palm(data.q_for(model)[0])
     pts = np.concatenate(
         [np.array(list(origins.values()), dtype=float).reshape(-1, 3),
          data.predicted_tips_m[0], np.zeros((1, 3))]
@@ -449,12 +491,12 @@ def build_scene(
     vis[_ROOT].delete()
     hand = _HandDrawing(model)
     hand.draw(vis, f"{_ROOT}/hand", None, 1.0)
-    for name, pose in zip(hand.joint_names(), hand.poses(data.q[0])):
+    for name, pose in zip(hand.joint_names(), hand.poses(data.q_for(model)[0])):
         vis[f"{_ROOT}/hand/{name}"].set_transform(pose)
     if baseline_model is not None:
         ghost = _HandDrawing(baseline_model)
         ghost.draw(vis, f"{_ROOT}/ghost", GHOST_COLOR, GHOST_OPACITY)
-        q0 = data.q[0] if data.baseline_q is None else data.baseline_q[0]
+        q0 = data.baseline_q_for(baseline_model)[0]
         for name, pose in zip(ghost.joint_names(), ghost.poses(q0)):
             vis[f"{_ROOT}/ghost/{name}"].set_transform(pose)
 

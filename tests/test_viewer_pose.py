@@ -1,0 +1,121 @@
+"""The viewer poses what it says it poses, read from what the user gets (the page's own scene).
+
+The standalone page's embedded meshcat commands (and the live server's websocket messages)
+are decoded by ``tests/meshcat_scene.py`` without handmodel's viewer code; the fingertip
+marker is placed on the drawn distal segment with the URDF's own offset (ElementTree). The
+drawn fingertip must equal the page's predicted fingertip (which the evaluation computed with
+its own kinematics, not Pinocchio's), and sit on the measured fingertip at the distance the
+page's error table reports. The caliscope hand is checked in ``tests/test_viewer_real.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from meshcat_scene import (
+    DIGITS,
+    Scene,
+    drawn_fingertips,
+    drawn_points,
+    live_commands,
+    page_commands,
+)
+
+from handmodel import anthropometry as anth
+from handmodel import synth, viewer
+from handmodel.errors import HandModelError
+from handmodel.evaluation import evaluate
+from handmodel.fit import fit_trial
+from handmodel.model import HandModel
+from handmodel.study import viewer_data
+
+SPEC = synth.GraspSpec(duration_s=2.0, rate_hz=30.0)
+PREFIX = "/meshcat/handmodel"
+
+
+def _subject(side: str):
+    sim = synth.simulate_cohort(1, 5, side, SPEC, synth.SkinArtefacts())[0]
+    fit = fit_trial(sim.trial, subject=f"S_{side}")
+    ev = evaluate(sim.trial, fit.params, truth=sim.truth, trial_name="grasp.trc")
+    return HandModel.from_parameters(fit.params), viewer_data(sim.trial, ev), ev
+
+
+@pytest.fixture(scope="module", params=["right", "left"])
+def subject(request):
+    return _subject(request.param)
+
+
+def check_scene_poses_the_hand(
+    scene: Scene, model: HandModel, data: viewer.ViewerData, error_mm: np.ndarray
+):
+    """Drawn fingertip = predicted fingertip (< 1 mm median per digit, and in every frame),
+    and its distance to the drawn measured fingertip is the evaluation's error in every frame
+    it measured (``error_mm``, (T, 5)), whose mean the page's table reports."""
+    assert scene.n_frames == data.n_frames
+    drawn = drawn_fingertips(scene, model.urdf, f"{PREFIX}/hand")
+    predicted = np.stack(
+        [drawn_points(scene, f"{PREFIX}/tips/predicted/{d}")[0] for d in DIGITS], axis=1
+    )
+    gap_mm = np.linalg.norm(drawn - predicted, axis=-1) * 1e3
+    assert np.all(np.median(gap_mm, axis=0) < 1.0), np.round(np.median(gap_mm, axis=0), 2)
+    assert np.all(gap_mm < 1.0), np.round(gap_mm.max(axis=0), 2)
+    # the page's points are the data's (the page draws what it was given)
+    np.testing.assert_allclose(predicted, data.predicted_tips_m, atol=1e-6)
+    table = data.error_table["model"]["digits"]
+    for k, d in enumerate(DIGITS):
+        measured, shown = drawn_points(scene, f"{PREFIX}/tips/measured/{d}")
+        used = np.isfinite(error_mm[:, k])
+        assert used.sum() == table[d]["n"] > 0 and np.all(shown[used]), d
+        err_mm = np.linalg.norm(drawn[used, k] - measured[used], axis=-1) * 1e3
+        np.testing.assert_allclose(err_mm, error_mm[used, k], atol=1.0, err_msg=d)
+        assert abs(err_mm.mean() - table[d]["mean_mm"]) < 0.1, d
+
+
+def test_page_draws_the_predicted_fingertips(subject, tmp_path):
+    model, data, ev = subject
+    baseline = HandModel.from_parameters(ev.baseline_params)
+    page = viewer.write_html(model, data, tmp_path / "v.html", baseline_model=baseline)
+    scene = Scene(page_commands(page.read_text(encoding="utf-8")))
+    check_scene_poses_the_hand(scene, model, data, ev.model.error_mm)
+    # the ghost is the baseline hand posed by the baseline's own IK
+    ghost = drawn_fingertips(scene, baseline.urdf, f"{PREFIX}/ghost")
+    np.testing.assert_allclose(ghost, ev.baseline.predicted_tips_m, atol=1e-6)
+
+
+def test_live_viewer_draws_the_predicted_fingertips(subject):
+    model, data, ev = subject
+    baseline = HandModel.from_parameters(ev.baseline_params)
+    vis = viewer.serve(model, data, open_browser=False, baseline_model=baseline)
+    try:
+        scene = Scene(live_commands(vis.url()))
+    finally:
+        viewer.close(vis)
+    check_scene_poses_the_hand(scene, model, data, ev.model.error_mm)
+
+
+def test_q_order_is_named_and_mapped_by_name(subject, tmp_path):
+    """The same angles in another column order (named) draw the same hand; an unnamed or
+    wrongly named order is refused."""
+    model, data, _ = subject
+    short = data.__class__(
+        **{**data.__dict__, "q": data.q[:4], "markers_m": data.markers_m[:4],
+           "measured_tips_m": data.measured_tips_m[:4],
+           "predicted_tips_m": data.predicted_tips_m[:4], "baseline_q": None}
+    )  # fmt: skip
+    assert short.joint_names != model.joint_names  # the IK's order is not Pinocchio's
+    perm = np.random.default_rng(0).permutation(25)
+    shuffled = short.__class__(
+        **{**short.__dict__, "q": short.q[:, perm],
+           "joint_names": tuple(short.joint_names[i] for i in perm)}
+    )  # fmt: skip
+    a = Scene(page_commands(viewer.write_html(model, short, tmp_path / "a.html").read_text()))
+    b = Scene(page_commands(viewer.write_html(model, shuffled, tmp_path / "b.html").read_text()))
+    np.testing.assert_allclose(
+        drawn_fingertips(a, model.urdf), drawn_fingertips(b, model.urdf), atol=1e-9
+    )
+    with pytest.raises(HandModelError, match="joint_names"):
+        short.__class__(**{**short.__dict__, "joint_names": None})
+    with pytest.raises(HandModelError, match="missing: wrist_rot"):
+        names = tuple("elbow" if n == "wrist_rot" else n for n in short.joint_names)
+        short.__class__(**{**short.__dict__, "joint_names": names})
+    assert set(short.joint_names) == set(anth.JOINT_NAMES)
