@@ -27,9 +27,10 @@ from handmodel.errors import HandModelError
 from handmodel.evaluation import evaluate
 from handmodel.fit import fit_trial
 from handmodel.model import HandModel
+from handmodel.parameters import HandParameters
 from handmodel.study import viewer_data
 
-SPEC = synth.GraspSpec(duration_s=2.0, rate_hz=30.0)
+SPEC = synth.GraspSpec(duration_s=2.0, rate_hz=30.0, cycles=1)
 PREFIX = "/meshcat/handmodel"
 
 
@@ -37,12 +38,18 @@ def _subject(side: str):
     sim = synth.simulate_cohort(1, 5, side, SPEC, synth.SkinArtefacts())[0]
     fit = fit_trial(sim.trial, subject=f"S_{side}")
     ev = evaluate(sim.trial, fit.params, truth=sim.truth, trial_name="grasp.trc")
-    return HandModel.from_parameters(fit.params), viewer_data(sim.trial, ev), ev
+    data = viewer_data(sim.trial, ev, truth_arrays=sim.truth_arrays())
+    return HandModel.from_parameters(fit.params), data, ev, sim
 
 
 @pytest.fixture(scope="module", params=["right", "left"])
 def subject(request):
-    return _subject(request.param)
+    return _subject(request.param)[:3]
+
+
+@pytest.fixture(scope="module")
+def right_sim():
+    return _subject("right")
 
 
 def check_scene_poses_the_hand(
@@ -100,7 +107,8 @@ def test_q_order_is_named_and_mapped_by_name(subject, tmp_path):
     short = data.__class__(
         **{**data.__dict__, "q": data.q[:4], "markers_m": data.markers_m[:4],
            "measured_tips_m": data.measured_tips_m[:4],
-           "predicted_tips_m": data.predicted_tips_m[:4], "baseline_q": None}
+           "predicted_tips_m": data.predicted_tips_m[:4], "baseline_q": None,
+           "n_recorded_frames": None, "ball_centres_m": None}
     )  # fmt: skip
     assert short.joint_names != model.joint_names  # the IK's order is not Pinocchio's
     perm = np.random.default_rng(0).permutation(25)
@@ -119,3 +127,86 @@ def test_q_order_is_named_and_mapped_by_name(subject, tmp_path):
         names = tuple("elbow" if n == "wrist_rot" else n for n in short.joint_names)
         short.__class__(**{**short.__dict__, "joint_names": names})
     assert set(short.joint_names) == set(anth.JOINT_NAMES)
+
+
+def _overlay(page: str) -> str:
+    start = page.index('<div id="hm-overlay"')
+    return page[start : page.index("</div>", start) + len("</div>")]
+
+
+def test_live_viewer_has_the_pages_panel(right_sim, tmp_path):
+    """The live page carries the standalone page's panel: title, frames, time readout,
+    legend (ball included), the error table and which error definition it shows."""
+    from urllib.request import urlopen
+
+    model, data, ev, _ = right_sim
+    baseline = HandModel.from_parameters(ev.baseline_params)
+    page = viewer.write_html(model, data, tmp_path / "v.html", baseline_model=baseline)
+    vis = viewer.serve(model, data, open_browser=False, baseline_model=baseline)
+    try:
+        with urlopen(vis.url(), timeout=10) as r:
+            live = r.read().decode("utf-8")
+    finally:
+        viewer.close(vis)
+    overlay = _overlay(page.read_text(encoding="utf-8"))
+    assert _overlay(live) == overlay
+    assert 'id="hm-time"' in overlay and "ball (simulated grasp)" in overlay
+    assert "all markers in the IK (the paper" in overlay  # the evaluation's definition
+    assert "main.min.js" in live and "viewer.connect()" in live  # still meshcat's live page
+
+
+def test_ball_is_drawn_where_the_fingertips_hold_it(right_sim, tmp_path):
+    """The simulated ball, decoded from the page, sits in the estimated palm frame where the
+    true ball is: the measured fingertip markers hold it at the simulator's contact distance
+    (ball radius + pad offset) while the hand grips."""
+    model, data, ev, sim = right_sim
+    baseline = HandModel.from_parameters(ev.baseline_params)
+    page = viewer.write_html(model, data, tmp_path / "v.html", baseline_model=baseline)
+    scene = Scene(page_commands(page.read_text(encoding="utf-8")))
+    centre, shown = drawn_points(scene, f"{PREFIX}/ball")
+    assert shown.all()
+    obj = scene.objects[f"{PREFIX}/ball"]
+    assert obj["geometries"][0]["radius"] == pytest.approx(SPEC.ball_diameter_m / 2)
+    grip = sim.grip_frames
+    assert grip.size >= 3
+    measured = np.stack(
+        [drawn_points(scene, f"{PREFIX}/tips/measured/{d}")[0] for d in DIGITS], axis=1
+    )
+    dist = np.linalg.norm(measured[grip] - centre[grip, None, :], axis=-1)
+    contact = SPEC.ball_diameter_m / 2 + SPEC.pad_offset_m
+    # the simulator closes each digit until its fingertip reaches the contact sphere; the
+    # markers carry 0.3 mm noise and skin sliding (0.2 mm median here; the ball left in the
+    # true palm frame instead of the estimated one is 3.8 mm off)
+    assert np.median(np.abs(dist - contact)) < 0.001, np.round(dist.mean(axis=0) * 1e3, 1)
+
+
+def test_long_trial_is_drawn_within_the_frame_budget(tmp_path):
+    """A trial longer than the budget is drawn every k-th frame, at its real time, and the
+    panel says so; the page's size stays bounded."""
+    from test_viewer import make_data
+
+    hand = HandModel.from_parameters(HandParameters.from_buchholz(0.19, 0.085))
+    data = make_data(hand, n=2500)
+    page = viewer.write_html(hand, data, tmp_path / "long.html", max_frames=1000)
+    text = page.read_text(encoding="utf-8")
+    scene = Scene(page_commands(text))
+    assert scene.n_frames == 834  # ceil(2500 / 3)
+    assert scene.fps == pytest.approx(60.0 / 3)  # frame i at i * 3 / 60 s
+    assert "2500 frames at 60 Hz, one in 3 drawn (834 frames, frame budget 1000)" in text
+    tips = drawn_points(scene, f"{PREFIX}/tips/predicted/index")[0]
+    np.testing.assert_allclose(tips, data.predicted_tips_m[::3, 1], atol=1e-6)
+    full = viewer.write_html(hand, data, tmp_path / "full.html", max_frames=None)
+    assert page.stat().st_size < 0.45 * full.stat().st_size
+
+
+def test_time_readout_follows_the_animation(right_sim, tmp_path):
+    from test_viewer import launch_chromium, render_page
+
+    model, data, ev, _ = right_sim
+    baseline = HandModel.from_parameters(ev.baseline_params)
+    page = viewer.write_html(model, data, tmp_path / "v.html", baseline_model=baseline)
+    with launch_chromium() as browser:
+        r = render_page(browser, page.as_uri(), pause_at_s=1.0,
+                        evaluate="document.getElementById('hm-time').textContent")  # fmt: skip
+    assert not r.errors, r.errors
+    assert r.value == f"t = 1.00 s \u00b7 frame 31 of {data.n_frames}", r.value

@@ -323,6 +323,7 @@ def cmd_ik(args) -> int:
 def cmd_view(args) -> int:
     from ..evaluation.accuracy import evaluate
     from ..hand.model import HandModel
+    from ..simulate import synth
     from . import viewer
     from .meshcat_server import LOOPBACK
     from .study import viewer_data
@@ -339,7 +340,8 @@ def cmd_view(args) -> int:
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
     ev = evaluate(trial, params, trial_name=Path(args.trial).name)
-    data = viewer_data(trial, ev)
+    truth = synth.load_truth(args.trial)  # a simulated trial: its ball is drawn
+    data = viewer_data(trial, ev, truth_arrays=None if truth is None else truth[1])
     if not args.baseline:  # no ghost hand, no ghost posture
         data = dataclasses.replace(data, baseline_q=None)
     model = HandModel(urdf, params) if urdf is not None else HandModel.from_parameters(params)

@@ -6,6 +6,9 @@ socket bound to one address and port (0: any free port), its ZeroMQ control sock
 127.0.0.1 only, and stops when its parent goes away (end of its stdin) or on SIGINT, SIGTERM
 or SIGHUP. :func:`start` runs it as a child process and returns once it listens.
 
+``--index FILE`` serves that file's text as the page (``/static/``) instead of meshcat's own
+``index.html`` (the viewer adds its panel to it); the file is read once, at the start.
+
 Protocol with the parent (stdout, one line each): ``zmq_url=...`` and ``web_url=...``, or
 ``error=...`` and a non-zero exit.
 """
@@ -29,13 +32,30 @@ def _url_host(host: str) -> str:
     return f"[{host}]" if ":" in host else host
 
 
-def _run(host: str, port: int) -> int:
+def _run(host: str, port: int, index: str | None = None) -> int:
     import errno
 
     import tornado.httpserver
     import tornado.netutil
+    import tornado.routing
+    import tornado.web
     import zmq
     from meshcat.servers import zmqserver
+
+    page = None
+    if index is not None:
+        try:
+            with open(index, encoding="utf-8") as f:
+                page = f.read()
+        except OSError as exc:
+            print(f"error=cannot read the page {index} ({exc.strerror})", flush=True)
+            return 3
+
+    class Index(tornado.web.RequestHandler):
+        def get(self):
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store, no-cache, must-revalidate, max-age=0")
+            self.write(page)
 
     try:
         sockets = tornado.netutil.bind_sockets(port, address=host)
@@ -51,6 +71,12 @@ def _run(host: str, port: int) -> int:
     class Bridge(zmqserver.ZMQWebSocketBridge):
         def make_app(self):
             app = super().make_app()
+            if page is not None:  # our page first; meshcat's handlers serve the rest
+                app.wildcard_router.rules.insert(
+                    0, tornado.routing.Rule(
+                        tornado.routing.PathMatches(r"/static/(?:index\.html)?"), Index
+                    )
+                )  # fmt: skip
 
             def listen(_port, **kwargs):
                 server = tornado.httpserver.HTTPServer(app, **kwargs)
@@ -88,16 +114,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m handmodel.apps.meshcat_server")
     parser.add_argument("--host", default=LOOPBACK)
     parser.add_argument("--port", type=int, default=0)
+    parser.add_argument("--index", default=None)
     args = parser.parse_args(argv)
-    return _run(args.host, args.port)
+    return _run(args.host, args.port, args.index)
 
 
-def start(host: str = LOOPBACK, port: int = 0) -> tuple[subprocess.Popen, str, str]:
+def start(
+    host: str = LOOPBACK, port: int = 0, index_html: str | None = None
+) -> tuple[subprocess.Popen, str, str]:
     """Start the server as a child process.
 
     Args:
         host: the address the page is served on.
         port: its TCP port; 0 for any free port.
+        index_html: the page to serve at ``/static/`` (default: meshcat's own).
 
     Returns:
         The process, the ZeroMQ URL and the web URL.
@@ -110,9 +140,18 @@ def start(host: str = LOOPBACK, port: int = 0) -> tuple[subprocess.Popen, str, s
         import meshcat  # noqa: F401
     except ImportError:
         raise DependencyError("meshcat", "the viewer") from None
+    index_args: list[str] = []
+    tmp = None
+    if index_html is not None:  # handed over in a file the server reads once at its start
+        import tempfile
+
+        fd, tmp = tempfile.mkstemp(prefix="handmodel-viewer-", suffix=".html")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(index_html)
+        index_args = ["--index", tmp]
     proc = subprocess.Popen(
         [sys.executable, "-u", "-m", "handmodel.apps.meshcat_server", "--host", host,
-         "--port", str(port)],
+         "--port", str(port), *index_args],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
@@ -135,6 +174,8 @@ def start(host: str = LOOPBACK, port: int = 0) -> tuple[subprocess.Popen, str, s
         raise
     finally:
         timer.cancel()
+        if tmp is not None:
+            os.unlink(tmp)
     if "web_url" not in found or "zmq_url" not in found:
         stop(proc)
         why = found.get("error", "the meshcat server did not start")

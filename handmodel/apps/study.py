@@ -21,6 +21,7 @@ from ..estimate.result import FitOptions, FitResult
 from ..evaluation import report
 from ..evaluation.accuracy import Evaluation, evaluate
 from ..export.mjcf import urdf_to_mjcf
+from ..hand.landmarks import to_frame
 from ..hand.model import HandModel
 from ..hand.template import render_urdf
 from ..output import check_outputs, output_set, write_atomic
@@ -48,11 +49,30 @@ class StudyResult:
     summary: dict
 
 
-def viewer_data(trial: MarkerTrial, evaluation: Evaluation, title: str | None = None):
-    """The :class:`handmodel.apps.viewer.ViewerData` of an evaluated trial."""
+def ball_in_palm(truth_arrays, posture) -> tuple[np.ndarray, float] | None:
+    """The simulated ball's centre per frame in a posture's (estimated) palm frame, and its
+    radius, from a simulated trial's truth arrays (``SimulatedTrial.truth_arrays``, the
+    ``.truth.npz``); None without a ball."""
+    if not truth_arrays or "ball_centre_in_palm_m" not in truth_arrays:
+        return None
+    centre = np.asarray(truth_arrays["ball_centre_in_palm_m"], dtype=float)
+    radius = float(np.asarray(truth_arrays.get("ball_radius_m", 0.025)))  # older files: 50 mm
+    if not (np.isfinite(centre).all() and np.isfinite(radius) and radius > 0):
+        return None
+    lab = np.einsum("tij,j->ti", truth_arrays["palm_rotation"], centre)
+    lab = lab + truth_arrays["palm_origin_m"]
+    return to_frame(lab, posture.palm_rotation, posture.palm_origin_m), radius
+
+
+def viewer_data(
+    trial: MarkerTrial, evaluation: Evaluation, title: str | None = None, truth_arrays=None
+):
+    """The :class:`handmodel.apps.viewer.ViewerData` of an evaluated trial (with the ball of a
+    simulated grasp when its ``truth_arrays`` are given)."""
     from .viewer import ViewerData
 
     post = evaluation.posture
+    ball = ball_in_palm(truth_arrays, post)
     base = evaluation.baseline.posture
     column = {n: i for i, n in enumerate(base.joint_names)}
     baseline_q = base.q[:, [column[n] for n in post.joint_names]]  # in the posture's order
@@ -67,6 +87,8 @@ def viewer_data(trial: MarkerTrial, evaluation: Evaluation, title: str | None = 
         title=title or f"{evaluation.subject} - {evaluation.trial}",
         error_table=evaluation.to_dict(),
         baseline_q=baseline_q,
+        ball_centres_m=None if ball is None else ball[0],
+        ball_radius_m=None if ball is None else ball[1],
     )
 
 
@@ -77,6 +99,7 @@ def write_subject_outputs(
     out_dir: Path,
     force: bool,
     viewer: bool = True,
+    truth_arrays: dict | None = None,
 ) -> dict[str, Path]:
     """Parameters, URDF, MJCF, evaluation JSON and viewer page of one subject."""
     sid = fit.params.subject
@@ -98,7 +121,7 @@ def write_subject_outputs(
         baseline = HandModel.from_parameters(evaluation.baseline_params)
         write_html(
             HandModel(urdf, fit.params),
-            viewer_data(trial, evaluation),
+            viewer_data(trial, evaluation, truth_arrays=truth_arrays),
             files["viewer"],
             baseline_model=baseline,
             force=force,
@@ -199,7 +222,11 @@ def _run_demo(out_dir, n_subjects, seed, force, viewer, options, progress, calib
             trial_name=trial_path.name,
         )
         bar.set_postfix_str(f"{sid}: write model and viewer")
-        files.update(write_subject_outputs(sim.trial, fit, ev, out_dir, force, viewer))
+        files.update(
+            write_subject_outputs(
+                sim.trial, fit, ev, out_dir, force, viewer, truth_arrays=sim.truth_arrays()
+            )
+        )
         results.append(SubjectResult(sid, fit, ev, files))
     bar.close()
     evaluations = [r.evaluation for r in results]

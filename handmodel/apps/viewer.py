@@ -12,6 +12,7 @@ legend and the per-digit error table as an overlay; :func:`serve` runs a live me
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import html
 import io
 import itertools
@@ -45,7 +46,13 @@ ERROR_LINE_COLOR = 0x303030
 GHOST_COLOR = 0x7F8FA6
 """Baseline ghost hand (drawn at :data:`GHOST_OPACITY`)."""
 GHOST_OPACITY = 0.3
+BALL_COLOR = 0x2CA02C
+"""The ball of a simulated grasp (green, drawn at :data:`BALL_OPACITY`)."""
+BALL_OPACITY = 0.35
 DEFAULT_SKIN_COLOR = 0xE3B599
+FRAME_BUDGET = 1000
+"""Most frames a page (or the live viewer) animates: a longer trial is drawn every k-th frame
+(about 8 kB of page per frame: a 6,000-frame recording would make a 48 MB page)."""
 
 MARKER_RADIUS_M = 0.0025
 MEASURED_TIP_RADIUS_M = 0.0025
@@ -110,6 +117,11 @@ class ViewerData:
         error_table: ``{"model": {"digits": {digit: {"mean_mm", "sd_mm", "n"}},
             "grand_mean_mm": x}, "baseline": ... | None, "oracle": ... | None}``.
         baseline_q: optional (T, 25) posture of the baseline (ghost) hand.
+        ball_centres_m: optional (T, 3) centre of the grasped ball (a simulated grasp), palm
+            frame; NaN where unknown. ``ball_radius_m`` its radius.
+        frame_step: recorded frames per drawn frame (>1 after :meth:`decimated`); frame i is
+            at ``i * frame_step / rate_hz`` seconds of the recording.
+        n_recorded_frames: frames of the recording (``n_frames * frame_step`` or fewer).
     """
 
     q: np.ndarray
@@ -122,6 +134,10 @@ class ViewerData:
     title: str
     error_table: dict
     baseline_q: np.ndarray | None = None
+    ball_centres_m: np.ndarray | None = None
+    ball_radius_m: float | None = None
+    frame_step: int = 1
+    n_recorded_frames: int | None = None
 
     def __post_init__(self) -> None:
         q = _array("q", self.q, (None, 25), allow_nan=False)
@@ -186,11 +202,55 @@ class ViewerData:
                 raise HandModelError(f"viewer data: error_table[{key!r}] has no 'digits' mapping")
         if self.baseline_q is not None:
             set_(self, "baseline_q", _array("baseline_q", self.baseline_q, (n, 25), False))
+        if self.ball_centres_m is not None:
+            set_(
+                self, "ball_centres_m", _array("ball_centres_m", self.ball_centres_m, (n, 3), True)
+            )
+            r = float(self.ball_radius_m) if self.ball_radius_m is not None else math.nan
+            if not (math.isfinite(r) and r > 0):
+                raise HandModelError("viewer data: a ball needs a positive ball_radius_m")
+            set_(self, "ball_radius_m", r)
+        step = self.frame_step
+        if not isinstance(step, (int, np.integer)) or step < 1:
+            raise HandModelError(
+                f"viewer data: frame_step must be a positive integer, got {step!r}"
+            )
+        set_(self, "frame_step", int(step))
+        rec = n * int(step) if self.n_recorded_frames is None else int(self.n_recorded_frames)
+        if not ((n - 1) * int(step) < rec <= n * int(step)):
+            raise HandModelError(f"viewer data: {rec} recorded frames cannot give {n} drawn frames")
+        set_(self, "n_recorded_frames", rec)
 
     @property
     def n_frames(self) -> int:
         """Number of frames T."""
         return self.q.shape[0]
+
+    @property
+    def frame_times_s(self) -> np.ndarray:
+        """(T,) time of each drawn frame in the recording (seconds)."""
+        return np.arange(self.n_frames) * self.frame_step / self.rate_hz
+
+    def decimated(self, max_frames: int | None = FRAME_BUDGET) -> ViewerData:
+        """Every k-th frame, with k the smallest step that keeps at most ``max_frames``
+        (itself when it has no more; None: no budget)."""
+        if max_frames is None or self.n_frames <= max_frames:
+            return self
+        if max_frames < 1:
+            raise HandModelError(f"viewer: the frame budget must be positive, got {max_frames}")
+        step = -(-self.n_frames // int(max_frames))
+        keep = slice(None, None, step)
+
+        def cut(a):
+            return None if a is None else a[keep]
+
+        return dataclasses.replace(
+            self, q=self.q[keep], markers_m=self.markers_m[keep],
+            measured_tips_m=self.measured_tips_m[keep],
+            predicted_tips_m=self.predicted_tips_m[keep], baseline_q=cut(self.baseline_q),
+            ball_centres_m=cut(self.ball_centres_m), frame_step=self.frame_step * step,
+            n_recorded_frames=self.n_recorded_frames,
+        )  # fmt: skip
 
     def _in_order(self, q: np.ndarray, joint_names: tuple[str, ...]) -> np.ndarray:
         if tuple(joint_names) == self.joint_names:
@@ -366,7 +426,7 @@ def build_animation(
     """
     mc = _meshcat()
     _check_models(model, data, baseline_model)
-    anim = mc.animation.Animation(default_framerate=data.rate_hz)
+    anim = mc.animation.Animation(default_framerate=data.rate_hz / data.frame_step)
     root = mc.path.Path(("meshcat",))
     hands = [(f"{_ROOT}/hand", _HandDrawing(model), data.q_for(model))]
     if baseline_model is not None:
@@ -402,6 +462,8 @@ def build_animation(
             f.set_transform(t)
             f.set_property("scale", "vector3", [1.0, max(length, _TINY), 1.0])
             f.set_property("visible", "boolean", bool(valid[i] and length > 0))
+    if data.ball_centres_m is not None:
+        animate_point(f"{_ROOT}/ball", data.ball_centres_m)
     return anim
 
 
@@ -526,18 +588,36 @@ def build_scene(
         rod.set_object(g.Cylinder(1.0, ERROR_LINE_RADIUS_M), xray(ERROR_LINE_COLOR))
         t, length = _rod(data.predicted_tips_m[0, k], _first_valid(measured))
         rod.set_transform(t @ np.diag([1.0, max(length, _TINY), 1.0, 1.0]))
+    if data.ball_centres_m is not None:
+        ball = vis[f"{_ROOT}/ball"]
+        ball.set_object(
+            g.Sphere(data.ball_radius_m),
+            g.MeshLambertMaterial(
+                color=BALL_COLOR, opacity=BALL_OPACITY, transparent=True, depthWrite=False
+            ),
+        )
+        ball.set_transform(_translation(_first_valid(data.ball_centres_m)))
     _set_camera(vis, model, data)
     vis.set_animation(anim, play=play, repetitions=1_000_000)
     return vis
 
 
 # ---------------------------------------------------------------------------------- server
-def _new_visualizer(host: str = "127.0.0.1", port: int = 0) -> meshcat.Visualizer:
-    """A visualizer with its own server (:mod:`handmodel.apps.meshcat_server`) on ``host:port``."""
+def _new_visualizer(
+    host: str = "127.0.0.1", port: int = 0, panel: tuple[str, str] | None = None
+) -> meshcat.Visualizer:
+    """A visualizer with its own server (:mod:`handmodel.apps.meshcat_server`) on ``host:port``;
+    ``panel`` (head, body HTML) is added to the page the server serves."""
     from . import meshcat_server
 
     mc = _meshcat()
-    proc, zmq_url, _ = meshcat_server.start(host, port)
+    index = None
+    if panel is not None:
+        from meshcat.servers.zmqserver import VIEWER_HTML, VIEWER_ROOT
+
+        page = Path(VIEWER_ROOT, VIEWER_HTML).read_text(encoding="utf-8")
+        index = insert_panel(page, panel)
+    proc, zmq_url, _ = meshcat_server.start(host, port, index_html=index)
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; we print ours
             window = mc.visualizer.ViewerWindow(zmq_url, start_server=False, server_args=[])
@@ -574,8 +654,11 @@ def serve(
     baseline_model: HandModel | None = None,
     host: str = "127.0.0.1",
     port: int = 0,
+    max_frames: int | None = FRAME_BUDGET,
 ) -> meshcat.Visualizer:
     """Start a live meshcat server showing the trial, and print its URL.
+
+    Its page has the standalone page's panel (title, legend, error table, time readout).
 
     The server runs in a child process that listens on ``host:port`` only (its control
     socket on 127.0.0.1); the caller keeps this process alive and calls :func:`close` at the
@@ -588,6 +671,7 @@ def serve(
         baseline_model: optional baseline hand, drawn as a translucent ghost.
         host: the address to serve the page on (127.0.0.1: this machine only).
         port: the TCP port; 0 for any free port. A busy port is an error.
+        max_frames: the frame budget (:meth:`ViewerData.decimated`); None: every frame.
 
     Returns:
         The visualizer (``vis.url()`` is the page).
@@ -595,13 +679,17 @@ def serve(
     Raises:
         HandModelError: the port is busy or the address cannot be used.
     """
-    vis = _new_visualizer(host, port)
+    _check_models(model, data, baseline_model)
+    data = data.decimated(max_frames)
+    panel = panel_html(data, _skin_color(model), baseline_model is not None, max_frames)
+    vis = _new_visualizer(host, port, panel)
     try:
         build_scene(model, data, vis, baseline_model)
     except BaseException:
         close(vis)
         raise
     print(data.title)
+    print(_frames_text(data, max_frames))
     print(format_error_table(data.error_table))
     print(f"viewer: {vis.url()}")
     if open_browser:
@@ -634,6 +722,12 @@ def _table_digits(table: Mapping) -> list[str]:
     return [d for d in DIGITS if d in found] + sorted(found - set(DIGITS))
 
 
+def table_caption(table: Mapping) -> str:
+    """The table's title: what it shows and which error definition (the evaluation's words)."""
+    definition = (table.get("definitions") or {}).get("digits")
+    return "fingertip error, mean (SD) mm" + (f": {definition}" if definition else "")
+
+
 def format_error_table(table: Mapping) -> str:
     """The fingertip error table as plain text, mean (SD) mm per digit and the grand mean."""
     cols = _table_columns(table)
@@ -641,7 +735,7 @@ def format_error_table(table: Mapping) -> str:
     rows += [[d, *(_cell(table[c], d) for c in cols)] for d in _table_digits(table)]
     rows.append(["grand mean", *(_cell(table[c], None) for c in cols)])
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["fingertip error, mean (SD) mm"]
+    lines = [table_caption(table)]
     lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
     return "\n".join(lines)
 
@@ -657,12 +751,12 @@ def _table_html(table: Mapping) -> str:
     cells = "".join(f"<td>{e(_cell(table[c], None))}</td>" for c in cols)
     body.append(f'<tr class="grand"><th scope="row">grand mean</th>{cells}</tr>')
     return (
-        '<table id="hm-errors"><caption>fingertip error, mean (SD) mm</caption>'
+        f'<table id="hm-errors"><caption>{e(table_caption(table))}</caption>'
         f"<thead><tr><th>digit</th>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
     )
 
 
-def _legend_html(skin: int, ghost: bool) -> str:
+def _legend_html(skin: int, ghost: bool, ball: bool = False) -> str:
     items = [
         (MEASURED_COLOR, "measured marker", 1.0),
         (PREDICTED_COLOR, "predicted fingertip", 1.0),
@@ -670,6 +764,8 @@ def _legend_html(skin: int, ghost: bool) -> str:
     ]
     if ghost:
         items.append((GHOST_COLOR, "baseline ghost", 0.5))
+    if ball:
+        items.append((BALL_COLOR, "ball (simulated grasp)", 0.5))
     out = []
     for color, label, opacity in items:
         out.append(
@@ -683,28 +779,66 @@ def _asset(name: str) -> str:
     return resources.files("handmodel.viewer_assets").joinpath(name).read_text(encoding="utf-8")
 
 
-def page_html(
-    scene_html: str, data: ViewerData, skin_color: int = DEFAULT_SKIN_COLOR, ghost: bool = False
-) -> str:
-    """Wrap meshcat's standalone scene page with the title, legend and error table overlay."""
-    title = html.escape(data.title)
+def _frames_text(data: ViewerData, max_frames: int | None = None) -> str:
+    text = f"{data.n_recorded_frames} frames at {data.rate_hz:g} Hz"
+    if data.frame_step > 1:
+        budget = f", frame budget {max_frames}" if max_frames else ""
+        text += f", one in {data.frame_step} drawn ({data.n_frames} frames{budget})"
+    return text
+
+
+def panel_html(
+    data: ViewerData,
+    skin_color: int = DEFAULT_SKIN_COLOR,
+    ghost: bool = False,
+    max_frames: int | None = None,
+) -> tuple[str, str]:
+    """The panel over the scene (title, frames, time readout, legend, error table): the
+    ``<head>`` part (style) and the ``<body>`` part (overlay and its script)."""
     overlay = string.Template(_asset("page.html")).substitute(
-        title=title,
-        frames=html.escape(f"{data.n_frames} frames at {data.rate_hz:g} Hz"),
-        legend=_legend_html(skin_color, ghost),
+        title=html.escape(data.title),
+        frames=html.escape(_frames_text(data, max_frames)),
+        rate=f"{data.rate_hz / data.frame_step:.9g}",
+        step=str(data.frame_step),
+        recorded=str(data.n_recorded_frames),
+        legend=_legend_html(skin_color, ghost, data.ball_centres_m is not None),
         table=_table_html(data.error_table),
     )
     head = f"<style>\n{_asset('style.css')}\n</style>\n"
     script = f"<script>\n{_asset('page.js')}\n</script>\n"
-    page = scene_html.replace("<title>MeshCat</title>", f"<title>{title}</title>", 1)
+    return head, overlay + script
+
+
+def insert_panel(page: str, panel: tuple[str, str], title: str | None = None) -> str:
+    """A meshcat page with the panel inserted (and its title set)."""
+    head, body = panel
+    if title is not None:
+        page = page.replace("<title>MeshCat</title>", f"<title>{html.escape(title)}</title>", 1)
     i = page.find("</head>")
     if i < 0:
-        raise HandModelError("meshcat's static page has an unexpected layout (no </head>)")
+        raise HandModelError("meshcat's page has an unexpected layout (no </head>)")
     page = page[:i] + head + page[i:]
     j = page.rfind("</body>")
     if j < 0:
-        raise HandModelError("meshcat's static page has an unexpected layout (no </body>)")
-    return page[:j] + overlay + script + page[j:]
+        raise HandModelError("meshcat's page has an unexpected layout (no </body>)")
+    return page[:j] + body + page[j:]
+
+
+def page_html(
+    scene_html: str,
+    data: ViewerData,
+    skin_color: int = DEFAULT_SKIN_COLOR,
+    ghost: bool = False,
+    max_frames: int | None = None,
+) -> str:
+    """Wrap meshcat's standalone scene page with the panel (:func:`panel_html`)."""
+    panel = panel_html(data, skin_color, ghost, max_frames)
+    return insert_panel(scene_html, panel, data.title)
+
+
+def _skin_color(model: HandModel) -> int:
+    skins = Counter(_rgb_int(v[4]) for v in _HandDrawing(model).visuals)
+    return skins.most_common(1)[0][0] if skins else DEFAULT_SKIN_COLOR
 
 
 @contextlib.contextmanager
@@ -729,8 +863,11 @@ def write_html(
     path: str | Path,
     baseline_model: HandModel | None = None,
     force: bool = False,
+    max_frames: int | None = FRAME_BUDGET,
 ) -> Path:
     """Write a standalone HTML page of the trial that opens offline from disk.
+
+    A trial longer than ``max_frames`` is drawn every k-th frame (the panel says so).
 
     A temporary meshcat server (127.0.0.1) renders the scene; it is stopped before returning.
 
@@ -740,6 +877,7 @@ def write_html(
         path: the output file.
         baseline_model: optional baseline hand, drawn as a translucent ghost.
         force: overwrite an existing file.
+        max_frames: the frame budget (:meth:`ViewerData.decimated`); None: every frame.
 
     Returns:
         The written path.
@@ -751,6 +889,7 @@ def write_html(
     check_writable(path, force)
     _meshcat()
     _check_models(model, data, baseline_model)
+    data = data.decimated(max_frames)
     vis = _new_visualizer()
     try:
         with _deterministic_uuids():  # the same inputs give the same page
@@ -758,7 +897,7 @@ def write_html(
         scene = vis.static_html()
     finally:
         close(vis)
-    skins = Counter(_rgb_int(v[4]) for v in _HandDrawing(model).visuals)
-    skin = skins.most_common(1)[0][0] if skins else DEFAULT_SKIN_COLOR
-    page = page_html(scene, data, skin, ghost=baseline_model is not None)
+    page = page_html(
+        scene, data, _skin_color(model), ghost=baseline_model is not None, max_frames=max_frames
+    )
     return write_atomic(path, page, force=force)

@@ -114,7 +114,8 @@ class SimulatedTrial:
         q: (T, 25) true joint angles.
         centres_in_palm_m: (T, 5, 4, 3) true joint centres per digit (base, 2nd, 3rd, tip).
         palm_rotation: (T, 3, 3) palm axes in the lab; ``palm_origin_m`` (T, 3).
-        ball_centre_in_palm_m: centre of the ball in the palm frame.
+        ball_centre_in_palm_m: centre of the ball in the palm frame (NaN: no ball).
+        ball_radius_m: the ball's radius (NaN: no ball).
         grip_frames: indices of frames where the hand holds the ball.
         skin_in_palm: per digit the true skin model: ``compression_m_per_rad``,
             ``excursion_m_per_rad`` and ``bend_ref_rad`` (3 joints each).
@@ -130,6 +131,7 @@ class SimulatedTrial:
     ball_centre_in_palm_m: np.ndarray
     grip_frames: np.ndarray = field(repr=False)
     skin_in_palm: dict = field(default_factory=dict, repr=False)
+    ball_radius_m: float = float("nan")
 
     def truth_arrays(self) -> dict[str, np.ndarray]:
         return {
@@ -139,6 +141,7 @@ class SimulatedTrial:
             "palm_rotation": self.palm_rotation,
             "palm_origin_m": self.palm_origin_m,
             "ball_centre_in_palm_m": self.ball_centre_in_palm_m,
+            "ball_radius_m": np.float64(self.ball_radius_m),
             "grip_frames": self.grip_frames,
         }
 
@@ -308,7 +311,10 @@ def simulate_grasp(
         grip &= (prof > 1 - 1e-9).all(axis=1)
         q_digits[d] = np.array(_EXTENSION[d]) + scale * prof * np.array(_SYNERGY[d])
     sim = _simulate_markers(truth, q_digits, rng, spec.rate_hz, skin, excursions)
-    return dataclasses.replace(sim, ball_centre_in_palm_m=ball, grip_frames=np.nonzero(grip)[0])
+    return dataclasses.replace(
+        sim, ball_centre_in_palm_m=ball, ball_radius_m=spec.ball_diameter_m / 2,
+        grip_frames=np.nonzero(grip)[0],
+    )  # fmt: skip
 
 
 def simulate_calibration(

@@ -228,7 +228,7 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
         truth = synth.load_truth(path)
         ev = evaluate(trial, fit.params, spec.hand_length_m, spec.hand_breadth_m,
                       truth=None if truth is None else truth[0], trial_name=path.name)  # fmt: skip
-        evaluations.append((path, trial, ev))
+        evaluations.append((path, trial, ev, None if truth is None else truth[1]))
         name = f"evaluation/{path.name}.json"
         files[name] = write_atomic(out / name, ev.to_json())
         if ev.clipped_frames:
@@ -239,9 +239,10 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
         from ..study import viewer_data
         from ..viewer import write_html
 
-        _, trial, ev = evaluations[0]
+        _, trial, ev, arrays = evaluations[0]
         files["viewer"] = write_html(
-            HandModel(urdf, fit.params), viewer_data(trial, ev), out / f"{sid}.html",
+            HandModel(urdf, fit.params), viewer_data(trial, ev, truth_arrays=arrays),
+            out / f"{sid}.html",
             baseline_model=HandModel.from_parameters(ev.baseline_params),
         )  # fmt: skip
     record = {
@@ -256,7 +257,7 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
         "hand_breadth_m": spec.hand_breadth_m,
         "inputs": inputs,
         "settings": job.settings.to_dict(),
-        "evaluations": [f"evaluation/{p.name}.json" for p, _, _ in evaluations],
+        "evaluations": [f"evaluation/{e[0].name}.json" for e in evaluations],
         "files": {str(p.relative_to(out)): _file_digest(p) for p in files.values()},
         "notes": notes,
     }

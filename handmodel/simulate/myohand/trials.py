@@ -261,7 +261,10 @@ def _grasp(
     sim = _simulate(hand, q_by_name, rng, spec.rate_hz, skin)
     if hand.subject.side == "left":
         ball = ball @ _MIRROR
-    return dataclasses.replace(sim, ball_centre_in_palm_m=ball, grip_frames=np.nonzero(grip)[0])
+    return dataclasses.replace(
+        sim, ball_centre_in_palm_m=ball, ball_radius_m=spec.ball_diameter_m / 2,
+        grip_frames=np.nonzero(grip)[0],
+    )  # fmt: skip
 
 
 def _calibration(
