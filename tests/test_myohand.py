@@ -318,7 +318,7 @@ def test_truth_files_hold_the_marker_placement(tmp_path, clean_study):
     grasp, _ = clean_study
     synth.write_simulated(grasp, tmp_path / "N01.trc")
     truth, arrays = synth.load_truth(tmp_path / "N01.trc")
-    assert truth == grasp.truth
+    assert truth == grasp.oracle_hand()  # the whole true hand, marker model included
     assert str(arrays["simulator"]) == "myohand"
     assert list(arrays["joint_names"]) == list(grasp.joint_names)
     np.testing.assert_array_equal(arrays["q"], grasp.q)

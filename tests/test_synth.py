@@ -279,7 +279,7 @@ def test_cli_files_hold_the_simulation(tmp_path):
         np.testing.assert_array_equal(np.isnan(trial.positions_m), np.isnan(sim.trial.positions_m))
         np.testing.assert_allclose(trial.positions_m, sim.trial.positions_m, atol=1e-8)
         truth, arrays = synth.load_truth(path)
-        assert truth == sim.truth
+        assert truth == sim.oracle_hand()  # the whole true hand, marker model included
         keys = ("q", "centres_in_palm_m", "palm_rotation", "palm_origin_m")
         for key in (*keys, "ball_centre_in_palm_m", "grip_frames"):  # every truth array
             np.testing.assert_array_equal(arrays[key], getattr(sim, key), err_msg=key)

@@ -19,7 +19,6 @@ depths; on simulated data the oracle is the true hand with the simulator's own m
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -433,32 +432,21 @@ def evaluate(
 
 
 def oracle_markers(sim) -> MarkerModel:
-    """The marker model of a simulated trial's truth, the simulator's skin terms included.
-
-    On a MyoHand trial: MyoHand's own marker placement in our model's form
-    (:func:`handmodel.simulate.myohand.oracle_parameters`), with the oracle hand of
-    :func:`oracle_hand`.
+    """The marker model of a simulated trial's truth, the simulator's skin terms included
+    (the marker model of :func:`oracle_hand`).
 
     Args:
         sim: a :class:`handmodel.simulate.synth.SimulatedTrial` (or a MyoHand trial).
     """
-    from ..simulate.myohand import MyoHandTrial
-
-    if isinstance(sim, MyoHandTrial):
-        return oracle_hand(sim).markers
-    markers = MarkerModel.from_parameters(sim.truth)
-    return markers.with_skin_terms(sim.skin_in_palm) if sim.skin_in_palm else markers
+    return sim.oracle_hand().markers
 
 
 def oracle_hand(sim) -> HandParameters:
-    """The oracle of a simulated trial: its true hand carrying :func:`oracle_markers`.
+    """The oracle of a simulated trial: its whole true hand (``sim.oracle_hand()``).
 
-    On our simulator the truth itself; on MyoHand its true geometry in our model's form,
-    joint centres, lengths, joint axes and markers from MyoHand
-    (:func:`handmodel.simulate.myohand.oracle_parameters`).
+    On our simulator the truth with its marker model and skin terms; on MyoHand its true
+    geometry in our model's form, joint centres, lengths, joint axes and markers from MyoHand
+    (:func:`handmodel.simulate.myohand.oracle_parameters`). ``synth.write_simulated`` writes the same
+    hand into ``truth.json``.
     """
-    from ..simulate.myohand import MyoHandTrial, oracle_parameters
-
-    if isinstance(sim, MyoHandTrial):
-        return oracle_parameters(sim)
-    return dataclasses.replace(sim.truth, markers=oracle_markers(sim))
+    return sim.oracle_hand()

@@ -27,6 +27,7 @@ from ..errors import HandModelError
 from ..hand import anthropometry as anth
 from ..hand.digit import THUMB_REST_RPY_RIGHT, DigitParameters
 from ..hand.kinematics import digit_fk, rot_x, rot_y, rot_z
+from ..hand.markermodel import MarkerModel
 from ..hand.parameters import HandParameters
 from ..names import DIGIT_JOINTS, DIGITS, WRIST_JOINTS, WRIST_MARKER, digit_markers
 from ..output import write_atomic
@@ -132,6 +133,14 @@ class SimulatedTrial:
     grip_frames: np.ndarray = field(repr=False)
     skin_in_palm: dict = field(default_factory=dict, repr=False)
     ball_radius_m: float = float("nan")
+
+    def oracle_hand(self) -> HandParameters:
+        """The whole true hand: the truth carrying the simulator's own marker model (its skin
+        terms included), what the oracle of an evaluation poses and what ``truth.json`` holds."""
+        markers = MarkerModel.from_parameters(self.truth)
+        if self.skin_in_palm:
+            markers = markers.with_skin_terms(self.skin_in_palm)
+        return dataclasses.replace(self.truth, markers=markers)
 
     def truth_arrays(self) -> dict[str, np.ndarray]:
         return {
@@ -604,7 +613,12 @@ def truth_paths(trial_path: str | Path) -> tuple[Path, Path]:
 
 
 def write_simulated(sim: SimulatedTrial, path: str | Path, force: bool = False) -> list[Path]:
-    """Write the trial and its ground truth beside it; returns the written paths."""
+    """Write the trial and its ground truth beside it; returns the written paths.
+
+    ``<stem>.truth.json`` is the whole true hand (:meth:`SimulatedTrial.oracle_hand`: lengths,
+    centres, per-joint axes and fixed rotations, the simulator's marker model), so an
+    evaluation from the files alone poses the same oracle as one in memory.
+    """
     from ..trials.formats import write_trial
 
     path = Path(path)
@@ -618,7 +632,7 @@ def write_simulated(sim: SimulatedTrial, path: str | Path, force: bool = False) 
 
             raise OutputExistsError(p)
     write_trial(trial, path, force=force)
-    write_atomic(json_path, sim.truth.to_json(), force=force)
+    write_atomic(json_path, sim.oracle_hand().to_json(), force=force)  # the whole true hand
     write_atomic(npz_path, buf.getvalue(), force=force)
     return [path, json_path, npz_path]
 

@@ -13,10 +13,10 @@ from ...errors import HandModelError
 from ...hand.digit import DigitParameters
 from ...hand.parameters import HandParameters
 from ...names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, WRIST_MARKER, digit_markers
+from ..synth import SimulatedTrial
 from .model import _FLEXION_SIGN, _JOINTS, _joint_id, _unit
 from .placement import MarkerPlacement, _palm_frame, _poses, rest_qpos
 from .subject import subject_model
-from .trials import MyoHandTrial
 from .truth import _rest_markers, _rpy
 
 
@@ -122,7 +122,7 @@ def _build_oracle(model, placements: list[MarkerPlacement], truth: HandParameter
     return _Oracle(hand, joints)
 
 
-def _oracle_of(sim: MyoHandTrial) -> tuple[object, _Oracle]:
+def _oracle_of(sim: SimulatedTrial) -> tuple[object, _Oracle]:
     if sim.subject_info is None or not sim.placements:
         raise HandModelError("the MyoHand oracle needs a MyoHand trial with its subject")
     model = subject_model(dataclasses.replace(sim.subject_info, side="right"))
@@ -130,7 +130,7 @@ def _oracle_of(sim: MyoHandTrial) -> tuple[object, _Oracle]:
     return model, _build_oracle(model, list(sim.placements), truth)
 
 
-def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
+def oracle_parameters(sim: SimulatedTrial) -> HandParameters:
     """The true hand of a MyoHand trial in our model's form, markers included (the oracle).
 
     Built from MyoHand alone (the subject's scaled model, its joint anchors and axes at the
@@ -152,7 +152,7 @@ def oracle_parameters(sim: MyoHandTrial) -> HandParameters:
     return hand if sim.subject_info.side == "right" else hand.mirrored()
 
 
-def true_joint_angles(sim: MyoHandTrial, joint_names=JOINT_NAMES) -> np.ndarray:
+def true_joint_angles(sim: SimulatedTrial, joint_names=JOINT_NAMES) -> np.ndarray:
     """MyoHand's true motion of a trial in the oracle's joints (T, len(joint_names)), radians.
 
     Each of our joints that MyoHand has is MyoHand's angle from its rest posture, signed by

@@ -21,6 +21,7 @@ from ..synth import (
     measured,
 )
 from .model import _JOINTS, _REST_Q, _SYNERGY_Q, _body_id, _hand_bodies, _joint_id
+from .oracle import oracle_parameters
 from .placement import (
     MarkerPlacement,
     _markers_world,
@@ -48,6 +49,10 @@ class MyoHandTrial(SimulatedTrial):
     subject_info: MyoHandSubject | None = field(default=None, repr=False)
     placements: tuple[MarkerPlacement, ...] = field(default=(), repr=False)
     extra_arrays: dict = field(default_factory=dict, repr=False)
+
+    def oracle_hand(self) -> HandParameters:
+        """The whole true hand in our model's form (:func:`.oracle.oracle_parameters`)."""
+        return oracle_parameters(self)
 
     def truth_arrays(self) -> dict[str, np.ndarray]:
         out = super().truth_arrays()
