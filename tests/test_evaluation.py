@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from handmodel.estimate.fit import fit_trial
-from handmodel.evaluation.accuracy import evaluate, format_table, oracle_markers
+from handmodel.evaluation.accuracy import DEFINITION_TEXT, evaluate, format_table, oracle_markers
 from handmodel.hand import anthropometry as anth
 from handmodel.hand.parameters import HandParameters
 from handmodel.names import DIGITS, JOINT_NAMES, REQUIRED_MARKERS
@@ -120,7 +120,9 @@ def test_format_table_shows_the_numbers(noisy_eval):
     _, ev = noisy_eval
     data = ev.to_dict()
     lines = format_table(data).splitlines()
-    assert len(lines) == 8
+    assert len(lines) == 9  # header, 6 rows, the two definitions
+    assert lines[-2:] == [f"rows without *: {DEFINITION_TEXT['all_markers']}",
+                          f"rows with *: {DEFINITION_TEXT['tip_left_out']}"]  # fmt: skip
     assert all(d in lines[0] for d in DIGITS)
     for k, row in enumerate(ROWS * 2):
         fields = lines[1 + k].split()
@@ -130,7 +132,7 @@ def test_format_table_shows_the_numbers(noisy_eval):
         means = [float(f) for f in fields[1:-1:2]]
         assert means == pytest.approx([block["digits"][d]["mean_mm"] for d in DIGITS],
                                       abs=0.005)  # fmt: skip
-    assert len(format_table({**data, "oracle": None}).splitlines()) == 6
+    assert len(format_table({**data, "oracle": None}).splitlines()) == 7
 
 
 # ------------------------------------------------------------------ statistics and JSON

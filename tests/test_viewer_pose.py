@@ -10,6 +10,8 @@ page's error table reports. The caliscope hand is checked in ``tests/test_viewer
 
 from __future__ import annotations
 
+import html
+
 import numpy as np
 import pytest
 from meshcat_scene import (
@@ -24,7 +26,7 @@ from meshcat_scene import (
 from handmodel import anthropometry as anth
 from handmodel import synth, viewer
 from handmodel.errors import HandModelError
-from handmodel.evaluation import evaluate
+from handmodel.evaluation import DEFINITION_TEXT, evaluate
 from handmodel.fit import fit_trial
 from handmodel.model import HandModel
 from handmodel.parameters import HandParameters
@@ -151,7 +153,7 @@ def test_live_viewer_has_the_pages_panel(right_sim, tmp_path):
     overlay = _overlay(page.read_text(encoding="utf-8"))
     assert _overlay(live) == overlay
     assert 'id="hm-time"' in overlay and "ball (simulated grasp)" in overlay
-    assert "all markers in the IK (the paper" in overlay  # the evaluation's definition
+    assert html.escape(DEFINITION_TEXT["all_markers"]) in overlay  # which definition
     assert "main.min.js" in live and "viewer.connect()" in live  # still meshcat's live page
 
 

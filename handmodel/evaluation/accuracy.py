@@ -34,6 +34,12 @@ from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_evaluation
 
 DEFINITIONS = ("all_markers", "tip_left_out")
+DEFINITION_TEXT = {
+    "all_markers": "all markers in the IK, the fingertip's included (the paper's Table 2)",
+    "tip_left_out": "the fingertip marker left out of its digit's IK; the distal joint "
+    "follows the proximal one by the stated coupling (a prediction)",
+}
+"""What each error definition means, in the words every table and report uses."""
 
 
 @dataclass(frozen=True)
@@ -160,9 +166,8 @@ class Evaluation:
             "trial": self.trial,
             "units": "mm",
             "definitions": {
-                "digits": "all markers in the IK (the paper's Table 2)",
-                "tip_left_out": "the fingertip marker left out of its digit's IK; the distal "
-                "joint follows the proximal one by the stated coupling",
+                "digits": DEFINITION_TEXT["all_markers"],
+                "tip_left_out": DEFINITION_TEXT["tip_left_out"],
             },
             "model": self.model.to_dict(),
             "baseline": self.baseline.to_dict(),
@@ -202,8 +207,9 @@ def format_table(data: dict) -> str:
             )
             name = row + ("*" if strict else "")
             lines.append(f"{name:<10}{cells}{summary['grand_mean_mm']:>12.2f}")
-    if len(lines) > 4:
-        lines.append("* fingertip marker left out of its digit's IK (a prediction)")
+    lines.append(f"rows without *: {DEFINITION_TEXT['all_markers']}")
+    if len(lines) > 5:
+        lines.append(f"rows with *: {DEFINITION_TEXT['tip_left_out']}")
     return "\n".join(lines)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 from ..hand.parameters import HandParameters
 from ..names import DIGITS, FINGERS
 from ..output import atomic_path, write_atomic
-from .accuracy import Evaluation
+from .accuracy import DEFINITION_TEXT, Evaluation
 
 # The paper's Table 2 (Yang et al.), mean (SD) mm, digits II-V.
 PAPER_TABLE2 = {
@@ -69,7 +69,8 @@ def table2_markdown(evaluations: list[Evaluation], title: str = "") -> str:
         lines.append(f"| {name} | {cells} | {row['grand']:.1f} | n/a |")
     lines += [
         "",
-        "Fingertip position prediction error, mean (SD) in mm over all frames of all subjects.",
+        "Fingertip position prediction error, mean (SD) in mm over all frames of all subjects; "
+        f"error definition: {DEFINITION_TEXT['all_markers']}.",
         "Grand means are means of the digit means (the paper's II-V, and with our thumb).",
     ]
     return "\n".join(lines) + "\n"

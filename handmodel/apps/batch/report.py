@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ...errors import HandModelError
 from ...estimate.result import LINK_NAMES
+from ...evaluation.accuracy import DEFINITION_TEXT
 from ...hand import anthropometry as anth
 from ...names import DIGITS
 from ...output import atomic_path, write_atomic
@@ -90,7 +91,8 @@ def table2_text(pooled: dict, per_subject: dict[str, dict], n_frames_note: str =
     lines += [
         "",
         "Fingertip position prediction error, mean (SD) in mm over all frames of every "
-        "evaluated trial (pooled: of every subject). Grand means are means of the digit means "
+        "evaluated trial (pooled: of every subject); error definition: "
+        f"{DEFINITION_TEXT['all_markers']}. Grand means are means of the digit means "
         "(the paper's II-V, and with the thumb)." + (f" {n_frames_note}" if n_frames_note else ""),
     ]
     return "\n".join(lines) + "\n"
