@@ -297,8 +297,11 @@ def cmd_evaluate(args) -> int:
 def cmd_ik(args) -> int:
     import numpy as np
 
+    from ..hand.markermodel import MarkerModel
+    from ..motion.coupling import coupling_prior
     from ..motion.ik import IKOptions, solve
     from ..motion.motionfile import OUTPUT_FORMATS, write_ik
+    from ..names import DIGITS
     from ..output import check_writable
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
@@ -309,6 +312,13 @@ def cmd_ik(args) -> int:
     trial = _load(args)
     its = args.max_iterations
     options = IKOptions() if its is None else IKOptions(max_iterations=its)
+    if args.coupling == "auto":  # fingers the markers leave unseparated get the stated prior
+        markers = MarkerModel.from_parameters(params)
+        by_digit = {d: [p.label for p in markers.digit_placements(d)] for d in DIGITS}
+        prior, note = coupling_prior(by_digit, trial.labels)
+        if note:
+            _warn(args, note + " (--coupling none: no prior)")
+        options = dataclasses.replace(options, coupling=prior)
     post = solve(trial, params, options=options)
     bad = int((~post.converged).sum())
     if bad:
@@ -316,6 +326,9 @@ def cmd_ik(args) -> int:
               "(flagged in the output)", file=sys.stderr)  # fmt: skip
     print(f"{trial.n_frames} frames, median marker residual "
           f"{float(np.nanmedian(post.residuals_m)) * 1e3:.2f} mm")  # fmt: skip
+    at_limit = [(j, post.clipped[j]) for j in post.joint_names if post.clipped.get(j)]
+    print(f"frames at a joint limit (of {trial.n_frames}): "
+          + (", ".join(f"{j} {n}" for j, n in at_limit) if at_limit else "none"))  # fmt: skip
     print(write_ik(post, trial.rate_hz, args.output, force=args.force))
     return 0
 
@@ -619,6 +632,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="iterations per frame at most (default: IKOptions.max_iterations)",
+    )
+    p.add_argument(
+        "--coupling",
+        choices=("auto", "none"),
+        default="auto",
+        help="auto (default): a finger with fewer than 3 markers gets the published DIP = 2/3 "
+        "PIP coupling (its markers cannot separate the two; a warning names it); none: no prior",
     )
     _add_trial_options(p)
     p.set_defaults(func=cmd_ik)

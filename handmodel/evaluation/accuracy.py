@@ -27,6 +27,7 @@ import numpy as np
 
 from ..hand.markermodel import MarkerModel
 from ..hand.parameters import HandParameters
+from ..motion.coupling import PUBLISHED_DIP_PIP_RATIO
 from ..motion.ik import COUPLED_JOINT, IKOptions, estimate_posture
 from ..motion.posture import Posture
 from ..names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, digit_markers
@@ -245,7 +246,7 @@ def _coupling(angles: np.ndarray, ok_all: np.ndarray) -> dict[str, tuple[float, 
         qd, qp = angles[:, k, 0], angles[:, k, 1]
         ok = ok_all[:, k]
         if ok.sum() < 3 or np.ptp(qp[ok]) < np.radians(10):
-            out[d] = (0.0, 2.0 / 3.0)
+            out[d] = (0.0, PUBLISHED_DIP_PIP_RATIO)
             continue
         A = np.stack([np.ones(ok.sum()), qp[ok]], axis=1)
         a, b = np.linalg.lstsq(A, qd[ok], rcond=None)[0]
@@ -452,7 +453,7 @@ def oracle_hand(sim) -> HandParameters:
 
     On our simulator the truth with its marker model and skin terms; on MyoHand its true
     geometry in our model's form, joint centres, lengths, joint axes and markers from MyoHand
-    (:func:`handmodel.simulate.myohand.oracle_parameters`). ``synth.write_simulated`` writes the same
-    hand into ``truth.json``.
+    (:func:`handmodel.simulate.myohand.oracle_parameters`). ``synth.write_simulated`` writes
+    the same hand into ``truth.json``.
     """
     return sim.oracle_hand()
