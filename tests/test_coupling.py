@@ -7,6 +7,7 @@ DIP is flexed 40-60 degrees in thousands of frames; with the stated prior no fin
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -87,3 +88,39 @@ def test_glove_ik_uses_the_prior_and_counts_limits(tmp_path, capsys):
     assert _at_pip_zero_with_dip_beyond_prior(tmp_path / "prior.npz") == dict.fromkeys(
         anth.FINGERS, 0
     )
+
+
+@pytest.mark.skipif(not GLOVE.exists(), reason=f"{GLOVE} is not present")
+def test_evaluate_says_which_markers_the_glove_lacks(tmp_path, capsys):
+    """No digit of the glove has the markers the fingertip error needs: one sentence naming
+    them and a non-zero exit, no table of nan (and nothing written)."""
+    from handmodel.parameters import HandParameters
+
+    params = HandParameters.from_buchholz(0.19, 0.085).save(tmp_path / "h.params.json")
+    js = tmp_path / "ev.json"
+    rc = main(["evaluate", str(GLOVE), "--markerset", "dfki-glove", "--side", "right",
+               "--model", str(params), "--json", str(js)])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert rc != 0 and out == "" and not js.exists()
+    assert len(err.strip().splitlines()) == 1 and "nan" not in err
+    for d in anth.DIGITS:
+        assert ", ".join(anth.digit_markers(d)[:3]) in err, d
+    assert "recording.tsv (marker set dfki-glove) lacks markers" in err
+
+
+def test_missing_markers_name_only_the_digits_that_lack_them():
+    from handmodel import synth
+    from handmodel.evaluation import missing_markers, missing_markers_text
+
+    sim = synth.simulate_cohort(1, 1, "right", synth.GraspSpec(duration_s=0.5))[0]
+    assert missing_markers(sim.trial) == {} and missing_markers_text(sim.trial, "t") is None
+    keep = [i for i, x in enumerate(sim.trial.labels) if x not in ("RING_PIP", "RING_DIP")]
+    t = dataclasses.replace(
+        sim.trial,
+        positions_m=sim.trial.positions_m[:, keep],
+        labels=tuple(sim.trial.labels[i] for i in keep),
+    )
+    assert missing_markers(t) == {"ring": ("RING_PIP", "RING_DIP")}
+    text = missing_markers_text(t, "t.trc")
+    assert text.startswith("t.trc lacks markers the fingertip error needs (ring: RING_PIP, ")
+    assert "these digits cannot be evaluated" in text and "\n" not in text

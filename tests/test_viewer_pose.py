@@ -10,6 +10,7 @@ page's error table reports. The caliscope hand is checked in ``tests/test_viewer
 
 from __future__ import annotations
 
+import dataclasses
 import html
 
 import numpy as np
@@ -212,3 +213,12 @@ def test_time_readout_follows_the_animation(right_sim, tmp_path):
                         evaluate="document.getElementById('hm-time').textContent")  # fmt: skip
     assert not r.errors, r.errors
     assert r.value == f"t = 1.00 s \u00b7 frame 31 of {data.n_frames}", r.value
+
+
+def test_table_note_says_why_cells_are_empty(tmp_path):
+    from test_viewer import make_data
+
+    hand = HandModel.from_parameters(HandParameters.from_buchholz(0.19, 0.085))
+    data = dataclasses.replace(make_data(hand, n=3), table_note="x.tsv lacks <markers>")
+    page = viewer.write_html(hand, data, tmp_path / "n.html").read_text(encoding="utf-8")
+    assert '<p id="hm-note">x.tsv lacks &lt;markers&gt;</p>' in _overlay(page)

@@ -258,7 +258,8 @@ def cmd_plan(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from ..evaluation.accuracy import evaluate
+    from ..evaluation.accuracy import evaluate, missing_markers, missing_markers_text
+    from ..names import DIGITS
     from ..output import check_outputs, output_set, write_atomic
     from ..simulate import synth
 
@@ -267,6 +268,9 @@ def cmd_evaluate(args) -> int:
     params, _ = _load_params(Path(args.model))
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
+    lacking = missing_markers_text(trial, Path(args.trial).name)
+    if lacking and len(missing_markers(trial)) == len(DIGITS):
+        raise HandModelError(lacking)  # no digit can be evaluated: no table of nan
     truth = synth.load_truth(args.trial, arrays=False)  # the true hand only
     ev = evaluate(
         trial,
@@ -284,6 +288,8 @@ def cmd_evaluate(args) -> int:
           f"breadth {size['hand_breadth_m'] * 1e3:.1f} mm")  # fmt: skip
     if truth is None:
         print("no truth file beside the trial: no oracle row")
+    if lacking:
+        _warn(args, lacking)
     if ev.clipped_frames:
         clipped = ", ".join(f"{k} {v}" for k, v in ev.clipped_frames.items())
         print(f"frames clipped to joint limits: {clipped}", file=sys.stderr)
@@ -298,10 +304,9 @@ def cmd_ik(args) -> int:
     import numpy as np
 
     from ..hand.markermodel import MarkerModel
-    from ..motion.coupling import coupling_prior
+    from ..motion.coupling import hand_coupling_prior
     from ..motion.ik import IKOptions, solve
     from ..motion.motionfile import OUTPUT_FORMATS, write_ik
-    from ..names import DIGITS
     from ..output import check_writable
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
@@ -313,9 +318,7 @@ def cmd_ik(args) -> int:
     its = args.max_iterations
     options = IKOptions() if its is None else IKOptions(max_iterations=its)
     if args.coupling == "auto":  # fingers the markers leave unseparated get the stated prior
-        markers = MarkerModel.from_parameters(params)
-        by_digit = {d: [p.label for p in markers.digit_placements(d)] for d in DIGITS}
-        prior, note = coupling_prior(by_digit, trial.labels)
+        prior, note = hand_coupling_prior(MarkerModel.from_parameters(params), trial.labels)
         if note:
             _warn(args, note + " (--coupling none: no prior)")
         options = dataclasses.replace(options, coupling=prior)
@@ -334,7 +337,7 @@ def cmd_ik(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from ..evaluation.accuracy import evaluate
+    from ..evaluation.accuracy import evaluate, missing_markers_text
     from ..hand.model import HandModel
     from ..simulate import synth
     from . import viewer
@@ -355,6 +358,9 @@ def cmd_view(args) -> int:
     ev = evaluate(trial, params, trial_name=Path(args.trial).name)
     truth = synth.load_truth(args.trial)  # a simulated trial: its ball is drawn
     data = viewer_data(trial, ev, truth_arrays=None if truth is None else truth[1])
+    lacking = missing_markers_text(trial, Path(args.trial).name)
+    if lacking:  # the table's empty cells say why
+        data = dataclasses.replace(data, table_note=lacking)
     if not args.baseline:  # no ghost hand, no ghost posture
         data = dataclasses.replace(data, baseline_q=None)
     model = HandModel(urdf, params) if urdf is not None else HandModel.from_parameters(params)

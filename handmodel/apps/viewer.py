@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import DependencyError, HandModelError
-from ..names import DIGITS
+from ..names import DIGITS, JOINT_NAMES
 from ..output import check_writable, write_atomic
 
 if TYPE_CHECKING:
@@ -106,7 +106,7 @@ class ViewerData:
 
     Attributes:
         q: (T, 25) joint angles (radians), columns named by ``joint_names``.
-        joint_names: the 25 joint names (``anthropometry.JOINT_NAMES`` in any order), the
+        joint_names: the 25 joint names (``names.JOINT_NAMES`` in any order), the
             columns of ``q`` and ``baseline_q``.
         markers_m: (T, M, 3) measured skin markers; NaN marks a gap.
         marker_labels: the M marker labels.
@@ -122,6 +122,7 @@ class ViewerData:
         frame_step: recorded frames per drawn frame (>1 after :meth:`decimated`); frame i is
             at ``i * frame_step / rate_hz`` seconds of the recording.
         n_recorded_frames: frames of the recording (``n_frames * frame_step`` or fewer).
+        table_note: a sentence under the error table (e.g. why its cells are empty).
     """
 
     q: np.ndarray
@@ -138,6 +139,7 @@ class ViewerData:
     ball_radius_m: float | None = None
     frame_step: int = 1
     n_recorded_frames: int | None = None
+    table_note: str = ""
 
     def __post_init__(self) -> None:
         q = _array("q", self.q, (None, 25), allow_nan=False)
@@ -152,9 +154,9 @@ class ViewerData:
                 "viewer data: joint_names must name the 25 columns of q (a tuple of names)"
             )
         names = tuple(str(n) for n in names)
-        if len(names) != 25 or sorted(names) != sorted(anth.JOINT_NAMES):
-            unknown = sorted(set(names) - set(anth.JOINT_NAMES))
-            missing = sorted(set(anth.JOINT_NAMES) - set(names))
+        if len(names) != 25 or sorted(names) != sorted(JOINT_NAMES):
+            unknown = sorted(set(names) - set(JOINT_NAMES))
+            missing = sorted(set(JOINT_NAMES) - set(names))
             raise HandModelError(
                 f"viewer data: joint_names is not an order of the 25 hand joints "
                 f"(unknown: {', '.join(unknown) or 'none'}; "
@@ -691,6 +693,8 @@ def serve(
     print(data.title)
     print(_frames_text(data, max_frames))
     print(format_error_table(data.error_table))
+    if data.table_note:
+        print(data.table_note)
     print(f"viewer: {vis.url()}")
     if open_browser:
         webbrowser.open(vis.url(), new=2)
@@ -802,7 +806,8 @@ def panel_html(
         step=str(data.frame_step),
         recorded=str(data.n_recorded_frames),
         legend=_legend_html(skin_color, ghost, data.ball_centres_m is not None),
-        table=_table_html(data.error_table),
+        table=_table_html(data.error_table)
+        + (f'<p id="hm-note">{html.escape(data.table_note)}</p>' if data.table_note else ""),
     )
     head = f"<style>\n{_asset('style.css')}\n</style>\n"
     script = f"<script>\n{_asset('page.js')}\n</script>\n"

@@ -19,6 +19,7 @@ depths; on simulated data the oracle is the true hand with the simulator's own m
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..hand.markermodel import MarkerModel
 from ..hand.parameters import HandParameters
-from ..motion.coupling import PUBLISHED_DIP_PIP_RATIO
+from ..motion.coupling import PUBLISHED_DIP_PIP_RATIO, hand_coupling_prior
 from ..motion.ik import COUPLED_JOINT, IKOptions, estimate_posture
 from ..motion.posture import Posture
 from ..names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, digit_markers
@@ -214,6 +215,39 @@ def format_table(data: dict) -> str:
     return "\n".join(lines)
 
 
+def missing_markers(trial: MarkerTrial) -> dict[str, tuple[str, ...]]:
+    """Per digit, the markers the evaluation needs that the trial lacks.
+
+    A digit is evaluated only with its four markers (base joint, the two next joints and the
+    tip: ``anthropometry.digit_markers``): the tip-left-out definition poses it from the
+    other three, and with fewer the all-marker IK fits the tip itself, so its residual would
+    measure the IK, not the hand.
+    """
+    have = set(trial.labels)
+    out = {}
+    for d in DIGITS:
+        lacking = tuple(m for m in digit_markers(d) if m not in have)
+        if lacking:
+            out[d] = lacking
+    return out
+
+
+def missing_markers_text(trial: MarkerTrial, name: str) -> str | None:
+    """One sentence naming the digits the evaluation cannot measure on a trial, and why."""
+    missing = missing_markers(trial)
+    if not missing:
+        return None
+    which = "; ".join(f"{d}: {', '.join(m)}" for d, m in missing.items())
+    ms = getattr(trial.markerset, "name", None)
+    how = f" (marker set {ms})" if ms else ""
+    return (
+        f"{name}{how} lacks markers the fingertip error needs ({which}): each digit is "
+        "evaluated from its base, middle and distal joint markers and its tip, so "
+        f"{'no digit can' if len(missing) == len(DIGITS) else 'these digits cannot'} be "
+        "evaluated (handmodel ik still gives the angles)"
+    )
+
+
 def _tip_columns(posture: Posture) -> list[int]:
     return [posture.model_labels.index(digit_markers(d)[3]) for d in DIGITS]
 
@@ -297,6 +331,9 @@ def evaluate_hand(
             memory); a trial of at most that many frames gives the same numbers either way.
     """
     options = options or IKOptions()
+    if not options.coupling:  # fingers their markers leave unseparated (not evaluable either)
+        prior, _ = hand_coupling_prior(markers or MarkerModel.from_parameters(params), trial.labels)
+        options = dataclasses.replace(options, coupling=prior) if prior else options
     T = trial.n_frames
     chunks = _frame_chunks(T, keep_postures)
 

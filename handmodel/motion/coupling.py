@@ -65,3 +65,9 @@ def coupling_prior(
             "unseparated (no published coupling: left free, read its angles with care)"
         )
     return {f: (0.0, PUBLISHED_DIP_PIP_RATIO) for f in coupled}, "; ".join(parts)
+
+
+def hand_coupling_prior(markers, trial_labels) -> tuple[dict[str, tuple[float, float]], str | None]:
+    """:func:`coupling_prior` for a hand's marker model (a ``MarkerModel``) on a trial."""
+    by_digit = {d: [p.label for p in markers.digit_placements(d)] for d in DIGITS}
+    return coupling_prior(by_digit, trial_labels)
