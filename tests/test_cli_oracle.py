@@ -12,10 +12,10 @@ import json
 
 import pytest
 
-from handmodel.cli import main
-from handmodel.evaluation import evaluate, oracle_hand
-from handmodel.formats import load_trial
-from handmodel.parameters import HandParameters
+from handmodel.apps.cli import main
+from handmodel.evaluation.accuracy import evaluate, oracle_hand
+from handmodel.hand.parameters import HandParameters
+from handmodel.trials.formats import load_trial
 
 pytest.importorskip("mujoco")
 
@@ -38,8 +38,8 @@ def test_cli_oracle_wins_on_a_myohand_trial(tmp_path, capsys):
         for d, e in o["digits"].items():  # and per digit, within the frame noise
             assert e["mean_mm"] <= m["digits"][d]["mean_mm"] + 0.1, (definition, d)
     # the same oracle as in memory: the simulation of the same seed, evaluated directly
-    from handmodel import myohand
-    from handmodel.synth import GraspSpec, SkinArtefacts
+    from handmodel.simulate import myohand
+    from handmodel.simulate.synth import GraspSpec, SkinArtefacts
 
     spec = GraspSpec(duration_s=3.0)
     sim = myohand.simulate_study(1, 7, "right", spec, SkinArtefacts(noise_m=0.3e-3), False)[0][0]

@@ -94,7 +94,7 @@ def test_glove_ik_uses_the_prior_and_counts_limits(tmp_path, capsys):
 def test_evaluate_says_which_markers_the_glove_lacks(tmp_path, capsys):
     """No digit of the glove has the markers the fingertip error needs: one sentence naming
     them and a non-zero exit, no table of nan (and nothing written)."""
-    from handmodel.parameters import HandParameters
+    from handmodel.hand.parameters import HandParameters
 
     params = HandParameters.from_buchholz(0.19, 0.085).save(tmp_path / "h.params.json")
     js = tmp_path / "ev.json"
@@ -109,8 +109,8 @@ def test_evaluate_says_which_markers_the_glove_lacks(tmp_path, capsys):
 
 
 def test_missing_markers_name_only_the_digits_that_lack_them():
-    from handmodel import synth
-    from handmodel.evaluation import missing_markers, missing_markers_text
+    from handmodel.simulate import synth
+    from handmodel.evaluation.accuracy import missing_markers, missing_markers_text
 
     sim = synth.simulate_cohort(1, 1, "right", synth.GraspSpec(duration_s=0.5))[0]
     assert missing_markers(sim.trial) == {} and missing_markers_text(sim.trial, "t") is None

@@ -24,14 +24,14 @@ from meshcat_scene import (
     page_commands,
 )
 
-from handmodel import anthropometry as anth
 from handmodel import synth, viewer
+from handmodel.apps.study import viewer_data
 from handmodel.errors import HandModelError
-from handmodel.evaluation import DEFINITION_TEXT, evaluate
-from handmodel.fit import fit_trial
-from handmodel.model import HandModel
-from handmodel.parameters import HandParameters
-from handmodel.study import viewer_data
+from handmodel.estimate.fit import fit_trial
+from handmodel.evaluation.accuracy import DEFINITION_TEXT, evaluate
+from handmodel.hand.model import HandModel
+from handmodel.hand.parameters import HandParameters
+from handmodel.names import JOINT_NAMES
 
 SPEC = synth.GraspSpec(duration_s=2.0, rate_hz=30.0, cycles=1)
 PREFIX = "/meshcat/handmodel"
@@ -129,7 +129,7 @@ def test_q_order_is_named_and_mapped_by_name(subject, tmp_path):
     with pytest.raises(HandModelError, match="missing: wrist_rot"):
         names = tuple("elbow" if n == "wrist_rot" else n for n in short.joint_names)
         short.__class__(**{**short.__dict__, "joint_names": names})
-    assert set(short.joint_names) == set(anth.JOINT_NAMES)
+    assert set(short.joint_names) == set(JOINT_NAMES)
 
 
 def _overlay(page: str) -> str:

@@ -639,13 +639,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="iterations per frame at most (default: IKOptions.max_iterations)",
     )
-    p.add_argument(
-        "--coupling",
-        choices=("auto", "none"),
-        default="auto",
-        help="auto (default): a finger with fewer than 3 markers gets the published DIP = 2/3 "
-        "PIP coupling (its markers cannot separate the two; a warning names it); none: no prior",
-    )
+    p.add_argument("--coupling", choices=("auto", "none"), default="auto",
+                   help="auto (default): a finger with fewer than 3 markers gets the published "
+                   "DIP = 2/3 PIP coupling (a warning names it); none: no prior")  # fmt: skip
     _add_trial_options(p)
     p.set_defaults(func=cmd_ik)
 
