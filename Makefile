@@ -39,8 +39,10 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_fit.py
 
+# `make reproduce` writes out/reproduce/; `make reproduce UPDATE=1` rewrites the committed
+# docs/results/ files (table2.md, table2.png, error_over_time.png, summary.json).
 reproduce: $(STAMP)
-	$(PY) benchmarks/reproduce_table2.py
+	$(PY) benchmarks/reproduce_table2.py $(if $(UPDATE),--out docs/results,--out out/reproduce)
 
 # Mutation testing (mutmut; slow, not part of `make test`): mutate the numerical modules one
 # change at a time and run the fast test subset of pyproject's [tool.mutmut] on each mutant.

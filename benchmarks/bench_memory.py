@@ -1,4 +1,4 @@
-"""Peak memory (RSS) of reading, fitting and evaluating a long trial (issue 14, item 10).
+"""Peak memory (RSS) of reading, fitting and evaluating a long trial .
 
 Result: docs/results/memory.md (the README's peak memory row).
 
@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         f"Trial: {args.frames} frames at 120 Hz, 21 markers, TRC in mm ({size_mb:.0f} MB), "
         "simulated by `handmodel synth --seed 7`. Peak RSS of the whole process (Python and "
         "imports included), measured with `resource.getrusage(RUSAGE_CHILDREN)` of a fresh "
-        f"child per row. Target (issue 14): under {LIMIT_MB:.0f} MB.",
+        f"child per row. Target (docs/method.md, quality targets): under {LIMIT_MB:.0f} MB.",
         "",
         f"Load average (1, 5, 15 min) at the start: {load0}; at the end: {_load()}.",
         "",

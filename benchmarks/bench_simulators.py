@@ -126,9 +126,9 @@ def main(argv=None) -> int:
         "by assumption, and what the data can identify: "
         "[myohand_geometry.md](myohand_geometry.md).\n\n"
         + "\n".join(lines)
-        + "\n\nBars (DESIGN.md): artefact-free grasp <= 0.2 mm; default artefacts grasp + "
-        "calibration <= 0.4 mm, grasp alone <= 0.8 mm; bias within +-0.2 mm; on both "
-        "simulators.\n\n"
+        + "\n\nTargets (docs/method.md, quality targets): artefact-free grasp <= 0.2 mm; "
+        "default artefacts grasp + calibration <= 0.4 mm, grasp alone <= 0.8 mm; bias within "
+        "+-0.2 mm; on both simulators.\n\n"
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}; load average {load:.1f} during the run "
         f"({time.time() - t_start:.0f} s in all; fit times are wall time under that load).\n"

@@ -244,7 +244,7 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         "(commit `dc5746000b51224f714e384761c373d2e3b5f811`) and "
         "`examples/config/markers/20210826_april.yaml`; BSD 3-Clause (Copyright 2021-2022 "
         "Alexander Fabisch, DFKI GmbH), its `LICENSE` kept with the data. A sparse marker set: "
-        "it is posed by the sparse-marker scale + IK (issue 12, item 4), not fitted here.",
+        "it is posed by the sparse-marker scale + IK, not fitted here.",
         "",
         "## Commands",
         "",
@@ -390,7 +390,7 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         )
     else:
         lines += [
-            "**Slot for the IK (issue 12, IK helper): the fingertip error of the fitted hand "
+            "**The IK: the fingertip error of the fitted hand "
             "posed by inverse kinematics goes here; rerun this script once `handmodel "
             "evaluate` poses by IK (it then reports both error definitions).**",
             "",

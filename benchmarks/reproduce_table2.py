@@ -2,9 +2,11 @@
 """Reproduce the paper's Table 2 on the simulated five-subject ball-grasp cohort.
 
 Result: docs/results/table2.md, table2.png, error_over_time.png and summary.json (``make
-reproduce``; the README's Table 2 row).
+reproduce UPDATE=1``; the README's Table 2 row). ``make reproduce`` writes them to
+out/reproduce/ instead and leaves the committed results as they are (the run is deterministic:
+with the same code the files are the same bytes).
 
-Usage: python benchmarks/reproduce_table2.py [--out docs/results] [--subjects 5] [--seed 0]
+Usage: python benchmarks/reproduce_table2.py [--out out/reproduce] [--subjects 5] [--seed 0]
 
 Fits every subject (default method), evaluates the fingertip prediction error against the
 SANTOS (Buchholz) baseline and the oracle (the true hand), and writes:
@@ -26,7 +28,7 @@ from handmodel.apps.study import run_demo
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("docs/results"))
+    ap.add_argument("--out", type=Path, default=Path("out/reproduce"))
     ap.add_argument("--subjects", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)

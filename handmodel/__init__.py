@@ -3,7 +3,7 @@
 From a trial of dorsal skin markers, estimate a subject's link lengths (the cost of Yang et
 al.'s ESM, minimized with CMA-ES, plus a refined skin model), render a per-subject URDF from
 a parameterized xacro hand, predict fingertips with Pinocchio, and compare with the SANTOS
-(Buchholz) baseline. SI units and REP-103 frames throughout (see DESIGN.md).
+(Buchholz) baseline. SI units and REP-103 frames throughout (see docs/method.md).
 
 Example:
     >>> import handmodel as hm

@@ -1,4 +1,4 @@
-"""The names the whole package shares: digits, joints and default marker labels (DESIGN.md).
+"""The names the whole package shares: digits, joints and default marker labels (docs/method.md).
 
 The vocabulary of trials, the hand model and every reader; the published numbers that go with
 them (Buchholz, ranges of motion) are in :mod:`handmodel.hand.anthropometry`.
@@ -34,7 +34,7 @@ REQUIRED_MARKERS: tuple[str, ...] = (
     WRIST_MARKER,
     *(m for d in DIGITS for m in digit_markers(d)),
 )
-"""The 21 markers every trial needs (DESIGN.md)."""
+"""The 21 markers every trial needs (docs/method.md)."""
 
 
 WRIST_JOINTS: tuple[str, str, str] = ("wrist_flex", "wrist_dev", "wrist_rot")
@@ -52,4 +52,4 @@ DIGIT_JOINTS: dict[str, tuple[str, ...]] = {
 }
 
 JOINT_NAMES: tuple[str, ...] = WRIST_JOINTS + tuple(j for d in DIGITS for j in DIGIT_JOINTS[d])
-"""The 25 joint names of DESIGN.md (this order is documentation; use Pinocchio's for q)."""
+"""The 25 joint names of docs/method.md (this order is documentation; use Pinocchio's for q)."""

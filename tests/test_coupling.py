@@ -109,8 +109,8 @@ def test_evaluate_says_which_markers_the_glove_lacks(tmp_path, capsys):
 
 
 def test_missing_markers_name_only_the_digits_that_lack_them():
-    from handmodel.simulate import synth
     from handmodel.evaluation.accuracy import missing_markers, missing_markers_text
+    from handmodel.simulate import synth
 
     sim = synth.simulate_cohort(1, 1, "right", synth.GraspSpec(duration_s=0.5))[0]
     assert missing_markers(sim.trial) == {} and missing_markers_text(sim.trial, "t") is None

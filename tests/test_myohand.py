@@ -63,7 +63,7 @@ class Myo:
         return self.data.xaxis[self.model.joint(joint).id].copy()
 
     def palm(self):
-        """Palm frame of DESIGN.md from the anchors: origin, axes (columns) in the world."""
+        """Palm frame of docs/method.md from the anchors: origin, axes (columns) in the world."""
         o = self.anchor("flexion_r")
         x = self.anchor("mcp3_flexion_r") - o
         x /= np.linalg.norm(x)

@@ -139,7 +139,7 @@ def test_breadth_and_length_of_a_noise_free_buchholz_hand_are_recovered(buchholz
 
 @pytest.mark.fit
 def test_the_fitted_length_is_the_mean_over_frames(buchholz):
-    """Protects the reported length = mean over frames (DESIGN.md), not the median: the tip
+    """Protects the reported length = mean over frames (docs/method.md), not the median: the tip
     marker moved 6 mm along the distal phalanx in a quarter of the frames lengthens the
     fitted distal phalanx by a quarter of that (the median would not move). The depths are
     held at the priors, so that the moved tip cannot move them."""
@@ -327,7 +327,7 @@ def test_tissue_compression_makes_the_depth_fall_with_flexion(digit):
 
 
 def test_the_mcp_marker_depth_falls_as_the_mcp_flexes_from_rest():
-    """Protects the sign of the compression artefact at the MCP (DESIGN.md: the depth falls
+    """Protects the sign of the compression artefact at the MCP (docs/method.md: the depth falls
     with flexion): over the calibration's MCP movement the depth never grows while the
     flexion grows."""
     _, sim = _simulate(SkinArtefacts(0.0, 0.0, 0.0, 0.06, False))
@@ -385,7 +385,7 @@ def test_without_artefacts_each_marker_is_on_its_bisector_at_its_depth(digit):
 def test_the_wrist_marker_is_on_the_back_normal_at_its_depth(side):
     """Protects the simulator's wrist marker: it lies ``wrist_depth_m`` from the wrist centre
     along a dorsal normal perpendicular to the index-little MCP line and to the line from the
-    marker itself to the middle MCP (the back of the hand; DESIGN.md)."""
+    marker itself to the middle MCP (the back of the hand; docs/method.md)."""
     sim = simulate_cohort(1, 32, side, SPEC, CLEAN)[0]
     p = sim.truth
     w = _in_palm(sim)[:, sim.trial.index(WRIST_MARKER)]
@@ -454,7 +454,7 @@ def _imports(path: Path) -> set[str]:
 @pytest.mark.parametrize("module", SIMULATOR_MODULES)
 def test_no_simulator_imports_the_fitters_geometry(module):
     """Protects the simulators' independence: a simulator that builds its markers with the
-    fitter's own geometry agrees with the fitter by construction (DESIGN.md)."""
+    fitter's own geometry agrees with the fitter by construction (docs/method.md)."""
     path = Path(handmodel.__file__).parent / module
     shared = _imports(path) & FITTER_MODULES
     assert not shared, f"{module} imports {sorted(shared)}"

@@ -128,7 +128,7 @@ def test_the_urdf_opens_with_its_subject_and_parameters(left_params):
     assert lines[0] == '<?xml version="1.0" ?>'
     assert lines[1] == '<robot name="handmodel_S01_left_hand">'
     assert lines[2] == ("  <!-- handmodel hand of subject S01 left-hand (left); units m, rad, kg; "
-                        "frames: DESIGN.md (REP-103) -->")  # fmt: skip
+                        "frames: docs/method.md (REP-103) -->")  # fmt: skip
     head, payload = lines[3][:29], lines[3][29:]
     assert head == "  <!-- handmodel-parameters: " and payload.endswith(" -->")
     assert json.loads(payload[: -len(" -->")]) == json.loads(json.dumps(p.to_dict()))

@@ -2,7 +2,7 @@
 <!--
   handmodel: a parameterized 25-DOF human hand (wrist 3, thumb CMC 3, MCP 2 x 5, IP 9).
 
-  Frames follow REP-103 and the project's DESIGN.md: the palm frame has its origin at the
+  Frames follow REP-103 and docs/method.md: the palm frame has its origin at the
   wrist joint centre, x distal along the third metacarpal, z dorsal, y radial for a right
   hand. Positive flexion moves a digit toward the palm. side:=left gives the mirror image.
   Units: metres, radians, kilograms.
@@ -59,7 +59,7 @@
   <xacro:arg name="little_axes" default="0 0 1 0 1 0 0 1 0 0 1 0"/>
   <xacro:arg name="little_joint_rpy" default="0 0 0 0 0 0 0 0 0 0 0 0"/>
   <xacro:arg name="little_mcp_flexion_first" default="false"/>
-  <!-- Joint limits: "name lower upper" triples (radians); the defaults are DESIGN.md's. -->
+  <!-- Joint limits: "name lower upper" triples (radians); the defaults are docs/method.md's. -->
   <xacro:arg name="joint_limits" default="wrist_flex -1.221730476 1.308996939 wrist_dev -0.6108652382 0.3490658504 wrist_rot -1.396263402 1.483529864 thumb_cmc_flex -0.436332313 0.6108652382 thumb_cmc_abd -0.1745329252 1.047197551 thumb_cmc_rot -0.7853981634 1.047197551 thumb_mcp_flex -0.1745329252 0.9599310886 thumb_mcp_abd 0 1.047197551 thumb_ip_flex -0.2617993878 1.396263402 index_mcp_abd -0.2268928028 0.7330382858 index_mcp_flex -0.7853981634 1.570796327 index_pip_flex 0 1.745329252 index_dip_flex -0.5235987756 1.570796327 middle_mcp_abd -0.1396263402 0.6108652382 middle_mcp_flex -0.7853981634 1.570796327 middle_pip_flex 0 1.745329252 middle_dip_flex -0.5235987756 1.570796327 ring_mcp_abd -0.3490658504 0.2443460953 ring_mcp_flex -0.7853981634 1.570796327 ring_pip_flex 0 1.745329252 ring_dip_flex -0.5235987756 1.570796327 little_mcp_abd -0.3316125579 0.5759586532 little_mcp_flex -0.7853981634 1.570796327 little_pip_flex 0 1.745329252 little_dip_flex -0.5235987756 1.570796327"/>
 
   <!-- Markers: "LABEL link x y z" groups (right-hand coordinates, metres), one fixed frame

@@ -218,7 +218,7 @@ def _run_demo(out_dir, n_subjects, seed, force, viewer, options, progress, calib
             fit.params,
             sim.truth.hand_length_m,
             sim.truth.hand_breadth_m,
-            truth=sim.truth,
+            truth=sim.oracle_hand(),  # the whole true hand, as truth.json and the benchmarks
             trial_name=trial_path.name,
         )
         bar.set_postfix_str(f"{sid}: write model and viewer")
@@ -266,8 +266,9 @@ def study_summary(results: list[SubjectResult], sims: list[synth.SimulatedTrial]
         ]
         return float(np.sqrt(np.mean(np.square(errs))) * 1000)
 
-    grand = {
-        row: float(np.mean([getattr(r.evaluation, row).grand_mean_mm for r in results]))
+    evaluations = [r.evaluation for r in results]
+    grand = {  # Table 2's grand mean I-V: the mean of the digit means pooled over all frames
+        row: float(np.mean([m for m, _, _ in report.pooled(evaluations, row).values()]))
         for row in ("model", "baseline", "oracle")
     }
     out = {

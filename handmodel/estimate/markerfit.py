@@ -90,7 +90,7 @@ def _bend_range(chain: np.ndarray) -> float:
 
 POLISH_MAX_EVALUATIONS = 30
 """Cap on the cost evaluations (scipy's ``max_nfev``) of one least-squares pass: the passes
-polish a solution already in its basin, and the cap bounds the fit's time (issue 13)."""
+polish a solution already in its basin, and the cap bounds the fit's time."""
 
 CHUNK_FRAMES = 20_000
 """Frames per chunk of the per-frame computations over every frame (bounds their memory)."""

@@ -83,7 +83,7 @@ JOINT_LIMITS_RAD: dict[str, tuple[float, float]] = {
     "little_pip_flex": _deg(0, 100),
     "little_dip_flex": _deg(-30, 90),
 }
-"""Lower and upper limit of each of the 25 revolute joints (DESIGN.md names)."""
+"""Lower and upper limit of each of the 25 revolute joints (docs/method.md names)."""
 
 
 # Population of the paper (Size Korea 2004): hand length mean 186 mm, SD 8.2 mm.

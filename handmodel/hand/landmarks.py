@@ -39,7 +39,7 @@ def palm_frame(
     little_mcp: np.ndarray,
     side_sign: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The palm frame of DESIGN.md from joint centres (any leading batch shape).
+    """The palm frame of docs/method.md from joint centres (any leading batch shape).
 
     Origin at the wrist joint centre, x toward the middle MCP centre (along the third
     metacarpal), z dorsal (perpendicular to x and to the index-little MCP line), y radial for

@@ -30,7 +30,7 @@ FORMAT_VERSION = 1
 
 @dataclass(frozen=True)
 class HandParameters:
-    """Everything that defines one subject's hand (SI units, palm frame of DESIGN.md).
+    """Everything that defines one subject's hand (SI units, palm frame of docs/method.md).
 
     Coordinates are those of the hand's own palm frame, so a left hand has its radial side at
     negative y. Construct with :meth:`from_buchholz`, :meth:`from_json`, or the fitter.

@@ -119,7 +119,7 @@ def render_urdf(params: HandParameters) -> str:
     robot.insertBefore(
         doc.createComment(
             f" handmodel hand of subject {json.dumps(params.subject)[1:-1].replace('--', '- -')}"
-            f" ({params.side}); units m, rad, kg; frames: DESIGN.md (REP-103) "
+            f" ({params.side}); units m, rad, kg; frames: docs/method.md (REP-103) "
         ),
         robot.firstChild,
     )

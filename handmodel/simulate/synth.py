@@ -338,7 +338,7 @@ def simulate_calibration(
 
     First the MCP joints of all digits (thumb: CMC), then the PIP (thumb: MCP), then the DIP
     (thumb: IP), each through most of the grasp's range while the others stay extended. Fitted
-    together with a grasp it separates marker depth from skin sliding (DESIGN.md).
+    together with a grasp it separates marker depth from skin sliding (docs/method.md).
     """
     skin = skin or SkinArtefacts()
     if excursions is None:

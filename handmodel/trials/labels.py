@@ -9,7 +9,7 @@ SIDES: tuple[str, str] = ("right", "left")
 """Valid values of :attr:`MarkerTrial.side` (besides None)."""
 
 DEFAULT_LABELS: tuple[str, ...] = REQUIRED_MARKERS + FOREARM_MARKERS
-"""The default skin-marker labels (DESIGN.md)."""
+"""The default skin-marker labels (docs/method.md)."""
 
 SEGMENT_MARKER_LABELS: tuple[str, ...] = (
     "HAND_TOP",

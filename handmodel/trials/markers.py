@@ -1,7 +1,7 @@
 """Marker trials: labelled 3D marker trajectories in metres, and the checks they must pass.
 
 A :class:`MarkerTrial` holds frames x markers x 3 positions in metres with NaN where a marker is
-occluded, the canonical (upper-case) labels of DESIGN.md and the sampling rate. A
+occluded, the canonical (upper-case) labels of docs/method.md and the sampling rate. A
 :class:`MarkerSet` maps a lab's own marker names onto those labels and says what each point is
 (:data:`POINT_KINDS`): a skin marker over a joint, a marker fixed on one segment, or a joint
 centre (a keypoint). :func:`validate_trial` checks that a trial is usable for fitting and
@@ -48,7 +48,7 @@ class MarkerTrial:
         source: the file the trial was read from, or None.
         subject: subject name, or None.
         markerset: the marker set the labels were read with, or None (then every point is a
-            skin marker, as DESIGN.md's defaults are); it says what each point is
+            skin marker, as docs/method.md's defaults are); it says what each point is
             (:attr:`point_kinds`) and what :func:`validate_trial` requires.
     """
 

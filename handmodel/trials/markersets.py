@@ -12,7 +12,7 @@ Each entry is the keyword arguments of a :class:`~handmodel.trials.markerset.Mar
   ``RThumb``, ``RIndex``, ``RPinky`` are the thumb MCP and the index and little MCPs),
   FreeMoCap's (``right_hand_index_finger_mcp``), and caliscope's point ids (right hand
   100 + MediaPipe index, left hand 200 + index).
-- ``keypoints``: the default labels of DESIGN.md (``WRIST``, ``INDEX_MCP``, ...) as joint
+- ``keypoints``: the default labels of docs/method.md (``WRIST``, ``INDEX_MCP``, ...) as joint
   centres: for points already at the joints, e.g. converted from another keypoint format.
 - ``dfki-glove``: the glove of the DFKI ``hand_embodiment`` recordings: ``hand_top``,
   ``hand_left``, ``hand_right`` rigid on the back of the hand (palm), and per digit

@@ -23,7 +23,7 @@ finger MCP flexion and abduction, PIP and DIP). Its geometry and skin model shar
   measurement noise, the hand's drift in the lab and the occlusion gaps of our simulator.
 
 The truth is written in our model's form (:class:`~handmodel.hand.parameters.HandParameters` in the
-palm frame of DESIGN.md: origin at MyoHand's wrist flexion/deviation anchor, x toward the third
+palm frame of docs/method.md: origin at MyoHand's wrist flexion/deviation anchor, x toward the third
 MCP's flexion anchor, y along MCP V -> MCP II, z dorsal), with the true marker placement and
 MyoHand's joint angles in the truth arrays. :func:`oracle_parameters` builds the oracle from
 them: MyoHand's true hand in our model's form, its skinned markers included (``"blend"``

@@ -1,6 +1,6 @@
 """A MyoHand subject's true hand in our model's form: the
-:class:`~handmodel.hand.parameters.HandParameters` in the palm frame of DESIGN.md, with the true
-marker placement."""
+:class:`~handmodel.hand.parameters.HandParameters` in the palm frame of docs/method.md, with
+the true marker placement."""
 
 from __future__ import annotations
 
