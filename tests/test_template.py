@@ -18,7 +18,7 @@ import pytest
 from handmodel.errors import ModelError
 from handmodel.hand import anthropometry as anth
 from handmodel.hand.parameters import HandParameters
-from handmodel.hand.template import parameters_from_urdf, render_urdf, template_path
+from handmodel.hand.template import PLACEHOLDERS, parameters_from_urdf, render_urdf, template_path
 from handmodel.names import DIGITS, FINGERS, JOINT_NAMES, REQUIRED_MARKERS
 
 MEAN_HL, SD_HL = anth.POPULATION_HAND_LENGTH_M
@@ -128,7 +128,9 @@ def test_the_urdf_opens_with_its_subject_and_parameters(left_params):
     assert lines[0] == '<?xml version="1.0" ?>'
     assert lines[1] == '<robot name="handmodel_S01_left_hand">'
     assert lines[2] == ("  <!-- handmodel hand of subject S01 left-hand (left); units m, rad, kg; "
-                        "frames: docs/method.md (REP-103) -->")  # fmt: skip
+                        f"frames: docs/method.md (REP-103); {PLACEHOLDERS} -->")  # fmt: skip
+    limits = set(re.findall(r'effort="([^"]*)"[^>]*velocity="([^"]*)"', "\n".join(lines)))
+    assert limits == {("10", "10")} and "effort (10 N m)" in lines[2]  # the header says them
     head, payload = lines[3][:29], lines[3][29:]
     assert head == "  <!-- handmodel-parameters: " and payload.endswith(" -->")
     assert json.loads(payload[: -len(" -->")]) == json.loads(json.dumps(p.to_dict()))

@@ -2,6 +2,10 @@
 <!-- The forearm (root link), the 3-DOF wrist (flexion, deviation, rotation) and the palm. -->
 <robot xmlns:xacro="http://www.ros.org/wiki/xacro">
   <xacro:macro name="wrist" params="s palm_length palm_width palm_thickness palm_y lim">
+    <!-- The forearm link is a 12 cm stub that roots the model; it is not a subject's forearm.
+         Its 0.5 kg and inertia are placeholders so that simulators accept the root body (a
+         whole forearm is about 1.6 % of body mass, 1.1 kg for 70 kg, over about 26 cm:
+         de Leva 1996, J Biomech 29:1223); the wrist markers do not measure it. -->
     <link name="forearm">
       <visual>
         <origin xyz="${-0.06} 0 0" rpy="0 ${PI/2} 0"/>

@@ -764,8 +764,13 @@ def _signals(state: dict):
 
 
 def _show_warning(command: str):
+    shown: set[str] = set()  # a fit and its intervals screen the same trial: say it once
+
     def show(message, category, filename, lineno, file=None, line=None):
-        print(f"handmodel {command}: warning: {_one_line(message)}", file=sys.stderr)
+        text = f"handmodel {command}: warning: {_one_line(message)}"
+        if text not in shown:
+            shown.add(text)
+            print(text, file=sys.stderr)
 
     return show
 

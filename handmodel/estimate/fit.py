@@ -108,7 +108,10 @@ def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, option
     if sum(frames) != trial.n_frames:  # frames dropped since: blocks over the whole
         frames = (trial.n_frames,)
     t0 = time.perf_counter()
-    result = fit_trial(trial, subject, side, dataclasses.replace(options, bootstrap=0), progress)
+    # the trial is screened already (fit_trial's outer decorator): fit it as it is, or the
+    # screen would run again on the cleaned trial and drop (and report) more frames
+    point_fit = fit_trial.__wrapped__  # the frame budget, without the screen
+    result = point_fit(trial, subject, side, dataclasses.replace(options, bootstrap=0), progress)
     if result.method == "keypoints":
         unc = keypoint_uncertainty(trial, list(frames), options.seed, options.bootstrap)
     else:

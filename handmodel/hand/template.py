@@ -87,6 +87,13 @@ def _format_numbers(doc: minidom.Document) -> None:
                 pass
 
 
+PLACEHOLDERS = (
+    "a kinematic model: the forearm stub's 0.5 kg and inertia and every joint's effort (10 N m) "
+    "and velocity (10 rad/s) limits are placeholders, not measured"
+)
+"""What the URDF header says about the numbers no measurement gave (simulators need them)."""
+
+
 def render_urdf(params: HandParameters) -> str:
     """Render the URDF of a hand.
 
@@ -119,7 +126,7 @@ def render_urdf(params: HandParameters) -> str:
     robot.insertBefore(
         doc.createComment(
             f" handmodel hand of subject {json.dumps(params.subject)[1:-1].replace('--', '- -')}"
-            f" ({params.side}); units m, rad, kg; frames: docs/method.md (REP-103) "
+            f" ({params.side}); units m, rad, kg; frames: docs/method.md (REP-103); {PLACEHOLDERS} "
         ),
         robot.firstChild,
     )
