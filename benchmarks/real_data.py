@@ -7,8 +7,8 @@ Usage: python benchmarks/real_data.py [--data ../shared/data/real] [--replicates
        [--out docs/results/real.md] [--force]
 
 No ground truth exists for a real hand, so the figures are those that need none: the 15
-phalanx lengths of the left and the right hand of one person (RMS difference, bar 0.8 mm),
-split-half repeatability per hand (the first against the second half of the frames, bar
+phalanx lengths of the left and the right hand of one person (RMS difference, target 0.8 mm),
+split-half repeatability per hand (the first against the second half of the frames, target
 0.5 mm), every length with its 95 % block-bootstrap interval, and the fingertip prediction
 error. Writes the Markdown report and a JSON of the figures beside it.
 """
@@ -219,7 +219,7 @@ def main(argv=None) -> int:
 
 
 def _verdict(value: float, bar: float) -> str:
-    return f"**{value:.2f} mm** ({'meets' if value <= bar else 'misses'} the {bar} mm bar)"
+    return f"**{value:.2f} mm** ({'meets' if value <= bar else 'misses'} the {bar} mm target)"
 
 
 def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
@@ -280,7 +280,7 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         )
     lines += [
         "",
-        "### Why the split-half figure misses its bar",
+        "### Why the split-half figure misses its target",
         "",
         "The measured distance between two keypoints of one bone is not stationary over the "
         "recording: it follows where the hand is. The median phalanx distance in each fifth "
@@ -321,7 +321,7 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         "combined half-width:",
         "",
         "| hand | median half-width, 1st / 2nd half / whole (mm) | phalanges differing by more "
-        "than their combined 95 % intervals (bar: at most 2) |",
+        "than their combined 95 % intervals (target: at most 2) |",
         "|---|---:|---:|",
     ]
     for s in ("right", "left"):
@@ -335,12 +335,12 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
     o = f["split_half_other_estimators_rms_mm"]
     lines += [
         "",
-        "Two things follow. First, the bar is below this recording's own sampling noise: "
+        "Two things follow. First, the target is below this recording's own sampling noise: "
         "with halves of 23 s of noisy keypoints, frame noise alone, in a perfectly stationary "
         "recording, gives the keypoint fit (a Huber mean per link) an expected split-half RMS "
         f"of {st['right']['expected_rms_mm']:.2f} (right) and "
         f"{st['left']['expected_rms_mm']:.2f} mm (left), above 0.5 mm. Other estimators stay far "
-        "from the bar: the plain medians of the halves differ by "
+        "from the target: the plain medians of the halves differ by "
         f"{o['median']['right']:.2f} / {o['median']['left']:.2f} mm (right / left), a line "
         "fitted against each digit's straightness and read at a straight digit by "
         f"{o['extension']['right']:.2f} / {o['extension']['left']:.2f} mm. Second, the "
@@ -353,7 +353,7 @@ def _markdown(f: dict, fits: dict, halves: dict, args) -> str:
         "Left against right: frame noise alone would give "
         f"{f['left_right_expected_from_noise_rms_mm']:.2f} mm for two equal hands; the "
         "measured difference adds that drift and the person's real asymmetry, which no "
-        "recording without ground truth separates. The split-half and left-right bars are "
+        "recording without ground truth separates. The split-half and left-right targets are "
         "therefore not met on this recording; what the data can support is stated here "
         "rather than tuned away.",
         "",
