@@ -329,9 +329,8 @@ def cmd_ik(args) -> int:
               "(flagged in the output)", file=sys.stderr)  # fmt: skip
     print(f"{trial.n_frames} frames, median marker residual "
           f"{float(np.nanmedian(post.residuals_m)) * 1e3:.2f} mm")  # fmt: skip
-    at_limit = [(j, post.clipped[j]) for j in post.joint_names if post.clipped.get(j)]
-    print(f"frames at a joint limit (of {trial.n_frames}): "
-          + (", ".join(f"{j} {n}" for j, n in at_limit) if at_limit else "none"))  # fmt: skip
+    at_limit = ", ".join(f"{j} {post.clipped[j]}" for j in post.joint_names if post.clipped.get(j))
+    print(f"frames at a joint limit (of {trial.n_frames}): {at_limit or 'none'}")
     print(write_ik(post, trial.rate_hz, args.output, force=args.force))
     return 0
 
@@ -358,8 +357,7 @@ def cmd_view(args) -> int:
     ev = evaluate(trial, params, trial_name=Path(args.trial).name)
     truth = synth.load_truth(args.trial)  # a simulated trial: its ball is drawn
     data = viewer_data(trial, ev, truth_arrays=None if truth is None else truth[1])
-    lacking = missing_markers_text(trial, Path(args.trial).name)
-    if lacking:  # the table's empty cells say why
+    if lacking := missing_markers_text(trial, Path(args.trial).name):  # why cells are empty
         data = dataclasses.replace(data, table_note=lacking)
     if not args.baseline:  # no ghost hand, no ghost posture
         data = dataclasses.replace(data, baseline_q=None)
@@ -764,12 +762,11 @@ def _signals(state: dict):
 
 
 def _show_warning(command: str):
-    shown: set[str] = set()  # a fit and its intervals screen the same trial: say it once
+    shown: set[str] = set()  # each distinct warning once
 
     def show(message, category, filename, lineno, file=None, line=None):
         text = f"handmodel {command}: warning: {_one_line(message)}"
-        if text not in shown:
-            shown.add(text)
+        if text not in shown and not shown.add(text):
             print(text, file=sys.stderr)
 
     return show
