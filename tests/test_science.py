@@ -622,8 +622,8 @@ def test_evaluation_json_and_table_layout(noisy):
     lines = ev.table().splitlines()
     head = "model     " + "".join(f"{d:>14}" for d in DIGITS) + "  grand mean"
     assert lines[0] == head and [ln.split()[0] for ln in lines[1:]] == [
-        "model", "baseline", "oracle", "model*", "baseline*", "oracle*", "*",
-    ]  # fmt: skip
+        "model", "baseline", "oracle", "model*", "baseline*", "oracle*", "rows", "rows",
+    ]  # fmt: skip  (the last two: which error definition each kind of row shows)
     m = data["model"]
     row = "model     " + "".join(
         f"{m['digits'][d]['mean_mm']:>7.2f} ({m['digits'][d]['sd_mm']:.2f})" for d in DIGITS
@@ -631,7 +631,7 @@ def test_evaluation_json_and_table_layout(noisy):
     assert lines[1] == row + f"{m['grand_mean_mm']:>12.2f}"
     data["baseline"] = None  # a missing row is skipped, the rows after it stay
     assert [ln.split()[0] for ln in format_table(data).splitlines()[1:]] == [
-        "model", "oracle", "model*", "oracle*", "*",
+        "model", "oracle", "model*", "oracle*", "rows", "rows",
     ]  # fmt: skip
 
 
