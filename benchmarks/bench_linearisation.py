@@ -8,7 +8,7 @@ Usage: python benchmarks/bench_linearisation.py [--subjects 2] [--replicates 40]
 Gauss-Newton step of each digit's estimator per bootstrap replicate. Here the same block
 bootstrap is run with a local least-squares refit of every digit per replicate, warm-started
 from the full solution (`handmodel.estimate.bootstrap.marker_replicates`, the method before
-issue 23),
+the uncertainty model of `handmodel.estimate.uncertainty`),
 on both simulators (grasp + calibration, default artefacts), and the two SDs are compared
 phalanx by phalanx. The refits have their own sampling noise (40 replicates: about 11 % in
 an SD).

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import math
 import os
 import re
@@ -258,8 +257,7 @@ def cmd_plan(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from ..evaluation.accuracy import evaluate, missing_markers, missing_markers_text
-    from ..names import DIGITS
+    from ..evaluation.accuracy import evaluable, evaluate
     from ..output import check_outputs, output_set, write_atomic
     from ..simulate import synth
 
@@ -268,9 +266,7 @@ def cmd_evaluate(args) -> int:
     params, _ = _load_params(Path(args.model))
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
-    lacking = missing_markers_text(trial, Path(args.trial).name)
-    if lacking and len(missing_markers(trial)) == len(DIGITS):
-        raise HandModelError(lacking)  # no digit can be evaluated: no table of nan
+    lacking = evaluable(trial, Path(args.trial).name)  # none: one sentence, no table of nan
     truth = synth.load_truth(args.trial, arrays=False)  # the true hand only
     ev = evaluate(
         trial,
@@ -303,8 +299,7 @@ def cmd_evaluate(args) -> int:
 def cmd_ik(args) -> int:
     import numpy as np
 
-    from ..hand.markermodel import MarkerModel
-    from ..motion.coupling import hand_coupling_prior
+    from ..motion.coupling import with_coupling_prior
     from ..motion.ik import IKOptions, solve
     from ..motion.motionfile import OUTPUT_FORMATS, write_ik
     from ..output import check_writable
@@ -318,10 +313,9 @@ def cmd_ik(args) -> int:
     its = args.max_iterations
     options = IKOptions() if its is None else IKOptions(max_iterations=its)
     if args.coupling == "auto":  # fingers the markers leave unseparated get the stated prior
-        prior, note = hand_coupling_prior(MarkerModel.from_parameters(params), trial.labels)
+        options, note = with_coupling_prior(options, params, trial.labels)
         if note:
             _warn(args, note + " (--coupling none: no prior)")
-        options = dataclasses.replace(options, coupling=prior)
     post = solve(trial, params, options=options)
     bad = int((~post.converged).sum())
     if bad:
@@ -336,12 +330,9 @@ def cmd_ik(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from ..evaluation.accuracy import evaluate, missing_markers_text
-    from ..hand.model import HandModel
-    from ..simulate import synth
     from . import viewer
-    from .meshcat_server import LOOPBACK
-    from .study import viewer_data
+    from .meshcat_server import LOOPBACK, check_port
+    from .study import trial_view
 
     if args.html:
         from ..output import check_outputs
@@ -350,19 +341,11 @@ def cmd_view(args) -> int:
         if args.host != LOOPBACK or args.port is not None:
             raise HandModelError("--host and --port are for the live viewer, not --html")
     elif args.port not in (None, 0):  # a busy port is found before any work (and again later)
-        _check_port(args.host, args.port)
+        check_port(args.host, args.port)
     params, urdf = _load_params(Path(args.model))
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
-    ev = evaluate(trial, params, trial_name=Path(args.trial).name)
-    truth = synth.load_truth(args.trial)  # a simulated trial: its ball is drawn
-    data = viewer_data(trial, ev, truth_arrays=None if truth is None else truth[1])
-    if lacking := missing_markers_text(trial, Path(args.trial).name):  # why cells are empty
-        data = dataclasses.replace(data, table_note=lacking)
-    if not args.baseline:  # no ghost hand, no ghost posture
-        data = dataclasses.replace(data, baseline_q=None)
-    model = HandModel(urdf, params) if urdf is not None else HandModel.from_parameters(params)
-    baseline = HandModel.from_parameters(ev.baseline_params) if args.baseline else None
+    model, data, baseline = trial_view(trial, params, urdf, Path(args.trial), args.baseline)
     if args.html:
         from ..output import output_set
 
@@ -384,24 +367,6 @@ def cmd_view(args) -> int:
         return 0  # Ctrl-C, SIGTERM and SIGHUP are the ways to stop a live viewer
     finally:
         viewer.close(vis)
-
-
-def _check_port(host: str, port: int) -> None:
-    import errno
-    import socket
-
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except (OSError, UnicodeError):
-        raise HandModelError(f"--host {host!r} is not an address of this machine") from None
-    family, kind, proto, _, address = infos[0]
-    with socket.socket(family, kind, proto) as probe:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
-        try:
-            probe.bind(address)
-        except OSError as exc:
-            why = "is in use" if exc.errno == errno.EADDRINUSE else "cannot be used"
-            raise HandModelError(f"viewer: port {port} on {host} {why}") from None
 
 
 def cmd_export(args) -> int:

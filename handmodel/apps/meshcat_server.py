@@ -109,6 +109,29 @@ def _run(host: str, port: int, index: str | None = None) -> int:
     return 0
 
 
+def check_port(host: str, port: int) -> None:
+    """Refuse a busy port (or an address not of this machine) before any work is done.
+
+    Raises:
+        HandModelError: the port is in use or cannot be bound, or the host is unknown.
+    """
+    import errno
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError):
+        raise HandModelError(f"--host {host!r} is not an address of this machine") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            why = "is in use" if exc.errno == errno.EADDRINUSE else "cannot be used"
+            raise HandModelError(f"viewer: port {port} on {host} {why}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m handmodel.apps.meshcat_server --host H --port P``."""
     parser = argparse.ArgumentParser(prog="python -m handmodel.apps.meshcat_server")

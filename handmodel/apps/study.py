@@ -6,6 +6,7 @@ evaluation into what the viewer draws.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 import warnings
@@ -19,7 +20,7 @@ from ..errors import DependencyError
 from ..estimate.fit import fit_trial
 from ..estimate.result import FitOptions, FitResult
 from ..evaluation import report
-from ..evaluation.accuracy import Evaluation, evaluate
+from ..evaluation.accuracy import Evaluation, evaluate, missing_markers_text
 from ..export.mjcf import urdf_to_mjcf
 from ..hand.landmarks import to_frame
 from ..hand.model import HandModel
@@ -90,6 +91,23 @@ def viewer_data(
         ball_centres_m=None if ball is None else ball[0],
         ball_radius_m=None if ball is None else ball[1],
     )
+
+
+def trial_view(trial: MarkerTrial, params, urdf: str | None, path: Path, baseline: bool):
+    """What ``handmodel view`` shows: the hand, the viewer data and the baseline ghost (or None).
+
+    The trial is evaluated (the panel's table); a simulated trial's truth file adds its ball;
+    a trial without the markers the evaluation needs says why under the table.
+    """
+    ev = evaluate(trial, params, trial_name=path.name)
+    truth = synth.load_truth(path)
+    data = viewer_data(trial, ev, truth_arrays=None if truth is None else truth[1])
+    if lacking := missing_markers_text(trial, path.name):
+        data = dataclasses.replace(data, table_note=lacking)
+    if not baseline:  # no ghost hand, no ghost posture
+        data = dataclasses.replace(data, baseline_q=None)
+    model = HandModel(urdf, params) if urdf is not None else HandModel.from_parameters(params)
+    return model, data, HandModel.from_parameters(ev.baseline_params) if baseline else None
 
 
 def write_subject_outputs(

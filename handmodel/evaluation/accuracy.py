@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import HandModelError
 from ..hand.markermodel import MarkerModel
 from ..hand.parameters import HandParameters
 from ..motion.coupling import PUBLISHED_DIP_PIP_RATIO, hand_coupling_prior
@@ -246,6 +247,18 @@ def missing_markers_text(trial: MarkerTrial, name: str) -> str | None:
         f"{'no digit can' if len(missing) == len(DIGITS) else 'these digits cannot'} be "
         "evaluated (handmodel ik still gives the angles)"
     )
+
+
+def evaluable(trial: MarkerTrial, name: str) -> str | None:
+    """:func:`missing_markers_text`, raised as the error when no digit can be evaluated.
+
+    Raises:
+        HandModelError: the trial lacks, for every digit, markers the evaluation needs.
+    """
+    text = missing_markers_text(trial, name)
+    if text and len(missing_markers(trial)) == len(DIGITS):
+        raise HandModelError(text)
+    return text
 
 
 def _tip_columns(posture: Posture) -> list[int]:

@@ -14,8 +14,10 @@ warning and left free.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 
+from ..hand.markermodel import MarkerModel
 from ..names import DIGITS, FINGERS
 
 PUBLISHED_DIP_PIP_RATIO = 2.0 / 3.0
@@ -65,6 +67,12 @@ def coupling_prior(
             "unseparated (no published coupling: left free, read its angles with care)"
         )
     return {f: (0.0, PUBLISHED_DIP_PIP_RATIO) for f in coupled}, "; ".join(parts)
+
+
+def with_coupling_prior(options, params, trial_labels):
+    """``options`` (``IKOptions``) with the prior for a hand on a trial, and the warning."""
+    prior, note = hand_coupling_prior(MarkerModel.from_parameters(params), trial_labels)
+    return dataclasses.replace(options, coupling=prior), note
 
 
 def hand_coupling_prior(markers, trial_labels) -> tuple[dict[str, tuple[float, float]], str | None]:
