@@ -63,7 +63,9 @@ def test_a_drifted_figure_is_caught(tmp_path):
     assert len(check("1<!-- fig gone.json|a -->", tmp_path)) == 1
 
 
-@pytest.mark.parametrize("name", ["summary.json", "bench_fit.json", "real.json", "coverage.json"])
+@pytest.mark.parametrize(
+    "name", ["summary.json", "bench_fit.json", "real.json", "coverage.json", "glove_coupling.json"]
+)
 def test_tagged_files_are_written_by_a_benchmark(name):
     """Each results file the README cites is one a script of benchmarks/ says it writes."""
     writers = [p for p in (ROOT / "benchmarks").glob("*.py") if name in p.read_text()]
