@@ -419,9 +419,13 @@ def test_export_buchholz_refuses_to_overwrite(tmp_path, capsys):
     rc, _, err = run(capsys, *argv[:-2], "--side", "left", "-o", target)
     assert_one_line_error(rc, err, "export", str(target), "--force")
     assert target.read_bytes() == before and target.stat().st_mtime_ns == mtime
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["hand.urdf"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hand.urdf", "hand_meshes"]
+    meshes = {p.name: p.read_bytes() for p in (tmp_path / "hand_meshes").iterdir()}
     rc, _, _ = run(capsys, *argv[:-2], "--side", "left", "-o", target, "--force")
     assert rc == 0 and HandModel.from_urdf(target).params.side == "left"
+    mirrored = {p.name: p.read_bytes() for p in (tmp_path / "hand_meshes").iterdir()}
+    assert mirrored.keys() == meshes.keys()
+    assert all(mirrored[n] != meshes[n] for n in mirrored if n.endswith(".stl"))
 
 
 # ------------------------------------------------------------------ live viewer

@@ -24,10 +24,10 @@ def snippets() -> dict[str, str]:
 
 
 def test_the_readme_has_the_loading_snippets():
-    assert {"pinocchio", "mujoco", "pybullet", "api"} <= set(snippets())
+    assert {"pinocchio", "yourdfpy", "mujoco", "pybullet", "ros", "api"} <= set(snippets())
 
 
-@pytest.mark.parametrize("name", ["pinocchio", "mujoco", "pybullet", "api"])
+@pytest.mark.parametrize("name", ["pinocchio", "yourdfpy", "mujoco", "pybullet", "ros", "api"])
 def test_readme_snippet_runs(name, demo_dir, tmp_path):
     code = snippets()[name]
     (tmp_path / "out").mkdir()
@@ -36,10 +36,14 @@ def test_readme_snippet_runs(name, demo_dir, tmp_path):
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    if name != "api":
-        assert "index tip" in proc.stdout
-    else:
+    if name == "api":
         _check_api_output(proc.stdout)
+    elif name == "ros":
+        assert "27 bone meshes from package:// URIs" in proc.stdout
+    else:
+        assert "index tip" in proc.stdout
+    if name in ("pinocchio", "yourdfpy"):
+        assert proc.stdout.startswith("27 bone meshes"), proc.stdout
 
 
 PHALANGES = {
@@ -74,11 +78,11 @@ def _check_api_output(stdout: str) -> None:
 
 
 def test_snippets_agree_on_the_fingertip(demo_dir, tmp_path):
-    """Pinocchio, MuJoCo and PyBullet snippets print the same index tip (same posture)."""
+    """Pinocchio, yourdfpy, MuJoCo and PyBullet snippets print the same index tip."""
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "demo").symlink_to(demo_dir, target_is_directory=True)
     tips = {}
-    for name in ("pinocchio", "mujoco", "pybullet"):
+    for name in ("pinocchio", "yourdfpy", "mujoco", "pybullet"):
         code = snippets()[name].replace("np.round(tip, 4)", "tip")
         out = subprocess.run(
             [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
@@ -86,5 +90,5 @@ def test_snippets_agree_on_the_fingertip(demo_dir, tmp_path):
         numbers = re.findall(r"-?\d+\.\d+(?:e-?\d+)?", out.split(":", 1)[1])
         tips[name] = [float(v) for v in numbers[:3]]
     # MuJoCo's world is the forearm (the root is fixed at the origin), as are the others'
-    for name in ("mujoco", "pybullet"):
+    for name in ("yourdfpy", "mujoco", "pybullet"):
         assert tips[name] == pytest.approx(tips["pinocchio"], abs=1e-6), (name, tips)

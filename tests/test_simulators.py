@@ -12,7 +12,7 @@ import pytest
 
 from handmodel.errors import DependencyError, OutputExistsError
 from handmodel.export.mjcf import export_mjcf, urdf_to_mjcf
-from handmodel.export.urdf import export_urdf
+from handmodel.export.urdf import export_urdf, render_export_urdf
 from handmodel.hand.model import HandModel
 from handmodel.hand.parameters import HandParameters
 from handmodel.hand.template import render_urdf
@@ -186,7 +186,8 @@ def test_pybullet(hand):
 # ---------------------------------------------------------------------- export API
 def test_export_refuses_to_overwrite(tmp_path, right_params):
     urdf = export_urdf(right_params, tmp_path / "out" / "hand.urdf")
-    assert urdf.read_text(encoding="utf-8") == render_urdf(right_params)
+    want = render_export_urdf(right_params, "bones", "hand_meshes/")
+    assert urdf.read_text(encoding="utf-8") == want
     mjcf = export_mjcf(right_params, tmp_path / "out" / "hand.xml")
     for path, fn in ((urdf, export_urdf), (mjcf, export_mjcf)):
         path.write_text("keep", encoding="utf-8")
@@ -195,7 +196,8 @@ def test_export_refuses_to_overwrite(tmp_path, right_params):
         assert path.read_text(encoding="utf-8") == "keep"
         fn(right_params, path, force=True)
         assert path.read_text(encoding="utf-8") != "keep"
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["hand.urdf", "hand.xml"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "hand.urdf", "hand.xml", "hand_meshes"]  # fmt: skip
 
 
 _MJCF_IN_A_NEW_PROCESS = """

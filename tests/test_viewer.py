@@ -217,7 +217,8 @@ def colour_counts(png: bytes, exclude: list[tuple[int, int, int, int]] = ()) -> 
     """Pixels of each scene colour class in a screenshot, outside the ``exclude`` boxes.
 
     Classes: ``measured`` (saturated blue), ``predicted`` (saturated orange), ``skin`` (the
-    hand's pale orange), ``dark`` (near black), ``total`` (pixels considered).
+    capsules' pale orange), ``bone`` (the bones' ivory), ``dark`` (near black), ``total``
+    (pixels considered).
     """
     from PIL import Image
 
@@ -230,6 +231,7 @@ def colour_counts(png: bytes, exclude: list[tuple[int, int, int, int]] = ()) -> 
         "measured": (hue >= 200) & (hue <= 235) & (sat > 0.6) & (val > 0.3),
         "predicted": (hue >= 18) & (hue <= 40) & (sat > 0.7) & (val > 0.45),
         "skin": (hue >= 10) & (hue <= 40) & (sat > 0.15) & (sat < 0.55) & (val > 0.3),
+        "bone": (hue >= 35) & (hue <= 50) & (sat > 0.09) & (sat < 0.2) & (val > 0.3),
         "dark": val < 0.08,
     }
     out = {k: int((m & keep).sum()) for k, m in classes.items()}
@@ -237,17 +239,42 @@ def colour_counts(png: bytes, exclude: list[tuple[int, int, int, int]] = ()) -> 
     return out
 
 
+def class_box(png: bytes, klass: str = "bone") -> tuple[int, int, int, int, int, int]:
+    """(x0, y0, x1, y1, width, height): the box of a colour class's pixels and the canvas."""
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    hue, sat, val = _hsv(rgb)
+    mask = {"bone": (hue >= 35) & (hue <= 50) & (sat > 0.09) & (sat < 0.2) & (val > 0.3)}[klass]
+    ys, xs = np.nonzero(mask)
+    h, w = mask.shape
+    if len(xs) == 0:
+        return (0, 0, 0, 0, w, h)
+    return (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1, w, h)
+
+
+def assert_framed(png: bytes, klass: str = "bone", min_fraction: float = 0.25) -> None:
+    """The hand is framed: its pixels span a good part of the canvas and touch no edge."""
+    x0, y0, x1, y1, w, h = class_box(png, klass)
+    assert x1 > x0 and y1 > y0, f"no {klass} pixels"
+    box = (x0, y0, x1, y1)
+    assert x0 > 0 and y0 > 0 and x1 < w and y1 < h, f"the hand is cut by the edge: {box}"
+    assert max((x1 - x0) / w, (y1 - y0) / h) >= min_fraction, f"the hand is small: {box}"
+
+
 def assert_scene_pixels(
     png: bytes, exclude: list[tuple[int, int, int, int]] = (), min_marker_px: int = 20
 ) -> dict[str, int]:
-    """Assert that a screenshot shows the hand's skin and both marker colours, not a blank."""
+    """Assert that a screenshot shows the hand's bones (not its capsules) and both marker
+    colours, not a blank."""
     from PIL import Image
 
     counts = colour_counts(png, exclude)
     rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
     assert rgb.std() > 10, f"the canvas is uniform (blank): {counts}"
     assert counts["dark"] < 0.5 * counts["total"], f"the canvas is mostly black: {counts}"
-    assert counts["skin"] > 2000, f"too few hand (skin) pixels: {counts}"
+    assert counts["bone"] > 2000, f"too few hand (bone) pixels: {counts}"
+    assert counts["skin"] < 0.05 * counts["bone"], f"capsules are shown: {counts}"
     assert counts["measured"] >= min_marker_px, f"too few measured-marker pixels: {counts}"
     assert counts["predicted"] >= min_marker_px, f"too few predicted-tip pixels: {counts}"
     return counts
@@ -385,6 +412,7 @@ def test_standalone_page_renders_in_chromium(hand, baseline_hand, tmp_path):
     assert title == data.title
     assert len(boxes) == 2, "the overlay (title, legend, error table) is missing"
     assert_scene_pixels(png, boxes)
+    assert_framed(png)
 
 
 @pytest.mark.browser

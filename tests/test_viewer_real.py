@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from meshcat_scene import Scene, page_commands
-from test_viewer import colour_counts, launch_chromium, render_page
+from test_viewer import assert_framed, colour_counts, launch_chromium, render_page
 from test_viewer_pose import check_scene_poses_the_hand
 
 from handmodel.apps import viewer
@@ -30,6 +30,7 @@ REAL = REPO.parent / "shared" / "data" / "real"  # shared/ lies beside the check
 if not REAL.exists():
     REAL = Path("/work/shared/data/real")
 CALISCOPE = REAL / "caliscope_holistic" / "xyz_SIMPLE_HOLISTIC.csv"
+SCREENSHOT_REAL = Path("/tmp/viewer_screenshot_caliscope.png")
 FRAMES = 150  # 10 s at 15 Hz, with the recording's gaps at the start and near frame 110
 
 pytestmark = pytest.mark.skipif(not CALISCOPE.exists(), reason=f"{CALISCOPE} is not present")
@@ -59,14 +60,14 @@ def test_real_recording_page_shows_the_hand_large(scene, tmp_path):
     model, data, _ = scene
     page = viewer.write_html(model, data, tmp_path / "real.html")
     with launch_chromium() as browser:
-        png, errors, _, _ = render_page(
-            browser, page.as_uri(), tmp_path / "real.png", pause_at_s=0.0
-        )
+        png, errors, _, _ = render_page(browser, page.as_uri(), SCREENSHOT_REAL, pause_at_s=0.0)
     assert not errors, errors
     w, h = Image.open(io.BytesIO(png)).size
     counts = colour_counts(png)
-    # the hand's skin alone, over the whole picture (the panel hides a part of it)
-    assert counts["skin"] / (w * h) >= 0.05, counts
+    # the hand's bones alone, over the whole picture (the panel hides a part of it)
+    assert counts["bone"] / (w * h) >= 0.05, counts
+    assert counts["skin"] < 0.05 * counts["bone"], f"capsules are shown: {counts}"
+    assert_framed(png)
     assert counts["measured"] > 50 and counts["predicted"] > 20, counts
 
 

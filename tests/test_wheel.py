@@ -1,4 +1,5 @@
-"""The wheel ships the templates and viewer assets and works outside the source tree."""
+"""The wheel ships the templates, viewer assets and bone meshes (with their NOTICE and
+licences) and works outside the source tree."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "handmodel", "urdf_templates", "viewer")
+SOURCES = ("pyproject.toml", "README.md", "handmodel", "urdf_templates", "viewer", "bone_meshes")
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", ".*")
 
 RENDER = r"""
@@ -29,6 +30,16 @@ assert template_path().resolve().is_relative_to(target), template_path()
 root = ET.fromstring(render_urdf(HandParameters.from_buchholz(0.18, 0.082, side="left")))
 n = sum(j.get("type") == "revolute" for j in root.iter("joint"))
 assert n == 25, n
+from handmodel.export import bones
+from handmodel.export.urdf import export_urdf
+assert bones.mesh_folder().resolve().is_relative_to(target), bones.mesh_folder()
+for name in ("NOTICE", "LICENSE-Apache-2.0", "LICENSE-CC-BY-3.0"):
+    assert (bones.mesh_folder() / name).stat().st_size > 500, name
+left = HandParameters.from_buchholz(0.18, 0.082, side="left")
+urdf = export_urdf(left, Path(sys.argv[2]) / "left.urdf")
+meshes = sorted(p.name for p in (urdf.parent / "left_meshes").glob("*.stl"))
+assert len(meshes) == len(bones.bone_names()) == 27, meshes
+assert all(bones.bone_mesh(n, "left").volume > 0 for n in bones.bone_names())
 print("OK", handmodel.__file__)
 """
 
@@ -81,6 +92,10 @@ def test_wheel_ships_data_and_runs_outside_the_tree(tmp_path):
     for module in ("hand/template.py", "hand/parameters.py", "export/urdf.py", "hand/model.py"):
         assert f"handmodel/{module}" in names
     assert not any("__pycache__" in n or n.startswith("tests/") for n in names)
+    shipped = {p.name for p in (ROOT / "bone_meshes").glob("*.*") if p.suffix != ".py"}
+    assert len([n for n in shipped if n.endswith(".stl")]) == 27
+    for name in sorted(shipped | {"NOTICE", "bones.json"}):
+        assert f"handmodel/bone_meshes/{name}" in names, name
 
     target = tmp_path / "site"
     res = subprocess.run(
@@ -100,7 +115,7 @@ def test_wheel_ships_data_and_runs_outside_the_tree(tmp_path):
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     res = subprocess.run(
-        [str(python), "-c", RENDER, str(target)],
+        [str(python), "-c", RENDER, str(target), str(elsewhere)],
         capture_output=True, text=True, timeout=120, cwd=elsewhere, env=env,
     )  # fmt: skip
     assert res.returncode == 0, res.stdout + res.stderr

@@ -1,4 +1,5 @@
-// handmodel viewer: keyboard shortcuts (space: play/pause, h: panel) and the time readout.
+// handmodel viewer: keyboard shortcuts (space: play/pause, h: panel, b: bones or capsules)
+// and the time readout.
 (function () {
   "use strict";
   document.addEventListener("keydown", function (event) {
@@ -8,6 +9,14 @@
     var overlay = document.getElementById("hm-overlay");
     if (event.key === "h" && overlay) {
       overlay.classList.toggle("hm-hidden");
+    } else if (event.key === "b" && typeof viewer !== "undefined") {
+      var bones = viewer.scene_tree.find(["meshcat", "handmodel", "hand"]).object;
+      var showBones = !bones.visible;
+      viewer.set_property(["meshcat", "handmodel", "hand"], "visible", showBones);
+      viewer.set_property(["meshcat", "handmodel", "capsules"], "visible", !showBones);
+      if (viewer.set_dirty) {
+        viewer.set_dirty();  // a paused animation draws only when told
+      }
     } else if (event.key === " " && typeof viewer !== "undefined" && viewer.animator) {
       event.preventDefault();
       if (viewer.animator.playing) {

@@ -381,7 +381,9 @@ def cmd_export(args) -> int:
         if given:
             raise HandModelError(f"{', '.join(given)} cannot be combined with --params (the "
                                  "parameters file says the hand)")  # fmt: skip
-    check_outputs([args.output], force=args.force)
+    fmt = args.format or ("mjcf" if str(args.output).endswith(".xml") else "urdf")
+    if fmt != "ros":  # a ROS package is a folder: its files are checked as it is written
+        check_outputs([args.output], force=args.force)
     if args.params:
         params, _ = _load_params(Path(args.params))
     elif args.hand_length is not None and args.hand_breadth is not None:
@@ -395,10 +397,15 @@ def cmd_export(args) -> int:
         )
     else:
         raise HandModelError("give --params FILE, or --hand-length and --hand-breadth (metres)")
-    fmt = args.format or ("mjcf" if str(args.output).endswith(".xml") else "urdf")
+    if fmt == "ros":
+        from ..export.ros import export_ros_package
+
+        export_ros_package(params, args.output, force=args.force, visuals=args.visuals)
+        print(args.output)
+        return 0
     writer = export_mjcf if fmt == "mjcf" else export_urdf
     with output_set(args.force):
-        writer(params, args.output, force=args.force)
+        writer(params, args.output, force=args.force, visuals=args.visuals)
     print(args.output)
     return 0
 
@@ -629,7 +636,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_trial_options(p)
     p.set_defaults(func=cmd_view)
 
-    p = sub.add_parser("export", help="write a hand as URDF or MuJoCo MJCF",
+    p = sub.add_parser("export", help="write a hand as URDF, MuJoCo MJCF or a ROS 2 package",
                        description="Write a hand model: from a parameters file (--params) or "
                        "scaled from hand length and breadth by the Buchholz "
                        "regression.")  # fmt: skip
@@ -639,7 +646,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand-breadth", type=float, help="metres, e.g. 0.085")
     p.add_argument("--side", choices=("right", "left"))
     p.add_argument("--subject", help="subject id stored in the model (default: buchholz)")
-    p.add_argument("--format", choices=("urdf", "mjcf"), help="default: from the file suffix")
+    p.add_argument("--format", choices=("urdf", "mjcf", "ros"),
+                   help="default: from the file suffix (.xml: mjcf); ros: -o is the package "
+                   "folder, e.g. s01_description/")  # fmt: skip
+    p.add_argument("--visuals", choices=("bones", "capsules"), default="bones",
+                   help="bones (default): anatomical bone meshes beside the file "
+                   "(<stem>_meshes/); capsules: primitives only")  # fmt: skip
     p.add_argument("--force", action="store_true", help="overwrite the output")
     p.set_defaults(func=cmd_export)
 

@@ -21,7 +21,9 @@ from ..estimate.fit import fit_trial
 from ..estimate.result import FitOptions, FitResult
 from ..evaluation import report
 from ..evaluation.accuracy import Evaluation, evaluate, missing_markers_text
+from ..export.bones import bone_mesh_files, mesh_folder_of, write_bone_meshes
 from ..export.mjcf import urdf_to_mjcf
+from ..export.urdf import render_export_urdf
 from ..hand.landmarks import to_frame
 from ..hand.model import HandModel
 from ..hand.template import render_urdf
@@ -125,9 +127,13 @@ def write_subject_outputs(
     paths = subject_paths(out_dir, sid)
     files = {k: paths[k] for k in ("params", "urdf", "mjcf", "evaluation")}
     fit.params.save(files["params"], force=force)
-    write_atomic(files["urdf"], urdf, force=force)
+    meshes = mesh_folder_of(files["urdf"])  # the bones, beside the URDF and the MJCF
+    boned = render_export_urdf(fit.params, "bones", f"{meshes.name}/")
+    write_bone_meshes(fit.params, meshes, force=force)
+    write_atomic(files["urdf"], boned, force=force)
     try:
-        write_atomic(files["mjcf"], urdf_to_mjcf(urdf), force=force)
+        assets = {f"{meshes.name}/{n}": b for n, b in bone_mesh_files(fit.params).items()}
+        write_atomic(files["mjcf"], urdf_to_mjcf(boned, assets), force=force)
     except DependencyError as exc:  # mujoco is an optional extra
         warnings.warn(f"no MJCF for {sid}: {exc}", stacklevel=2)
         del files["mjcf"]

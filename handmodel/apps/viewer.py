@@ -1,12 +1,13 @@
 """Browser view of a trial: the hand model posed per frame, measured and predicted markers.
 
-The scene is a meshcat scene in the palm frame (metres). The hand is drawn from its URDF visuals
-(capsules and the palm box, skin colour) and animated with one keyframe per trial frame; every
-measured marker is a small blue sphere, every predicted fingertip an orange sphere joined by a
-thin dark rod to its measured fingertip. An optional translucent ghost shows a baseline hand, and
-a simulated grasp's ball is drawn where it is. What is drawn comes from a
-:class:`~handmodel.apps.viewerdata.ViewerData` (angles mapped onto each hand by joint name, at
-most :data:`~handmodel.apps.viewerdata.FRAME_BUDGET` frames).
+The scene is a meshcat scene in the palm frame (metres). The hand is drawn as its bones
+(:mod:`handmodel.export.bones`; its URDF's capsules under ``handmodel/capsules``, hidden: a
+toggle in meshcat's controls, and the key ``b`` on the standalone page) and animated with one
+keyframe per trial frame; every measured marker is a small blue sphere, every predicted
+fingertip an orange sphere joined by a thin dark rod to its measured fingertip. An optional
+translucent ghost shows a baseline hand, and a simulated grasp's ball is drawn where it is.
+What is drawn comes from a :class:`~handmodel.apps.viewerdata.ViewerData` (angles mapped onto
+each hand by joint name, at most :data:`~handmodel.apps.viewerdata.FRAME_BUDGET` frames).
 
 :func:`write_html` exports a standalone page (opens offline from disk) and :func:`serve` runs a
 live meshcat server; both carry the same panel (:func:`panel_html`): title, frames, a time
@@ -92,32 +93,69 @@ def _rot_x(angle: float) -> np.ndarray:
 _Y_TO_Z = _rot_x(math.pi / 2)  # meshcat cylinders run along y, URDF (coal) ones along z
 
 
-class _HandDrawing:
-    """The visuals of a HandModel grouped by parent joint, posed in the palm frame."""
+class _BoneShape:
+    """A bone mesh placed in its link frame (vertices in metres, scale applied)."""
 
-    def __init__(self, model: HandModel):
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.vertices = vertices
+        self.faces = faces
+
+
+class _HandDrawing:
+    """The visuals of a HandModel grouped by parent joint, posed in the palm frame.
+
+    ``visuals``: ``"bones"`` draws the bone meshes of :mod:`handmodel.export.bones` (when the
+    model's parameters are known; else the URDF's primitives), ``"capsules"`` the URDF's
+    capsules and palm box.
+    """
+
+    def __init__(self, model: HandModel, visuals: str = "capsules"):
         import pinocchio as pin
 
         self._pin = pin
         self.model = model
-        try:
-            geom = pin.buildGeomFromUrdfString(model.model, model.urdf, pin.GeometryType.VISUAL)
-        except Exception as exc:  # pinocchio raises ValueError/RuntimeError with C++ text
-            raise HandModelError(f"the URDF visuals cannot be read: {exc}") from None
         self.joints: list[int] = []
         self.visuals: list[tuple[int, str, Any, np.ndarray, np.ndarray]] = []
+        if visuals == "bones" and model.params is not None:
+            self._add_bones(model)
+        else:
+            self._add_primitives(model)
+        self.data = model.model.createData()
+        self.palm_frame = model.model.getFrameId("palm")
+
+    def _add(self, j: int, name: str, shape: Any, placement: np.ndarray, rgba) -> None:
+        if j not in self.joints:
+            self.joints.append(j)
+        self.visuals.append((j, name, shape, placement, np.asarray(rgba, dtype=float)))
+
+    def _add_bones(self, model: HandModel) -> None:
+        from ..export.bones import bone_mesh, bone_visuals
+        from ..export.urdf import BONE_COLOR_RGBA
+
+        for bone in bone_visuals(model.params):
+            frame = model.model.frames[model.model.getFrameId(bone.link)]
+            faces = np.asarray(bone_mesh(bone.name, bone.side).faces, dtype=np.uint32)
+            shape = _BoneShape(bone.vertices_in_link().astype(np.float32), faces)
+            self._add(int(frame.parentJoint), f"bone_{bone.name}", shape,
+                      frame.placement.homogeneous.copy(), BONE_COLOR_RGBA)  # fmt: skip
+
+    def _add_primitives(self, model: HandModel) -> None:
+        pin = self._pin
+        urdf = model.urdf
+        if model.params is not None and "<mesh " in urdf:  # a bone URDF: its capsules instead
+            from ..hand.template import render_urdf
+
+            urdf = render_urdf(model.params)
+        try:
+            geom = pin.buildGeomFromUrdfString(model.model, urdf, pin.GeometryType.VISUAL)
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError with C++ text
+            raise HandModelError(f"the URDF visuals cannot be read: {exc}") from None
         for obj in geom.geometryObjects:
             kind = type(obj.geometry).__name__
             if kind not in ("Cylinder", "Sphere", "Box"):
                 continue
-            j = int(obj.parentJoint)
-            if j not in self.joints:
-                self.joints.append(j)
-            self.visuals.append(
-                (j, obj.name, obj.geometry, obj.placement.homogeneous.copy(), obj.meshColor.copy())
-            )
-        self.data = model.model.createData()
-        self.palm_frame = model.model.getFrameId("palm")
+            self._add(int(obj.parentJoint), obj.name, obj.geometry,
+                      obj.placement.homogeneous.copy(), obj.meshColor.copy())  # fmt: skip
 
     def joint_names(self) -> list[str]:
         return [self.model.model.names[j] for j in self.joints]
@@ -140,6 +178,8 @@ class _HandDrawing:
                 placement = placement @ _Y_TO_Z
             elif kind == "Sphere":
                 geometry = g.Sphere(float(shape.radius))
+            elif kind == "_BoneShape":
+                geometry = g.TriangularMeshGeometry(shape.vertices, shape.faces)
             else:
                 geometry = g.Box([2.0 * float(h) for h in shape.halfSide])
             c = _rgb_int(rgba) if color is None else color
@@ -152,6 +192,15 @@ class _HandDrawing:
             node = vis[f"{prefix}/{self.model.model.names[j]}/{name}"]
             node.set_object(geometry, material)
             node.set_transform(placement)
+
+
+def _hand_drawings(model: HandModel) -> list[tuple[str, _HandDrawing]]:
+    """The subject's hand as drawn: its bones under ``hand``, its capsules under ``capsules``
+    (hidden at first; a model without parameters has its URDF's visuals under ``hand``)."""
+    if model.params is None:
+        return [(f"{_ROOT}/hand", _HandDrawing(model))]
+    return [(f"{_ROOT}/hand", _HandDrawing(model, "bones")),
+            (f"{_ROOT}/capsules", _HandDrawing(model))]  # fmt: skip
 
 
 def _translation(p: np.ndarray) -> np.ndarray:
@@ -231,10 +280,11 @@ def build_animation(
     _check_models(model, data, baseline_model)
     anim = mc.animation.Animation(default_framerate=data.rate_hz / data.frame_step)
     root = mc.path.Path(("meshcat",))
-    hands = [(f"{_ROOT}/hand", _HandDrawing(model), data.q_for(model))]
+    q = data.q_for(model)
+    hands = [(prefix, drawing, q) for prefix, drawing in _hand_drawings(model)]
     if baseline_model is not None:
         ghost_q = data.baseline_q_for(baseline_model)
-        hands.append((f"{_ROOT}/ghost", _HandDrawing(baseline_model), ghost_q))
+        hands.append((f"{_ROOT}/ghost", _HandDrawing(baseline_model, "bones"), ghost_q))
 
     def frame(i: int):
         return mc.animation.AnimationFrameVisualizer(anim, root, i)
@@ -354,12 +404,13 @@ def build_scene(
     if vis is None:
         vis = _new_visualizer()
     vis[_ROOT].delete()
-    hand = _HandDrawing(model)
-    hand.draw(vis, f"{_ROOT}/hand", None, 1.0)
-    for name, pose in zip(hand.joint_names(), hand.poses(data.q_for(model)[0])):
-        vis[f"{_ROOT}/hand/{name}"].set_transform(pose)
+    for prefix, hand in _hand_drawings(model):
+        hand.draw(vis, prefix, None, 1.0)
+        for name, pose in zip(hand.joint_names(), hand.poses(data.q_for(model)[0])):
+            vis[f"{prefix}/{name}"].set_transform(pose)
+    vis[f"{_ROOT}/capsules"].set_property("visible", False)  # a toggle in meshcat's controls
     if baseline_model is not None:
-        ghost = _HandDrawing(baseline_model)
+        ghost = _HandDrawing(baseline_model, "bones")
         ghost.draw(vis, f"{_ROOT}/ghost", GHOST_COLOR, GHOST_OPACITY)
         q0 = data.baseline_q_for(baseline_model)[0]
         for name, pose in zip(ghost.joint_names(), ghost.poses(q0)):
@@ -643,7 +694,7 @@ def page_html(
 
 
 def _skin_color(model: HandModel) -> int:
-    skins = Counter(_rgb_int(v[4]) for v in _HandDrawing(model).visuals)
+    skins = Counter(_rgb_int(v[4]) for v in _hand_drawings(model)[0][1].visuals)
     return skins.most_common(1)[0][0] if skins else DEFAULT_SKIN_COLOR
 
 

@@ -1,5 +1,5 @@
 """Exporting a hand as MuJoCo MJCF, converted from its URDF, with a site at every fingertip and
-marker frame."""
+marker frame, and its bones as mesh assets with the subject's own scale."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ from ..errors import DependencyError, ModelError
 from ..hand.parameters import HandParameters
 from ..hand.template import render_urdf
 from ..names import DIGITS
-from ..output import check_writable, write_atomic
+from ..output import check_writable, output_set, write_atomic
+from .bones import bone_mesh_files, mesh_folder_of, write_bone_meshes
+from .urdf import check_visuals, render_export_urdf
 
 # MjSpec.to_xml prints 6 significant digits; the kinematic attributes are written again at
 # full precision so that the MJCF agrees with the URDF to far better than a micrometre.
@@ -37,6 +39,7 @@ def _restore_precision(xml: str, spec) -> str:
         "body": (spec.bodies, ("pos", "quat")),
         "joint": (spec.joints, ("axis", "range")),
         "site": (spec.sites, ("pos",)),
+        "mesh": (spec.meshes, ("scale",)),
     }
     for tag, (items, attributes) in kinds.items():
         by_name = {item.name: item for item in items if item.name}
@@ -51,15 +54,18 @@ def _restore_precision(xml: str, spec) -> str:
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
-def urdf_to_mjcf(urdf_text: str) -> str:
+def urdf_to_mjcf(urdf_text: str, meshes: dict[str, bytes] | None = None) -> str:
     """Convert a handmodel URDF into MuJoCo MJCF with a site ``<digit>_tip`` at each fingertip
     and a site ``marker_<LABEL>`` at each marker frame.
 
     The URDF's ``<mujoco><compiler fusestatic="false"/></mujoco>`` keeps the fingertip bodies;
-    one site is added at each fingertip body origin. The result is compiled to check it.
+    one site is added at each fingertip body origin. The result is compiled to check it. Mesh
+    visuals become MuJoCo mesh assets with the URDF's scale, under the same file names.
 
     Args:
-        urdf_text: URDF XML text (as written by :func:`handmodel.hand.template.render_urdf`).
+        urdf_text: URDF XML text (as written by :func:`handmodel.hand.template.render_urdf`
+            or :func:`handmodel.export.urdf.render_export_urdf`).
+        meshes: the mesh files the URDF names (file name as written in it -> bytes).
 
     Returns:
         MJCF XML text.
@@ -70,7 +76,7 @@ def urdf_to_mjcf(urdf_text: str) -> str:
     """
     mujoco = _mujoco()
     try:
-        spec = mujoco.MjSpec.from_string(urdf_text)
+        spec = mujoco.MjSpec.from_string(urdf_text, assets=dict(meshes or {}))
     except Exception as exc:  # mujoco raises ValueError with its parser's text
         raise ModelError(f"MuJoCo cannot read the URDF: {exc}") from None
     for d in DIGITS:
@@ -84,23 +90,41 @@ def urdf_to_mjcf(urdf_text: str) -> str:
     try:
         spec.compile()
         xml = _restore_precision(spec.to_xml(), spec)
-        mujoco.MjModel.from_xml_string(xml)
+        mujoco.MjModel.from_xml_string(xml, dict(meshes or {}))
     except Exception as exc:
         raise ModelError(f"MuJoCo cannot compile the hand: {exc}") from None
     return xml
 
 
-def export_mjcf(params: HandParameters, path: str | Path, force: bool = False) -> Path:
+def export_mjcf(
+    params: HandParameters, path: str | Path, force: bool = False, visuals: str = "bones"
+) -> Path:
     """Render ``params`` to a MuJoCo MJCF file (fingertip sites included), atomically.
+
+    With bones the meshes go to :func:`~handmodel.export.bones.mesh_folder_of` beside it
+    (``S01.mjcf.xml``: ``S01_meshes/``, shared with the subject's URDF), each a mesh asset
+    with the subject's own scale.
 
     Args:
         params: the hand.
         path: destination file.
-        force: overwrite an existing file.
+        force: overwrite existing files.
+        visuals: ``"bones"`` or ``"capsules"``.
 
     Raises:
-        OutputExistsError: ``path`` exists and ``force`` is false.
+        OutputExistsError: ``path`` (or a mesh file, with other bytes) exists and ``force`` is
+            false; nothing is written then.
         DependencyError: mujoco is not installed.
     """
+    check_visuals(visuals)
     check_writable(path, force)
-    return write_atomic(path, urdf_to_mjcf(render_urdf(params)), force=force)
+    if visuals == "capsules":
+        return write_atomic(path, urdf_to_mjcf(render_urdf(params)), force=force)
+    folder = mesh_folder_of(path)
+    text = render_export_urdf(params, "bones", f"{folder.name}/")
+    files = {f"{folder.name}/{n}": b for n, b in bone_mesh_files(params).items()}
+    xml = urdf_to_mjcf(text, files)
+    with output_set(force):
+        write_bone_meshes(params, folder, force=force)
+        write_atomic(path, xml, force=force)
+    return Path(path)

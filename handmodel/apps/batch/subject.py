@@ -202,7 +202,9 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
     """Fit, evaluate and write one subject's outputs into ``job.staging_dir``."""
     from ...estimate.fit import fit_trial
     from ...evaluation.accuracy import evaluate
+    from ...export.bones import bone_mesh_files, mesh_folder_of, write_bone_meshes
     from ...export.mjcf import urdf_to_mjcf
+    from ...export.urdf import render_export_urdf
     from ...hand.template import render_urdf
     from ...simulate import synth
     from ...trials.formats import load_trial
@@ -215,10 +217,15 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
     files: dict[str, Path] = {}
     urdf = render_urdf(fit.params)
     files["params"] = fit.params.save(out / f"{sid}.params.json")
-    files["urdf"] = write_atomic(out / f"{sid}.urdf", urdf)
+    meshes = mesh_folder_of(out / f"{sid}.urdf")  # the bones, beside the URDF and the MJCF
+    boned = render_export_urdf(fit.params, "bones", f"{meshes.name}/")
+    for name, path in write_bone_meshes(fit.params, meshes).items():
+        files[f"mesh:{name}"] = path
+    files["urdf"] = write_atomic(out / f"{sid}.urdf", boned)
     notes = list(fit.warnings)
     try:
-        files["mjcf"] = write_atomic(out / f"{sid}.mjcf.xml", urdf_to_mjcf(urdf))
+        assets = {f"{meshes.name}/{n}": b for n, b in bone_mesh_files(fit.params).items()}
+        files["mjcf"] = write_atomic(out / f"{sid}.mjcf.xml", urdf_to_mjcf(boned, assets))
     except DependencyError as exc:  # mujoco is an optional extra
         notes.append(f"no MJCF: {exc}")
     files["fit"] = write_atomic(out / f"{sid}.fit.txt", _fit_text(fit))

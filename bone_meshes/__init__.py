@@ -1,0 +1,1 @@
+"""Canonical bone meshes (right hand) and their table; see handmodel.bones and NOTICE."""
