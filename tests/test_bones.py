@@ -413,3 +413,27 @@ def test_viewer_shows_bones_and_capsules_on_the_b_key(tmp_path):
     bones_shown, capsules_shown = (colour_counts(png) for png in shots)
     assert bones_shown["bone"] > 2000 and bones_shown["skin"] < 0.05 * bones_shown["bone"]
     assert capsules_shown["skin"] > 2000 and capsules_shown["bone"] < 0.05 * capsules_shown["skin"]
+
+
+def test_the_same_hand_gives_the_same_files(tmp_path):
+    params = HANDS["left"]()
+    folders = []
+    for k in range(2):
+        pkg = export_ros_package(params, tmp_path / str(k) / "l1_description")
+        folders.append({p.relative_to(pkg): p.read_bytes() for p in pkg.rglob("*") if p.is_file()})
+    assert folders[0] == folders[1]
+
+
+def test_ros_export_refuses_a_bad_package_name_and_an_existing_package(tmp_path, capsys):
+    from test_cli import assert_one_line_error, run
+
+    argv = ["export", "--hand-length", "0.19", "--hand-breadth", "0.085", "--format", "ros"]
+    rc, _, err = run(capsys, *argv, "-o", tmp_path / "1-bad")
+    assert_one_line_error(rc, err, "export", "1-bad", "ROS package")
+    assert not (tmp_path / "1-bad").exists()
+    rc, _, _ = run(capsys, *argv, "-o", tmp_path / "s01_description")
+    assert rc == 0 and (tmp_path / "s01_description" / "urdf" / "buchholz.urdf").is_file()
+    before = sorted((tmp_path / "s01_description").rglob("*"))
+    rc, _, err = run(capsys, *argv, "--side", "left", "-o", tmp_path / "s01_description")
+    assert_one_line_error(rc, err, "export", "--force")
+    assert sorted((tmp_path / "s01_description").rglob("*")) == before
