@@ -370,8 +370,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from ..export.mjcf import export_mjcf
-    from ..export.urdf import export_urdf
+    from ..export import mjcf, ros, urdf
     from ..hand.parameters import HandParameters
     from ..output import check_outputs, output_set
 
@@ -382,8 +381,7 @@ def cmd_export(args) -> int:
             raise HandModelError(f"{', '.join(given)} cannot be combined with --params (the "
                                  "parameters file says the hand)")  # fmt: skip
     fmt = args.format or ("mjcf" if str(args.output).endswith(".xml") else "urdf")
-    if fmt != "ros":  # a ROS package is a folder: its files are checked as it is written
-        check_outputs([args.output], force=args.force)
+    check_outputs([args.output / "package.xml" if fmt == "ros" else args.output], force=args.force)
     if args.params:
         params, _ = _load_params(Path(args.params))
     elif args.hand_length is not None and args.hand_breadth is not None:
@@ -397,13 +395,7 @@ def cmd_export(args) -> int:
         )
     else:
         raise HandModelError("give --params FILE, or --hand-length and --hand-breadth (metres)")
-    if fmt == "ros":
-        from ..export.ros import export_ros_package
-
-        export_ros_package(params, args.output, force=args.force, visuals=args.visuals)
-        print(args.output)
-        return 0
-    writer = export_mjcf if fmt == "mjcf" else export_urdf
+    writer = {"mjcf": mjcf.export_mjcf, "ros": ros.export_ros_package}.get(fmt, urdf.export_urdf)
     with output_set(args.force):
         writer(params, args.output, force=args.force, visuals=args.visuals)
     print(args.output)
@@ -637,21 +629,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("export", help="write a hand as URDF, MuJoCo MJCF or a ROS 2 package",
-                       description="Write a hand model: from a parameters file (--params) or "
-                       "scaled from hand length and breadth by the Buchholz "
-                       "regression.")  # fmt: skip
+                       description="Write a hand model, from a parameters file (--params) or "
+                       "scaled by the Buchholz regression, with its bone meshes beside it "
+                       "(<id>_meshes/; --visuals capsules: none).")  # fmt: skip
     p.add_argument("-o", "--output", required=True, type=Path)
     p.add_argument("--params", type=Path, help="a .params.json (or handmodel .urdf)")
     p.add_argument("--hand-length", type=float, help="metres, e.g. 0.19")
     p.add_argument("--hand-breadth", type=float, help="metres, e.g. 0.085")
     p.add_argument("--side", choices=("right", "left"))
     p.add_argument("--subject", help="subject id stored in the model (default: buchholz)")
-    p.add_argument("--format", choices=("urdf", "mjcf", "ros"),
-                   help="default: from the file suffix (.xml: mjcf); ros: -o is the package "
-                   "folder, e.g. s01_description/")  # fmt: skip
-    p.add_argument("--visuals", choices=("bones", "capsules"), default="bones",
-                   help="bones (default): anatomical bone meshes beside the file "
-                   "(<stem>_meshes/); capsules: primitives only")  # fmt: skip
+    p.add_argument("--format", choices=("urdf", "mjcf", "ros"), help="ros: -o is a folder")
+    p.add_argument("--visuals", choices=("bones", "capsules"), default="bones")
     p.add_argument("--force", action="store_true", help="overwrite the output")
     p.set_defaults(func=cmd_export)
 
