@@ -1,6 +1,7 @@
 """dex-retargeting drives the subject's own hand: keypoints in, the same keypoints back.
 
-Result: docs/results/retarget.md (and the README's retargeting section quotes it).
+Result: docs/results/retarget.md and retarget.json beside it (the README's retargeting section
+quotes the JSON's ``summary``).
 
 A retargeting library is a consumer of our URDF: it loads the subject's hand as its *target*
 robot and poses it so that chosen links follow 21 MediaPipe-order keypoints. Given the
@@ -16,6 +17,8 @@ it)::
     .venv/bin/pip install -e ".[retarget]"
     .venv/bin/python benchmarks/retarget.py [--seconds 2] [--out docs/results/retarget.md]
 
+(``--out X.md`` also writes ``X.json``.)
+
 The configuration used (stated in the result): ``type="position"``, every joint a target
 (the wrist's too), no low-pass filter (``low_pass_alpha=-1``: the filter lags the motion by
 design), no pull toward the previous frame (``normal_delta=0``) and a tight stopping rule on
@@ -25,6 +28,7 @@ nlopt's SLSQP (``ftol_abs=1e-14``); dex-retargeting's defaults are also measured
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import sys
@@ -182,7 +186,17 @@ def main() -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
+        half = len(rows) // 2
+        tuned, defaults = rows[:half], rows[half:]
+        summary = {
+            "tuned_median_mm": max(r["median_mm"] for r in tuned),
+            "tuned_max_mm": max(r["max_mm"] for r in tuned),
+            "defaults_median_mm": max(r["median_mm"] for r in defaults),
+        }
         args.out.write_text(text)
+        args.out.with_suffix(".json").write_text(
+            json.dumps({"summary": summary, "tuned": tuned, "defaults": defaults}, indent=1) + "\n"
+        )
     return 0
 
 

@@ -64,7 +64,15 @@ def test_a_drifted_figure_is_caught(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "name", ["summary.json", "bench_fit.json", "real.json", "coverage.json", "glove_coupling.json"]
+    "name",
+    [
+        "summary.json",
+        "bench_fit.json",
+        "real.json",
+        "coverage.json",
+        "glove_coupling.json",
+        "retarget.json",
+    ],
 )
 def test_tagged_files_are_written_by_a_benchmark(name):
     """Each results file the README cites is one a script of benchmarks/ says it writes."""
