@@ -53,3 +53,10 @@ DIGIT_JOINTS: dict[str, tuple[str, ...]] = {
 
 JOINT_NAMES: tuple[str, ...] = WRIST_JOINTS + tuple(j for d in DIGITS for j in DIGIT_JOINTS[d])
 """The 25 joint names of docs/method.md (this order is documentation; use Pinocchio's for q)."""
+
+
+PALM_COORDINATES: tuple[str, ...] = ("palm_rx", "palm_ry", "palm_rz", "palm_tx", "palm_ty",
+                                     "palm_tz")  # fmt: skip
+"""The palm's pose in the lab as the exported .osim's free joint and the .mot's columns: the
+palm frame's rotation as body-fixed X-Y-Z angles (R = Rx Ry Rz; radians, degrees in a .mot),
+then the palm origin (the wrist centre) in the lab (metres)."""

@@ -165,8 +165,17 @@ def test_mot_is_read_by_an_independent_parser(noisy, tmp_path):
     header = dict(line.split("=", 1) for line in lines[1:end] if "=" in line)
     assert header["inDegrees"] == "yes" and int(header["nRows"]) == len(post.q)
     table = pd.read_csv(path, sep="\t", skiprows=end + 1)
-    assert list(table.columns) == ["time", *post.joint_names]
+    from scipy.spatial.transform import Rotation
+
+    from handmodel.names import PALM_COORDINATES
+
+    assert list(table.columns) == ["time", *post.joint_names, *PALM_COORDINATES]
     assert int(header["nColumns"]) == table.shape[1]
+    # the palm pose in the lab: body-fixed X-Y-Z degrees, then the origin in metres
+    rot = Rotation.from_euler("XYZ", table[list(PALM_COORDINATES[:3])].to_numpy(), degrees=True)
+    np.testing.assert_allclose(rot.as_matrix(), post.palm_rotation, atol=1e-7)
+    np.testing.assert_allclose(table[list(PALM_COORDINATES[3:])].to_numpy(), post.palm_origin_m,
+                               atol=1e-8)  # fmt: skip
     np.testing.assert_allclose(table["time"], np.arange(len(post.q)) / sim.trial.rate_hz,
                                atol=1e-6)  # fmt: skip
     np.testing.assert_allclose(table[list(post.joint_names)].to_numpy(), np.degrees(post.q),

@@ -370,7 +370,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from ..export import mjcf, ros, urdf
+    from ..export import mjcf, osim, ros, urdf
     from ..hand.parameters import HandParameters
     from ..output import check_outputs, output_set
 
@@ -380,7 +380,7 @@ def cmd_export(args) -> int:
         if given:
             raise HandModelError(f"{', '.join(given)} cannot be combined with --params (the "
                                  "parameters file says the hand)")  # fmt: skip
-    fmt = args.format or ("mjcf" if str(args.output).endswith(".xml") else "urdf")
+    fmt = args.format or {".xml": "mjcf", ".osim": "osim"}.get(args.output.suffix.lower(), "urdf")
     check_outputs([args.output / "package.xml" if fmt == "ros" else args.output], force=args.force)
     if args.params:
         params, _ = _load_params(Path(args.params))
@@ -395,7 +395,8 @@ def cmd_export(args) -> int:
         )
     else:
         raise HandModelError("give --params FILE, or --hand-length and --hand-breadth (metres)")
-    writer = {"mjcf": mjcf.export_mjcf, "ros": ros.export_ros_package}.get(fmt, urdf.export_urdf)
+    writer = {"mjcf": mjcf.export_mjcf, "osim": osim.export_osim, "ros": ros.export_ros_package,
+              "urdf": urdf.export_urdf}[fmt]  # fmt: skip
     with output_set(args.force):
         writer(params, args.output, force=args.force, visuals=args.visuals)
     print(args.output)
@@ -628,7 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_trial_options(p)
     p.set_defaults(func=cmd_view)
 
-    p = sub.add_parser("export", help="write a hand as URDF, MuJoCo MJCF or a ROS 2 package",
+    p = sub.add_parser("export", help="write a hand as URDF, MJCF, OpenSim or a ROS 2 package",
                        description="Write a hand model, from a parameters file (--params) or "
                        "scaled by the Buchholz regression, with its bone meshes beside it "
                        "(<id>_meshes/; --visuals capsules: none).")  # fmt: skip
@@ -638,7 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand-breadth", type=float, help="metres, e.g. 0.085")
     p.add_argument("--side", choices=("right", "left"))
     p.add_argument("--subject", help="subject id stored in the model (default: buchholz)")
-    p.add_argument("--format", choices=("urdf", "mjcf", "ros"), help="ros: -o is a folder")
+    p.add_argument("--format", choices=("urdf", "mjcf", "osim", "ros"), help="ros: -o is a folder")
     p.add_argument("--visuals", choices=("bones", "capsules"), default="bones")
     p.add_argument("--force", action="store_true", help="overwrite the output")
     p.set_defaults(func=cmd_export)

@@ -202,3 +202,27 @@ def digit_fk(
     centres, frames, _ = digit_fk_axes(digit, p, q, side_sign)
     tip = centres[..., 2, :] + frames[..., 2, :, :] @ np.asarray(p.tip_in_distal_m, dtype=float)
     return np.concatenate([centres[..., :3, :], tip[..., None, :]], axis=-2), frames
+
+
+def body_fixed_xyz(R: np.ndarray) -> np.ndarray:
+    """Body-fixed X-Y-Z angles (..., 3) of rotations R = Rx(a) Ry(b) Rz(c) (..., 3, 3).
+
+    OpenSim's orientation of an offset frame and its free joint's rotations use this order.
+    """
+    R = np.asarray(R, dtype=float)
+    b = np.arcsin(np.clip(R[..., 0, 2], -1.0, 1.0))
+    a = np.arctan2(-R[..., 1, 2], R[..., 2, 2])
+    c = np.arctan2(-R[..., 0, 1], R[..., 0, 0])
+    return np.stack([a, b, c], axis=-1)
+
+
+def palm_coordinates(palm_rotation: np.ndarray, palm_origin_m: np.ndarray) -> np.ndarray:
+    """The palm pose in the lab (T, 6) as :data:`handmodel.names.PALM_COORDINATES` (radians,
+    metres), frame by frame, the angles unwrapped over time (no jump of 2 pi between frames).
+
+    Args:
+        palm_rotation: (T, 3, 3) the palm frame's axes in the lab.
+        palm_origin_m: (T, 3) the palm origin (wrist centre) in the lab.
+    """
+    angles = np.unwrap(body_fixed_xyz(palm_rotation), axis=0)
+    return np.column_stack([angles, np.asarray(palm_origin_m, dtype=float)])

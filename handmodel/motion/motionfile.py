@@ -1,7 +1,8 @@
 """An IK result as a file: OpenSim's .mot (drives the exported .osim), CSV or npz.
 
-Columns: time, the joint angles (rad), the palm pose (origin in m, rotation as a unit
-quaternion w x y z), the convergence flag and the per-marker residuals (m).
+CSV/npz columns: time, the joint angles (rad), the palm pose (origin in m, rotation as a unit
+quaternion w x y z), the convergence flag and the per-marker residuals (m). The .mot: time,
+the joint angles and the palm's free-joint coordinates (degrees, metres).
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import HandModelError
+from ..hand.kinematics import palm_coordinates
+from ..names import PALM_COORDINATES
 from ..output import check_writable, write_atomic
 
 OUTPUT_FORMATS = (".mot", ".csv", ".npz")
@@ -43,21 +46,25 @@ def _quaternions(R: np.ndarray) -> np.ndarray:
 
 
 def mot_text(posture, rate_hz: float, name: str = "handmodel_ik") -> str:
-    """OpenSim motion (.mot) text: a header ending ``endheader``, a ``time`` column and one
-    column per joint in degrees (OpenSim's coordinate convention), tab-separated."""
+    """OpenSim motion (.mot) text, the header OpenSim's ``Storage`` writes (the motion's
+    name, ``version=1``, ``nRows``, ``nColumns``, ``inDegrees=yes``, ``endheader``), then a
+    ``time`` column, one column per joint in degrees and the palm pose in the lab as the
+    exported .osim's free joint (:data:`handmodel.names.PALM_COORDINATES`: three angles in
+    degrees, the origin in metres), tab-separated: it drives that model in the lab frame."""
     T = posture.q.shape[0]
     t = np.arange(T) / rate_hz
-    deg = np.degrees(posture.q)
+    palm = palm_coordinates(posture.palm_rotation, posture.palm_origin_m)
+    values = np.column_stack([np.degrees(posture.q), np.degrees(palm[:, :3]), palm[:, 3:]])
     header = [
         name,
         "version=1",
         f"nRows={T}",
-        f"nColumns={deg.shape[1] + 1}",
+        f"nColumns={values.shape[1] + 1}",
         "inDegrees=yes",
         "endheader",
-        "\t".join(["time", *posture.joint_names]),
+        "\t".join(["time", *posture.joint_names, *PALM_COORDINATES]),
     ]
-    body = ["\t".join([f"{t[i]:.6f}", *(f"{v:.8f}" for v in deg[i])]) for i in range(T)]
+    body = ["\t".join([f"{t[i]:.6f}", *(f"{v:.8f}" for v in values[i])]) for i in range(T)]
     return "\n".join(header + body) + "\n"
 
 

@@ -162,13 +162,13 @@ def _fit_fields(
 
 
 def _format_rows(
-    trial: MarkerTrial, unit: str, first_frame: int, time_fmt: str, sep: str
+    trial: MarkerTrial, unit: str, first_frame: int, time_fmt: str, sep: str, gap: str = ""
 ) -> list[str]:
     values = trial.positions_m / UNIT_FACTORS[unit]
     fmt = f"{{:.{_DECIMALS[unit]}f}}"
     rows = []
     for i in range(trial.n_frames):
         fields = [str(i + first_frame), time_fmt.format(i / trial.rate_hz)]
-        fields += ["" if math.isnan(v) else fmt.format(v) for v in values[i].ravel()]
+        fields += [gap if math.isnan(v) else fmt.format(v) for v in values[i].ravel()]
         rows.append(sep.join(fields))
     return rows

@@ -149,7 +149,10 @@ def _header_count(text: str, key: str, path: Path, line_no: int) -> int:
 
 
 def write_trc(trial: MarkerTrial, path: str | Path, force: bool = False, units: str = "mm") -> Path:
-    """Write a trial as an OpenSim TRC file (gaps as empty fields), atomically.
+    """Write a trial as an OpenSim TRC file, atomically.
+
+    Gaps are written ``NaN``, which OpenSim reads (OpenSim 4.6 drops empty trailing fields and
+    then rejects the row); :func:`read_trc` reads both forms.
 
     Raises:
         OutputExistsError: ``path`` exists and ``force`` is false.
@@ -177,5 +180,5 @@ def write_trc(trial: MarkerTrial, path: str | Path, force: bool = False, units: 
         "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, trial.n_markers + 1)),
         "",
     ]
-    lines += _format_rows(trial, unit, 1, "{:.6f}", "\t")
+    lines += _format_rows(trial, unit, 1, "{:.6f}", "\t", gap="NaN")
     return write_atomic(path, "\n".join(lines) + "\n", force)
