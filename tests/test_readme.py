@@ -24,10 +24,14 @@ def snippets() -> dict[str, str]:
 
 
 def test_the_readme_has_the_loading_snippets():
-    assert {"pinocchio", "yourdfpy", "mujoco", "pybullet", "ros", "api"} <= set(snippets())
+    assert {"pinocchio", "yourdfpy", "mujoco", "pybullet", "ros", "api", "opensim"} <= set(
+        snippets()
+    )
 
 
-@pytest.mark.parametrize("name", ["pinocchio", "yourdfpy", "mujoco", "pybullet", "ros", "api"])
+@pytest.mark.parametrize(
+    "name", ["pinocchio", "yourdfpy", "mujoco", "pybullet", "ros", "api", "opensim"]
+)
 def test_readme_snippet_runs(name, demo_dir, tmp_path):
     code = snippets()[name]
     (tmp_path / "out").mkdir()
@@ -40,6 +44,9 @@ def test_readme_snippet_runs(name, demo_dir, tmp_path):
         _check_api_output(proc.stdout)
     elif name == "ros":
         assert "27 bone meshes from package:// URIs" in proc.stdout
+    elif name == "opensim":
+        assert "OpenSim IK frames: 16 columns: " in proc.stdout  # 0 to 0.25 s at 60 Hz
+        assert not (tmp_path / "opensim.log").exists()
     else:
         assert "index tip" in proc.stdout
     if name in ("pinocchio", "yourdfpy"):

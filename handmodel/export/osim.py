@@ -1,25 +1,26 @@
 """Exporting a hand as an OpenSim model (.osim), built through OpenSim's own API.
 
-The model is the URDF's kinematic tree (:func:`handmodel.template.render_urdf`, one owner of
+The model is the URDF's kinematic tree (:func:`handmodel.hand.template.render_urdf`, one owner of
 the geometry) written directly with the subject's geometry (no ``Model.scale``, which
 mis-scales joints with rotated offset frames, opensim-core #4319):
 
 * one body per URDF link with the URDF's mass, centre of mass and inertia; the palm hangs
-  from ground by a free joint whose six coordinates are :data:`PALM_COORDINATES` (body-fixed
-  X-Y-Z rotations, degrees in a .mot, then the palm origin in the lab, metres), the
+  from ground by a free joint whose six coordinates are
+  :data:`~handmodel.names.PALM_COORDINATES` (body-fixed X-Y-Z rotations, degrees in a .mot,
+  then the palm origin in the lab, metres), the
   forearm hangs from the palm through the wrist joints turned around (the same coordinates,
   values and geometry as the URDF's forearm -> palm chain, parent and child swapped);
 * one ``PinJoint`` per revolute joint, its coordinate named as the URDF joint, its range the
   URDF's limits (clamped), the joint frame the URDF's ``<origin>`` and ``<axis>`` (the
-  per-joint structure of :class:`~handmodel.parameters.DigitParameters` included);
-* the hand's own marker set (:mod:`handmodel.markermodel`): a rigid marker on its body; a
+  per-joint structure of :class:`~handmodel.hand.digit.DigitParameters` included);
+* the hand's own marker set (:mod:`handmodel.hand.markermodel`): a rigid marker on its body; a
   marker over a joint that follows a fraction of its bend on a massless body whose
   coordinates are tied to the hand's by ``CoordinateCouplerConstraint`` (exact, at every
   posture): a fixed fraction of the joint's angle (a ``LinearFunction``), or, where the skin
   model's bisector is not a fixed fraction of one joint's angle (the thumb's CMC and MCP
   markers, a tilted back of the hand), its closed form in the joint angles (an
   ``ExpressionBasedFunction`` of several coordinates). The model has no closed loop; OpenSim's
-  assembly and its IK solve the tied coordinates; :data:`PALM_COORDINATES` and the 25 joints
+  assembly and its IK solve the tied coordinates; the palm's six and the 25 joints
   are the model's independent ones.
 
 ``opensim`` (pip ``opensim``, extra ``handmodel[opensim]``) is imported only here, lazily.
@@ -43,11 +44,10 @@ from ..hand.kinematics import body_fixed_xyz, rpy_matrix, standard_axes
 from ..hand.markermodel import SEGMENT_LINKS, MarkerModel, MarkerPlacement, link_digit
 from ..hand.parameters import HandParameters
 from ..hand.template import render_urdf
-from ..names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, PALM_COORDINATES
+from ..names import DIGIT_JOINTS, DIGITS, PALM_COORDINATES
 from ..output import check_writable, write_atomic
 
-__all__ = ["assembled_state", "build_model", "export_osim", "independent_coordinates",
-           "osim_text"]  # fmt: skip
+__all__ = ["assembled_state", "build_model", "export_osim", "osim_text"]
 
 PALM_JOINT = "palm_free"
 _HELPER_MASS_KG = 1e-6  # the marker bodies: next to no mass (OpenSim refuses none at a leaf)
@@ -504,11 +504,6 @@ def build_model(params: HandParameters, meshes: dict | None = None):
         ModelError: a marker cannot be represented exactly.
     """
     return _Builder(params, meshes).build()
-
-
-def independent_coordinates(params: HandParameters) -> tuple[str, ...]:
-    """The model's independent coordinates: the palm's six and the 25 joints (URDF order)."""
-    return (*PALM_COORDINATES, *JOINT_NAMES)
 
 
 def assembled_state(model, values, state=None):
