@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from handmodel.export.osim import assembled_state, export_osim
-from handmodel.hand.markermodel import MarkerKinematics
+from handmodel.hand.markermodel import SEGMENT_LINKS, MarkerKinematics
 from handmodel.hand.model import HandModel
 from handmodel.motion.ik import IKOptions, solve
 from handmodel.motion.motionfile import write_ik
@@ -276,3 +276,44 @@ def test_opensim_ik_agrees_with_handmodel_ik(simulator, side, tmp_path):
     rms_theirs = erows[:, enames.index("marker_error_RMS")]
     rms_ours = np.sqrt(np.mean(post.residuals_m**2, axis=1))  # every marker present
     assert np.all(np.abs(rms_theirs - rms_ours) <= 1e-4)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_osim_carries_every_bone_where_the_urdf_puts_it(side, tmp_path):
+    """Every bone mesh of the subject (export.bones) is on its body in the .osim, by relative
+    path into the meshes written beside it (the side's own meshes: a left hand's mirrored),
+    and at a random posture OpenSim places each file's vertices (its scale factors, its frame)
+    where the bone's placement on Pinocchio's link frames puts them, to 1e-6 m."""
+    trimesh = pytest.importorskip("trimesh")
+    from handmodel.export.bones import bone_visuals
+
+    _, params = _hand("ours", side)
+    path = export_osim(params, tmp_path / "S01.osim")
+    folder = tmp_path / "S01_meshes"
+    model = osim.Model(str(path))
+    model.initSystem()
+    hand = HandModel.from_parameters(params)
+    q = hand.random_configuration(np.random.default_rng(5))
+    angles, origin = np.array([0.4, -0.3, 1.2]), np.array([0.1, 0.2, 0.9])
+    values = dict(zip(PALM_COORDINATES, [*angles, *origin]))
+    values.update({n: q[hand.q_index(n)] for n in hand.joint_names})
+    state = assembled_state(model, values)
+    R = Rotation.from_euler("XYZ", angles).as_matrix()
+    visuals = bone_visuals(params)
+    assert len(visuals) == 27
+    links = set()
+    for v in visuals:
+        frame = osim.PhysicalOffsetFrame.safeDownCast(
+            model.getComponent(f"/bodyset/{v.link}/{v.name}_bone")
+        )
+        mesh = osim.Mesh.safeDownCast(frame.get_attached_geometry(0))
+        assert mesh.get_mesh_file() == f"S01_meshes/{v.mesh}"
+        vertices = np.asarray(trimesh.load_mesh(str(folder / v.mesh), process=False).vertices)
+        Rf, pf = _placement(frame, state)
+        got = (vertices * _vec(mesh.get_scale_factors())) @ Rf.T + pf
+        T = hand.frame_in_palm(q, v.link) @ v.transform_in_link()  # the URDF's placement
+        want = (vertices @ T[:3, :3].T + T[:3, 3]) @ R.T + origin
+        assert np.abs(got - want).max() < 1e-6, v.name
+        links.add(v.link)
+    assert links >= {"palm", *(lk for d in DIGITS for lk in SEGMENT_LINKS[d])}
+    assert (folder / "NOTICE").is_file()

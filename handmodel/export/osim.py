@@ -13,6 +13,8 @@ mis-scales joints with rotated offset frames, opensim-core #4319):
 * one ``PinJoint`` per revolute joint, its coordinate named as the URDF joint, its range the
   URDF's limits (clamped), the joint frame the URDF's ``<origin>`` and ``<axis>`` (the
   per-joint structure of :class:`~handmodel.hand.digit.DigitParameters` included);
+* the subject's bone meshes (:mod:`handmodel.export.bones`), each on a frame of its body
+  with its scale factors, by relative path into the folder written beside the file;
 * the hand's own marker set (:mod:`handmodel.hand.markermodel`): a rigid marker on its body; a
   marker over a joint that follows a fraction of its bend on a massless body whose
   coordinates are tied to the hand's by ``CoordinateCouplerConstraint`` (exact, at every
@@ -45,7 +47,9 @@ from ..hand.markermodel import SEGMENT_LINKS, MarkerModel, MarkerPlacement, link
 from ..hand.parameters import HandParameters
 from ..hand.template import render_urdf
 from ..names import DIGIT_JOINTS, DIGITS, PALM_COORDINATES
-from ..output import check_writable, write_atomic
+from ..output import check_writable, output_set, write_atomic
+from .bones import bone_mesh_files, bone_visuals, mesh_folder_of, write_bone_meshes
+from .urdf import VISUALS
 
 __all__ = ["assembled_state", "build_model", "export_osim", "osim_text"]
 
@@ -148,7 +152,7 @@ def _parse_urdf(text: str) -> tuple[dict[str, _Link], dict[str, _Joint]]:
 
 # ----------------------------------------------------------------------------- the builder
 class _Builder:
-    def __init__(self, params: HandParameters, meshes: dict | None):
+    def __init__(self, params: HandParameters, mesh_dir: str | None):
         self.osim = osim = _opensim()
         self.params = params
         self.links, self.joints = _parse_urdf(render_urdf(params))
@@ -157,7 +161,7 @@ class _Builder:
                                                   for c in params.subject))  # fmt: skip
         self.bodies: dict[str, object] = {"ground": self.model.getGround()}
         self.defaults: dict[str, float] = {}
-        self.meshes = meshes or {}
+        self.mesh_dir = mesh_dir
 
     # -- primitives
     def _vec(self, v):
@@ -247,11 +251,19 @@ class _Builder:
             self.pin(j.name, j.name, j.parent, j.child, j.xyz, rpy_matrix(j.rpy), j.axis,
                      limits=j.limits, clamped=True)  # fmt: skip
         self._markers()
-        for link_name, geometry in self.meshes.items():
-            for mesh in geometry:
-                self.bodies[link_name].attachGeometry(mesh)
         self.model.finalizeConnections()
-        self.model.initSystem()
+        self.model.initSystem()  # checks the model (before the meshes: they are not written yet)
+        if self.mesh_dir is not None:
+            # OpenSim looks for each mesh as it is attached and connected; the meshes are
+            # written beside the output later, so a copy beside a stand-in file answers it now
+            with tempfile.TemporaryDirectory() as tmp:
+                folder = Path(tmp) / self.mesh_dir
+                folder.mkdir()
+                for name, raw in bone_mesh_files(self.params).items():
+                    (folder / name).write_bytes(raw)
+                self.model.setInputFileName(str(Path(tmp) / "model.osim"))
+                self._bones()
+                self.model.finalizeConnections()
         return self.model
 
     def _digit_joints_in_order(self) -> list[_Joint]:
@@ -265,6 +277,21 @@ class _Builder:
                 out.append(j)
                 frontier.append(j.child)
         return out
+
+    def _bones(self) -> None:
+        """Each bone mesh (:mod:`handmodel.export.bones`) on a frame of its body, with its
+        scale factors: the pose and scale the URDF's ``<visual>`` gives it."""
+        osim = self.osim
+        for v in bone_visuals(self.params):
+            frame = osim.PhysicalOffsetFrame()
+            frame.setName(f"{v.name}_bone")
+            frame.setParentFrame(self.bodies[v.link])
+            frame.set_translation(self._vec(v.xyz_in_link_m))
+            frame.set_orientation(self._vec(body_fixed_xyz(np.asarray(v.rotation_in_link))))
+            self.bodies[v.link].addComponent(frame)
+            mesh = osim.Mesh(f"{self.mesh_dir}/{v.mesh}")
+            mesh.set_scale_factors(self._vec(v.scale))
+            frame.attachGeometry(mesh)
 
     # -- markers
     def _markers(self) -> None:
@@ -492,18 +519,19 @@ def _gamma_expression(chain, back) -> str:
     return _atan2(str(bx), str(bz))
 
 
-def build_model(params: HandParameters, meshes: dict | None = None):
+def build_model(params: HandParameters, mesh_dir: str | None = None):
     """The hand as an ``opensim.Model`` (initialised).
 
     Args:
         params: the hand.
-        meshes: optional per link a list of ``opensim.Geometry`` to attach.
+        mesh_dir: the folder of its bone meshes relative to the model file (each bone a
+            ``Mesh`` on a frame of its body); None: no geometry.
 
     Raises:
         DependencyError: opensim is not installed.
         ModelError: a marker cannot be represented exactly.
     """
-    return _Builder(params, meshes).build()
+    return _Builder(params, mesh_dir).build()
 
 
 def assembled_state(model, values, state=None):
@@ -534,9 +562,10 @@ def assembled_state(model, values, state=None):
     return s
 
 
-def osim_text(params: HandParameters) -> str:
-    """The .osim XML text of a hand (OpenSim's own serialisation)."""
-    model = build_model(params)
+def osim_text(params: HandParameters, mesh_dir: str | None = None) -> str:
+    """The .osim XML text of a hand (OpenSim's own serialisation); ``mesh_dir``: the bone
+    meshes' folder relative to the file (None: no geometry)."""
+    model = build_model(params, mesh_dir)
     fd, tmp = tempfile.mkstemp(suffix=".osim")
     os.close(fd)
     try:
@@ -546,12 +575,29 @@ def osim_text(params: HandParameters) -> str:
         os.unlink(tmp)
 
 
-def export_osim(params: HandParameters, path: str | Path, force: bool = False) -> Path:
-    """Write a hand as an OpenSim model file, atomically.
+def export_osim(
+    params: HandParameters, path: str | Path, force: bool = False, visuals: str = "bones"
+) -> Path:
+    """Write a hand as an OpenSim model file, atomically, with its bone meshes beside it.
+
+    With bones the meshes go to :func:`~handmodel.export.bones.mesh_folder_of` of the same
+    stem (``S01.osim``: ``S01_meshes/``, shared with ``S01.urdf``) with their credits, and each
+    body carries its bones as ``Mesh`` geometry by relative path (OpenSim resolves it against
+    the model's folder). ``visuals="capsules"``: no geometry (OpenSim draws none then).
 
     Raises:
-        OutputExistsError: ``path`` exists and ``force`` is false.
+        OutputExistsError: ``path`` or a mesh exists and ``force`` is false.
         DependencyError: opensim is not installed.
     """
+    if visuals not in VISUALS:
+        raise ModelError(f"visuals must be one of {', '.join(VISUALS)}, got {visuals!r}")
+    path = Path(path)
     check_writable(path, force)
-    return write_atomic(path, osim_text(params), force=force)
+    if visuals == "capsules":
+        return write_atomic(path, osim_text(params), force=force)
+    meshes = mesh_folder_of(path.with_suffix(".urdf"))
+    text = osim_text(params, meshes.name)
+    with output_set(force):
+        write_bone_meshes(params, meshes, force=force)
+        write_atomic(path, text, force=force)
+    return path
