@@ -46,6 +46,7 @@ def test_readme_snippet_runs(name, demo_dir, tmp_path):
         assert "27 bone meshes from package:// URIs" in proc.stdout
     elif name == "opensim":
         assert "OpenSim IK frames: 16 columns: " in proc.stdout  # 0 to 0.25 s at 60 Hz
+        assert "bone meshes: 27" in proc.stdout
         assert not (tmp_path / "opensim.log").exists()
     else:
         assert "index tip" in proc.stdout
