@@ -246,6 +246,12 @@ def write_markdown(results: dict, path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- main
+def speedups(main_runs: dict) -> dict:
+    """Throughput of the pool and of Dask against the serial run (the README's figures)."""
+    serial = main_runs["serial"]["subjects"] / main_runs["serial"]["wall_s"]
+    return {m: main_runs[m]["subjects"] / main_runs[m]["wall_s"] / serial for m in ("pool", "dask")}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=40)
@@ -257,7 +263,9 @@ def main(argv=None) -> int:
     ap.add_argument("--md", type=Path, default=ROOT / "docs" / "results" / "batch.md")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="a smoke run: 4 subjects, 2 s")
-    ap.add_argument("--from-json", type=Path, help="only write --md from an earlier JSON")
+    ap.add_argument(
+        "--from-json", type=Path, help="only rewrite --md and its JSON from an earlier JSON"
+    )
     ap.add_argument("--run", help=argparse.SUPPRESS)  # internal: one configuration
     args = ap.parse_args(argv)
     if args.run:
@@ -266,7 +274,9 @@ def main(argv=None) -> int:
     if args.from_json:
         results = json.loads(args.from_json.read_text())
         results["scheduler_note"] = scheduler_note()
+        results["speedup"] = speedups(results["main"])
         write_markdown(results, args.md)
+        args.md.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
         print(args.md.read_text())
         return 0
     if args.quick:
@@ -306,6 +316,7 @@ def main(argv=None) -> int:
     results["by_count"].append(results["main"]["pool"])
     results["seconds"] = time.perf_counter() - t_start
     results["scheduler_note"] = scheduler_note()
+    results["speedup"] = speedups(results["main"])
     write_markdown(results, args.md)
     args.md.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
     print(args.md.read_text())

@@ -1,6 +1,8 @@
 """Benchmark of the IK: frames per second for a whole hand (palm pose + 25 joint angles).
 
-Result: the speed section of docs/results/ik.md and the README's inverse kinematics row (printed).
+Result: docs/results/ik_speed.json (the README's inverse kinematics row; its history in the
+speed section of docs/results/ik.md), and printed. ``--from-md docs/results/ik.md`` writes the
+JSON from the last run recorded there instead (run once when the JSON was introduced).
 
 Simulates one subject's ball grasp with the default artefacts (noise, skin sliding, gaps),
 fits nothing (the IK runs with the Buchholz hand scaled to the subject, i.e. a hand whose
@@ -12,9 +14,12 @@ where the CPU time goes (cProfile on CPU time, one more run).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
+import re
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -22,14 +27,42 @@ from handmodel.hand.parameters import HandParameters
 from handmodel.motion.ik import solve
 from handmodel.simulate import synth
 
+RESULT = Path(__file__).resolve().parents[1] / "docs" / "results" / "ik_speed.json"
+RUN_LINE = re.compile(
+    r"CPU time ([\d.]+) s -> ([\d,]+) frames/s; wall ([\d.]+) s -> +([\d,]+) frames/s"
+)
 
-def main() -> None:
+
+def record_from_markdown(text: str) -> dict:
+    """The last run of a markdown's ``## Speed`` section (``CPU time 1.002 s -> ...``)."""
+    text = text.split("## Speed", 1)[1].split("\n## ", 1)[0]
+    cpu_s, cpu_fps, wall_s, wall_fps = RUN_LINE.findall(text)[-1]
+    load = re.findall(r"load average ([\d.]+) before and after", text)
+    return {
+        "source": "docs/results/ik.md (--from-md)",
+        "frames": 3600,
+        "cpu_seconds": float(cpu_s),
+        "wall_seconds": float(wall_s),
+        "frames_per_s_cpu": int(cpu_fps.replace(",", "")),
+        "frames_per_s_wall": int(wall_fps.replace(",", "")),
+        "load_average_before": float(load[-1]) if load else None,
+    }
+
+
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="trial length (s) at 60 Hz")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="also profile one run (CPU time)")
-    args = ap.parse_args()
+    ap.add_argument("--json", type=Path, default=RESULT, help="where the result goes")
+    ap.add_argument("--from-md", type=Path, help="only write --json from a markdown's last run")
+    args = ap.parse_args(argv)
+    if args.from_md:
+        record = record_from_markdown(args.from_md.read_text(encoding="utf-8"))
+        args.json.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+        print(f"{args.json}: {record}")
+        return
     spec = synth.GraspSpec(duration_s=args.seconds, cycles=max(1, round(args.seconds / 3)))
     sim = synth.simulate_cohort(1, args.seed, "right", spec)[0]
     hand = HandParameters.from_buchholz(sim.truth.hand_length_m, sim.truth.hand_breadth_m)
@@ -53,6 +86,22 @@ def main() -> None:
     )
     print(f"converged: {post.converged.mean() * 100:.1f} % of frames; "
           f"median marker residual {np.nanmedian(post.residuals_m) * 1e3:.2f} mm")  # fmt: skip
+    record = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, numpy {np.__version__}",
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "frames": n,
+        "repeat": args.repeat,
+        "cpu_seconds": round(min(cpu), 3),
+        "wall_seconds": round(best, 3),
+        "frames_per_s_cpu": round(n / min(cpu)),
+        "frames_per_s_wall": round(n / best),
+        "load_average_before": round(load_before[0], 2),
+        "load_average_after": round(os.getloadavg()[0], 2),
+        "converged_fraction": float(post.converged.mean()),
+        "median_residual_mm": float(np.nanmedian(post.residuals_m) * 1e3),
+    }
+    args.json.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     if args.profile:
         import cProfile
         import pstats

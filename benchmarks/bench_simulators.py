@@ -1,9 +1,11 @@
 #!/usr/bin/env python
 """Cross-simulator benchmark: the fit on our simulator and on the anatomical MyoHand one.
 
-Result: docs/results/simulators.md (the README's per-simulator table).
+Result: docs/results/simulators.md and, beside it, simulators.json (the README's
+per-simulator table; tests/test_readme_figures.py checks the README against the JSON).
 
 Usage: python benchmarks/bench_simulators.py [--subjects 5] [--seed 0] [--markdown PATH]
+       python benchmarks/bench_simulators.py --from-md   # the JSON again from the md's table
 
 Rows: simulator (ours, MyoHand) x motion (grasp, grasp + calibration) x artefacts (none,
 default, default + a skin wobble that neither simulator models). Columns: phalanx length RMS
@@ -21,6 +23,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -86,23 +89,72 @@ def run_row(sim_module, skin, add_wobble: bool, with_cal: bool, n: int, seed: in
     }
 
 
+def row_key(sim_name: str, motion: str, art: str) -> str:
+    """The JSON key of a row: ``ours_grasp+calibration_default`` (no dots or spaces)."""
+    return "_".join(x.replace(" ", "") for x in (sim_name, motion, art))
+
+
+def row_record(r: dict) -> dict:
+    """A row of run_row as plain JSON, the figures the md shows (mm, s)."""
+    return {
+        "rmse_mm": dict(r["rmse"]),
+        "bias_mm": dict(zip(("proximal", "middle", "distal"), map(float, r["bias"]))),
+        "fingertip_mm": dict(r["tips"]),
+        "tip_left_out_mm": dict(r["strict"]),
+        "fit_seconds": float(r["seconds"]),
+    }
+
+
+def rows_from_markdown(text: str) -> dict:
+    """The rows of a simulators.md table, as run_row records (the md's own rounding)."""
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 10 or cells[0] not in SIMULATORS:
+            continue
+        sim_name, motion, art, refined, esm, buch, bias, tips, strict, secs = cells
+        three = lambda cell: [float(v) for v in cell.split(" / ")]  # noqa: E731
+        rows[row_key(sim_name, motion, art)] = row_record(
+            {
+                "rmse": {"refined": float(refined), "esm": float(esm), "buchholz": float(buch)},
+                "bias": three(bias),
+                "tips": dict(zip(("model", "baseline", "oracle"), three(tips))),
+                "strict": dict(zip(("model", "baseline", "oracle"), three(strict))),
+                "seconds": float(secs),
+            }
+        )
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--markdown", type=Path, default=Path("docs/results/simulators.md"))
+    ap.add_argument(
+        "--from-md", action="store_true", help="only write the JSON from --markdown's table"
+    )
     args = ap.parse_args(argv)
+    json_path = args.markdown.with_suffix(".json")
+    if args.from_md:
+        rows = rows_from_markdown(args.markdown.read_text(encoding="utf-8"))
+        record = {"source": f"{args.markdown.name} (--from-md)", "rows": rows}
+        json_path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+        print(f"{json_path}: {len(rows)} rows")
+        return 0
     lines = [
         "| simulator | motion | artefacts | refined | ESM | Buchholz | bias prox / mid / dist "
         "(refined) | fingertip fitted / SANTOS / oracle | tip left out: fitted / SANTOS / "
         "oracle | fit s |",
         "|---|---|---|---:|---:|---:|---|---|---|---:|",
     ]
+    rows = {}
     t_start = time.time()
     for sim_name, module in SIMULATORS.items():
         for motion, with_cal in (("grasp", False), ("grasp + calibration", True)):
             for art, (skin, add_wobble) in ARTEFACTS.items():
                 r = run_row(module, skin, add_wobble, with_cal, args.subjects, args.seed)
+                rows[row_key(sim_name, motion, art)] = row_record(r)
                 bias = " / ".join(f"{v:+.2f}" for v in r["bias"])
                 tips = " / ".join(f"{r['tips'][k]:.2f}" for k in ("model", "baseline", "oracle"))
                 out = " / ".join(f"{r['strict'][k]:.2f}" for k in ("model", "baseline", "oracle"))
@@ -135,6 +187,8 @@ def main(argv=None) -> int:
     )
     args.markdown.parent.mkdir(parents=True, exist_ok=True)
     args.markdown.write_text(text)
+    record = {"subjects": args.subjects, "seed": args.seed, "load_average": load, "rows": rows}
+    json_path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     print(text)
     return 0
 
