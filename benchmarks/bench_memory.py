@@ -14,13 +14,17 @@ it covers the whole process, Python and its imports included; the import baselin
 that only imports the package) is reported too. The result goes to ``docs/results/memory.md``
 (``--out``). Deterministic: the trial comes from ``handmodel synth`` with a seed.
 
-Usage: ``python benchmarks/bench_memory.py [--frames 200000] [--out docs/results/memory.md]``
+Usage: ``python benchmarks/bench_memory.py [--frames 200000] [--out docs/results/memory.md]``;
+``memory.json`` beside ``--out`` holds the table's figures (the README's peak memory row),
+``--from-md`` writes that JSON from ``--out``'s table alone (run once when it was introduced).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -182,6 +186,36 @@ def budget_accuracy(
     return lines
 
 
+def step_key(name: str) -> str:
+    """The JSON key of a row: ``baseline``, ``load_trial``, ``fit`` or ``evaluate``."""
+    if name.startswith("import"):
+        return "baseline"
+    return name.replace("handmodel ", "").split(" (")[0]
+
+
+def record(frames: int, rows) -> dict:
+    """The table as JSON: per step its peak RSS (MB), wall and CPU time (s) and exit status."""
+    return {
+        "frames": frames,
+        "limit_mb": LIMIT_MB,
+        "steps": {
+            step_key(name): {"peak_rss_mb": mb, "wall_s": dt, "cpu_s": cpu, "exit": rc}
+            for name, mb, dt, cpu, rc, *_ in rows
+        },
+    }
+
+
+def rows_from_markdown(text: str) -> tuple[int, list]:
+    """The frames and table rows of a memory.md (its own rounding)."""
+    frames = int(re.search(r"--frames (\d+)", text).group(1))
+    rows = []
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 6 and cells[4].isdigit():
+            rows.append((cells[0], *map(float, cells[1:4]), int(cells[4]), ""))
+    return frames, rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200_000)
@@ -198,7 +232,15 @@ def main(argv: list[str] | None = None) -> int:
         help="only measure what the fit's frame budget costs in accuracy (60 s trials, "
         "every frame vs one in 10) and print a Markdown table",
     )  # fmt: skip
+    ap.add_argument("--from-md", action="store_true", help="only write the JSON from --out's table")
     args = ap.parse_args(argv)
+    json_path = args.out.with_suffix(".json")
+    if args.from_md:
+        frames, rows = rows_from_markdown(args.out.read_text(encoding="utf-8"))
+        data = {"source": f"{args.out.name} (--from-md)", **record(frames, rows)}
+        json_path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {json_path}")
+        return 0
     if args.budget_accuracy:
         print("\n".join(budget_accuracy()))
         return 0
@@ -325,7 +367,9 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", *NOTES, ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))
-    print(f"wrote {args.out}")
+    data = {"load_average_start": load0, **record(args.frames, rows)}
+    json_path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.out} and {json_path}")
     return 0
 
 
