@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Summarize a mutmut run (``make mutation``) into docs/results/mutation.md.
 
-Writes: docs/results/mutation.md (``make mutation``).
+Writes: docs/results/mutation.md (``make mutation``) and mutation.json beside it (the table's
+counts and scores: the README's mutation row); ``--from-md`` writes the JSON from ``--out``'s
+table alone (run once when it was introduced).
 
 Usage: python benchmarks/mutation_report.py [--out docs/results/mutation.md] MODULE [MODULE ...]
        python benchmarks/mutation_report.py --sample N --seed S --names MODULE [MODULE ...]
@@ -246,15 +248,53 @@ def _score(killed: int, denom: int) -> str:
     return f"{100 * killed / denom:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})"
 
 
+COUNTS = ("n", "sampled", "checked", "killed", "survived", "equivalent", "other")
+
+
+def score_record(counts: dict) -> dict:
+    """A table row as JSON: the counts, the score and its 95 % Wilson interval (fractions)."""
+    denom = counts["checked"] - counts["equivalent"]
+    rec = dict(counts)
+    if denom:
+        lo, hi = wilson(counts["killed"], denom)
+        rec.update(score=counts["killed"] / denom, ci95_low=lo, ci95_high=hi)
+    return rec
+
+
+def records_from_markdown(text: str) -> dict:
+    """The module rows and the total of a mutation.md table, as score_record gives them."""
+    modules, total = {}, None
+    for line in text.splitlines():
+        cells = [c.strip().strip("*") for c in line.strip().strip("|").split("|")]
+        if len(cells) != 9 or not all(c.isdigit() for c in cells[1:8]):
+            continue
+        rec = score_record(dict(zip(COUNTS, map(int, cells[1:8]))))
+        if cells[0] == "total":
+            total = rec
+        else:
+            modules[cells[0]] = rec
+    return {"modules": modules, "total": total}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("modules", nargs="+")
+    ap.add_argument("modules", nargs="*")
     ap.add_argument("--out", type=Path, default=ROOT / "docs/results/mutation.md")
     ap.add_argument("--sample", type=int, default=0, help="mutants sampled per module (0: all)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
     ap.add_argument("--names", action="store_true", help="generate, print the sample, exit")
     ap.add_argument("--commit", help="the commit the mutants were made from (default: HEAD)")
+    ap.add_argument("--from-md", action="store_true", help="only write the JSON from --out")
     args = ap.parse_args()
+    json_path = args.out.with_suffix(".json")
+    if not args.modules and not args.from_md:
+        ap.error("name the modules mutated (or --from-md)")
+    if args.from_md:
+        data = {"source": f"{args.out.name} (--from-md)"}
+        data |= records_from_markdown(args.out.read_text(encoding="utf-8"))
+        json_path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {json_path}")
+        return 0
     if args.names:
         _generate()
         for module in args.modules:
@@ -265,7 +305,7 @@ def main() -> int:
     commit = args.commit or subprocess.run(head, cwd=ROOT, capture_output=True, text=True).stdout
     commit = commit.strip()
     version = subprocess.run([str(MUTMUT), "--version"], capture_output=True, text=True).stdout
-    rows, survivors = [], []
+    rows, survivors, records = [], [], {}
     totals = dict.fromkeys(
         ("n", "sampled", "checked", "killed", "survived", "equivalent", "other"), 0
     )
@@ -289,10 +329,9 @@ def main() -> int:
             f"| {module} | {n_all} | {len(codes)} | {len(checked)} | {killed} | {len(surv)} "
             f"| {len(equivalent)} | {other} | {score} |"
         )
-        for key, value in zip(
-            ("n", "sampled", "checked", "killed", "survived", "equivalent", "other"),
-            (n_all, len(codes), len(checked), killed, len(surv), len(equivalent), other),
-        ):
+        counts = (n_all, len(codes), len(checked), killed, len(surv), len(equivalent), other)
+        records[module] = score_record(dict(zip(COUNTS, counts)))
+        for key, value in zip(COUNTS, counts):
             totals[key] += value
         survivors += [(module, k) for k in surv]
     denom = totals["checked"] - totals["equivalent"]
@@ -343,7 +382,10 @@ def main() -> int:
         notes = args.out.read_text(encoding="utf-8").split(NOTES, 1)[1]
     text += ["", NOTES + notes.rstrip("\n")]
     args.out.write_text("\n".join(text) + "\n", encoding="utf-8")
-    print(f"wrote {args.out}: score {score} over {denom} mutants")
+    data = {"commit": commit, "sample": args.sample, "seed": args.seed, "modules": records}
+    data["total"] = score_record(totals)
+    json_path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.out} and {json_path}: score {score} over {denom} mutants")
     return 0
 
 

@@ -18,7 +18,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 RESULTS = ROOT / "docs" / "results"
-TAG = re.compile(r"(-?\d[\d,]*(?:\.\d+)?)\s*<!-- fig ([\w./-]+)\|([^|>]+?)(?:\|x(\d+))? -->")
+# a minus is a sign unless it joins a range (``86.6-92.8``: after a digit or a tag)
+TAG = re.compile(
+    r"((?:(?<![\w>])-)?\d[\d,]*(?:\.\d+)?)\s*<!-- fig ([\w./-]+)\|([^|>]+?)(?:\|x(\d+))? -->"
+)
 
 
 def tags(text: str) -> list[tuple[str, str, str, float]]:
