@@ -4,6 +4,9 @@
 Result: docs/results/c3d.md (the README's C3D row).
 
 Usage: python benchmarks/c3d_conformance.py DIR [--markdown docs/results/c3d.md]
+       python benchmarks/c3d_conformance.py --from-md   # c3d.json from the md's counts alone
+
+c3d.json beside the markdown holds the counts (the README's C3D row).
 
 Per file (duplicates by content counted once): the vendor (``MANUFACTURER``), byte order,
 storage, points, frames, rate and units, what ezc3d makes of it (read in the isolated worker)
@@ -17,9 +20,11 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import math
 import os
 import platform
+import re
 import statistics
 import sys
 import time
@@ -106,11 +111,35 @@ def survey(path: Path) -> dict:
     return row
 
 
+COUNTS_MD = re.compile(
+    r"on (?P<files>\d+) distinct C3D files \((?P<files_with_duplicates>\d+) with duplicates\)"
+    r".*?ezc3d reads \*\*(?P<ezc3d_reads>\d+)\*\*"
+    r".*?`load_trial` reads \*\*(?P<load_trial_reads>\d+)\*\*"
+    r".*?refuses\s+\*\*(?P<refused>\d+)\*\*",
+    re.S,
+)
+
+
+def counts_from_markdown(text: str) -> dict:
+    """The counts a c3d.md states (files, ezc3d_reads, load_trial_reads, refused)."""
+    return {k: int(v) for k, v in COUNTS_MD.search(text).groupdict().items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", type=Path)
+    parser.add_argument("folder", type=Path, nargs="?")
     parser.add_argument("--markdown", type=Path, default=Path("docs/results/c3d.md"))
+    parser.add_argument("--from-md", action="store_true", help="only write the JSON from the md")
     args = parser.parse_args(argv)
+    json_path = args.markdown.with_suffix(".json")
+    if args.from_md:
+        data = {"source": f"{args.markdown.name} (--from-md)"}
+        data |= counts_from_markdown(args.markdown.read_text(encoding="utf-8"))
+        json_path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {json_path}", file=sys.stderr)
+        return 0
+    if args.folder is None:
+        parser.error("name the folder of C3D files (or --from-md)")
     files = sorted(p for p in args.folder.rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
     seen: dict[str, list[Path]] = {}
     for path in files:
@@ -192,6 +221,17 @@ def main(argv: list[str] | None = None) -> int:
         lines.append("| " + " | ".join(cells) + " |")
     args.markdown.parent.mkdir(parents=True, exist_ok=True)
     args.markdown.write_text("\n".join(lines) + "\n")
+    data = {
+        "files": len(unique),
+        "files_with_duplicates": len(files),
+        "ezc3d_reads": n_ezc3d,
+        "load_trial_reads": len(read_both),
+        "refused": len(refused),
+        "worker_overhead_ms_median": statistics.median(overheads) if overheads else None,
+        "worker_start_ms": None if math.isnan(start_ms) else start_ms,
+        "load_average": [load_before, load_after],
+    }
+    json_path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.markdown}: ezc3d {n_ezc3d}, load_trial {len(read_both)}", file=sys.stderr)
     return 0
 

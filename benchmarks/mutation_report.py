@@ -3,7 +3,8 @@
 
 Writes: docs/results/mutation.md (``make mutation``) and mutation.json beside it (the table's
 counts and scores: the README's mutation row); ``--from-md`` writes the JSON from ``--out``'s
-table alone (run once when it was introduced).
+table alone (run once when it was introduced). Another sample goes to its own pair of files,
+e.g. ``--out docs/results/mutation_seed5.md`` (and mutation_seed5.json).
 
 Usage: python benchmarks/mutation_report.py [--out docs/results/mutation.md] MODULE [MODULE ...]
        python benchmarks/mutation_report.py --sample N --seed S --names MODULE [MODULE ...]

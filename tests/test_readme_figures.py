@@ -13,8 +13,6 @@ import json
 import re
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 RESULTS = ROOT / "docs" / "results"
@@ -53,7 +51,7 @@ def check(text: str, results: Path = RESULTS) -> list[str]:
 def test_readme_figures_equal_their_results_files():
     text = README.read_text(encoding="utf-8")
     found = tags(text)
-    assert len(found) >= 12, found  # the Table 2 row, the fit times, the real-data figures
+    assert len(found) >= 80, len(found)  # every figure of the results tables, tagged
     assert check(text) == []
 
 
@@ -64,20 +62,26 @@ def test_a_drifted_figure_is_caught(tmp_path):
     assert check("1.39<!-- fig r.json|a.b[1] -->", tmp_path) == ["1.39 != r.json a.b[1] = 1.3849"]
     assert check("95<!-- fig r.json|c -->", tmp_path) == ["95 != r.json c = 0.95"]
     assert len(check("1<!-- fig gone.json|a -->", tmp_path)) == 1
+    # a range: its second figure is not negative; a figure after a space may be
+    (tmp_path / "s.json").write_text(json.dumps({"lo": 0.866, "hi": 0.928, "d": -0.65}))
+    both = (
+        "86.6<!-- fig s.json|lo|x100 -->-92.8<!-- fig s.json|hi|x100 --> and "
+        "-0.65<!-- fig s.json|d -->"
+    )
+    assert [t[0] for t in tags(both)] == ["86.6", "92.8", "-0.65"]
+    assert check(both, tmp_path) == []
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "summary.json",
-        "bench_fit.json",
-        "real.json",
-        "coverage.json",
-        "glove_coupling.json",
-        "retarget.json",
-    ],
-)
-def test_tagged_files_are_written_by_a_benchmark(name):
+def test_tagged_files_are_written_by_a_benchmark():
     """Each results file the README cites is one a script of benchmarks/ says it writes."""
-    writers = [p for p in (ROOT / "benchmarks").glob("*.py") if name in p.read_text()]
-    assert writers, f"no benchmark names {name}"
+    names = sorted({name for _, name, _, _ in tags(README.read_text(encoding="utf-8"))})
+    assert len(names) >= 12, names
+    scripts = {p: p.read_text(encoding="utf-8") for p in (ROOT / "benchmarks").glob("*.py")}
+    stems = {name: name.removesuffix(".json") for name in names}
+    # a script names the file, or writes the JSON beside the markdown of the same name
+    unwritten = [
+        name
+        for name in names
+        if not any(name in text or f"{stems[name]}.md" in text for text in scripts.values())
+    ]
+    assert unwritten == []
