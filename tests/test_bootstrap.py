@@ -84,3 +84,21 @@ def test_marker_fit_intervals_in_the_parameters_json():
     assert "95% CI mm" in result.table() and "placement" in result.table()
     plain = HandParameters.from_buchholz(0.19, 0.085)
     assert "links_ci95_m" not in plain.to_json()  # optional: absent unless bootstrapped
+
+
+def test_the_fits_progress_covers_its_intervals():
+    """A progress bar ends with the intervals, not at the end of the fit before them."""
+    spec = synth.GraspSpec(duration_s=6.0, rate_hz=20.0)
+    sim = synth.simulate_cohort(1, 3, "right", spec)[0]
+    calls: list[tuple[int, int]] = []
+    options = FitOptions(method="esm", bootstrap=6, restarts=0)
+    fit_trial(sim.trial, options=options, progress=lambda s, t: calls.append((s, t)))
+    point: list[tuple[int, int]] = []
+    fit_trial(sim.trial, options=FitOptions(method="esm", restarts=0),
+              progress=lambda s, t: point.append((s, t)))  # fmt: skip
+    fit_steps = point[-1][1]
+    assert point[-1] == (fit_steps, fit_steps)  # the point fit alone ends at its own total
+    # with intervals: the same total plus one step per digit's intervals, reached last
+    assert {t for _, t in calls} == {fit_steps + len(DIGITS)}
+    assert [s for s, _ in calls[-len(DIGITS) :]] == list(range(fit_steps + 1, calls[-1][1] + 1))
+    assert [s for s, _ in calls] == sorted(s for s, _ in calls)

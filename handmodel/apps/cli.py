@@ -214,7 +214,7 @@ def cmd_fit(args) -> int:
     boot = REPLICATES if args.bootstrap is None else args.bootstrap
     placements = () if args.placements is None else load_placements(args.placements)
     options = FitOptions(method=args.method, seed=args.seed, bootstrap=boot, placements=placements)
-    with tqdm(desc=f"fitting {subject}", unit="digit-step", leave=False,
+    with tqdm(desc=f"fitting {subject}", unit="step", leave=False,
               disable=args.quiet) as bar:  # fmt: skip
 
         def advance(step: int, total: int) -> None:

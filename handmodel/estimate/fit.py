@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import FitError
-from ..names import WRIST_MARKER
+from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_fit
 from .keypointfit import fit_keypoints
@@ -72,7 +72,8 @@ def fit_trial(
         side: "right" or "left" (default: the trial's, else inferred from the markers).
         options: estimator settings.
         progress: called with ``(step, total)`` after each digit of each optimization step
-            (for progress bars).
+            and, with intervals (``options.bootstrap``), after each digit's intervals (for
+            progress bars: the last call has ``step == total``).
 
     Returns:
         A FitResult; with the refined method its ``esm`` holds the paper's ESM fit.
@@ -100,7 +101,8 @@ def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, option
     priors, drift between time blocks within each trial).
 
     The intervals go to each digit's ``links_ci95_m``, the per-source SDs to
-    ``links_sd_by_source_m``; the result's ``seconds`` include them.
+    ``links_sd_by_source_m``; the result's ``seconds`` include them. ``progress`` counts the
+    intervals too: one step per digit after the fit's own steps, in the same total.
     """
     trials = list(trial) if isinstance(trial, (list, tuple)) else [trial]
     frames = tuple(options.trial_frames) or tuple(t.n_frames for t in trials)
@@ -111,11 +113,24 @@ def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, option
     # the trial is screened already (fit_trial's outer decorator): fit it as it is, or the
     # screen would run again on the cleaned trial and drop (and report) more frames
     point_fit = fit_trial.__wrapped__  # the frame budget, without the screen
-    result = point_fit(trial, subject, side, dataclasses.replace(options, bootstrap=0), progress)
+    fit_total = [0]  # the point fit's own total of steps (0: it reports none)
+
+    def fit_step(step: int, total: int) -> None:
+        fit_total[0] = total
+        progress(step, total + len(DIGITS))
+
+    def interval_step(digits_done: int) -> None:
+        progress(fit_total[0] + digits_done, fit_total[0] + len(DIGITS))
+
+    point_options = dataclasses.replace(options, bootstrap=0)
+    result = point_fit(trial, subject, side, point_options, fit_step if progress else None)
     if result.method == "keypoints":
         unc = keypoint_uncertainty(trial, list(frames), options.seed, options.bootstrap)
+        if progress:
+            interval_step(len(DIGITS))
     else:
         unc = marker_uncertainty(trial, result, options, list(frames),
-                                 replicates=options.bootstrap)  # fmt: skip
+                                 replicates=options.bootstrap,
+                                 progress=interval_step if progress else None)  # fmt: skip
     result = attach(result, unc)
     return dataclasses.replace(result, seconds=time.perf_counter() - t0)

@@ -389,8 +389,11 @@ def combine(sd: dict[str, np.ndarray], t_frames: float) -> np.ndarray:
     return np.sqrt((t_frames * sd["frames"]) ** 2 + LEVEL_Z**2 * rest)
 
 
-def marker_uncertainty(trial, result, options, trial_frames, widths=None, replicates=REPLICATES):
-    """Per-source SDs and 95 % half-widths of every link of a marker fit."""
+def marker_uncertainty(
+    trial, result, options, trial_frames, widths=None, replicates=REPLICATES, progress=None
+):
+    """Per-source SDs and 95 % half-widths of every link of a marker fit; ``progress`` is
+    called with the number of digits done after each digit."""
     from scipy.stats import t as student
 
     if widths is None:
@@ -428,6 +431,8 @@ def marker_uncertainty(trial, result, options, trial_frames, widths=None, replic
             )
             frames.append(list(w.sum(axis=1).astype(int)))
         var["drift"][i] = drift_variance(est, frames, m.rows.size, var["frames"][i])
+        if progress is not None:
+            progress(i + 1)
     t = float(student.ppf(0.975, max(k_blocks, 2.0) - 1.0))
     sd = {k: np.sqrt(v) for k, v in var.items()}
     return LinkUncertainty(sd, combine(sd, t), t)
