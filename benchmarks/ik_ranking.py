@@ -1,7 +1,8 @@
 """Does the evaluation rank hands honestly? Oracle, fitted and SANTOS on simulated subjects.
 
-Result: the ranking tables of docs/results/ik.md and the README's oracle / fitted / SANTOS
-ranking (printed).
+Result: docs/results/ik_ranking.json (one entry per configuration: ours / ours-clean /
+myohand / myohand-clean, with ``-grasp`` for ``--grasp-only``; each run replaces its own entry;
+the README's ranking figures), printed as the markdown rows of the tables of docs/results/ik.md.
 
 Per subject (seed 0) of our simulator or of MyoHand: fit the grasp and the calibration
 motion (or the grasp alone), then evaluate on the grasp with both error definitions (all
@@ -19,8 +20,10 @@ markdown row per subject, then the last subject's table.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +31,25 @@ from handmodel.estimate.fit import fit_trial
 from handmodel.evaluation.accuracy import evaluate, oracle_hand
 from handmodel.simulate import synth
 from handmodel.simulate.synth import SkinArtefacts
+
+RESULT = Path(__file__).resolve().parents[1] / "docs" / "results" / "ik_ranking.json"
+
+
+def config_key(simulator: str, clean: bool, grasp_only: bool) -> str:
+    """The JSON key of a configuration: ``ours``, ``myohand-clean``, ``ours-grasp``, ..."""
+    return simulator + ("-clean" if clean else "") + ("-grasp" if grasp_only else "")
+
+
+def summary(rows: list[dict]) -> dict:
+    """What the README states of a configuration: worst cases over its subjects (mm, deg)."""
+    return {
+        "subjects": len(rows),
+        "oracle_wins_every_subject": all(r["oracle_wins"] for r in rows),
+        "fitted_beats_santos_every_subject": all(r["fitted_beats_santos"] for r in rows),
+        "oracle_all_markers_max_mm": max(r["all_markers_mm"]["oracle"] for r in rows),
+        "oracle_angle_error_median_max_deg": max(r["oracle_angle_error_median_deg"] for r in rows),
+        "rows": rows,
+    }
 
 
 def main() -> None:
@@ -51,6 +73,7 @@ def main() -> None:
           "| oracle IK angle error median / max (deg) |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|---|---|---|")
     ev = None
+    rows = []
     t0, c0 = time.time(), time.process_time()
     cases = simulator.simulate_study(args.subjects, args.seed, "right", None, skin, True)
     for sim, cal in cases:
@@ -70,6 +93,16 @@ def main() -> None:
                b.tip_left_out_grand_mean_mm)  # fmt: skip
         wins = all_[0] <= all_[1] + 0.05 and out[0] <= out[1] + 0.05
         beats = all_[1] < all_[2] and out[1] < out[2]
+        hands = ("oracle", "fitted", "santos")
+        rows.append({
+            "subject": sim.truth.subject,
+            "all_markers_mm": dict(zip(hands, map(float, all_))),
+            "tip_left_out_mm": dict(zip(hands, map(float, out))),
+            "oracle_wins": bool(wins),
+            "fitted_beats_santos": bool(beats),
+            "oracle_angle_error_median_deg": float(np.median(q_err)),
+            "oracle_angle_error_max_deg": float(q_err.max()),
+        })  # fmt: skip
         cells = " | ".join(f"{v:.3f}" for v in (*all_, *out))
         print(f"| {sim.truth.subject} | {cells} | {'yes' if wins else 'NO'} | "
               f"{'yes' if beats else 'NO'} | {np.median(q_err):.2f} / {q_err.max():.2f} |",
@@ -77,6 +110,13 @@ def main() -> None:
     print(f"\nwall {time.time() - t0:.0f} s, CPU {time.process_time() - c0:.0f} s; load average "
           f"{os.getloadavg()[0]:.1f}")  # fmt: skip
     print(ev.table())
+    data = json.loads(args.json.read_text(encoding="utf-8")) if args.json.exists() else {}
+    data[config_key(args.simulator, args.clean, args.grasp_only)] = {
+        "seed": args.seed,
+        "load_average": os.getloadavg()[0],
+        **summary(rows),
+    }
+    args.json.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -167,8 +167,10 @@ def main(argv=None) -> int:
         if dirty:
             print(f"    outside out/: {dirty}", flush=True)
             before |= set(dirty)
-    print(f"\n{sum(results)} of {len(results)} commands passed "
-          f"({sum(s.kind == 'skip' for s in plan)} lines skipped); clone in {repo}")  # fmt: skip
+    files = sum(s.kind == "write" for s in plan)
+    print(f"\n{sum(results)} of {len(results)} steps passed ({len(results) - files} commands, "
+          f"{files} file written; {sum(s.kind == 'skip' for s in plan)} lines skipped); "
+          f"clone in {repo}")  # fmt: skip
     return 0 if all(results) else 1
 
 
