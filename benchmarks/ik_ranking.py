@@ -59,6 +59,7 @@ def main() -> None:
     ap.add_argument("--clean", action="store_true", help="artefact-free trials")
     ap.add_argument("--simulator", choices=("ours", "myohand"), default="ours")
     ap.add_argument("--grasp-only", action="store_true", help="fit the grasp alone")
+    ap.add_argument("--json", type=Path, default=RESULT, help="the file this run's entry goes to")
     args = ap.parse_args()
     skin = SkinArtefacts.none() if args.clean else None
     if args.simulator == "myohand":
