@@ -19,7 +19,10 @@ before it (``out/cohort.csv``) and is written there.
 
 Skipped, and said so: ``make test`` (the whole suite, minutes; ``--with-make-test`` runs it),
 the live viewer ``handmodel view`` without ``--html`` (a server that runs until Ctrl-C; the
-tests start and stop it), and the ``python`` blocks (tests/test_readme.py runs those).
+tests start and stop it), a block that installs an optional extra (``pip install``, e.g. the
+retarget extra's torch: GBs; ``--with-installs`` runs it), a block that needs a program not
+installed here (the ROS 2 block: ``colcon``, ``ros2``), and the ``python`` blocks
+(tests/test_readme.py runs those).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 FENCE = re.compile(r"^```(\w*)\s*$")
+PROVIDED = {"cd", "source", "export", ".", "handmodel"}  # builtins; the clone's .venv
 ALLOWED_IGNORED = ("out/", ".venv/", "__pycache__/", ".egg-info/", ".ruff_cache/")
 
 
@@ -50,7 +54,7 @@ class Step:
     content: str = ""
 
 
-def steps(readme: str, with_make_test: bool = False) -> list[Step]:
+def steps(readme: str, with_make_test: bool = False, with_installs: bool = False) -> list[Step]:
     """The README's shell commands in order (see the module docstring for the rules)."""
     out: list[Step] = []
     lines = readme.splitlines()
@@ -70,10 +74,22 @@ def steps(readme: str, with_make_test: bool = False) -> list[Step]:
             if named:
                 out.append(Step(named[-1], "write", content="\n".join(body) + "\n"))
         elif lang in ("", "sh", "bash"):
-            for raw in body:
-                out.append(_step(raw, with_make_test))
+            block = [_step(raw, with_make_test) for raw in body]
+            why = _block_skip(block, with_installs)
+            out += [Step(s.line, "skip", why) if why and s.kind == "run" else s for s in block]
         i = j + 1
     return [s for s in out if s.line]
+
+
+def _block_skip(block: list[Step], with_installs: bool) -> str:
+    """Why a whole block is skipped: it installs an extra, or needs a program not installed."""
+    lines = [s.line for s in block if s.kind == "run"]
+    if not with_installs and any(re.search(r"\bpip install\b", c) for c in lines):
+        return "installs an optional extra (--with-installs runs it)"
+    programs = {p.split()[0] for c in lines for p in re.split(r"&&|\|\||;", c) if p.strip()}
+    needed = {p for p in programs - PROVIDED if "/" not in p}  # .venv/bin/...: the clone's
+    missing = sorted(p for p in needed if shutil.which(p) is None)
+    return f"needs {', '.join(missing)}, not installed here" if missing else ""
 
 
 def _step(raw: str, with_make_test: bool) -> Step:
@@ -83,7 +99,7 @@ def _step(raw: str, with_make_test: bool) -> Step:
     if not text:
         return Step("", "skip")
     command = re.sub(r"\s+#.*$", "", text)
-    command = re.sub(r"\s*\[[^\]]*\]", "", command).strip()
+    command = re.sub(r"\s+\[[^\]]*\]", "", command).strip()  # not ".[extra]"
     if command == "make test" and not with_make_test:
         return Step(command, "skip", "the whole test suite (--with-make-test runs it)")
     words = command.split()
@@ -115,9 +131,11 @@ def main(argv=None) -> int:
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/readme_commands"))
     ap.add_argument("--list", action="store_true", help="print the steps, run nothing")
     ap.add_argument("--with-make-test", action="store_true")
+    ap.add_argument("--with-installs", action="store_true", help="run pip install blocks too")
     ap.add_argument("--timeout-s", type=float, default=900.0, help="per command")
     args = ap.parse_args(argv)
-    plan = steps((args.repo / "README.md").read_text(encoding="utf-8"), args.with_make_test)
+    readme = (args.repo / "README.md").read_text(encoding="utf-8")
+    plan = steps(readme, args.with_make_test, args.with_installs)
     if args.list:
         for s in plan:
             print(f"{s.kind:5s} {s.line}" + (f"   ({s.why})" if s.why else ""))
