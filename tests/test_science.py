@@ -1024,8 +1024,8 @@ def test_fit_options_accept_the_documented_minimum_generations():
 
 def test_cost_subset_keeps_every_frame_when_there_are_fewer_than_asked(short_esm_fit):
     """Protects ``_DigitCost.subset``: a budget at or above the frames (or 0) keeps them all,
-    unrepeated; a smaller one keeps that many, evenly spread (a sampled survivor)."""
-    from handmodel.estimate.markerfit import _DigitCost, _prepare
+    unrepeated; a smaller one keeps that many, in trial order: those of least frame key."""
+    from handmodel.estimate.markerfit import _DigitCost, _prepare, frame_keys
 
     _, trial = short_esm_fit
     chains = {d: trial.chain(d)[:, 1:] for d in DIGITS}
@@ -1036,4 +1036,6 @@ def test_cost_subset_keeps_every_frame_when_there_are_fewer_than_asked(short_esm
         np.testing.assert_array_equal(cost.subset(budget).markers, cost.markers)
     sub = cost.subset(10).markers
     assert sub.shape[0] == 10
-    np.testing.assert_array_equal(sub[[0, -1]], cost.markers[[0, -1]])
+    rows = np.sort(np.argsort(frame_keys(cost.markers), kind="stable")[:10])
+    np.testing.assert_array_equal(sub, cost.markers[rows])
+    assert len({m.tobytes() for m in sub}) == 10

@@ -88,6 +88,15 @@ def _bend_range(chain: np.ndarray) -> float:
     return float(np.percentile(bend, 95) - np.percentile(bend, 5))
 
 
+SEARCH_FRAMES = 40
+"""Most frames of the global CMA-ES search of a digit: it only has to find the basin, which
+the local passes (on up to :attr:`FitOptions.max_frames` frames) then polish; the fitted
+lengths do not depend on where in the basin it stops (any seed gives the same hand)."""
+
+START_ITERATIONS = 8
+"""Fixed-point steps (centre -> bisector -> centre) that converge the refined method's
+starting centres (its search then takes three from them)."""
+
 POLISH_MAX_EVALUATIONS = 30
 """Cap on the cost evaluations (scipy's ``max_nfev``) of one least-squares pass: the passes
 polish a solution already in its basin, and the cap bounds the fit's time."""
@@ -104,6 +113,31 @@ def _by_chunks(n: int, fn: Callable[[slice], np.ndarray], axis: int = 0, rows: i
     if n <= step:
         return fn(slice(None))
     return np.concatenate([fn(slice(a, a + step)) for a in range(0, n, step)], axis=axis)
+
+
+KEY_QUANTUM_M = 1e-4
+"""Grid (metres) the distances are rounded to before a frame's key is computed: a trial
+written to a file and read back (rounded far below it) keeps its keys."""
+
+
+def frame_keys(markers: np.ndarray) -> np.ndarray:
+    """A pseudo-random key (uint64) per frame of ``markers`` (T, K, 3): a function of the
+    distances between that frame's K points alone (rounded to :data:`KEY_QUANTUM_M`, mixed
+    by splitmix64). The frames of least key are a well-spread sample that depends neither
+    on where a frame sits in the trial, nor on any other frame, nor on the lab frame (a
+    moved, turned or mirrored trial has the same keys)."""
+    x = np.asarray(markers, dtype=float)
+    i, j = np.triu_indices(x.shape[1], 1)
+    q = np.round(np.linalg.norm(x[:, i] - x[:, j], axis=-1) / KEY_QUANTUM_M)
+    h = np.zeros(len(q), dtype=np.uint64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for col in np.nan_to_num(q, nan=-1.0).T.astype(np.int64).view(np.uint64):
+            h = h ^ col
+            h = h + np.uint64(0x9E3779B97F4A7C15)
+            h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = h ^ (h >> np.uint64(31))
+    return h
 
 
 class _DigitCost:
@@ -174,12 +208,15 @@ class _DigitCost:
             np.asarray(along_fixed_m, dtype=float))  # fmt: skip
 
     def subset(self, max_frames: int) -> _DigitCost:
-        """The same cost on an even subset of at most ``max_frames`` of its frames."""
+        """The same cost on at most ``max_frames`` of its frames, chosen by their content
+        (:func:`frame_keys`), not by their index: removing or screening one frame of the trial
+        changes at most one frame of the subset (an evenly spaced subset shifts by one frame
+        everywhere after it, and the fit with it)."""
         sub = copy.copy(self)
         sub.prior_mean, sub.prior_sd = self.prior_mean.copy(), self.prior_sd.copy()
         n = self.markers.shape[0]
         if max_frames and n > max_frames:
-            rows = np.linspace(0, n - 1, max_frames).round().astype(int)
+            rows = np.sort(np.argsort(frame_keys(self.markers), kind="stable")[:max_frames])
             for name in ("markers", "wc", "z", "thumb_ref", "axis", "start", "bend"):
                 setattr(sub, name, getattr(self, name)[rows])
             sub.valid = None  # the frame mask belongs to the full cost
@@ -443,6 +480,14 @@ def _fit_digit(
         x0 = prior if start is None else np.asarray(start)
         x0 = np.concatenate([x0, np.zeros(lower.size - x0.size)])
     if method != "esm":  # the bends move with the centres too
+        if start is not None and identifiable:
+            # the fixed-point steps start from the centres of the start, converged: from the
+            # prior-depth centres, three steps leave them unconverged where the depths are
+            # far from the priors, and the local search then stops where the truncation,
+            # not the data, puts it (MyoHand's thumb: 5 mm on one frame more or less)
+            full_cost.iterations = START_ITERATIONS
+            full_cost.start = full_cost.centres(x0[None])[0]
+            cost = full_cost.subset(options.max_frames)
         cost.iterations = full_cost.iterations = 3
     elif start is not None:
         cost.iterations = full_cost.iterations = 6
@@ -453,7 +498,7 @@ def _fit_digit(
         x, _ = _least_squares(cost, x0, lower, upper)
     elif start is None:  # the paper's evolutionary strategy, with restarts; the global
         # search only has to find the basin, on fewer frames; the later passes polish
-        search = full_cost.subset(max(12, options.max_frames // 3))
+        search = full_cost.subset(min(SEARCH_FRAMES, max(12, options.max_frames // 3)))
         x, _ = _cma_minimize(search, x0, lower, upper, options, seed)
         cost.evaluations += search.evaluations
     else:  # a later pass: polish the last solution locally (the cost is a sum of squares)

@@ -98,7 +98,9 @@ class FitOptions:
             from anatomy: the dorsal skin runs from the DIP to the nail at about the same
             height, a little lower toward the tip; a grasp cannot identify it, see
             docs/method.md). 0 puts the marker on the axis.
-        max_frames: complete frames (evenly spread) the optimizer uses per digit; the lengths
+        max_frames: complete frames the local passes use per digit, chosen by content
+            (:func:`handmodel.estimate.markerfit.frame_keys`) when there are more; the global
+            search uses at most ``SEARCH_FRAMES`` of them (it only finds the basin); the lengths
             are then averaged over all complete frames.
         points: "markers" (skin markers) or "centres" (joint-centre keypoints: the fit of
             :mod:`handmodel.estimate.keypointfit`, no depths, no skin model); a trial whose marker
@@ -126,7 +128,7 @@ class FitOptions:
     wrist_depth_m: float = anth.NOMINAL_WRIST_DEPTH_M
     min_bend_range_rad: float = math.radians(25.0)
     slide_penalty: float = 1.0
-    max_frames: int = 120
+    max_frames: int = 200
     passes: int = 3
     skin_bound_m_per_rad: float = 0.008
     min_length_noise_m: float = 3e-4

@@ -195,8 +195,13 @@ def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
     if not bends:
         return normals, None, None
     tangents = unit(dirs[..., :-1, :] + dirs[..., 1:, :])
-    cos = np.clip(np.einsum("...i,...i->...", dirs[..., :-1, :], dirs[..., 1:, :]), -1.0, 1.0)
-    return normals, tangents, np.arccos(cos)
+    # the signed bend about the flexion axis (flexion positive), smooth through a straight
+    # joint: the unsigned arccos of the directions' dot product has a kink there, on which
+    # the fit's local search stalled at a point that depended on which frames it had
+    a, b = dirs[..., :-1, :], dirs[..., 1:, :]
+    cos = np.einsum("...i,...i->...", a, b)
+    sin = np.einsum("...i,...i->...", cross(a, b), axis[..., None, :])
+    return normals, tangents, np.arctan2(sin, cos)
 
 
 def joint_normals(
@@ -227,7 +232,8 @@ def joint_tangents(
 def joint_bends(
     points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
 ) -> np.ndarray:
-    """Bend angle (..., 3) at each joint between its two sides (radians)."""
+    """Signed bend (..., 3) at each joint between its two sides, about the flexion axis
+    (radians, flexion positive, hyperextension negative)."""
     return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[2]
 
 
