@@ -1,16 +1,17 @@
 #!/usr/bin/env python
-"""Read every C3D file under a folder with ezc3d and with load_trial; write a table.
+"""Read every C3D file under a folder with ezc3d, with py-c3d and with load_trial; write a table.
 
 Result: docs/results/c3d.md (the README's C3D row).
 
 Usage: python benchmarks/c3d_conformance.py DIR [--markdown docs/results/c3d.md]
 
-Per file (duplicates by content counted once): the vendor (``MANUFACTURER``), byte order,
-storage, points, frames, rate and units, what ezc3d makes of it (read in the isolated worker)
-and what ``load_trial`` makes of it. For a body trial "read to the marker set" means that
-load_trial got as far as naming the hand markers the file lacks. The cost of the isolation is
-measured on every file ezc3d reads: the isolated read against ezc3d called in this process
-(only after the isolated read succeeded, so a file that crashes ezc3d never runs here).
+DIR holds one folder per source (a repository's files, e.g. ``owner+name/...``). Per file
+(duplicates by content counted once): the vendor (``MANUFACTURER``), byte order, storage,
+points, frames, rate and units, what ezc3d and py-c3d make of it (each read in the isolated
+worker), what ``load_trial`` makes of it and with which reader, and the largest difference
+between the coordinates ``load_trial`` keeps and that reader's own (metres; gaps aside). For
+a body trial "loads to the marker set" means load_trial read it up to naming the hand
+markers the file lacks. Per source: how many files load, and why each other one does not.
 """
 
 from __future__ import annotations
@@ -20,14 +21,17 @@ import hashlib
 import math
 import os
 import platform
-import statistics
 import sys
 import time
 import warnings
+from collections import Counter
 from pathlib import Path
+
+import numpy as np
 
 from handmodel.errors import MissingMarkerError, TrialError, TrialWarning, UnitsError
 from handmodel.trials import c3d
+from handmodel.trials.fileformat import _UNIT_ALIASES, UNIT_FACTORS, unit_name
 from handmodel.trials.formats import load_trial
 
 
@@ -40,70 +44,91 @@ def _message(exc: Exception, path: Path) -> str:
     return _short(str(exc).replace(f"{path}: ", ""))
 
 
-def _median_step(points) -> float:
-    """Median frame-to-frame displacement of ezc3d's points (file units): smooth motion gives
-    a few units, points read out of step give hundreds."""
-    import numpy as np
-
-    xyz = np.where(np.all(points == 0, axis=0, keepdims=True), np.nan, points)
-    if xyz.shape[2] < 2:
-        return math.nan
-    step = np.linalg.norm(np.diff(xyz, axis=2), axis=0)
-    return float(np.nanmedian(step)) if np.isfinite(step).any() else math.nan
-
-
 def _load(path: Path, units: str | None) -> tuple[str, bool]:
     """What load_trial says, and whether it got as far as the marker set."""
     try:
         load_trial(path, units=units)
-        return "read and validated", True
+        return "loads and validates", True
     except MissingMarkerError as exc:
-        return f"read to the marker set ({len(exc.missing)} hand markers missing)", True
+        return f"loads to the marker set ({len(exc.missing)} hand markers missing)", True
     except UnitsError as exc:
         return f"units: {_message(exc, path)}", False
     except TrialError as exc:
         if "holds no marker data" in str(exc):
-            return "read to the marker set (no markers: analog data only)", True
+            return "no marker data (analog only)", False
         return f"refused: {_message(exc, path)}", False
 
 
-def survey(path: Path) -> dict:
-    """One row of the table."""
-    row: dict = {"file": path}
+def _reader(path: Path, read) -> tuple[str, dict | None]:
     try:
-        raw = c3d.read_ezc3d(path)
+        raw = read(path)
         shape = raw["points"].shape
-        row["ezc3d"] = f"reads ({shape[1]} points, {shape[2]} frames)"
-        row["step_mm"] = _median_step(raw["points"])
-        row["ezc3d_ok"] = True
+        return f"reads ({shape[1]} points, {shape[2]} frames)", raw
     except TrialError as exc:
-        row["ezc3d"] = _message(exc, path)
-        row["ezc3d_ok"] = False
+        return _message(exc, path).replace("is not a readable C3D file ", ""), None
+
+
+def _difference_m(content, raw: dict, units: str | None) -> float:
+    """Largest |ours - reader's| (metres) over the samples both hold (NaN: nothing to compare)."""
+    theirs = np.transpose(raw["points"], (2, 1, 0))
+    ours = content.positions
+    if theirs.shape != ours.shape:
+        return math.inf
+    name = (units or content.units or "mm").strip().lower()
     try:
-        info = c3d.read(path).info
-        row.update(info)
+        factor = UNIT_FACTORS[unit_name(name, None)]
+    except TrialError:
+        factor = UNIT_FACTORS.get(_UNIT_ALIASES.get(name, "mm"), 0.001)
+    both = np.isfinite(ours).all(axis=2)
+    if not both.any():
+        return math.nan
+    return float(np.max(np.abs(ours[both] - theirs[both])) * factor)
+
+
+def survey(path: Path, source: str) -> dict:
+    """One row of the table."""
+    row: dict = {"file": path, "source": source}
+    row["ezc3d"], raw_e = _reader(path, c3d.read_ezc3d)
+    row["py-c3d"], raw_p = _reader(path, c3d.read_pyc3d)
+    content = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            content = c3d.read(path)
+        row.update(content.info)
     except TrialError:
         pass
+    units = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TrialWarning)
         row["ours"], row["ours_ok"] = _load(path, None)
         if row["ours"].startswith("units:"):  # the file's units are missing or unknown
-            outcome, ok = _load(path, "mm")
+            units = "mm"
+            outcome, ok = _load(path, units)
             row["ours"], row["ours_ok"] = f"{row['ours']}; with --units mm: {outcome}", ok
     notes = [str(w.message).replace(f"{path}: ", "") for w in caught]
-    if notes:
-        row["ours"] += "; warning: " + _short("; ".join(notes), 100)
-    if row["ezc3d_ok"]:
-        import ezc3d
-
-        start = time.perf_counter()
-        c3d.read_ezc3d(path)
-        isolated = time.perf_counter() - start
-        start = time.perf_counter()
-        ezc3d.c3d(str(path))
-        direct = time.perf_counter() - start
-        row["overhead_ms"] = 1000 * (isolated - direct)
+    pyc3d_note = [n for n in notes if n.startswith("read with py-c3d")]
+    if row["ours_ok"]:
+        row["ours"] += " with py-c3d" if pyc3d_note else " with ezc3d"
+    other = [n for n in notes if not n.startswith("read with py-c3d")]
+    if other:
+        row["ours"] += "; warning: " + _short("; ".join(other), 100)
+    row["diff_m"] = math.nan
+    if content is not None:
+        raw = raw_p if content.info.get("reader") == "py-c3d" else raw_e
+        if raw is not None:
+            row["diff_m"] = _difference_m(content, raw, units)
     return row
+
+
+def _reason(row: dict) -> str:
+    """Why a file does not load, in a few words (for the per-source summary)."""
+    text = row["ours"]
+    if "no marker data" in text:
+        return "analog data only (no points)"
+    if row["ezc3d"].startswith("reads") or row["py-c3d"].startswith("reads"):
+        return "a reader reads it, the checks refuse: " + _short(text.replace("refused: ", ""), 90)
+    return "neither reader reads it"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,59 +143,66 @@ def main(argv: list[str] | None = None) -> int:
     copies = {paths[0]: paths[1:] for paths in seen.values()}
     unique = sorted(copies)
     load_before = os.getloadavg()[0]
+    t0 = time.perf_counter()
     rows = []
     for path in unique:
-        rows.append(survey(path))
+        source = path.relative_to(args.folder).parts[0]
+        rows.append(survey(path, source))
         print(f"{len(rows)}/{len(unique)} {path.relative_to(args.folder)}", file=sys.stderr)
-
-    load_after = os.getloadavg()[0]
-    first = next((r["file"] for r in rows if r["ezc3d_ok"]), None)
-    start_ms = math.nan
-    if first is not None:  # the first read of a session also starts the worker
-        c3d._close_worker()
-        start = time.perf_counter()
-        c3d.read_ezc3d(first)
-        start_ms = 1000 * (time.perf_counter() - start)
-    n_ezc3d = sum(r["ezc3d_ok"] for r in rows)
-    read_both = [r for r in rows if r["ezc3d_ok"] and r["ours_ok"]]
-    refused = [r for r in rows if r["ezc3d_ok"] and not r["ours_ok"]]
-    overheads = sorted(r["overhead_ms"] for r in rows if "overhead_ms" in r)
+    seconds = time.perf_counter() - t0
+    n_e = sum(r["ezc3d"].startswith("reads") for r in rows)
+    n_p = sum(r["py-c3d"].startswith("reads") for r in rows)
+    n_either = sum(r["ezc3d"].startswith("reads") or r["py-c3d"].startswith("reads") for r in rows)
+    loaded = [r for r in rows if r["ours_ok"]]
+    diffs = [r["diff_m"] for r in loaded if math.isfinite(r["diff_m"])]
+    sources = sorted({r["source"] for r in rows})
     lines = [
         "# C3D conformance",
         "",
         f"`python benchmarks/c3d_conformance.py DIR` on {len(unique)} distinct C3D files "
-        f"({len(files)} with duplicates) from public repositories (the c3d.org samples as kept "
-        "in cvhammond/c3dio and Biomechanical-ToolKit/BTKData, pyomeca/ezc3d-testFiles, "
-        "opensim-org/opensim-core, felixchenier/kineticstoolkit; files of 4 MiB and more were "
-        "not available). Machine: "
-        f"{platform.machine()}, Python {platform.python_version()}.",
+        f"({len(files)} with duplicates) from {len(sources)} public repositories (fetched "
+        "copies; the files are not ours to commit; Git LFS files absent from the copies are "
+        f"not counted). Machine: {platform.machine()}, Python {platform.python_version()}, "
+        f"load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
+        f"{seconds:.0f} s.",
         "",
-        f"- ezc3d reads **{n_ezc3d}** of {len(unique)} files.",
-        f"- `load_trial` reads **{len(read_both)}** of those {n_ezc3d} up to the marker-set step "
-        "(these are body trials: it names the hand markers they lack) and refuses "
-        f"**{len(refused)}**, each because ezc3d's data for it are wrong (the message says what "
-        "disagrees).",
-        f"- Cost of reading in the isolated worker instead of in the process: median "
-        f"{statistics.median(overheads):.1f} ms per file (min {overheads[0]:.1f}, max "
-        f"{overheads[-1]:.1f}) over the {len(overheads)} files ezc3d reads; the first read of "
-        f"a session also starts the worker process: {start_ms:.0f} ms. Measured with the "
-        f"machine's load average at {load_before:.1f} to {load_after:.1f} on "
-        f"{os.cpu_count()} cores (other jobs running), so these are upper bounds."
-        if overheads
-        else "",
+        f"- ezc3d reads **{n_e}**, py-c3d **{n_p}**, either of them **{n_either}** of "
+        f"{len(unique)} files.",
+        f"- `load_trial` loads **{len(loaded)}** (to their marker labels: a body trial stops "
+        "at naming the hand markers it lacks), "
+        f"{sum('with py-c3d' in r['ours'] for r in loaded)} of them through py-c3d (ezc3d "
+        "cannot open them or reads their points out of step).",
+        "- Coordinates: the largest difference between what `load_trial` keeps and the "
+        f"reader's own points is **{max(diffs) if diffs else math.nan:.1e} m** over the "
+        f"{len(diffs)} loaded files with points.",
         "",
-        "Files ezc3d reads but `load_trial` refuses, with the median frame-to-frame step of "
-        "ezc3d's points (file units; smooth motion moves a few units per frame):",
+        "| source | files | ezc3d reads | py-c3d reads | load | through py-c3d | "
+        "why the others do not |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in sources:
+        rs = [r for r in rows if r["source"] == s]
+        why = Counter(_reason(r) for r in rs if not r["ours_ok"])
+        lines.append(
+            f"| {s} | {len(rs)} | {sum(r['ezc3d'].startswith('reads') for r in rs)} | "
+            f"{sum(r['py-c3d'].startswith('reads') for r in rs)} | "
+            f"{sum(r['ours_ok'] for r in rs)} | {sum('with py-c3d' in r['ours'] for r in rs)} "
+            f"| {'; '.join(f'{n} x {k}' for k, n in why.most_common()) or '-'} |"
+        )
+    lines += [
+        "",
+        "Files that do not load:",
         "",
         *(
-            f"- `{r['file'].relative_to(args.folder)}`: {r['ours']} (median step "
-            f"{r['step_mm']:.1f})"
-            for r in refused
+            f"- `{r['file'].relative_to(args.folder)}`: {r['ours']} (ezc3d: {r['ezc3d']}; "
+            f"py-c3d: {r['py-c3d']})"
+            for r in rows
+            if not r["ours_ok"]
         ),
         "",
         "| file | vendor | byte order | storage | points | frames | rate (Hz) | units | ezc3d "
-        "| load_trial |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| py-c3d | load_trial | max diff m |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         rate = f"{r['rate_hz']:g}" if "rate_hz" in r else ""
@@ -186,13 +218,16 @@ def main(argv: list[str] | None = None) -> int:
             str(r.get("frames", "")),
             rate,
             _short(r.get("units") or "", 10),
-            r["ezc3d"],
+            _short(r["ezc3d"], 80),
+            _short(r["py-c3d"], 80),
             r["ours"],
+            "" if math.isnan(r["diff_m"]) else f"{r['diff_m']:.1e}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     args.markdown.parent.mkdir(parents=True, exist_ok=True)
     args.markdown.write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.markdown}: ezc3d {n_ezc3d}, load_trial {len(read_both)}", file=sys.stderr)
+    print(f"wrote {args.markdown}: either reader {n_either}, load_trial {len(loaded)}",
+          file=sys.stderr)  # fmt: skip
     return 0
 
 

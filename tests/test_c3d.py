@@ -101,7 +101,8 @@ def test_isolated_read_is_ezc3d_read(good):
 
 def test_worker_survives_a_crash_and_a_second_process(tmp_path, good):
     # ezc3d dies with a segmentation fault on a POINT group whose description length runs
-    # past the record: the child dies, the worker and this process go on.
+    # past the record: the child dies, the worker and this process go on; py-c3d (which
+    # skips a group's description) reads the file instead, and says so.
     raw = bytearray(good.read_bytes())
     start = (raw[0] - 1) * 512
     assert raw[start + 6 : start + 11] == b"POINT"
@@ -109,8 +110,11 @@ def test_worker_survives_a_crash_and_a_second_process(tmp_path, good):
     crash = tmp_path / "crash.c3d"
     crash.write_bytes(bytes(raw))
     with pytest.raises(TrialError) as exc:
-        load_trial(crash)
-    assert_one_line(exc, "crash.c3d", "C3D")
+        c3d.read_ezc3d(crash)
+    assert_one_line(exc, "crash.c3d", "ezc3d crashed")
+    with pytest.warns(TrialWarning, match="read with py-c3d.*crashed"):
+        again = load_trial(crash)
+    np.testing.assert_allclose(again.positions_m, load_trial(good).positions_m, atol=1e-9)
     worker = c3d._worker
     assert worker is not None and worker.alive()
     assert load_trial(good).n_frames == N_FRAMES
@@ -141,13 +145,17 @@ def test_hang_becomes_a_timeout(tmp_path, monkeypatch):
     monkeypatch.setattr(c3d, "TIMEOUT_S", 1.0)
     monkeypatch.setattr(c3d, "TIMEOUT_S_PER_MB", 0.0)
     with pytest.raises(TrialError) as exc:
-        load_trial(path)
+        c3d.read_ezc3d(path)
     # ezc3d's endless loop also allocates: on a fast machine it reaches the worker's memory
     # cap before the alarm; either way the read is stopped and said in one line
     text = str(exc.value)
     assert "\n" not in text and "hang.c3d" in text
     assert "did not finish reading it in 1 s" in text or "std::bad_alloc" in text, text
     assert c3d._worker is not None and c3d._worker.alive()
+    # py-c3d reads the file (ROTATION:RATIO is no point data), and the note says so
+    with pytest.warns(TrialWarning, match="read with py-c3d"):
+        trial = c3d.read(path)
+    assert trial.positions.shape == (5, 1, 3) and trial.info["reader"] == "py-c3d"
 
 
 def test_huge_declared_sizes_fail_fast(tmp_path, good):
@@ -269,7 +277,7 @@ def test_header_analog_samples_without_analog_channels(tmp_path, good):
         # takes the header's rate, rightly)
         (b"RATE", struct.pack("<f", float("inf")), ("RATE",)),
         (b"RATE", struct.pack("<f", 50.0), ("rate 100", "POINT:RATE 50")),
-        (b"SCALE", struct.pack("<f", -0.5), ("scale", "POINT:SCALE -0.5")),
+        (b"SCALE", struct.pack("<f", 0.5), ("scale", "POINT:SCALE 0.5", "sign")),
         (b"SCALE", struct.pack("<f", float("nan")), ("SCALE",)),
     ],
 )
@@ -282,6 +290,60 @@ def test_rate_and_scale(tmp_path, good, name, value, words):
     with pytest.raises(TrialError) as exc:
         load_trial(path)
     assert_one_line(exc, "param.c3d", *words)
+
+
+@pytest.mark.parametrize("scale", [-0.01, -0.0539, -0.5])
+def test_float_storage_ignores_the_magnitude_of_point_scale(tmp_path, good, scale):
+    # the C3D standard: with float storage (negative scale) the coordinates are not scaled;
+    # ezc3d writes the header's -1 and keeps a POINT:SCALE such as Vicon Nexus's -0.01
+    raw = good.read_bytes()
+    path = _edited(good, tmp_path / "nexus.c3d", {_value_offset(raw, b"SCALE"): struct.pack(
+        "<f", scale)})  # fmt: skip
+    assert ezc3d.c3d(str(path))["parameters"]["POINT"]["SCALE"]["value"][0] == pytest.approx(scale)
+    np.testing.assert_array_equal(load_trial(path).positions_m, load_trial(good).positions_m)
+
+
+def test_file_ezc3d_reads_out_of_step_is_read_by_py_c3d(tmp_path):
+    # c3d.org sample28's shape: the data hold one analog sample per frame, as the header
+    # says, but there is no ANALOG:USED; ezc3d takes 0 channels and reads the points out of
+    # step, py-c3d takes the header's count and reads them as written
+    import c3d as pyc3d
+
+    labels = ["A", "B", "C"]
+    xyz_mm = 100 + np.cumsum(np.random.default_rng(0).normal(0, 1, (40, 3, 3)), axis=0)
+    writer = pyc3d.Writer(point_rate=RATE_HZ, analog_rate=RATE_HZ, point_scale=-1.0)
+    writer.set_point_labels(labels)
+    writer.set_analog_labels(["EMG"])
+    frames = []
+    for frame in xyz_mm:
+        points = np.zeros((3, 5), np.float32)
+        points[:, :3] = frame
+        frames.append((points, np.full((1, 1), 7.0, np.float32)))
+    writer.add_frames(frames)
+    path = tmp_path / "step.c3d"
+    with path.open("wb") as handle:
+        writer.write(handle)
+    raw = bytearray(path.read_bytes())
+    start = (raw[0] - 1) * 512
+    group = raw.find(b"ANALOG", start)
+    gid = 256 - raw[group - 1]
+    used = raw.find(bytes([4, gid]) + b"USED", start)
+    raw[used + 2 : used + 6] = b"UXED"  # ANALOG:USED gone
+    path.write_bytes(bytes(raw))
+    with pytest.warns(TrialWarning, match="read with py-c3d: ezc3d reads its points out of step"):
+        content = c3d.read(path)
+    assert content.info["reader"] == "py-c3d"
+    np.testing.assert_allclose(content.positions, xyz_mm, atol=1e-4)  # float32 storage
+
+
+def test_file_neither_reader_can_read_names_both(tmp_path, good):
+    raw = bytearray(good.read_bytes())
+    raw[(raw[0] - 1) * 512 + 3] = 99  # an unknown processor type
+    path = tmp_path / "proc.c3d"
+    path.write_bytes(bytes(raw))
+    with pytest.raises(TrialError) as exc:
+        load_trial(path)
+    assert_one_line(exc, "proc.c3d", "ezc3d", "py-c3d cannot read it either")
 
 
 def test_nan_analog_rate_is_named(tmp_path):

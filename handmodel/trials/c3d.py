@@ -37,6 +37,7 @@ import numpy as np
 from ..errors import DependencyError, TrialError, TrialWarning
 from ..output import atomic_path
 from .labels import DEFAULT_LABELS, canonical_label
+from .pyc3d import pyc3d_payload
 
 TIMEOUT_S = 20.0
 """Time ezc3d may take for one file, plus :data:`TIMEOUT_S_PER_MB` per megabyte of it."""
@@ -115,6 +116,9 @@ def _ezc3d_payload(path: str) -> dict[str, Any]:
     }
 
 
+_PAYLOADS = {"ezc3d": _ezc3d_payload, "py-c3d": pyc3d_payload}
+
+
 def _limit_memory(file_bytes: int) -> None:
     """Cap the child's heap so that a file declaring absurd sizes fails fast (Linux)."""
     try:
@@ -128,15 +132,16 @@ def _limit_memory(file_bytes: int) -> None:
         pass
 
 
-def _read_in_child(path: str, timeout_s: float) -> tuple[str, bytes]:
-    """Fork, read ``path`` with ezc3d in the child, return (kind, payload) (runs in the worker).
+def _read_in_child(path: str, timeout_s: float, reader: str = "ezc3d") -> tuple[str, bytes]:
+    """Fork, read ``path`` with ``reader`` (ezc3d or py-c3d) in the child, return (kind,
+    payload) (runs in the worker).
 
     kind is ``"ok"`` (payload: a pickle), ``"error"`` (ezc3d's message), ``"timeout"`` or
     ``"crash"`` (what ended the child).
     """
     if not hasattr(os, "fork"):  # pragma: no cover - Windows: no fork, read here
         try:
-            return "ok", pickle.dumps(("ok", _ezc3d_payload(path)), protocol=5)
+            return "ok", pickle.dumps(("ok", _PAYLOADS[reader](path)), protocol=5)
         except Exception as exc:
             return "error", _one_line(exc).encode()
     rfd, wfd = os.pipe()
@@ -148,7 +153,7 @@ def _read_in_child(path: str, timeout_s: float) -> tuple[str, bytes]:
             signal.alarm(max(1, math.ceil(timeout_s)))  # SIGALRM's default action ends it
             _limit_memory(os.path.getsize(path))
             try:
-                reply = ("ok", _ezc3d_payload(path))
+                reply = ("ok", _PAYLOADS[reader](path))
             except BaseException as exc:
                 reply = ("error", _one_line(exc))
             data = pickle.dumps(reply, protocol=5)
@@ -192,9 +197,15 @@ def _serve() -> None:
     os.dup2(devnull, 1)  # whatever ezc3d prints must not mix with the replies
     import ezc3d  # noqa: F401  (imported once here, inherited by every fork)
 
+    try:
+        import c3d as _pyc3d  # noqa: F401  (py-c3d, the fallback reader)
+    except ImportError:  # pragma: no cover - a dependency; read_pyc3d says so
+        pass
+
     for line in sys.stdin.buffer:
         request = json.loads(line)
-        kind, payload = _read_in_child(request["path"], float(request["timeout_s"]))
+        reader = request.get("reader", "ezc3d")
+        kind, payload = _read_in_child(request["path"], float(request["timeout_s"]), reader)
         out.write(kind.encode().ljust(8) + struct.pack("<Q", len(payload)) + payload)
         out.flush()
 
@@ -222,8 +233,9 @@ class _Worker:
     def alive(self) -> bool:
         return self.owner == os.getpid() and self.proc.poll() is None
 
-    def ask(self, path: Path, timeout_s: float) -> tuple[str, bytes]:
-        request = json.dumps({"path": str(path), "timeout_s": timeout_s}) + "\n"
+    def ask(self, path: Path, timeout_s: float, reader: str = "ezc3d") -> tuple[str, bytes]:
+        request = json.dumps({"path": str(path), "timeout_s": timeout_s, "reader": reader})
+        request += "\n"
         assert self.proc.stdin is not None and self.proc.stdout is not None
         self.proc.stdin.write(request.encode())
         self.proc.stdin.flush()
@@ -273,12 +285,33 @@ def read_ezc3d(path: str | Path) -> dict[str, Any]:
         TrialError: ezc3d refuses the file, crashes or does not finish in time.
         DependencyError: ezc3d is not installed.
     """
-    global _worker
-    path = Path(path)
     try:
         import ezc3d  # noqa: F401
     except ImportError as exc:  # pragma: no cover - ezc3d is a dependency
         raise DependencyError("ezc3d", "reading C3D files") from exc
+    return _read_isolated(Path(path), "ezc3d")
+
+
+def read_pyc3d(path: str | Path) -> dict[str, Any]:
+    """Read a C3D file with py-c3d in the isolated process (as :func:`read_ezc3d`).
+
+    Returns:
+        What :func:`read_ezc3d` returns, plus ``declared_frames`` (py-c3d's frame count) and
+        ``notes`` (py-c3d's warnings).
+
+    Raises:
+        TrialError: py-c3d refuses the file, crashes or does not finish in time.
+        DependencyError: py-c3d is not installed.
+    """
+    try:
+        import c3d as _pyc3d  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - a dependency
+        raise DependencyError("c3d", "reading C3D files that ezc3d cannot") from exc
+    return _read_isolated(Path(path), "py-c3d")
+
+
+def _read_isolated(path: Path, reader: str) -> dict[str, Any]:
+    global _worker
     try:
         size_mb = path.stat().st_size / 1e6
     except OSError as exc:
@@ -289,7 +322,7 @@ def read_ezc3d(path: str | Path) -> dict[str, Any]:
             if _worker is None or not _worker.alive():
                 _worker = _Worker()
             try:
-                kind, payload = _worker.ask(path.resolve(), timeout_s)
+                kind, payload = _worker.ask(path.resolve(), timeout_s, reader)
                 break
             except (OSError, EOFError, ValueError):
                 _worker.close()
@@ -299,16 +332,16 @@ def read_ezc3d(path: str | Path) -> dict[str, Any]:
                     raise TrialError(msg, path) from None
     if kind == "timeout":
         raise TrialError(
-            f"is not a readable C3D file (ezc3d did not finish reading it in {timeout_s:.0f} s)",
+            f"is not a readable C3D file ({reader} did not finish reading it in {timeout_s:.0f} s)",
             path,
         )
     if kind == "crash":
         raise TrialError(
-            f"is not a readable C3D file (ezc3d crashed reading it: {payload.decode()})", path
+            f"is not a readable C3D file ({reader} crashed reading it: {payload.decode()})", path
         )
     status, content = pickle.loads(payload)
     if status == "error":
-        raise TrialError(f"is not a readable C3D file (ezc3d: {_explain(content)})", path)
+        raise TrialError(f"is not a readable C3D file ({reader}: {_explain(content)})", path)
     return content
 
 
@@ -448,7 +481,8 @@ def _wild_samples(xyz_m: np.ndarray) -> np.ndarray:
 def _first(value, default=None):
     try:
         flat = np.ravel(value)
-        return flat[0].item() if flat.size else default
+        first = flat[0] if flat.size else None
+        return default if first is None else first.item() if hasattr(first, "item") else first
     except (TypeError, ValueError):
         return default
 
@@ -461,12 +495,23 @@ def _strings(value) -> list[str]:
     return [str(v) for v in np.ravel(np.asarray(value, dtype=object))]
 
 
+class _OutOfStep(TrialError):
+    """ezc3d's counts disagree with the file's, so its points are read out of step."""
+
+
+WILD_FRACTION = 0.05
+"""A reading in which more than this fraction of the samples are wild (:func:`_wild_samples`)
+is out of step, not motion."""
+
+
 def read(path: str | Path) -> C3DContent:
-    """Read a C3D file: ezc3d (isolated), then the consistency checks.
+    """Read a C3D file: ezc3d (isolated), then the consistency checks; py-c3d (isolated too)
+    for a file ezc3d cannot open or reads out of step, when py-c3d's reading is consistent
+    (a warning says which reader was used).
 
     Raises:
-        TrialError: not a C3D file, refused by ezc3d, or inconsistent in a way that makes
-            ezc3d's data wrong (the message says what disagrees).
+        TrialError: not a C3D file, refused by both readers, or inconsistent in a way that
+            makes the data wrong (the message says what disagrees).
     """
     path = Path(path)
     head = _header(path)
@@ -474,9 +519,38 @@ def read(path: str | Path) -> C3DContent:
         raw = read_ezc3d(path)
     except TrialError as exc:
         why = _why_ezc3d_failed(path, head) if "than can be held" in str(exc) else None
-        if why is None:
-            raise
-        raise TrialError(f"is not a readable C3D file ({why})", path) from None
+        first = exc if why is None else TrialError(f"is not a readable C3D file ({why})", path)
+        return _with_pyc3d(path, head, first, "ezc3d cannot read it")
+    try:
+        return _content(path, head, raw, "ezc3d")
+    except _OutOfStep as exc:
+        return _with_pyc3d(path, head, exc, "ezc3d reads its points out of step")
+
+
+def _with_pyc3d(path: Path, head: _Header, first: TrialError, why: str) -> C3DContent:
+    """The file as py-c3d reads it, if that reading is consistent; else ``first``."""
+    reason = str(first).replace(f"{path}: ", "", 1)
+    try:
+        content = _content(path, head, read_pyc3d(path), "py-c3d")
+    except (TrialError, DependencyError) as exc:
+        other = str(exc).replace(f"{path}: ", "", 1)
+        other = other.replace("is not a readable C3D file (py-c3d: ", "(").replace(
+            "is an inconsistent C3D file (", "("
+        )
+        raise TrialError(f"{reason}; py-c3d cannot read it either {other}", path) from None
+    warnings.warn(
+        TrialWarning(f"read with py-c3d: {why} ({_short_reason(reason)})", path), stacklevel=3
+    )
+    return content
+
+
+def _short_reason(reason: str) -> str:
+    inner = reason[reason.find("(") + 1 : reason.rfind(")")] if "(" in reason else reason
+    return inner or reason
+
+
+def _content(path: Path, head: _Header, raw: dict[str, Any], reader: str) -> C3DContent:
+    """The checks after one reader, and the content they leave."""
     params = raw["parameters"]
     point = params.get("POINT", {})
     points, residuals = raw["points"], raw["residuals"]
@@ -495,24 +569,30 @@ def read(path: str | Path) -> C3DContent:
                 break
             continue
         labels.extend(_strings(point[name]))
-    if head.n_points != n_points and (n_frames or head.n_frames):
-        raise bad(
+    if reader == "ezc3d" and head.n_points != n_points and (n_frames or head.n_frames):
+        raise _OutOfStep(
+            "is an inconsistent C3D file ("
             f"POINT:USED says {used} points, the header {head.n_points}"
             + (f", POINT:LABELS names {len(labels)}" if len(labels) != used else "")
+            + ")",
+            path,
         )
     if len(labels) < n_points:
         raise bad(f"POINT:USED says {n_points} points but POINT:LABELS names {len(labels)}")
     analog_used = _first(params.get("ANALOG", {}).get("USED"), 0)
-    if n_frames and head.n_analog_per_frame and not analog_used:
-        raise bad(
-            f"the header declares {head.n_analog_per_frame} analog samples per frame but "
-            "ANALOG:USED is 0, so the points would be read out of step"
+    if reader == "ezc3d" and n_frames and head.n_analog_per_frame and not analog_used:
+        raise _OutOfStep(
+            f"is an inconsistent C3D file (the header declares {head.n_analog_per_frame} "
+            "analog samples per frame but ANALOG:USED is 0, so the points would be read out "
+            "of step)",
+            path,
         )
-    declared_frames = _declared_frames(path, head)
+    declared_frames = raw.get("declared_frames") or _declared_frames(path, head)
     if n_frames < declared_frames:
         frame_bytes = (4 * n_points + head.n_analog_per_frame) * (4 if head.scale < 0 else 2)
         held_bytes = path.stat().st_size - (head.data_block - 1) * 512
-        if not frame_bytes or held_bytes != n_frames * frame_bytes:
+        whole = reader != "ezc3d" or (frame_bytes and held_bytes == n_frames * frame_bytes)
+        if not whole:  # py-c3d stops at the last whole frame itself
             raise TrialError(
                 f"is a truncated C3D file (POINT:FRAMES declares {declared_frames} frames, the "
                 f"file holds {n_frames} and part of one more)",
@@ -536,7 +616,15 @@ def read(path: str | Path) -> C3DContent:
         raise TrialError(f"has an invalid POINT:SCALE of {scale}", path)
     if n_points and not math.isclose(rate_hz, head.rate_hz, rel_tol=1e-5):
         raise bad(f"the header's rate {head.rate_hz:g} Hz and POINT:RATE {rate_hz:g} Hz disagree")
-    if n_points and not math.isclose(scale, head.scale, rel_tol=1e-5):
+    # The standard: a negative scale means float storage, whose values are not scaled (the
+    # magnitude of POINT:SCALE applies to integer storage only). So the signs must agree,
+    # and with integer storage the factors too.
+    if n_points and (scale < 0) != (head.scale < 0):
+        raise bad(
+            f"the header's scale factor {head.scale:g} and POINT:SCALE {scale:g} disagree in "
+            "sign, so integer and float storage cannot be told apart"
+        )
+    if n_points and scale > 0 and not math.isclose(scale, head.scale, rel_tol=1e-5):
         raise bad(f"the header's scale factor {head.scale:g} and POINT:SCALE {scale:g} disagree")
 
     xyz = np.transpose(points, (2, 1, 0)).copy()  # frames x points x 3
@@ -554,6 +642,12 @@ def read(path: str | Path) -> C3DContent:
     subject = subject_values[0].strip() if len(subject_values) == 1 else None
     metres = {"m": 1.0, "cm": 0.01, "mm": 0.001}.get((units or "mm").lower(), 0.001)
     wild = _wild_samples(xyz * metres)
+    seen = np.isfinite(xyz).all(axis=2)
+    if reader != "ezc3d" and seen.sum() > 10 and wild[seen].mean() > WILD_FRACTION:
+        raise bad(
+            f"{100 * wild[seen].mean():.0f} % of {reader}'s samples leave their neighbouring "
+            "frames and come back: its points are out of step too"
+        )
     manufacturer = params.get("MANUFACTURER", {})
     vendor = " ".join(
         s.strip() for s in _strings(manufacturer.get("COMPANY")) + _strings(
@@ -567,6 +661,7 @@ def read(path: str | Path) -> C3DContent:
         "frames": n_frames,
         "rate_hz": rate_hz,
         "units": units,
+        "reader": reader,
     }
     return C3DContent(xyz, labels, rate_hz, units, side or None, subject or None, info, wild)
 
