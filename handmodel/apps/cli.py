@@ -120,6 +120,27 @@ def _check_side(args, trial, params, path: Path) -> None:
         _warn(args, message)
 
 
+def _check_model(args, trial, params, path: Path):
+    """A trial meets a model: sides, kind of points, shared labels, marker order (refused
+    when they disagree); returns the trial."""
+    from ..estimate.plausibility import marker_order, model_meets_trial
+
+    _check_side(args, trial, params, path)
+    model_meets_trial(trial, params, f"the model {args.model}")
+    marker_order(trial)
+    return trial
+
+
+def _screened(args, trial):
+    """The trial with its outlier positions dropped (:mod:`handmodel.outliers`), each told."""
+    from ..trials.outliers import drop_outliers
+
+    cleaned, warns = drop_outliers(trial)
+    for w in warns:
+        _warn(args, w)
+    return cleaned
+
+
 def _check_sides_agree(args, trials, paths) -> None:
     sides = {}
     for t, p in zip(trials, paths):
@@ -264,8 +285,7 @@ def cmd_evaluate(args) -> int:
     if args.json:
         check_outputs([args.json], force=args.force)
     params, _ = _load_params(Path(args.model))
-    trial = _load(args)
-    _check_side(args, trial, params, args.trial)
+    trial = _check_model(args, _load(args), params, args.trial)
     lacking = evaluable(trial, Path(args.trial).name)  # none: one sentence, no table of nan
     truth = synth.load_truth(args.trial, arrays=False)  # the true hand only
     ev = evaluate(
@@ -309,7 +329,8 @@ def cmd_ik(args) -> int:
                              f"{', '.join(OUTPUT_FORMATS)}")  # fmt: skip
     check_writable(args.output, args.force)
     params, _ = _load_params(Path(args.model))
-    trial = _load(args)
+    trial = _check_model(args, _load(args), params, args.trial)
+    trial = _screened(args, trial)  # outliers dropped and told, as fit and evaluate do
     its = args.max_iterations
     options = IKOptions() if its is None else IKOptions(max_iterations=its)
     if args.coupling == "auto":  # fingers the markers leave unseparated get the stated prior
@@ -343,8 +364,7 @@ def cmd_view(args) -> int:
     elif args.port not in (None, 0):  # a busy port is found before any work (and again later)
         check_port(args.host, args.port)
     params, urdf = _load_params(Path(args.model))
-    trial = _load(args)
-    _check_side(args, trial, params, args.trial)
+    trial = _check_model(args, _load(args), params, args.trial)
     model, data, baseline = trial_view(trial, params, urdf, Path(args.trial), args.baseline)
     if args.html:
         from ..output import output_set

@@ -19,6 +19,7 @@ from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_fit
 from .keypointfit import fit_keypoints
 from .markerfit import combine_trials, fit_markers, thin_frames
+from .plausibility import plausible_fit
 from .result import FitOptions, FitResult
 from .uncertainty import attach, keypoint_uncertainty, marker_uncertainty
 
@@ -54,6 +55,7 @@ def _frame_budget(fit):
     return wrapper
 
 
+@plausible_fit  # marker order along each digit checked, implausible lengths flagged
 @screened_fit  # outlier frames dropped and reported (handmodel.trials.outliers)
 @_frame_budget  # long trials thinned to the frame budget (FitOptions.frame_budget)
 def fit_trial(

@@ -626,6 +626,10 @@ def solve(
             angles[name] = qd[:, j]
     angles.update(wrist_angles(trial, R, params.mirror_sign))
     qout = np.stack([angles[n] for n in joint_names], axis=1)
+    # a frame in which no marker of the model is seen has no pose of its own (it holds its
+    # start): not converged, whatever the solver said
+    cols = [trial.labels.index(lb) for lb in prob.labels if lb in trial.labels]
+    conv = conv & np.isfinite(trial.positions_m[:, cols]).all(axis=2).any(axis=1)
     return Posture.from_ik(
         trial=trial,
         params=params,

@@ -1,0 +1,132 @@
+"""Plausibility of a hand: marker order along each digit, fitted lengths against the hand's size.
+
+Two labels swapped (``INDEX_PIP`` and ``INDEX_DIP``) give a trial every check of its own
+passes and a fit that converges, to a hand no one has (a 54 mm distal phalanx in a 180 mm
+hand). Two things catch it:
+
+- the order of the markers along a digit: going out from the wrist, each marker of a digit
+  is farther from the wrist marker than the one before it, in the trial's extended postures
+  (the :data:`ORDER_PERCENTILE` of each marker's distance over the frames); a trial that
+  breaks it is refused, naming the markers;
+- each fitted phalanx against the Buchholz regression for the fitted hand's length: a ratio
+  outside :data:`LENGTH_RATIO_RANGE` is beyond the spread of adult hands and is flagged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+
+import numpy as np
+
+from ..errors import HandModelError, TrialError
+from ..hand import anthropometry as anth
+from ..hand.markermodel import MarkerModel
+from ..names import DIGITS, WRIST_MARKER, digit_markers
+from ..trials.markers import MarkerTrial
+
+ORDER_PERCENTILE = 90.0
+"""Percentile of a marker's distance to the wrist marker over the frames that stands for
+the extended hand (a flexed finger folds its tip back toward the wrist)."""
+
+LENGTH_RATIO_RANGE = (0.6, 1.6)
+"""Fitted phalanx over the Buchholz length for the hand's length: outside this range no adult
+hand has it (the regression's spread is about 10 %)."""
+
+
+def marker_order(trial: MarkerTrial) -> None:
+    """Refuse a trial whose markers are out of order along a digit (swapped labels).
+
+    Raises:
+        TrialError: naming the two markers, their distances to the wrist marker and the file.
+    """
+    w = WRIST_MARKER
+    if not trial.has(w) or (trial.kind(w) not in ("skin", "centre")):
+        return
+    wrist = trial.marker(w)
+    for d in DIGITS:
+        chain = [lb for lb in digit_markers(d) if trial.has(lb)]
+        reach = {}
+        for label in chain:
+            dist = np.linalg.norm(trial.marker(label) - wrist, axis=1)
+            dist = dist[np.isfinite(dist)]
+            if dist.size >= 3:
+                reach[label] = float(np.percentile(dist, ORDER_PERCENTILE))
+        for a, b in itertools.pairwise([lb for lb in chain if lb in reach]):
+            if reach[a] >= reach[b]:
+                raise TrialError(
+                    f"the {d}'s markers are out of order: {a} reaches {reach[a] * 1e3:.0f} mm "
+                    f"from {w} but {b}, the next one out along the digit, only "
+                    f"{reach[b] * 1e3:.0f} mm; are the labels {a} and {b} swapped?",
+                    trial.source,
+                )
+
+
+def implausible_lengths(params) -> tuple[str, ...]:
+    """One warning per fitted phalanx outside :data:`LENGTH_RATIO_RANGE` of Buchholz's."""
+    lo, hi = LENGTH_RATIO_RANGE
+    out = []
+    for d in DIGITS:
+        coeffs = anth.BUCHHOLZ_SEGMENT_COEFFS[d][1:]
+        names = ("metacarpal", "proximal", "distal") if d == "thumb" else (
+            "proximal", "middle", "distal")  # fmt: skip
+        for name, length, c in zip(names, params.digit(d).lengths_m, coeffs):
+            expected = c * params.hand_length_m
+            ratio = length / expected
+            if not lo <= ratio <= hi:
+                out.append(
+                    f"the fitted {d} {name} phalanx is {length * 1e3:.1f} mm, {ratio:.1f} x "
+                    f"what a hand {params.hand_length_m * 1e3:.0f} mm long has "
+                    f"({expected * 1e3:.1f} mm, Buchholz): check the {d}'s marker labels"
+                )
+    return tuple(out)
+
+
+def plausible_fit(fit_trial):
+    """Decorate ``fit_trial``: marker order checked first, implausible lengths flagged."""
+
+    @functools.wraps(fit_trial)
+    def wrapper(trial, *args, **kwargs):
+        for t in [trial] if isinstance(trial, MarkerTrial) else list(trial):
+            if isinstance(t, MarkerTrial):
+                marker_order(t)
+        result = fit_trial(trial, *args, **kwargs)
+        flags = implausible_lengths(result.params)
+        if not flags:
+            return result
+        return dataclasses.replace(result, warnings=(*flags, *result.warnings))
+
+    return wrapper
+
+
+MIN_SHARED_FRACTION = 0.5
+"""Fewest of a model's marker labels a trial must hold for the model to be of its marker set."""
+
+
+def model_meets_trial(trial: MarkerTrial, params, model_name: str = "the model") -> None:
+    """Refuse a trial the model was not made for: another kind of point (joint centres for a
+    skin-marker model, or the reverse), or too few of the model's marker labels.
+
+    Raises:
+        HandModelError: naming the file, the model and what disagrees.
+    """
+    model = params.markers if params.markers is not None else MarkerModel.from_parameters(params)
+    source = trial.source if trial.source is not None else "the trial"
+    shared = [lb for lb in model.labels if trial.has(lb)]
+    if len(shared) < MIN_SHARED_FRACTION * len(model.labels):
+        shown = ", ".join(shared[:8]) or "none"
+        raise HandModelError(
+            f"{source} holds only {len(shared)} of the {len(model.labels)} marker labels of "
+            f"{model_name} ({shown}): the model is of another marker set; fit one from this "
+            "marker set"
+        )
+    for label in shared:
+        theirs, ours = trial.kind(label), model[label].kind
+        if (theirs == "centre") != (ours == "centre"):
+            what = {"centre": "a joint centre (keypoint)", "skin": "a skin marker",
+                    "segment": "a marker on a segment", "blend": "a skin marker"}  # fmt: skip
+            raise HandModelError(
+                f"{source}: point {label} is {what[theirs]} but in {model_name} it is "
+                f"{what[ours]}: fit a model from this kind of trial"
+            )

@@ -1,0 +1,63 @@
+"""Swapped labels are caught: marker order along each digit, lengths against the hand's size."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from handmodel.errors import TrialError
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.plausibility import implausible_lengths, marker_order
+from handmodel.hand import anthropometry
+from handmodel.hand.parameters import HandParameters
+from handmodel.simulate.synth import GraspSpec, simulate_study
+
+
+@pytest.fixture(scope="module")
+def study():
+    return simulate_study(1, 1, spec=GraspSpec(duration_s=2.0))[0]
+
+
+def _swapped(trial, a: str, b: str):
+    labels = [b if lb == a else a if lb == b else lb for lb in trial.labels]
+    return dataclasses.replace(trial, labels=tuple(labels))
+
+
+def test_simulated_trials_of_both_simulators_are_in_order(study):
+    from handmodel.simulate.myohand import simulate_study as myohand_study
+
+    grasp, cal = study
+    marker_order(grasp.trial)
+    marker_order(cal.trial)
+    marker_order(myohand_study(1, 2, spec=GraspSpec(duration_s=2.0))[0][0].trial)
+
+
+@pytest.mark.parametrize(
+    ("a", "b"),
+    [
+        ("INDEX_PIP", "INDEX_DIP"),
+        ("THUMB_MCP", "THUMB_IP"),
+        ("LITTLE_DIP", "LITTLE_TIP"),
+        ("RING_MCP", "RING_PIP"),
+    ],
+)
+def test_swapped_labels_are_refused_by_the_fit_naming_both(study, a, b):
+    trial = _swapped(study[0].trial, a, b)
+    with pytest.raises(TrialError) as exc:
+        fit_trial(trial)
+    text = str(exc.value)
+    assert a in text and b in text and "swapped" in text and "\n" not in text
+
+
+def test_implausible_phalanx_is_flagged_against_buchholz():
+    hand = HandParameters.from_buchholz(0.18, 0.08)
+    assert implausible_lengths(hand) == ()
+    index = hand.index
+    long = dataclasses.replace(index, lengths_m=(index.lengths_m[0], index.lengths_m[1], 0.054))
+    flags = implausible_lengths(dataclasses.replace(hand, index=long))
+    assert len(flags) == 1 and "index distal" in flags[0] and "54.0 mm" in flags[0]
+    expected = anthropometry.BUCHHOLZ_SEGMENT_COEFFS["index"][3] * hand.hand_length_m
+    assert f"{expected * 1e3:.1f} mm" in flags[0]
+    assert np.isclose(expected, index.lengths_m[2])
