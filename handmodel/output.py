@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import stat
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -190,12 +192,45 @@ def output_set(force: bool = False) -> Iterator[None]:
     try:
         yield
         _ACTIVE.pop()
-        oset.commit()
+        with _signals_deferred():  # the renames are one step: never half a set
+            oset.commit()
+            COMMITTED.append(len(COMMITTED))
     except BaseException:
         if _ACTIVE and _ACTIVE[-1] is oset:
             _ACTIVE.pop()
         oset.abort()
         raise
+
+
+_DEFERRED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+COMMITTED: list[int] = []
+"""One entry per output set placed in this process (a command that is interrupted after its
+set is in place has finished its work)."""
+DEFERRED_SIGNALS: list[int] = []
+"""Signals that arrived while an output set was being placed (:func:`_signals_deferred`): the
+set is complete, so they no longer interrupt the command; a caller may report them."""
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Block SIGINT, SIGTERM and SIGHUP for the block (main thread, POSIX); one that arrives
+    meanwhile is taken off the queue afterwards and recorded in :data:`DEFERRED_SIGNALS`
+    instead of interrupting what the block finished."""
+    if not hasattr(signal, "pthread_sigmask") or (
+        threading.current_thread() is not threading.main_thread()
+    ):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    try:
+        yield
+    finally:
+        pending = signal.sigpending() & set(_DEFERRED)
+        for signum in pending:  # consumed while blocked: the set is in place
+            with contextlib.suppress(OSError):
+                signal.sigtimedwait([signum], 0)
+            DEFERRED_SIGNALS.append(int(signum))
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _temp_name(path: Path, suffix: str = ".tmp") -> str:

@@ -769,8 +769,16 @@ def main(argv: list[str] | None = None) -> int:
     state: dict = {}
     name = args.command
 
+    from .. import output
+
+    placed = output.COMMITTED[:]
+
     def interrupted() -> int:
         signum = state.get("signal", signal.SIGINT)
+        if output.COMMITTED != placed and not output._ACTIVE:  # its outputs are complete
+            print(f"handmodel {name}: interrupted after its outputs were written (they are "
+                  "complete)", file=sys.stderr)  # fmt: skip
+            return 0
         print(f"handmodel {name}: interrupted", file=sys.stderr)
         return 128 + int(signum)
 

@@ -1,0 +1,40 @@
+"""A signal inside an output set's commit neither splits the set nor leaves temporary files."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from handmodel import output
+from handmodel.output import output_set, write_atomic
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("at", [1, 2, 3, 4])
+def test_a_signal_at_any_rename_of_the_commit_is_deferred(tmp_path, monkeypatch, signum, at):
+    a, b = tmp_path / "S.params.json", tmp_path / "S.urdf"
+    a.write_text("old a")
+    b.write_text("old b")
+    calls = []
+    real = os.replace
+
+    def replace(src, dst):
+        calls.append(dst)
+        real(src, dst)
+        if len(calls) == at:  # the moment a temporary name appears or is renamed
+            os.kill(os.getpid(), signum)
+
+    monkeypatch.setattr(output.os, "replace", replace)
+    old_handler = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt))
+    try:
+        before = len(output.DEFERRED_SIGNALS)
+        with output_set(force=True):
+            write_atomic(a, "new a", force=True)
+            write_atomic(b, "new b", force=True)
+    finally:
+        signal.signal(signal.SIGTERM, old_handler)
+    assert a.read_text() == "new a" and b.read_text() == "new b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["S.params.json", "S.urdf"]
+    assert output.DEFERRED_SIGNALS[before:] == [int(signum)]
