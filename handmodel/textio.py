@@ -108,6 +108,43 @@ def open_binary(path: Path) -> io.BufferedReader:
         raise
 
 
+MAX_INPUT_BYTES = 256 * 2**20
+"""Largest non-trial input (a model, parameters, a manifest, a truth file) read whole."""
+
+
+def read_regular_file(path: Path, max_bytes: int | None = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes`` (None: no bound), opened without
+    blocking on a FIFO and refused when it is a device (``/dev/zero``), FIFO or socket.
+
+    Raises:
+        OSError: it cannot be opened or read (``FileNotFoundError`` when it does not exist).
+        ValueError: it is not a regular file, or larger than ``max_bytes``.
+    """
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(21, "is a folder, not a file", str(path))
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError("is not a regular file (a device, FIFO or socket)")
+        if max_bytes is not None and st.st_size > max_bytes:
+            raise ValueError(
+                f"is {st.st_size / 2**20:.0f} MiB, more than the {max_bytes / 2**20:.0f} MiB "
+                "such a file may have"
+            )
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        with os.fdopen(fd, "rb") as fh:
+            fd = -1
+            data = fh.read() if max_bytes is None else fh.read(max_bytes + 1)
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if max_bytes is not None and len(data) > max_bytes:  # it grew while read
+        raise ValueError(f"is more than the {max_bytes / 2**20:.0f} MiB such a file may have")
+    return data
+
+
 def decode_label(text: str) -> str:
     """A header field read as latin-1, re-read as UTF-8 where it is valid UTF-8."""
     try:

@@ -284,12 +284,15 @@ class HandParameters:
     def load(cls, path: str | Path) -> HandParameters:
         """Read a parameters JSON file."""
         path = Path(path)
+        from ..textio import read_regular_file
+
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_regular_file(path).decode("utf-8")
         except FileNotFoundError:
             raise ParameterError("path", f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ParameterError("path", f"{path}: cannot read ({exc})") from None
+        except (OSError, ValueError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise ParameterError("path", f"{path}: cannot read ({why})") from None
         try:
             return cls.from_json(text)
         except ParameterError as exc:

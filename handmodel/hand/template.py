@@ -166,12 +166,15 @@ def _embedded_parameters(text: str, where: str) -> HandParameters:
 def _read_urdf(urdf: str | Path) -> tuple[str, str]:
     if isinstance(urdf, Path) or (isinstance(urdf, str) and "<" not in urdf):
         path = Path(urdf)
+        from ..textio import read_regular_file
+
         try:
-            return path.read_text(encoding="utf-8"), str(path)
+            return read_regular_file(path).decode("utf-8"), str(path)
         except FileNotFoundError:
             raise ModelError(f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelError(f"{path}: cannot read the URDF ({exc})") from None
+        except (OSError, ValueError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise ModelError(f"{path}: cannot read the URDF ({why})") from None
     return str(urdf), "the URDF text"
 
 

@@ -650,7 +650,15 @@ def load_truth(
         return truth, {}
     data: dict[str, np.ndarray] = {}
     if npz_path.exists():
-        with np.load(npz_path) as z:
+        import io
+
+        from ..textio import read_regular_file
+
+        try:
+            raw = read_regular_file(npz_path, max_bytes=None)
+        except (OSError, ValueError) as exc:
+            raise HandModelError(f"{npz_path}: cannot be read ({exc})") from None
+        with np.load(io.BytesIO(raw)) as z:
             data = {k: z[k] for k in z.files}
     return truth, data
 

@@ -54,10 +54,13 @@ def _spec_from_row(row: dict, where: str, base: Path, defaults: dict) -> Subject
 
 def _read_manifest(path: Path, defaults: dict) -> list[SubjectSpec]:
     base = path.parent
+    from ...textio import read_regular_file
+
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise HandModelError(f"{path}: cannot be read ({exc})") from None
+        text = read_regular_file(path).decode("utf-8-sig")  # a UTF-8 BOM is no field name
+    except (OSError, ValueError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise HandModelError(f"{path}: cannot be read ({why})") from None
     if path.suffix.lower() == ".toml":
         try:
             import tomllib

@@ -25,8 +25,12 @@ from .spec import LENGTH_COLUMNS, RECORD, RECORD_FORMAT, BatchSettings, SubjectS
 
 # ---------------------------------------------------------------------------- the key
 def _read_input(path: Path) -> bytes:
+    from ...textio import read_regular_file
+
     try:
-        return path.read_bytes()
+        return read_regular_file(path, max_bytes=None)
+    except ValueError as exc:
+        raise TrialError(str(exc), path) from None
     except FileNotFoundError:
         raise TrialError("no such file", path) from None
     except IsADirectoryError:
@@ -195,7 +199,7 @@ def _fit_text(fit) -> str:
 
 
 def _file_digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return hashlib.sha256(_read_input(path)).hexdigest()
 
 
 def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
