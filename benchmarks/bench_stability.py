@@ -30,9 +30,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from handmodel import names as anth  # noqa: E402
 from handmodel.estimate.fit import fit_trial  # noqa: E402
 from handmodel.estimate.result import FitOptions  # noqa: E402
-from handmodel.hand import anthropometry as anth  # noqa: E402
 
 SPIKE_M = 10.0
 BAR_M = 1e-4

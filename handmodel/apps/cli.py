@@ -452,6 +452,14 @@ def cmd_batch(args) -> int:
     from ..estimate.result import FitOptions
     from .batch import BatchSettings, run_batch
 
+    if getattr(args, "trial_rate_hz", None) is not None:
+        raise HandModelError("--rate-hz is not taken by batch: a cohort's trial files must "
+                             "state their rate")  # fmt: skip
+    if args.markerset is not None and not Path(args.markerset).is_file():
+        from ..trials.markerset import builtin_markerset
+
+        builtin_markerset(args.markerset)  # an unknown name is refused before any subject
+
     options = FitOptions(method=args.method, seed=args.seed, max_iterations=args.max_iterations,
                          bootstrap=args.bootstrap)  # fmt: skip
     result = run_batch(args.source, args.out, BatchSettings(options, viewer=args.viewer),
@@ -466,6 +474,9 @@ def cmd_batch(args) -> int:
               + ", ".join(f"{k} {v:.2f} mm" for k, v in result.pooled.items()))  # fmt: skip
     for path in result.files.values():
         print(path)
+    for o in result.outcomes:  # each subject's warnings, not only inside its fit.txt
+        for note in getattr(o, "notes", ()):
+            print(f"handmodel batch: {o.subject}: warning: {_one_line(note)}", file=sys.stderr)
     for o in failed:
         print(f"handmodel batch: {o.subject}: {o.error}", file=sys.stderr)
     if failed:

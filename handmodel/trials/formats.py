@@ -69,6 +69,24 @@ def _sniff(path: Path) -> str:
     return {".trc": "trc", ".csv": "csv", ".tsv": "qualisys"}[_suffix(path, READ_SUFFIXES)]
 
 
+def looks_like_trial(path: Path) -> bool:
+    """Whether a file found in a folder is a trial: any file of a trial suffix, except a
+    ``.csv`` whose first line is no trial CSV's header (a cohort's ``lengths.csv``,
+    caliscope's ``frame_time_history.csv``)."""
+    from .keypointcsv import looks_like_keypoint_csv
+
+    if path.suffix.lower() != ".csv":
+        return True
+    try:
+        with open_binary_file(path) as handle:
+            head = handle.read(4096)
+    except TrialError:
+        return True  # its reader says what is wrong with it
+    first = head.split(b"\n", 1)[0].split(b"\r", 1)[0].decode("latin-1").lstrip("\xef\xbb\xbf")
+    fields = [f.strip().strip('"').lower() for f in first.split(",")[:2]]
+    return fields == ["frame", "time"] or looks_like_keypoint_csv(first)
+
+
 def _read_raw(
     fmt: str, path: Path, mset: MarkerSet, side: str | None, rate_hz: float | None
 ) -> tuple[_Raw, MarkerSet]:

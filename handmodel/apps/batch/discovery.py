@@ -11,8 +11,13 @@ from .spec import MANIFEST_SUFFIXES, TRIAL_SUFFIXES, SubjectSpec
 
 
 def _is_trial(path: Path) -> bool:
+    from ...trials.formats import looks_like_trial
+
     return (
-        path.is_file() and path.suffix.lower() in TRIAL_SUFFIXES and not path.name.startswith(".")
+        path.is_file()
+        and path.suffix.lower() in TRIAL_SUFFIXES
+        and not path.name.startswith(".")
+        and looks_like_trial(path)
     )
 
 

@@ -12,10 +12,11 @@ import math
 import os
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...errors import DependencyError, HandModelError, TrialError
+from ...errors import DependencyError, HandModelError, TrialError, TrialWarning
 from ...estimate.result import LINK_NAMES
 from ...names import DIGITS
 from ...output import write_atomic
@@ -117,6 +118,7 @@ class SubjectOutcome:
     cpu_seconds: float = 0.0
     peak_rss_mb: float = 0.0
     worker: str = ""
+    notes: tuple[str, ...] = ()
 
 
 def _peak_rss_mb() -> float:
@@ -202,8 +204,38 @@ def _file_digest(path: Path) -> str:
     return hashlib.sha256(_read_input(path)).hexdigest()
 
 
-def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
-    """Fit, evaluate and write one subject's outputs into ``job.staging_dir``."""
+def _evaluation_names(trials) -> list[str]:
+    """One evaluation file name per trial: its file name, made unique by its folder (two
+    sessions' ``grasp.c3d``) and, failing that, by its place in the list."""
+    names = [p.name for p in trials]
+    if len(set(names)) < len(names):
+        names = [f"{p.parent.name}-{p.name}" for p in trials]
+    if len(set(names)) < len(names):
+        names = [f"{i + 1}-{p.name}" for i, p in enumerate(trials)]
+    return names
+
+
+def _check_side(spec, trials) -> None:
+    """A side the manifest (or --side) gives must be the side the markers show."""
+    from ...estimate.result import infer_side
+
+    if spec.side is None:
+        return
+    for path, trial in zip(spec.trials, trials):
+        try:
+            looks = infer_side(trial)
+        except HandModelError:
+            continue
+        if looks != spec.side:
+            raise HandModelError(
+                f"{path}: the markers look like a {looks} hand but the side given for "
+                f"{spec.subject} is {spec.side}; correct the manifest's side (or --side)"
+            )
+
+
+def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> tuple[str, ...]:
+    """Fit, evaluate and write one subject's outputs into ``job.staging_dir``; returns the
+    warnings of the fit and the evaluation."""
     from ...estimate.fit import fit_trial
     from ...evaluation.accuracy import evaluate
     from ...export.bones import bone_mesh_files, mesh_folder_of, write_bone_meshes
@@ -215,8 +247,11 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
 
     spec, out = job.spec, job.staging_dir
     sid = spec.subject
-    trials = [load_trial(p, markerset=spec.markerset, units=spec.units, side=spec.side)
-              for p in spec.trials]  # fmt: skip
+    with warnings.catch_warnings(record=True) as read_notes:  # kept with the fit's
+        warnings.simplefilter("always")
+        trials = [load_trial(p, markerset=spec.markerset, units=spec.units, side=spec.side)
+                  for p in spec.trials]  # fmt: skip
+    _check_side(spec, trials)
     fit = fit_trial(trials, subject=sid, side=spec.side, options=job.settings.options)
     files: dict[str, Path] = {}
     urdf = render_urdf(fit.params)
@@ -226,7 +261,8 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
     for name, path in write_bone_meshes(fit.params, meshes).items():
         files[f"mesh:{name}"] = path
     files["urdf"] = write_atomic(out / f"{sid}.urdf", boned)
-    notes = list(fit.warnings)
+    notes = [str(w.message) for w in read_notes if issubclass(w.category, TrialWarning)]
+    notes += list(fit.warnings)
     try:
         assets = {f"{meshes.name}/{n}": b for n, b in bone_mesh_files(fit.params).items()}
         files["mjcf"] = write_atomic(out / f"{sid}.mjcf.xml", urdf_to_mjcf(boned, assets))
@@ -235,16 +271,16 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
     files["fit"] = write_atomic(out / f"{sid}.fit.txt", _fit_text(fit))
     files["lengths"] = write_atomic(out / f"{sid}.lengths.csv", _csv_text(lengths_rows(fit, spec)))
     evaluations = []
-    for path, trial in zip(spec.trials, trials):
+    for path, trial, ev_name in zip(spec.trials, trials, _evaluation_names(spec.trials)):
         truth = synth.load_truth(path)
         ev = evaluate(trial, fit.params, spec.hand_length_m, spec.hand_breadth_m,
                       truth=None if truth is None else truth[0], trial_name=path.name)  # fmt: skip
         evaluations.append((path, trial, ev, None if truth is None else truth[1]))
-        name = f"evaluation/{path.name}.json"
+        name = f"evaluation/{ev_name}.json"
         files[name] = write_atomic(out / name, ev.to_json())
         if ev.clipped_frames:
             clipped = ", ".join(f"{k} {v}" for k, v in ev.clipped_frames.items())
-            notes.append(f"{path.name}: frames clipped to joint limits: {clipped}")
+            notes.append(f"{ev_name}: frames clipped to joint limits: {clipped}")
     if job.settings.viewer:
         from ...hand.model import HandModel
         from ..study import viewer_data
@@ -268,11 +304,12 @@ def _write_subject(job: SubjectJob, key: str, inputs: list[dict]) -> None:
         "hand_breadth_m": spec.hand_breadth_m,
         "inputs": inputs,
         "settings": job.settings.to_dict(),
-        "evaluations": [f"evaluation/{e[0].name}.json" for e in evaluations],
+        "evaluations": [f"evaluation/{n}.json" for n in _evaluation_names(spec.trials)],
         "files": {str(p.relative_to(out)): _file_digest(p) for p in files.values()},
         "notes": notes,
     }
     write_atomic(out / RECORD, json.dumps(record, indent=2) + "\n")  # written last
+    return tuple(notes)
 
 
 # URDF rendering (xacro's module state, redirected stdout) is not thread-safe: the subjects
@@ -296,14 +333,15 @@ def run_subject(job: SubjectJob) -> SubjectOutcome:
     where = f"{socket.gethostname()}:{os.getpid()}"
     with _ONE_SUBJECT_PER_PROCESS:
         t0, c0 = time.perf_counter(), time.process_time()
+        notes: tuple[str, ...] = ()
         try:
             key, inputs = subject_key(job.spec, job.settings)
             job.staging_dir.mkdir(parents=True, exist_ok=True)
-            _write_subject(job, key, inputs)
+            notes = _write_subject(job, key, inputs)
             status, error = "done", ""
         except HandModelError as exc:
             status, error = "failed", _one_line(exc)
         except Exception as exc:  # a bug must not stop the cohort either; it is reported
             status, error = "failed", _one_line(f"internal error ({type(exc).__name__}: {exc})")
         seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return SubjectOutcome(sid, status, error, seconds, cpu, _peak_rss_mb(), where)
+    return SubjectOutcome(sid, status, error, seconds, cpu, _peak_rss_mb(), where, notes)
