@@ -122,14 +122,11 @@ def read_keypoint_csv_raw(
             )
 
         sink = RowSink(7, path, describe)
-        sync_range = [math.inf, -math.inf]  # over every row: both hands share frame indices
         for line_no, row in records:
             if len(row) < n_cols:
                 raise TrialError(f"line {line_no} has {len(row)} of {n_cols} fields", path)
             pid = _integer(row[cols[_POINT]], _POINT, line_no, path)
             sync = _integer(row[cols[_SYNC]], _SYNC, line_no, path)
-            sync_range[0] = min(sync_range[0], sync)
-            sync_range[1] = max(sync_range[1], sync)
             if pid not in wanted:
                 continue
             s, k = wanted[pid]
@@ -164,14 +161,9 @@ def read_keypoint_csv_raw(
     data, line_nos = data[keep], line_nos[keep]
     labels = labels_of[side]
     sync = data[:, 0].astype(np.int64)
-    frames = sync - int(sync_range[0])
-    n_frames = int(sync_range[1] - sync_range[0]) + 1
-    if n_frames > 50 * len(data) + 1000:
-        raise TrialError(
-            f"has sync indices from {int(sync_range[0])} to {int(sync_range[1])} for only "
-            f"{len(data)} points of the hand; the sync_index column is corrupt",
-            path,
-        )
+    _check_sync(sync, line_nos, path)  # the hand's rows only: the other's do not matter
+    frames = sync - int(sync.min())
+    n_frames = int(sync.max() - sync.min()) + 1
     points = data[:, 2].astype(np.int64)
     flat = frames * len(labels) + points
     order = np.argsort(flat, kind="stable")
@@ -190,6 +182,32 @@ def read_keypoint_csv_raw(
     if rate_hz is None:
         rate_hz = _rate_from_history(path)
     return RawTrial(positions, labels, float(rate_hz), UNITS, side)
+
+
+def _check_sync(sync: np.ndarray, line_nos: np.ndarray, path: Path) -> None:
+    """Refuse sync indices that would size the trial absurdly, naming the row to blame: one
+    that lies far from all the others (a corrupt row), or a range far wider than the rows."""
+    if not len(sync):
+        return
+    values = np.unique(sync)
+    limit = 50 * len(values) + 1000  # frames of gap no recording of these rows has
+    gaps = np.diff(values)
+    if gaps.size and gaps.max() > limit:
+        at = int(np.argmax(gaps))
+        # the row on the side of the gap that holds fewer frames is the one to blame
+        lone = values[at + 1] if values.size - at - 1 <= at + 1 else values[at]
+        row = int(np.flatnonzero(sync == lone)[0])
+        raise TrialError(
+            f"line {int(line_nos[row])}: sync_index {int(lone)} lies {int(gaps.max())} frames "
+            "from the other rows of the hand; a corrupt row?",
+            path,
+        )
+    if values[-1] - values[0] + 1 > limit:
+        raise TrialError(
+            f"has sync indices from {int(values[0])} to {int(values[-1])} for only "
+            f"{len(sync)} points of the hand; the sync_index column is corrupt",
+            path,
+        )
 
 
 _SINK_COLUMNS = ("sync_index", "point_id", "point_id", "x", "y", "z", "frame_time")

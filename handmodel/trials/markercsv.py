@@ -40,6 +40,14 @@ def _read_csv_raw(path: Path) -> _Raw:
         while header and not header[-1]:
             header.pop()
         if len(header) < 2 or [h.lower() for h in header[:2]] != ["frame", "time"]:
+            names = {h.lower() for h in header}
+            if names & {"sync_index", "point_id"}:  # a keypoint (caliscope) CSV, mislabelled
+                given = ", ".join(repr(h) for h in header[:8])
+                raise TrialError(
+                    "is not a keypoint CSV file: the header needs sync_index, point_id and "
+                    f"x_coord, y_coord, z_coord (or x, y, z) columns; it has {given}",
+                    path,
+                )
             raise TrialError(
                 "is not a handmodel CSV file (the header must start with frame,time)", path
             )
