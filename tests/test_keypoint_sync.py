@@ -32,10 +32,12 @@ def test_one_corrupt_sync_index_row_is_named_in_bounded_memory(tmp_path):
     text = str(exc.value)
     assert f"line {len(lines) + 1}" in text and "sync_index 690000" in text, text
     assert peak < 50 * 2**20, peak  # the 690001-frame array was 350 MB
-    # a corrupt row of the other hand's point ids does not matter to this hand
+    # a corrupt row of a point id of no hand (the body's) is named too: the frames are shared
     other = tmp_path / "xyz_other.csv"
     other.write_text("\n".join([*lines, "9999,690000,5,0.1,0.2,0.3"]) + "\n")
-    assert _load(other).n_frames == good.n_frames
+    with pytest.raises(TrialError, match=f"line {len(lines) + 1}: sync_index 690000"):
+        _load(other)
+    assert good.n_frames < 100
 
 
 def test_a_keypoint_csv_with_a_wrong_header_is_called_one(tmp_path):

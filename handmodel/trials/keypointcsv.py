@@ -122,11 +122,15 @@ def read_keypoint_csv_raw(
             )
 
         sink = RowSink(7, path, describe)
+        all_sync: list[int] = []  # every row's (any point id): the frames are shared
+        all_lines: list[int] = []
         for line_no, row in records:
             if len(row) < n_cols:
                 raise TrialError(f"line {line_no} has {len(row)} of {n_cols} fields", path)
             pid = _integer(row[cols[_POINT]], _POINT, line_no, path)
             sync = _integer(row[cols[_SYNC]], _SYNC, line_no, path)
+            all_sync.append(sync)
+            all_lines.append(line_no)
             if pid not in wanted:
                 continue
             s, k = wanted[pid]
@@ -157,13 +161,16 @@ def read_keypoint_csv_raw(
             f"holds no point id of the {side} hand ({_id_ranges({side: point_ids[side]})})",
             path,
         )
+    # every point id shares the frame indices (the hands' and the body's): the range is
+    # over every row, checked first, so that one corrupt row is named, not allocated
+    every = np.asarray(all_sync, dtype=np.int64)
+    _check_sync(every, np.asarray(all_lines, dtype=np.int64), path)
+    first, n_frames = int(every.min()), int(every.max() - every.min()) + 1
     keep = data[:, 1] == SIDES.index(side)
     data, line_nos = data[keep], line_nos[keep]
     labels = labels_of[side]
     sync = data[:, 0].astype(np.int64)
-    _check_sync(sync, line_nos, path)  # the hand's rows only: the other's do not matter
-    frames = sync - int(sync.min())
-    n_frames = int(sync.max() - sync.min()) + 1
+    frames = sync - first
     points = data[:, 2].astype(np.int64)
     flat = frames * len(labels) + points
     order = np.argsort(flat, kind="stable")
