@@ -61,3 +61,13 @@ def test_implausible_phalanx_is_flagged_against_buchholz():
     expected = anthropometry.BUCHHOLZ_SEGMENT_COEFFS["index"][3] * hand.hand_length_m
     assert f"{expected * 1e3:.1f} mm" in flags[0]
     assert np.isclose(expected, index.lengths_m[2])
+
+
+def test_a_marker_that_slips_and_stays_is_flagged(study):
+    trial = study[0].trial
+    assert not [w for w in fit_trial(trial).warnings if "slipped" in w]
+    p = trial.positions_m.copy()
+    p[trial.n_frames // 2 :, trial.labels.index("INDEX_TIP")] += [0.0, 0.01, 0.0]
+    flags = [w for w in fit_trial(dataclasses.replace(trial, positions_m=p)).warnings
+             if "slipped" in w]  # fmt: skip
+    assert len(flags) == 1 and flags[0].startswith("index distal"), flags

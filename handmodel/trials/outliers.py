@@ -339,6 +339,35 @@ def absurd_links(
     return tuple(out)
 
 
+UNSTEADY_RATIO = 3.0
+"""A phalanx whose length SD over the frames is this many times the median of the hand's
+phalanges (and above :data:`UNSTEADY_SD_M`) moves as no bone does: a marker slipped or was
+knocked and stayed (on both simulators the clean ratio stays below 2.3, a 10 mm slip of one
+tip marker gives 4 to 5)."""
+UNSTEADY_SD_M = 0.0012
+
+
+def unsteady_links(fit, limits: OutlierLimits | None = None) -> tuple[str, ...]:
+    """Warnings for phalanges of a marker fit whose length varies far more than the hand's
+    others (below the absurd limit of :func:`absurd_links`, which names its frames)."""
+    limits = limits or OutlierLimits()
+    if fit.method not in ("esm", "refined"):
+        return ()
+    sds = {(d, lk.name): lk.sd_m for d, dfit in fit.digits.items() for lk in dfit.links[1:]}
+    if not sds:
+        return ()
+    typical = float(np.median(list(sds.values())))
+    out = []
+    for (d, name), sd in sds.items():
+        if UNSTEADY_SD_M < sd <= limits.absurd_sd_m and sd > UNSTEADY_RATIO * typical:
+            out.append(
+                f"{d} {name}: its length varies by {sd * 1e3:.1f} mm (SD) over the frames, "
+                f"{sd / typical:.1f} x the hand's other phalanges ({typical * 1e3:.1f} mm): a "
+                f"marker of the {d} that slipped or was knocked? its length is then wrong"
+            )
+    return tuple(out)
+
+
 def screened_fit(fit_trial):
     """Decorate ``fit_trial``: outliers dropped first, reported with absurd links in warnings."""
 
@@ -350,7 +379,7 @@ def screened_fit(fit_trial):
                            *args, **kwargs)  # fmt: skip
 
         def amend(res):
-            extra = warns + absurd_links(res, cleaned)
+            extra = warns + absurd_links(res, cleaned) + unsteady_links(res)
             return dataclasses.replace(res, warnings=tuple(extra) + tuple(res.warnings))
 
         esm = None if result.esm is None else amend(result.esm)
