@@ -278,8 +278,13 @@ def write_atomic(path: str | Path, data: str | bytes, force: bool = False) -> Pa
     raw = data.encode("utf-8") if isinstance(data, str) else data
     tmp = Path(_temp_name(path))
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(raw)
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(raw)
+        except OSError as exc:  # a full disk: say which output did not fit
+            if exc.filename is None:
+                raise OSError(exc.errno, exc.strerror, str(path)) from None
+            raise
         _place(tmp, path, force)
     except BaseException:
         if tmp.exists() and not (_ACTIVE and _ACTIVE[-1].staged.get(path) == tmp):

@@ -38,3 +38,18 @@ def test_a_signal_at_any_rename_of_the_commit_is_deferred(tmp_path, monkeypatch,
     assert a.read_text() == "new a" and b.read_text() == "new b"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S.params.json", "S.urdf"]
     assert output.DEFERRED_SIGNALS[before:] == [int(signum)]
+
+
+def test_a_full_disk_names_the_output(tmp_path, monkeypatch):
+    import errno
+    import io
+
+    class Full(io.BytesIO):
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(output, "open", lambda *a, **k: Full(), raising=False)
+    with pytest.raises(OSError) as exc:
+        write_atomic(tmp_path / "S.urdf", "x" * 100)
+    assert exc.value.filename == str(tmp_path / "S.urdf") and exc.value.errno == errno.ENOSPC
+    assert list(tmp_path.iterdir()) == []

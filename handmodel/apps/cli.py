@@ -452,6 +452,9 @@ def cmd_batch(args) -> int:
     from ..estimate.result import FitOptions
     from .batch import BatchSettings, run_batch
 
+    if args.max_iterations < 5:  # CMA-ES generations of the fit
+        raise HandModelError(f"--max-iterations must be at least 5 for batch's fit, not "
+                             f"{args.max_iterations}")  # fmt: skip
     if getattr(args, "trial_rate_hz", None) is not None:
         raise HandModelError("--rate-hz is not taken by batch: a cohort's trial files must "
                              "state their rate")  # fmt: skip
@@ -512,6 +515,10 @@ RANGES: dict[str, Callable[[Any], None]] = {
     "hand_length": lambda v: _finite("--hand-length", v),
     "hand_breadth": lambda v: _finite("--hand-breadth", v),
     "port": lambda v: _within("--port", v, 0, 65535),
+    "bootstrap": lambda v: _within("--bootstrap", v, 0, 10_000),
+    "max_iterations": lambda v: _within("--max-iterations", v, 1, 100_000),
+    "trial_rate_hz": lambda v: _within("--rate-hz", v, 0.1, 100_000.0, " Hz"),
+    "workers": lambda v: _within("--workers", v, 1, 1024),
 }
 """Checks of the options every subcommand may have, by argparse destination (None skips)."""
 

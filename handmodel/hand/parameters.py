@@ -278,6 +278,8 @@ class HandParameters:
             ) from None
         except ValueError:  # Python's limit on the digits of an integer
             raise ParameterError("json", "a number has too many digits") from None
+        except RecursionError:  # arrays or objects nested thousands deep
+            raise ParameterError("json", "nested too deep to be a hand's parameters") from None
         return cls.from_dict(data)
 
     @classmethod

@@ -153,7 +153,7 @@ def _embedded_parameters(text: str, where: str) -> HandParameters:
         raise ModelError(f"{where}: carries no handmodel parameters (was it written by handmodel?)")
     try:
         data = json.loads(m.group(1))
-    except ValueError:  # not JSON, or an integer past Python's digit limit
+    except (ValueError, RecursionError):  # not JSON, a number past the digit limit, too deep
         raise ModelError(f"{where}: carries corrupt handmodel parameters") from None
     try:
         return HandParameters.from_dict(data)

@@ -9,6 +9,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ... import ids
 from ...errors import HandModelError
 from ...estimate.result import FitOptions
 from ...trials.fileformat import READ_SUFFIXES
@@ -81,6 +82,11 @@ class SubjectSpec:
     hand_breadth_m: float | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.subject, str) and len(self.subject) > ids.MAX_LENGTH:
+            raise HandModelError(
+                f"subject id {ids.shown(self.subject)} has {len(self.subject)} characters; "
+                f"an id has at most {ids.MAX_LENGTH}"
+            )
         if not isinstance(self.subject, str) or not _SUBJECT_ID.match(self.subject):
             raise HandModelError(
                 f"subject id {self.subject!r} cannot name a folder; use letters, digits, "
