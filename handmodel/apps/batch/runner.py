@@ -19,6 +19,25 @@ def _ignore_sigint() -> None:  # pool workers: the parent handles Ctrl-C and sto
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(parent: int) -> None:
+    """A pool worker: Ctrl-C is the parent's; and the worker dies with its parent (Linux:
+    PR_SET_PDEATHSIG), so that a parent killed outright (SIGKILL, the OOM killer) leaves no
+    worker running on with PPID 1 and writing into the staging folder."""
+    _ignore_sigint()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the pool's own checks remain
+        pass
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
 @contextlib.contextmanager
 def _single_threaded_blas_env() -> Iterator[None]:
     """Spawned workers start with one BLAS thread each (two on one core only fight)."""
@@ -60,7 +79,8 @@ class _Runner:
             self.executor = ProcessPoolExecutor(
                 max_workers=workers,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=_ignore_sigint,
+                initializer=_worker_init,
+                initargs=(os.getpid(),),
             )
 
     @property
