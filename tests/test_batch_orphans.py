@@ -33,7 +33,7 @@ def test_workers_exit_when_the_parent_is_killed(tmp_path):
             time.sleep(0.1)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
-        gone, alive = psutil.wait_procs(workers, timeout=20)
+        _, alive = psutil.wait_procs(workers, timeout=20)
         assert not alive, [p.pid for p in alive]
     finally:
         for p in psutil.Process().children(recursive=True):
