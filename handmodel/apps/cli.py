@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import os
 import re
 import signal
@@ -16,12 +15,11 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from ..errors import HandModelError, ModelError, ParameterError
 from ..version import __version__
+from .ranges import check_ranges
 
 
 def _add_trial_options(p: argparse.ArgumentParser) -> None:
@@ -121,24 +119,11 @@ def _check_side(args, trial, params, path: Path) -> None:
 
 
 def _check_model(args, trial, params, path: Path):
-    """A trial meets a model: sides, kind of points, shared labels, marker order (refused
-    when they disagree); returns the trial."""
-    from ..estimate.plausibility import marker_order, model_meets_trial
+    """A trial meets a model: the sides (:func:`_check_side`), then the rest (apps.checks)."""
+    from .checks import model_meets_trial
 
     _check_side(args, trial, params, path)
-    model_meets_trial(trial, params, f"the model {args.model}")
-    marker_order(trial)
-    return trial
-
-
-def _screened(args, trial):
-    """The trial with its outlier positions dropped (:mod:`handmodel.outliers`), each told."""
-    from ..trials.outliers import drop_outliers
-
-    cleaned, warns = drop_outliers(trial)
-    for w in warns:
-        _warn(args, w)
-    return cleaned
+    return model_meets_trial(trial, params, f"the model {args.model}")
 
 
 def _check_sides_agree(args, trials, paths) -> None:
@@ -323,6 +308,7 @@ def cmd_ik(args) -> int:
     from ..motion.ik import IKOptions, solve
     from ..motion.motionfile import OUTPUT_FORMATS, write_ik
     from ..output import check_writable
+    from .checks import screened
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
         raise HandModelError(f"{args.output}: the output must end in "
@@ -330,7 +316,7 @@ def cmd_ik(args) -> int:
     check_writable(args.output, args.force)
     params, _ = _load_params(Path(args.model))
     trial = _check_model(args, _load(args), params, args.trial)
-    trial = _screened(args, trial)  # outliers dropped and told, as fit and evaluate do
+    trial = screened(trial, lambda w: _warn(args, w))  # outliers dropped and told
     its = args.max_iterations
     options = IKOptions() if its is None else IKOptions(max_iterations=its)
     if args.coupling == "auto":  # fingers the markers leave unseparated get the stated prior
@@ -450,6 +436,7 @@ def cmd_demo(args) -> int:
 
 def cmd_batch(args) -> int:
     from ..estimate.result import FitOptions
+    from ..trials.markerset import builtin_markerset
     from .batch import BatchSettings, run_batch
 
     if args.max_iterations < 5:  # CMA-ES generations of the fit
@@ -459,8 +446,6 @@ def cmd_batch(args) -> int:
         raise HandModelError("--rate-hz is not taken by batch: a cohort's trial files must "
                              "state their rate")  # fmt: skip
     if args.markerset is not None and not Path(args.markerset).is_file():
-        from ..trials.markerset import builtin_markerset
-
         builtin_markerset(args.markerset)  # an unknown name is refused before any subject
 
     options = FitOptions(method=args.method, seed=args.seed, max_iterations=args.max_iterations,
@@ -489,52 +474,8 @@ def cmd_batch(args) -> int:
     return 0
 
 
-# ---------------------------------------------------------------------------- argument ranges
+# ---------------------------------------------------------------------------- defaults
 _DEFAULT_VIEW_PORT = 7000
-_MAX_FRAMES = 1_000_000  # a simulated trial longer than this is a typo, not a study
-_SEED_MAX = 2**32 - 1
-
-
-def _finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise HandModelError(f"{name} must be a finite number, not {value}")
-
-
-def _within(name: str, value: float, low: float, high: float, unit: str = "") -> None:
-    _finite(name, value)
-    if not low <= value <= high:
-        raise HandModelError(f"{name} must be between {low:g} and {high:g}{unit}, not {value:g}")
-
-
-RANGES: dict[str, Callable[[Any], None]] = {
-    "seed": lambda v: _within("--seed", v, 0, _SEED_MAX),
-    "subjects": lambda v: _within("--subjects", v, 1, 1000),
-    "rate_hz": lambda v: _within("--rate-hz", v, 10.0, 10_000.0, " Hz"),
-    "duration_s": lambda v: _within("--duration-s", v, 0.5, 3600.0, " s"),
-    "noise_mm": lambda v: _within("--noise-mm", v, 0.0, 20.0, " mm"),
-    "hand_length": lambda v: _finite("--hand-length", v),
-    "hand_breadth": lambda v: _finite("--hand-breadth", v),
-    "port": lambda v: _within("--port", v, 0, 65535),
-    "bootstrap": lambda v: _within("--bootstrap", v, 0, 10_000),
-    "max_iterations": lambda v: _within("--max-iterations", v, 1, 100_000),
-    "trial_rate_hz": lambda v: _within("--rate-hz", v, 0.1, 100_000.0, " Hz"),
-    "workers": lambda v: _within("--workers", v, 1, 1024),
-}
-"""Checks of the options every subcommand may have, by argparse destination (None skips)."""
-
-
-def check_ranges(args) -> None:
-    """Refuse an option outside its range (one line, before any work)."""
-    for name, check in RANGES.items():
-        value = getattr(args, name, None)
-        if value is not None:
-            check(value)
-    rate, duration = getattr(args, "rate_hz", None), getattr(args, "duration_s", None)
-    if rate is not None and duration is not None and rate * duration > _MAX_FRAMES:
-        raise HandModelError(
-            f"--duration-s {duration:g} at --rate-hz {rate:g} is {rate * duration:.0f} frames; "
-            f"at most {_MAX_FRAMES} are simulated"
-        )
 
 
 # ---------------------------------------------------------------------------- parser
