@@ -71,10 +71,13 @@ def test_folder_discovery_takes_only_trial_csv_files(cohort, tmp_path):
     assert [s.subject for s in discover(tmp_path)] == ["A01"]
 
 
-@pytest.mark.parametrize(("extra", "words"), [
-    (("--rate-hz", "60"), ("--rate-hz", "not taken by batch")),
-    (("--markerset", "nosuchset"), ("nosuchset",)),
-])
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (("--rate-hz", "60"), ("--rate-hz", "not taken by batch")),
+        (("--markerset", "nosuchset"), ("nosuchset",)),
+    ],
+)
 def test_options_batch_cannot_honour_are_refused_up_front(cohort, capsys, tmp_path, extra, words):
     rc, _, err = _batch(capsys, cohort, "--out", tmp_path / "out", *extra)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and all(w in err for w in words), err
