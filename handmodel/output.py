@@ -213,24 +213,21 @@ set is complete, so they no longer interrupt the command; a caller may report th
 
 @contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Block SIGINT, SIGTERM and SIGHUP for the block (main thread, POSIX); one that arrives
-    meanwhile is taken off the queue afterwards and recorded in :data:`DEFERRED_SIGNALS`
-    instead of interrupting what the block finished."""
-    if not hasattr(signal, "pthread_sigmask") or (
-        threading.current_thread() is not threading.main_thread()
-    ):
+    """SIGINT, SIGTERM and SIGHUP only recorded for the block (main thread): one that arrives
+    meanwhile goes to :data:`DEFERRED_SIGNALS` instead of interrupting what the block does.
+    The Python-level handlers are swapped (not the thread's signal mask): a signal sent to
+    the process may be taken by any thread, but its Python handler runs in the main one."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    old = {}
     try:
+        for signum in _DEFERRED:
+            old[signum] = signal.signal(signum, lambda n, frame: DEFERRED_SIGNALS.append(n))
         yield
     finally:
-        pending = signal.sigpending() & set(_DEFERRED)
-        for signum in pending:  # consumed while blocked: the set is in place
-            with contextlib.suppress(OSError):
-                signal.sigtimedwait([signum], 0)
-            DEFERRED_SIGNALS.append(int(signum))
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
 
 
 def _temp_name(path: Path, suffix: str = ".tmp") -> str:

@@ -82,3 +82,32 @@ def test_options_batch_cannot_honour_are_refused_up_front(cohort, capsys, tmp_pa
     rc, _, err = _batch(capsys, cohort, "--out", tmp_path / "out", *extra)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and all(w in err for w in words), err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_bogus_scheduler_is_refused_at_once_and_out_is_not_made(cohort, capsys, tmp_path):
+    import time
+
+    t0 = time.monotonic()
+    rc, _, err = _batch(capsys, cohort, "--out", tmp_path / "out", "--scheduler", "bogus")
+    assert rc == 2 and "not a Dask scheduler address" in err and "Traceback" not in err, err
+    assert time.monotonic() - t0 < 10 and not (tmp_path / "out").exists()
+
+
+def test_a_peer_that_is_no_dask_scheduler_times_out(cohort, capsys, tmp_path, monkeypatch):
+    import http.server
+    import threading
+
+    from handmodel.apps.batch import runner
+
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 1)
+    server = http.server.HTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        address = f"tcp://127.0.0.1:{server.server_address[1]}"
+        rc, _, err = _batch(capsys, cohort, "--out", tmp_path / "out", "--scheduler", address)
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert rc == 2 and "no Dask scheduler answered" in err, err
+    assert not (tmp_path / "out").exists()

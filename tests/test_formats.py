@@ -294,9 +294,10 @@ def _parameter_offsets(raw: bytes) -> tuple[int, int]:
 
 
 @pytest.mark.parametrize("which", [0, 1])
-def test_c3d_that_crashes_ezc3d_is_refused(tmp_path, trial, which):
+def test_c3d_that_crashes_ezc3d_is_refused_or_read_by_py_c3d(tmp_path, trial, which):
     # ezc3d dies with a segmentation fault on these files; run in a child process so that a
-    # regression shows up as a failed test, not as a crashed test run.
+    # regression shows up as a failed test, not as a crashed test run. py-c3d (which skips
+    # a group's description) reads the first as written, and the warning says so.
     raw = bytearray(write_c3d(trial, tmp_path / "good.c3d").read_bytes())
     offsets = _parameter_offsets(bytes(raw))
     raw[offsets[which]] = (255, 0)[which]
@@ -306,8 +307,12 @@ def test_c3d_that_crashes_ezc3d_is_refused(tmp_path, trial, which):
         "import sys\n"
         "from handmodel.errors import TrialError\n"
         "from handmodel.trials.formats import load_trial\n"
+        "import warnings\n"
         "try:\n"
-        "    load_trial(sys.argv[1])\n"
+        "    with warnings.catch_warnings(record=True) as w:\n"
+        "        warnings.simplefilter('always')\n"
+        "        t = load_trial(sys.argv[1])\n"
+        "    print('READ', t.n_frames, ' '.join(str(x.message) for x in w))\n"
         "except TrialError as exc:\n"
         "    print('REFUSED', exc)\n"
     )
@@ -320,8 +325,12 @@ def test_c3d_that_crashes_ezc3d_is_refused(tmp_path, trial, which):
         env=env,
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.startswith("REFUSED") and "crash.c3d" in done.stdout
-    assert "C3D" in done.stdout
+    if done.stdout.startswith("READ"):
+        assert f"READ {trial.n_frames} " in done.stdout and "read with py-c3d" in done.stdout
+        assert "ezc3d crashed" in done.stdout
+    else:
+        assert done.stdout.startswith("REFUSED") and "crash.c3d" in done.stdout
+        assert "C3D" in done.stdout and "py-c3d" in done.stdout
 
 
 def test_truncated_trc(tmp_path, trial):

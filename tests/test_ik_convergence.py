@@ -45,7 +45,9 @@ def test_the_defaults_converge_where_gauss_newton_needs_more_than_30_iterations(
     gn = ik._solve_frames(prob, q0, R0, o0, idx, max_iterations=30, second_order=False)
     assert (~gn[4]).sum() >= 2  # the fixture is hard for Gauss-Newton
     post = solve(trial, hand)  # the default options
-    assert post.converged.all()
+    seen = np.isfinite(trial.positions_m).all(axis=2).any(axis=1)
+    assert (~seen).sum() == 3  # frames with no point at all have no pose: not converged
+    assert (post.converged == seen).all()
     # converged (the last, barely damped step lowered the cost by less than cost_tolerance =
     # 1e-5 of it) and little left to gain: 300 more iterations lower no frame's cost by 0.1 %
     # (measured: at most 1.1e-4; the angles may still drift in a flat direction, a nearly

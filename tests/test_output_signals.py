@@ -11,9 +11,24 @@ from handmodel import output
 from handmodel.output import output_set, write_atomic
 
 
+@pytest.fixture
+def other_thread():
+    """A second thread alive (a process-directed signal may be taken by it)."""
+    import threading
+
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait, daemon=True)
+    thread.start()
+    yield
+    stop.set()
+    thread.join()
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("at", [1, 2, 3, 4])
-def test_a_signal_at_any_rename_of_the_commit_is_deferred(tmp_path, monkeypatch, signum, at):
+def test_a_signal_at_any_rename_of_the_commit_is_deferred(
+    tmp_path, monkeypatch, other_thread, signum, at
+):
     a, b = tmp_path / "S.params.json", tmp_path / "S.urdf"
     a.write_text("old a")
     b.write_text("old b")

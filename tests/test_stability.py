@@ -18,7 +18,7 @@ from handmodel import names as anth
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.markerfit import _DigitCost, _prepare, frame_keys
 from handmodel.estimate.result import FitOptions
-from handmodel.hand.landmarks import joint_bends
+from handmodel.hand.landmarks import BEND_SMOOTHING_RAD, joint_bends
 from handmodel.simulate.synth import GraspSpec, simulate_study
 
 BAR_M = 1e-4
@@ -59,7 +59,7 @@ def test_one_frame_deleted_changes_at_most_one_frame_of_the_subset(grasp):
         assert len(whole - fewer) <= 1
 
 
-def test_bend_is_signed_and_smooth_through_a_straight_joint():
+def test_bend_is_smooth_through_a_straight_joint():
     # a two-segment digit in the x-z plane, flexion about +y turning the distal segment
     # toward -z (the palm); bends from -0.2 to 0.2 rad through 0
     angles = np.linspace(-0.2, 0.2, 41)
@@ -70,7 +70,10 @@ def test_bend_is_signed_and_smooth_through_a_straight_joint():
     axis = np.broadcast_to([0.0, 1.0, 0.0], (len(angles), 3))
     z = np.broadcast_to([0.0, 0.0, 1.0], (len(angles), 3))
     bend = joint_bends(pts, axis, z)[:, 1]
-    np.testing.assert_allclose(bend, angles, atol=1e-12)
+    eps = BEND_SMOOTHING_RAD
+    np.testing.assert_allclose(bend, np.hypot(angles, eps) - eps, atol=1e-12)
+    slope = np.diff(bend) / np.diff(angles)  # no kink: the slope changes gradually
+    assert np.abs(np.diff(slope)).max() < 0.2
 
 
 def test_one_frame_less_or_one_spike_moves_no_length_beyond_a_tenth_of_a_mm(grasp):

@@ -4,10 +4,9 @@ Two labels swapped (``INDEX_PIP`` and ``INDEX_DIP``) give a trial every check of
 passes and a fit that converges, to a hand no one has (a 54 mm distal phalanx in a 180 mm
 hand). Two things catch it:
 
-- the order of the markers along a digit: going out from the wrist, each marker of a digit
-  is farther from the wrist marker than the one before it, in the trial's extended postures
-  (the :data:`ORDER_PERCENTILE` of each marker's distance over the frames); a trial that
-  breaks it is refused, naming the markers;
+- the order of the markers along a digit: the chain from the wrist marker through a digit's
+  markers turns at each by that joint's bend, never back (:data:`REVERSAL_DEG`); a trial
+  whose chain turns back is refused, naming the markers;
 - each fitted phalanx against the Buchholz regression for the fitted hand's length: a ratio
   outside :data:`LENGTH_RATIO_RANGE` is beyond the spread of adult hands and is flagged.
 """
@@ -16,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import itertools
 
 import numpy as np
 
@@ -26,9 +24,9 @@ from ..hand.markermodel import MarkerModel
 from ..names import DIGITS, WRIST_MARKER, digit_markers
 from ..trials.markers import MarkerTrial
 
-ORDER_PERCENTILE = 90.0
-"""Percentile of a marker's distance to the wrist marker over the frames that stands for
-the extended hand (a flexed finger folds its tip back toward the wrist)."""
+REVERSAL_DEG = 140.0
+"""A marker chain that turns by more than this (median over the frames) turns back: no
+joint of a hand bends that far."""
 
 LENGTH_RATIO_RANGE = (0.6, 1.6)
 """Fitted phalanx over the Buchholz length for the hand's length: outside this range no adult
@@ -36,31 +34,42 @@ hand has it (the regression's spread is about 10 %)."""
 
 
 def marker_order(trial: MarkerTrial) -> None:
-    """Refuse a trial whose markers are out of order along a digit (swapped labels).
+    """Refuse a trial whose markers turn back along a digit (swapped labels).
+
+    Going out from the wrist marker through a digit's markers, the chain turns at each
+    marker by that joint's bend: never more than about 120 degrees. Two labels swapped make
+    it reverse (about 180 degrees) at both of them (at one, when the tip is one of them).
 
     Raises:
-        TrialError: naming the two markers, their distances to the wrist marker and the file.
+        TrialError: naming the labels, the turn and the file.
     """
     w = WRIST_MARKER
-    if not trial.has(w) or (trial.kind(w) not in ("skin", "centre")):
+    if not trial.has(w) or trial.kind(w) not in ("skin", "centre"):
         return
-    wrist = trial.marker(w)
     for d in DIGITS:
-        chain = [lb for lb in digit_markers(d) if trial.has(lb)]
-        reach = {}
-        for label in chain:
-            dist = np.linalg.norm(trial.marker(label) - wrist, axis=1)
-            dist = dist[np.isfinite(dist)]
-            if dist.size >= 3:
-                reach[label] = float(np.percentile(dist, ORDER_PERCENTILE))
-        for a, b in itertools.pairwise([lb for lb in chain if lb in reach]):
-            if reach[a] >= reach[b]:
-                raise TrialError(
-                    f"the {d}'s markers are out of order: {a} reaches {reach[a] * 1e3:.0f} mm "
-                    f"from {w} but {b}, the next one out along the digit, only "
-                    f"{reach[b] * 1e3:.0f} mm; are the labels {a} and {b} swapped?",
-                    trial.source,
-                )
+        chain = (w, *digit_markers(d))
+        if not all(trial.has(lb) for lb in chain):
+            continue
+        pts = np.stack([trial.marker(lb) for lb in chain], axis=1)  # (T, 5, 3)
+        seg = np.diff(pts, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = seg / np.linalg.norm(seg, axis=-1, keepdims=True)
+            turn = np.degrees(np.arccos(np.clip(np.sum(u[:, :-1] * u[:, 1:], -1), -1, 1)))
+        ok = np.isfinite(turn).all(axis=1)
+        if ok.sum() < 3:
+            continue
+        median = np.median(turn[ok], axis=0)  # at the markers 1..3 of the chain (MCP..DIP)
+        back = [i + 1 for i in range(median.size) if median[i] > REVERSAL_DEG]
+        if not back:
+            continue
+        i = back[0]
+        a, b = chain[i], chain[min(i + 1, len(chain) - 1)]
+        raise TrialError(
+            f"the {d}'s markers turn back at {a} ({median[i - 1]:.0f} degrees between "
+            f"{chain[i - 1]}->{a} and {a}->{chain[i + 1]}, a joint bends at most about 120): "
+            f"are the labels {a} and {b} swapped?",
+            trial.source,
+        )
 
 
 def implausible_lengths(params) -> tuple[str, ...]:

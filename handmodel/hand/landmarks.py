@@ -179,6 +179,12 @@ def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.nda
     return z, cross(axis, z)
 
 
+BEND_SMOOTHING_RAD = 0.05
+"""A joint's bend is its angle's magnitude, rounded off within about this of a straight joint
+(``hypot(angle, eps) - eps``): the plain magnitude has a kink there, on which the fit's local
+search stalled at points that depended on which frames it had."""
+
+
 def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
     """Bisectors, and with ``bends`` tangents and bends (..., 3[, 3]), of a digit's joints.
 
@@ -195,13 +201,13 @@ def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
     if not bends:
         return normals, None, None
     tangents = unit(dirs[..., :-1, :] + dirs[..., 1:, :])
-    # the signed bend about the flexion axis (flexion positive), smooth through a straight
-    # joint: the unsigned arccos of the directions' dot product has a kink there, on which
-    # the fit's local search stalled at a point that depended on which frames it had
+    # the angle about the flexion axis, its magnitude rounded off at a straight joint
+    # (BEND_SMOOTHING_RAD); atan2 is also exact there, where arccos of the dot product is not
     a, b = dirs[..., :-1, :], dirs[..., 1:, :]
     cos = np.einsum("...i,...i->...", a, b)
     sin = np.einsum("...i,...i->...", cross(a, b), axis[..., None, :])
-    return normals, tangents, np.arctan2(sin, cos)
+    angle = np.arctan2(sin, cos)  # signed about the flexion axis
+    return normals, tangents, np.hypot(angle, BEND_SMOOTHING_RAD) - BEND_SMOOTHING_RAD
 
 
 def joint_normals(
@@ -232,8 +238,8 @@ def joint_tangents(
 def joint_bends(
     points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
 ) -> np.ndarray:
-    """Signed bend (..., 3) at each joint between its two sides, about the flexion axis
-    (radians, flexion positive, hyperextension negative)."""
+    """Bend (..., 3) at each joint between its two sides (radians): the angle's magnitude,
+    rounded off within :data:`BEND_SMOOTHING_RAD` of a straight joint."""
     return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[2]
 
 

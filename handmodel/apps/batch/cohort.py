@@ -95,7 +95,14 @@ def run_batch(
     specs = discover(source, side=side, markerset=markerset, units=units, exclude=out)
     if workers is not None and workers < 1:
         raise HandModelError("--workers must be at least 1")
-    _prepare_out(out, force)
+    # a cluster is reached before --out is made: a wrong address leaves nothing behind
+    cluster = _Runner(1, scheduler) if scheduler is not None else None
+    try:
+        _prepare_out(out, force)
+    except BaseException:
+        if cluster is not None:
+            cluster.close(interrupted=False)
+        raise
     outcomes: dict[str, SubjectOutcome] = {}
     with _locked(out), _sigterm_as_interrupt():
         staging_root = out / STAGING_DIR
@@ -113,7 +120,7 @@ def run_batch(
             staging = staging_root / f"{spec.subject}.{uuid.uuid4().hex[:12]}"
             jobs.append(SubjectJob(spec, settings, staging))
         n_workers = min(workers or default_workers(), max(1, len(jobs)))
-        runner = _Runner(n_workers, scheduler) if jobs else None
+        runner = cluster or (_Runner(n_workers, None) if jobs else None)
         bar = tqdm(total=len(specs), initial=len(specs) - len(jobs), desc="subjects",
                    unit="subject", disable=not progress, file=sys.stderr, leave=False)  # fmt: skip
         interrupted = True

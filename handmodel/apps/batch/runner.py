@@ -54,6 +54,60 @@ def _single_threaded_blas_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
+CONNECT_TIMEOUT_S = 10
+"""Seconds to reach a Dask scheduler, the TCP connection and Dask's handshake each."""
+
+
+def _probe(scheduler: str) -> None:
+    """Refuse an address that is no host:port, or where nothing accepts a TCP connection (a
+    peer that accepts but is no Dask scheduler is left to Client's timeout)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    text = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+    try:
+        parts = urlsplit(text)
+        scheme, host, port = parts.scheme, parts.hostname, parts.port
+    except ValueError:
+        scheme = host = port = None
+    if scheme not in ("tcp", "tls") or not host or port is None:
+        raise HandModelError(
+            f"--scheduler {scheduler!r} is not a Dask scheduler address (tcp://HOST:PORT)"
+        )
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise HandModelError(
+            f"cannot reach the Dask scheduler at {scheduler} ({exc.strerror or exc})"
+        ) from None
+
+
+def _connect(client_class, scheduler: str):
+    """A Client of the scheduler, made in a daemon thread and waited for at most twice
+    :data:`CONNECT_TIMEOUT_S`: a peer that accepts the connection but is no Dask scheduler
+    (an HTTP server) is not covered by Client's own timeout and would hang the batch."""
+    box: dict = {}
+
+    def make() -> None:
+        try:
+            box["client"] = client_class(scheduler, set_as_default=False,
+                                         timeout=CONNECT_TIMEOUT_S)  # fmt: skip
+        except BaseException as exc:  # handed to the caller
+            box["error"] = exc
+
+    thread = threading.Thread(target=make, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(2 * CONNECT_TIMEOUT_S)
+    if "error" in box:
+        raise box["error"]
+    if "client" not in box:
+        raise TimeoutError(
+            f"no Dask scheduler answered within {2 * CONNECT_TIMEOUT_S} s; is it one?"
+        )
+    return box["client"]
+
+
 class _Runner:
     """Runs jobs one at a time in-process, in a process pool, or on a Dask cluster."""
 
@@ -65,8 +119,10 @@ class _Runner:
                 from distributed import Client
             except ImportError:
                 raise DependencyError("dask[distributed]", "--scheduler") from None
+            _probe(scheduler)  # no Client for an address nothing answers at (its __del__
+            # then stalls 60 s and prints a traceback)
             try:
-                self.client = Client(scheduler, set_as_default=False)  # dask config: timeout
+                self.client = _connect(Client, scheduler)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise HandModelError(
                     f"cannot reach the Dask scheduler at {scheduler} ({_one_line(exc)})"
