@@ -55,8 +55,8 @@ def _frame_budget(fit):
     return wrapper
 
 
-@plausible_fit  # marker order along each digit checked, implausible lengths flagged
 @screened_fit  # outlier frames dropped and reported (handmodel.trials.outliers)
+@plausible_fit  # marker order along each digit checked, implausible lengths flagged
 @_frame_budget  # long trials thinned to the frame budget (FitOptions.frame_budget)
 def fit_trial(
     trial: MarkerTrial | list[MarkerTrial],
