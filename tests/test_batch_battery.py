@@ -109,5 +109,5 @@ def test_a_peer_that_is_no_dask_scheduler_times_out(cohort, capsys, tmp_path, mo
     finally:
         server.shutdown()
         server.server_close()
-    assert rc == 2 and "no Dask scheduler answered" in err, err
+    assert rc == 2 and "does not answer like a Dask scheduler" in err, err
     assert not (tmp_path / "out").exists()

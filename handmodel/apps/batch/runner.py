@@ -59,8 +59,8 @@ CONNECT_TIMEOUT_S = 10
 
 
 def _probe(scheduler: str) -> None:
-    """Refuse an address that is no host:port, or where nothing accepts a TCP connection (a
-    peer that accepts but is no Dask scheduler is left to Client's timeout)."""
+    """Refuse an address that is no host:port, where nothing accepts a TCP connection, or
+    whose peer does not speak first as a Dask scheduler does (plain TCP)."""
     import socket
     from urllib.parse import urlsplit
 
@@ -75,37 +75,20 @@ def _probe(scheduler: str) -> None:
             f"--scheduler {scheduler!r} is not a Dask scheduler address (tcp://HOST:PORT)"
         )
     try:
-        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
-            pass
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
+            # a Dask scheduler writes its handshake as soon as it accepts; a peer that is no
+            # Dask scheduler (an HTTP server) waits for a request, and Client would hang on it
+            if scheme == "tcp" and not sock.recv(1):
+                raise ConnectionResetError("the peer closed the connection")
+    except TimeoutError:
+        raise HandModelError(
+            f"{scheduler} accepts connections but does not answer like a Dask scheduler "
+            f"within {CONNECT_TIMEOUT_S} s; is it one?"
+        ) from None
     except OSError as exc:
         raise HandModelError(
             f"cannot reach the Dask scheduler at {scheduler} ({exc.strerror or exc})"
         ) from None
-
-
-def _connect(client_class, scheduler: str):
-    """A Client of the scheduler, made in a daemon thread and waited for at most twice
-    :data:`CONNECT_TIMEOUT_S`: a peer that accepts the connection but is no Dask scheduler
-    (an HTTP server) is not covered by Client's own timeout and would hang the batch."""
-    box: dict = {}
-
-    def make() -> None:
-        try:
-            box["client"] = client_class(scheduler, set_as_default=False,
-                                         timeout=CONNECT_TIMEOUT_S)  # fmt: skip
-        except BaseException as exc:  # handed to the caller
-            box["error"] = exc
-
-    thread = threading.Thread(target=make, name="dask-connect", daemon=True)
-    thread.start()
-    thread.join(2 * CONNECT_TIMEOUT_S)
-    if "error" in box:
-        raise box["error"]
-    if "client" not in box:
-        raise TimeoutError(
-            f"no Dask scheduler answered within {2 * CONNECT_TIMEOUT_S} s; is it one?"
-        )
-    return box["client"]
 
 
 class _Runner:
@@ -122,7 +105,7 @@ class _Runner:
             _probe(scheduler)  # no Client for an address nothing answers at (its __del__
             # then stalls 60 s and prints a traceback)
             try:
-                self.client = _connect(Client, scheduler)
+                self.client = Client(scheduler, set_as_default=False, timeout=CONNECT_TIMEOUT_S)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise HandModelError(
                     f"cannot reach the Dask scheduler at {scheduler} ({_one_line(exc)})"
