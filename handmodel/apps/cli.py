@@ -270,8 +270,10 @@ def cmd_evaluate(args) -> int:
     if args.json:
         check_outputs([args.json], force=args.force)
     params, _ = _load_params(Path(args.model))
-    trial = _check_model(args, _load(args), params, args.trial)
+    trial = _load(args)
+    _check_side(args, trial, params, args.trial)
     lacking = evaluable(trial, Path(args.trial).name)  # none: one sentence, no table of nan
+    trial = _check_model(args, trial, params, args.trial)  # kind of points, labels, order
     truth = synth.load_truth(args.trial, arrays=False)  # the true hand only
     ev = evaluate(
         trial,
