@@ -179,12 +179,6 @@ def _palm_side(axis: np.ndarray, z_palm: np.ndarray) -> tuple[np.ndarray, np.nda
     return z, cross(axis, z)
 
 
-BEND_SMOOTHING_RAD = 0.05
-"""A joint's bend is its angle's magnitude, rounded off within about this of a straight joint
-(``hypot(angle, eps) - eps``): the plain magnitude has a kink there, on which the fit's local
-search stalled at points that depended on which frames it had."""
-
-
 def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
     """Bisectors, and with ``bends`` tangents and bends (..., 3[, 3]), of a digit's joints.
 
@@ -201,13 +195,13 @@ def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
     if not bends:
         return normals, None, None
     tangents = unit(dirs[..., :-1, :] + dirs[..., 1:, :])
-    # the angle about the flexion axis, its magnitude rounded off at a straight joint
-    # (BEND_SMOOTHING_RAD); atan2 is also exact there, where arccos of the dot product is not
+    # the angle between the two sides, by atan2: exact at a straight joint, where arccos of
+    # the dot product loses half its digits (its slope there is infinite), and the fit's
+    # local search stalled on the noise (the same angle the simulators use)
     a, b = dirs[..., :-1, :], dirs[..., 1:, :]
     cos = np.einsum("...i,...i->...", a, b)
-    sin = np.einsum("...i,...i->...", cross(a, b), axis[..., None, :])
-    angle = np.arctan2(sin, cos)  # signed about the flexion axis
-    return normals, tangents, np.hypot(angle, BEND_SMOOTHING_RAD) - BEND_SMOOTHING_RAD
+    sin = np.linalg.norm(cross(a, b), axis=-1)
+    return normals, tangents, np.arctan2(sin, cos)
 
 
 def joint_normals(
@@ -238,8 +232,7 @@ def joint_tangents(
 def joint_bends(
     points: np.ndarray, axis: np.ndarray, z_palm: np.ndarray, tip_height_m=None
 ) -> np.ndarray:
-    """Bend (..., 3) at each joint between its two sides (radians): the angle's magnitude,
-    rounded off within :data:`BEND_SMOOTHING_RAD` of a straight joint."""
+    """Bend angle (..., 3) at each joint between its two sides (radians)."""
     return _joint_geometry(points, axis, _palm_side(axis, z_palm), tip_height_m, True)[2]
 
 
