@@ -4,7 +4,8 @@ Causes found (issue 26): the optimizer iterated on an evenly spaced subset of th
 index: one frame deleted shifted every later frame of the subset); the bend of a nearly
 straight joint was arccos of a dot product (half its digits lost: noise the local search
 stalled on); the refined method's centres were left three fixed-point steps from converged
-where the depths are far from the priors. benchmarks/bench_stability.py measures the figure on both simulators.
+where the depths are far from the priors. benchmarks/bench_stability.py measures the figure
+on both simulators.
 """
 
 from __future__ import annotations
