@@ -736,7 +736,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def interrupted() -> int:
         signum = state.get("signal", signal.SIGINT)
-        if output.COMMITTED != placed and not output._ACTIVE:  # its outputs are complete
+        # a command whose one output set is in place has finished its work (batch places a
+        # set per subject: an interruption between them stops the run, 130, resumable)
+        if name != "batch" and output.COMMITTED != placed and not output._ACTIVE:
             print(f"handmodel {name}: interrupted after its outputs were written (they are "
                   "complete)", file=sys.stderr)  # fmt: skip
             return 0
