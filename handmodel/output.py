@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import stat
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -190,12 +192,42 @@ def output_set(force: bool = False) -> Iterator[None]:
     try:
         yield
         _ACTIVE.pop()
-        oset.commit()
+        with _signals_deferred():  # the renames are one step: never half a set
+            oset.commit()
+            COMMITTED.append(len(COMMITTED))
     except BaseException:
         if _ACTIVE and _ACTIVE[-1] is oset:
             _ACTIVE.pop()
         oset.abort()
         raise
+
+
+_DEFERRED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+COMMITTED: list[int] = []
+"""One entry per output set placed in this process (a command that is interrupted after its
+set is in place has finished its work)."""
+DEFERRED_SIGNALS: list[int] = []
+"""Signals that arrived while an output set was being placed (:func:`_signals_deferred`): the
+set is complete, so they no longer interrupt the command; a caller may report them."""
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP only recorded for the block (main thread): one that arrives
+    meanwhile goes to :data:`DEFERRED_SIGNALS` instead of interrupting what the block does.
+    The Python-level handlers are swapped (not the thread's signal mask): a signal sent to
+    the process may be taken by any thread, but its Python handler runs in the main one."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    try:
+        for signum in _DEFERRED:
+            old[signum] = signal.signal(signum, lambda n, frame: DEFERRED_SIGNALS.append(n))
+        yield
+    finally:
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
 
 
 def _temp_name(path: Path, suffix: str = ".tmp") -> str:
@@ -243,8 +275,13 @@ def write_atomic(path: str | Path, data: str | bytes, force: bool = False) -> Pa
     raw = data.encode("utf-8") if isinstance(data, str) else data
     tmp = Path(_temp_name(path))
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(raw)
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(raw)
+        except OSError as exc:  # a full disk: say which output did not fit
+            if exc.filename is None:
+                raise OSError(exc.errno, exc.strerror, str(path)) from None
+            raise
         _place(tmp, path, force)
     except BaseException:
         if tmp.exists() and not (_ACTIVE and _ACTIVE[-1].staged.get(path) == tmp):

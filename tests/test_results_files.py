@@ -73,8 +73,11 @@ def test_mutation_json_matches_its_markdown(bench, name):
 
 def test_c3d_json_matches_its_markdown(bench):
     counts = bench("c3d_conformance").counts_from_markdown(read("c3d.md"))
-    assert counts["ezc3d_reads"] == counts["load_trial_reads"] + counts["refused"]
-    assert_same(counts, json.loads(read("c3d.json")), tol=0)
+    assert counts["through_pyc3d"] <= counts["load_trial_loads"] <= counts["either_reads"]
+    assert max(counts["ezc3d_reads"], counts["pyc3d_reads"]) <= counts["either_reads"]
+    data = json.loads(read("c3d.json"))
+    assert_same(counts, {k: data[k] for k in counts}, tol=0)
+    assert data["max_coordinate_difference_m"] <= 1e-9
 
 
 def test_ik_speed_parser_reads_the_last_run_of_the_speed_section(bench):

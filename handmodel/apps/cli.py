@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import os
 import re
 import signal
@@ -16,12 +15,11 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from ..errors import HandModelError, ModelError, ParameterError
 from ..version import __version__
+from .ranges import check_ranges
 
 
 def _add_trial_options(p: argparse.ArgumentParser) -> None:
@@ -118,6 +116,14 @@ def _check_side(args, trial, params, path: Path) -> None:
         if args.side is None and trial.side is None:
             raise HandModelError(message + " (give --side to insist)")
         _warn(args, message)
+
+
+def _check_model(args, trial, params, path: Path):
+    """A trial meets a model: the sides (:func:`_check_side`), then the rest (apps.checks)."""
+    from .checks import model_meets_trial
+
+    _check_side(args, trial, params, path)
+    return model_meets_trial(trial, params, f"the model {args.model}")
 
 
 def _check_sides_agree(args, trials, paths) -> None:
@@ -267,6 +273,7 @@ def cmd_evaluate(args) -> int:
     trial = _load(args)
     _check_side(args, trial, params, args.trial)
     lacking = evaluable(trial, Path(args.trial).name)  # none: one sentence, no table of nan
+    trial = _check_model(args, trial, params, args.trial)  # kind of points, labels, order
     truth = synth.load_truth(args.trial, arrays=False)  # the true hand only
     ev = evaluate(
         trial,
@@ -303,13 +310,15 @@ def cmd_ik(args) -> int:
     from ..motion.ik import IKOptions, solve
     from ..motion.motionfile import OUTPUT_FORMATS, write_ik
     from ..output import check_writable
+    from .checks import screened
 
     if args.output.suffix.lower() not in OUTPUT_FORMATS:
         raise HandModelError(f"{args.output}: the output must end in "
                              f"{', '.join(OUTPUT_FORMATS)}")  # fmt: skip
     check_writable(args.output, args.force)
     params, _ = _load_params(Path(args.model))
-    trial = _load(args)
+    trial = _check_model(args, _load(args), params, args.trial)
+    trial = screened(trial, lambda w: _warn(args, w))  # outliers dropped and told
     its = args.max_iterations
     options = IKOptions() if its is None else IKOptions(max_iterations=its)
     if args.coupling == "auto":  # fingers the markers leave unseparated get the stated prior
@@ -343,8 +352,7 @@ def cmd_view(args) -> int:
     elif args.port not in (None, 0):  # a busy port is found before any work (and again later)
         check_port(args.host, args.port)
     params, urdf = _load_params(Path(args.model))
-    trial = _load(args)
-    _check_side(args, trial, params, args.trial)
+    trial = _check_model(args, _load(args), params, args.trial)
     model, data, baseline = trial_view(trial, params, urdf, Path(args.trial), args.baseline)
     if args.html:
         from ..output import output_set
@@ -430,7 +438,17 @@ def cmd_demo(args) -> int:
 
 def cmd_batch(args) -> int:
     from ..estimate.result import FitOptions
+    from ..trials.markerset import builtin_markerset
     from .batch import BatchSettings, run_batch
+
+    if args.max_iterations < 5:  # CMA-ES generations of the fit
+        raise HandModelError(f"--max-iterations must be at least 5 for batch's fit, not "
+                             f"{args.max_iterations}")  # fmt: skip
+    if getattr(args, "trial_rate_hz", None) is not None:
+        raise HandModelError("--rate-hz is not taken by batch: a cohort's trial files must "
+                             "state their rate")  # fmt: skip
+    if args.markerset is not None and not Path(args.markerset).is_file():
+        builtin_markerset(args.markerset)  # an unknown name is refused before any subject
 
     options = FitOptions(method=args.method, seed=args.seed, max_iterations=args.max_iterations,
                          bootstrap=args.bootstrap)  # fmt: skip
@@ -446,6 +464,9 @@ def cmd_batch(args) -> int:
               + ", ".join(f"{k} {v:.2f} mm" for k, v in result.pooled.items()))  # fmt: skip
     for path in result.files.values():
         print(path)
+    for o in result.outcomes:  # each subject's warnings, not only inside its fit.txt
+        for note in getattr(o, "notes", ()):
+            print(f"handmodel batch: {o.subject}: warning: {_one_line(note)}", file=sys.stderr)
     for o in failed:
         print(f"handmodel batch: {o.subject}: {o.error}", file=sys.stderr)
     if failed:
@@ -455,48 +476,8 @@ def cmd_batch(args) -> int:
     return 0
 
 
-# ---------------------------------------------------------------------------- argument ranges
+# ---------------------------------------------------------------------------- defaults
 _DEFAULT_VIEW_PORT = 7000
-_MAX_FRAMES = 1_000_000  # a simulated trial longer than this is a typo, not a study
-_SEED_MAX = 2**32 - 1
-
-
-def _finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise HandModelError(f"{name} must be a finite number, not {value}")
-
-
-def _within(name: str, value: float, low: float, high: float, unit: str = "") -> None:
-    _finite(name, value)
-    if not low <= value <= high:
-        raise HandModelError(f"{name} must be between {low:g} and {high:g}{unit}, not {value:g}")
-
-
-RANGES: dict[str, Callable[[Any], None]] = {
-    "seed": lambda v: _within("--seed", v, 0, _SEED_MAX),
-    "subjects": lambda v: _within("--subjects", v, 1, 1000),
-    "rate_hz": lambda v: _within("--rate-hz", v, 10.0, 10_000.0, " Hz"),
-    "duration_s": lambda v: _within("--duration-s", v, 0.5, 3600.0, " s"),
-    "noise_mm": lambda v: _within("--noise-mm", v, 0.0, 20.0, " mm"),
-    "hand_length": lambda v: _finite("--hand-length", v),
-    "hand_breadth": lambda v: _finite("--hand-breadth", v),
-    "port": lambda v: _within("--port", v, 0, 65535),
-}
-"""Checks of the options every subcommand may have, by argparse destination (None skips)."""
-
-
-def check_ranges(args) -> None:
-    """Refuse an option outside its range (one line, before any work)."""
-    for name, check in RANGES.items():
-        value = getattr(args, name, None)
-        if value is not None:
-            check(value)
-    rate, duration = getattr(args, "rate_hz", None), getattr(args, "duration_s", None)
-    if rate is not None and duration is not None and rate * duration > _MAX_FRAMES:
-        raise HandModelError(
-            f"--duration-s {duration:g} at --rate-hz {rate:g} is {rate * duration:.0f} frames; "
-            f"at most {_MAX_FRAMES} are simulated"
-        )
 
 
 # ---------------------------------------------------------------------------- parser
@@ -749,8 +730,18 @@ def main(argv: list[str] | None = None) -> int:
     state: dict = {}
     name = args.command
 
+    from .. import output
+
+    placed = output.COMMITTED[:]
+
     def interrupted() -> int:
         signum = state.get("signal", signal.SIGINT)
+        # a command whose one output set is in place has finished its work (batch places a
+        # set per subject: an interruption between them stops the run, 130, resumable)
+        if name != "batch" and output.COMMITTED != placed and not output._ACTIVE:
+            print(f"handmodel {name}: interrupted after its outputs were written (they are "
+                  "complete)", file=sys.stderr)  # fmt: skip
+            return 0
         print(f"handmodel {name}: interrupted", file=sys.stderr)
         return 128 + int(signum)
 

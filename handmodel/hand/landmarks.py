@@ -195,8 +195,13 @@ def _joint_geometry(points, axis, palm_side, tip_height_m=None, bends=False):
     if not bends:
         return normals, None, None
     tangents = unit(dirs[..., :-1, :] + dirs[..., 1:, :])
-    cos = np.clip(np.einsum("...i,...i->...", dirs[..., :-1, :], dirs[..., 1:, :]), -1.0, 1.0)
-    return normals, tangents, np.arccos(cos)
+    # the angle between the two sides, by atan2: exact at a straight joint, where arccos of
+    # the dot product loses half its digits (its slope there is infinite), and the fit's
+    # local search stalled on the noise (the same angle the simulators use)
+    a, b = dirs[..., :-1, :], dirs[..., 1:, :]
+    cos = np.einsum("...i,...i->...", a, b)
+    sin = np.linalg.norm(cross(a, b), axis=-1)
+    return normals, tangents, np.arctan2(sin, cos)
 
 
 def joint_normals(

@@ -278,18 +278,23 @@ class HandParameters:
             ) from None
         except ValueError:  # Python's limit on the digits of an integer
             raise ParameterError("json", "a number has too many digits") from None
+        except RecursionError:  # arrays or objects nested thousands deep
+            raise ParameterError("json", "nested too deep to be a hand's parameters") from None
         return cls.from_dict(data)
 
     @classmethod
     def load(cls, path: str | Path) -> HandParameters:
         """Read a parameters JSON file."""
         path = Path(path)
+        from ..textio import read_regular_file
+
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_regular_file(path).decode("utf-8")
         except FileNotFoundError:
             raise ParameterError("path", f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ParameterError("path", f"{path}: cannot read ({exc})") from None
+        except (OSError, ValueError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise ParameterError("path", f"{path}: cannot read ({why})") from None
         try:
             return cls.from_json(text)
         except ParameterError as exc:

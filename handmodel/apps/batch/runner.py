@@ -19,6 +19,25 @@ def _ignore_sigint() -> None:  # pool workers: the parent handles Ctrl-C and sto
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(parent: int) -> None:
+    """A pool worker: Ctrl-C is the parent's; and the worker dies with its parent (Linux:
+    PR_SET_PDEATHSIG), so that a parent killed outright (SIGKILL, the OOM killer) leaves no
+    worker running on with PPID 1 and writing into the staging folder."""
+    _ignore_sigint()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the pool's own checks remain
+        pass
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
 @contextlib.contextmanager
 def _single_threaded_blas_env() -> Iterator[None]:
     """Spawned workers start with one BLAS thread each (two on one core only fight)."""
@@ -35,6 +54,43 @@ def _single_threaded_blas_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
+CONNECT_TIMEOUT_S = 10
+"""Seconds to reach a Dask scheduler, the TCP connection and Dask's handshake each."""
+
+
+def _probe(scheduler: str) -> None:
+    """Refuse an address that is no host:port, where nothing accepts a TCP connection, or
+    whose peer does not speak first as a Dask scheduler does (plain TCP)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    text = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+    try:
+        parts = urlsplit(text)
+        scheme, host, port = parts.scheme, parts.hostname, parts.port
+    except ValueError:
+        scheme = host = port = None
+    if scheme not in ("tcp", "tls") or not host or port is None:
+        raise HandModelError(
+            f"--scheduler {scheduler!r} is not a Dask scheduler address (tcp://HOST:PORT)"
+        )
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
+            # a Dask scheduler writes its handshake as soon as it accepts; a peer that is no
+            # Dask scheduler (an HTTP server) waits for a request, and Client would hang on it
+            if scheme == "tcp" and not sock.recv(1):
+                raise ConnectionResetError("the peer closed the connection")
+    except TimeoutError:
+        raise HandModelError(
+            f"{scheduler} accepts connections but does not answer like a Dask scheduler "
+            f"within {CONNECT_TIMEOUT_S} s; is it one?"
+        ) from None
+    except OSError as exc:
+        raise HandModelError(
+            f"cannot reach the Dask scheduler at {scheduler} ({exc.strerror or exc})"
+        ) from None
+
+
 class _Runner:
     """Runs jobs one at a time in-process, in a process pool, or on a Dask cluster."""
 
@@ -46,8 +102,10 @@ class _Runner:
                 from distributed import Client
             except ImportError:
                 raise DependencyError("dask[distributed]", "--scheduler") from None
+            _probe(scheduler)  # no Client for an address nothing answers at (its __del__
+            # then stalls 60 s and prints a traceback)
             try:
-                self.client = Client(scheduler, set_as_default=False)  # dask config: timeout
+                self.client = Client(scheduler, set_as_default=False, timeout=CONNECT_TIMEOUT_S)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise HandModelError(
                     f"cannot reach the Dask scheduler at {scheduler} ({_one_line(exc)})"
@@ -60,7 +118,8 @@ class _Runner:
             self.executor = ProcessPoolExecutor(
                 max_workers=workers,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=_ignore_sigint,
+                initializer=_worker_init,
+                initargs=(os.getpid(),),
             )
 
     @property
