@@ -33,6 +33,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from benchrun import pin_to_one_core, result_json  # noqa: E402
 
 from handmodel.estimate.fit import fit_trial  # noqa: E402
 from handmodel.estimate.result import (  # noqa: E402
@@ -40,7 +41,7 @@ from handmodel.estimate.result import (  # noqa: E402
     FitOptions,
 )
 from handmodel.names import DIGITS  # noqa: E402
-from handmodel.output import check_writable, write_atomic  # noqa: E402
+from handmodel.output import write_atomic  # noqa: E402
 from handmodel.simulate import synth  # noqa: E402
 
 NOISE_LEVELS_M = (0.001, 0.003)
@@ -169,11 +170,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/results/coverage.md"))
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
-    json_path = args.out.with_suffix(".json")
-    for p in (args.out, json_path):
-        check_writable(p, args.force)
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    json_path = result_json(args.out, args.force)
+    pin_to_one_core()
     load_before = os.getloadavg()[0]
     results = {"keypoints": [], "markers": []}
     for noise in NOISE_LEVELS_M:

@@ -29,13 +29,14 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from bench_coverage import MARKER_SPEC, _simulator  # noqa: E402
+from benchrun import pin_to_one_core, result_json  # noqa: E402
 
 from handmodel.estimate.bootstrap import block_count, block_rows, marker_replicates  # noqa: E402
 from handmodel.estimate.fit import fit_trial  # noqa: E402
 from handmodel.estimate.markerfit import combine_trials  # noqa: E402
 from handmodel.estimate.result import FitOptions  # noqa: E402
 from handmodel.estimate.uncertainty import REPLICATES, marker_uncertainty  # noqa: E402
-from handmodel.output import check_writable, write_atomic  # noqa: E402
+from handmodel.output import write_atomic  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -46,11 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/results/linearisation.md"))
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
-    json_path = args.out.with_suffix(".json")
-    for p in (args.out, json_path):
-        check_writable(p, args.force)
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    json_path = result_json(args.out, args.force)
+    pin_to_one_core()
     rows, out = [], {}
     for sim in ("ours", "MyoHand"):
         study = _simulator(sim).simulate_study(args.subjects, args.seed, "right", MARKER_SPEC)

@@ -25,10 +25,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from bench_coverage import PLACEMENT_SD_M  # noqa: E402
+from benchrun import pin_to_one_core, result_json  # noqa: E402
 
 from handmodel.apps.planning import plan  # noqa: E402
 from handmodel.hand.placements import JOINT_MARKERS  # noqa: E402
-from handmodel.output import check_writable, write_atomic  # noqa: E402
+from handmodel.output import write_atomic  # noqa: E402
 
 SIM_KEY = {"ours": "ours", "MyoHand": "myohand"}
 
@@ -40,11 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/results/plan.md"))
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
-    json_path = args.out.with_suffix(".json")
-    for p in (args.out, json_path):
-        check_writable(p, args.force)
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    json_path = result_json(args.out, args.force)
+    pin_to_one_core()
     bench = json.loads(args.coverage.read_text())["markers"]
     rows, out = [], []
     for motion in ("grasp", "grasp+calibration"):

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from benchrun import result_json
 
 from handmodel.estimate.bootstrap import block_count, block_rows, keypoint_replicates, replicate_sd
 from handmodel.estimate.fit import fit_trial
@@ -32,7 +33,7 @@ from handmodel.estimate.result import FitOptions
 from handmodel.evaluation.accuracy import evaluate
 from handmodel.evaluation.report import lengths_markdown
 from handmodel.names import DIGITS
-from handmodel.output import check_writable, write_atomic
+from handmodel.output import write_atomic
 from handmodel.trials.formats import load_trial
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,9 +115,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results" / "real.md")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
-    json_path = args.out.with_suffix(".json")
-    for p in (args.out, json_path):
-        check_writable(p, args.force)
+    json_path = result_json(args.out, args.force)
     csv = args.data / CALISCOPE_CSV
     if not csv.exists():
         print(f"{csv}: no such file (give --data, the folder of the real recordings)",

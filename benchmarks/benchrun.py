@@ -1,0 +1,26 @@
+"""What the benchmarks that write a markdown result with its JSON beside it share.
+
+Not a benchmark itself (it writes nothing): the refusal to overwrite without ``--force`` and
+the pinning to one core, in one place.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from handmodel.output import check_writable
+
+
+def result_json(out: Path, force: bool) -> Path:
+    """The JSON path beside the markdown ``out``; both must be writable (``--force``)."""
+    json_path = out.with_suffix(".json")
+    for p in (out, json_path):
+        check_writable(p, force)
+    return json_path
+
+
+def pin_to_one_core() -> None:
+    """Run this process on one core (the first it may use), where the OS allows it."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
