@@ -130,8 +130,8 @@ def test_wrist_links_are_flagged_as_weakly_constrained():
     table = result.table()
     assert "weak:" in table
     header = table.splitlines()[0].split()
-    assert header == ["digit", "link", "length", "mm", "95%", "CI", "mm", "SD", "mm", "frames",
-                      "interval", "rests", "on;", "note"]  # fmt: skip
+    assert header == ["digit", "link", "length", "mm", "95%", "CI", "mm", "frame", "SD", "mm",
+                      "frames", "interval", "rests", "on;", "note"]  # fmt: skip
     # one row per link: its length in mm, a note only on a weak link (sampled survivors of
     # ``make mutation`` printed metres / 1000 and flagged every constrained link)
     rows = [line.split() for line in table.splitlines()[1:] if line.split()[0] != "depths"]

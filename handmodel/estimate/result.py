@@ -270,10 +270,12 @@ class FitResult:
 
     def table(self) -> str:
         """A per-link text table of fitted lengths, their 95 % intervals (when computed) with
-        what each rests on (:func:`rests_on`), and their variation over frames."""
+        what each rests on (:func:`rests_on`), and the SD of each link's per-frame length
+        ("frame SD": the spread over the frames, not the SD of the estimate, which the
+        interval gives)."""
         lines = [
-            f"{'digit':<7} {'link':<11} {'length mm':>9} {'95% CI mm':>13} {'SD mm':>6} "
-            f"{'frames':>6}  interval rests on; note",
+            f"{'digit':<7} {'link':<11} {'length mm':>9} {'95% CI mm':>13} "
+            f"{'frame SD mm':>11} {'frames':>6}  interval rests on; note",
         ]
         named: set[str] = set()  # the sources the table names, for its legend
         for d, fit in self.digits.items():
@@ -289,7 +291,7 @@ class FitResult:
                 cell = f"{lo * 1e3:6.2f}-{hi * 1e3:6.2f}" if math.isfinite(lo) else "-"
                 lines.append(
                     f"{d:<7} {link.name:<11} {link.length_m * 1e3:9.2f} {cell:>13} "
-                    f"{link.sd_m * 1e3:6.2f} {link.n_frames:6d}  {flag}"
+                    f"{link.sd_m * 1e3:11.2f} {link.n_frames:6d}  {flag}"
                 )
             depths = ", ".join(f"{v * 1e3:.1f}" for v in fit.depths_m)
             skin = "  (skin model)" if fit.skin_model else ""
