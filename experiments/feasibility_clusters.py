@@ -21,8 +21,10 @@ the bones' motion leaves it free) the point nearest the joint's skin marker; a p
 length the distance between its two centres in its own frame (the distal phalanx: its proximal
 centre to the fingertip marker). The markers are smoothed like the shaft protocol's (0.1 s
 moving average). No skin marker model, no prior: only the geometry the motion tells. Then the
-same with each cluster's slide fitted with the centres (:func:`digit_with_slides`), and with
-more of the weakly determined directions left to the skin markers. It reads the simulators'
+same with each cluster's slide fitted with the centres (:func:`digit_with_slides`), with
+more of the weakly determined directions left to the skin markers, and with the bias the
+clusters' noise puts into their fitted rotations undone (:func:`digit_corrected`), the palm's
+cluster of skin markers or a rigid plate. It reads the simulators'
 bone poses to place the clusters, which only a diagnostic may.
 """
 
@@ -55,6 +57,8 @@ from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
 
 SMOOTH_FRAMES = 7
 """The shaft protocol's moving average at 60 Hz (``shaftfit.SMOOTH_WINDOW_S``, 0.1 s)."""
+MC_SAMPLES = 5000
+"""Noisy copies of a cluster :func:`attenuation` fits."""
 RANK_TOLERANCE = 1e-3
 """Directions of a joint's centre the motion leaves free: singular values below this fraction
 of the largest (a hinge's axis). At 1e-2 a direction of the thumb's CMC centre that the
@@ -135,12 +139,34 @@ def to_lab(sim, points):
 
 def poses(pts):
     """A cluster's pose per frame (rotations (T, 3, 3), translations (T, 3), ``pts ~ R ref +
-    t``), against its mean shape over the frames (:func:`handmodel.hand.landmarks._kabsch`)."""
-    ref, every = pts[0], np.ones(pts.shape[:2], dtype=bool)
+    t``), against its mean shape over the frames centred on its centroid (``t`` the cluster's
+    centroid; :func:`handmodel.hand.landmarks._kabsch`)."""
+    every = np.ones(pts.shape[:2], dtype=bool)
+    ref = pts[0] - pts[0].mean(axis=0)
     for _ in range(3):
         rot, t = _kabsch(ref, pts, every)
         ref = np.einsum("tji,tkj->tki", rot, pts - t[:, None]).mean(axis=0)
+        ref -= ref.mean(axis=0)
     return _kabsch(ref, pts, every)
+
+
+def attenuation(pts, pose, samples: int = MC_SAMPLES) -> np.ndarray:
+    """How much a cluster's estimated rotation is shrunk by its markers' noise: ``K`` (3, 3,
+    in the cluster's frame) with ``E[R_est] = R (I - K)``, by Monte Carlo: the cluster's mean
+    shape with white noise of the variance its rigid fit leaves (the residuals over the
+    frames, 3 k - 6 degrees of freedom per frame), fitted by the same Kabsch, from a fixed
+    seed. To first order ``K`` is ``(tr(C) I - C) / 2`` for the rotation noise's covariance
+    ``C``; the estimate shrinks about twice that about the cluster's weak axes, hence the
+    simulation."""
+    rot, t = pose
+    local = np.einsum("tji,tkj->tki", rot, pts - t[:, None])
+    ref = local.mean(axis=0)
+    k = ref.shape[0]
+    var = np.sum((local - ref) ** 2) / (pts.shape[0] * (3 * k - 6))
+    noisy = ref[None] + np.random.default_rng(0).normal(0.0, np.sqrt(var), (samples, k, 3))
+    r_mc, _ = _kabsch(ref, noisy, np.ones(noisy.shape[:2], dtype=bool))
+    kk = np.eye(3) - r_mc.mean(axis=0)
+    return 0.5 * (kk + kk.T)
 
 
 def score(rot_a, t_a, rot_b, t_b, reference, tolerance=RANK_TOLERANCE):
@@ -163,18 +189,20 @@ def _angle(rot_a, rot_b):
     return np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
 
 
-def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
-    """One digit's three centres, its tip point and each bone cluster's slide at once: SCoRE
-    with every cluster's centres moving along its bone by a coefficient per radian of its
-    distal joint's bend (the simulators' slide, the shaft fit's model), linear least squares
-    over the frames; the first pass's ``centres`` and ``tip`` give the bones' directions and
-    the reference the free directions keep. Returns the three phalanx lengths (m)."""
+def _digit_system(frames, joint, centres, tip, undo=None):
+    """The linear system of :func:`digit_with_slides` (A (E, 24), b (E,), the reference x0
+    (24,)): unknowns the digit's 7 points (21, each in its bone's frame), then 3 slides; with
+    ``undo`` (per bone a 3 x 3 matrix) each bone's rotation in A right-multiplied by it (the
+    bends stay those of the rotations as estimated)."""
     (rp, tp), (r1, t1), (r2, t2), (r3, t3) = frames
     c = [np.asarray(x) for pair in centres for x in pair]  # P_mcp, 1_mcp, 1_pip, 2_pip, ...
     u = [c[2] - c[1], c[4] - c[3], tip - c[5]]
     u = [v / np.linalg.norm(v) for v in u]
     bend = [_angle(r1, r2), _angle(r2, r3), _angle(r2, r3)]  # each bone's distal joint
     rots, ts = [rp, r1, r2, r3], [tp, t1, t2, t3]
+    if undo is not None:
+        rots = [r @ m for r, m in zip(rots, undo)]
+        r3 = rots[3]
     ok = np.isfinite(joint[3]).all(axis=1)
     n = ok.sum()
     rows = []  # (3n, 24) per equation, unknowns: 7 points (21), then 3 slides
@@ -193,8 +221,21 @@ def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
     a[:, :, 23] = -bend[2][ok, None] * (r3[ok] @ u[2])
     rows.append(a.reshape(-1, 24))
     rhs.append((joint[3][ok] - t3[ok]).reshape(-1))
-    big, b = np.concatenate(rows), np.concatenate(rhs)
-    x0 = np.concatenate([*c, tip, np.zeros(3)])
+    return np.concatenate(rows), np.concatenate(rhs), np.concatenate([*c, tip, np.zeros(3)])
+
+
+def _lengths(x):
+    p = x[:21].reshape(7, 3)
+    return [np.linalg.norm(p[2] - p[1]), np.linalg.norm(p[4] - p[3]), np.linalg.norm(p[6] - p[5])]
+
+
+def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
+    """One digit's three centres, its tip point and each bone cluster's slide at once: SCoRE
+    with every cluster's centres moving along its bone by a coefficient per radian of its
+    distal joint's bend (the simulators' slide, the shaft fit's model), linear least squares
+    over the frames; the first pass's ``centres`` and ``tip`` give the bones' directions and
+    the reference the free directions keep. Returns the three phalanx lengths (m)."""
+    big, b, x0 = _digit_system(frames, joint, centres, tip)
     uu, sv, vt = np.linalg.svd(big, full_matrices=False)
     if tolerance == "prior":  # keep a direction where the data pin it better than the prior
         full = vt.T @ ((uu.T @ (b - big @ x0)) / sv)
@@ -203,9 +244,44 @@ def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
         keep = sigma / sv < PriorWidths().placement_m
     else:
         keep = sv > tolerance * sv[0]
-    x = x0 + vt[keep].T @ ((uu[:, keep].T @ (b - big @ x0)) / sv[keep])
-    p = x[:21].reshape(7, 3)
-    return [np.linalg.norm(p[2] - p[1]), np.linalg.norm(p[4] - p[3]), np.linalg.norm(p[6] - p[5])]
+    return _lengths(x0 + vt[keep].T @ ((uu[:, keep].T @ (b - big @ x0)) / sv[keep]))
+
+
+POINT_BONES = (0, 1, 1, 2, 2, 3, 3)
+"""The bone (palm 0, proximal, middle, distal phalanx) each of a digit's 7 points is in."""
+
+
+def digit_corrected(frames, shrink, joint, centres, tip, window: int, corrected: bool = True):
+    """:func:`digit_with_slides` with the clusters' rotation noise undone and a direction kept
+    where the data pin it better than the placement prior. ``shrink``: per bone its
+    :func:`attenuation` ``K``.
+
+    The noise shrinks each estimated rotation (``E[R_est] = R (I - K)``), so the products of
+    two bones' rotations in the normal equations come out shrunk, which pulls each centre
+    toward its cluster: a proximal phalanx comes out short, by the noise's variance over the
+    motion's (the study's noise table). With ``corrected`` every column (a point's, a
+    slide's) is de-attenuated (``R (I - K)^-1``) wherever it meets another bone's; a product
+    within one bone's rotation is exact (a rotation keeps inner products) and stays. A
+    direction is kept where the SD the residuals give it, counting the moving average's
+    ``window`` frames as one, is below the placement prior's (``PriorWidths.placement_m``);
+    the others keep the reference (the skin markers)."""
+    big, b, x0 = _digit_system(frames, joint, centres, tip)
+    gram = big.T @ big
+    rhs = big.T @ b
+    if corrected:
+        bone = np.array([k for k in POINT_BONES for _ in range(3)] + [1, 2, 3])
+        undo = [np.linalg.inv(np.eye(3) - k) for k in shrink]
+        de = _digit_system(frames, joint, centres, tip, undo)[0]
+        gram = np.where(bone[:, None] == bone[None, :], gram, de.T @ de)
+        rhs = de.T @ b
+    g = rhs - gram @ x0
+    lam, vec = np.linalg.eigh(gram)
+    pos = lam > 1e-9 * lam.max()
+    full = vec[:, pos] @ ((vec[:, pos].T @ g) / lam[pos])
+    sigma2 = np.sum((b - big @ (x0 + full)) ** 2) / max(big.shape[0] - big.shape[1], 1)
+    sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
+    keep = pos & (sd < PriorWidths().placement_m)
+    return _lengths(x0 + vec[:, keep] @ ((vec[:, keep].T @ g) / lam[keep]))
 
 
 METHODS = (("SCoRE", False, RANK_TOLERANCE), ("slides fitted", True, RANK_TOLERANCE),
@@ -215,23 +291,46 @@ keep a direction where the data give it a smaller SD than the placement prior's
 (``PriorWidths.placement_m``), the residuals' SD over its singular value."""
 
 CASES = {"noise, slide": (True, True), "noise": (True, False), "slide": (False, True),
-         "none": (False, False)}  # fmt: skip
-"""Artefacts per case: (the simulators' 0.3 mm of noise, their shaft slide)."""
+         "none": (False, False), "cluster noise": (False, False)}  # fmt: skip
+"""Artefacts per case: (the simulators' skin artefacts on the paper's markers, with their 0.3
+mm of noise on the clusters too; the clusters' shaft slide). ``"cluster noise"``: the paper's
+markers exact, the clusters with the simulators' 0.3 mm of noise and nothing else."""
+
+ROW_CASES = ("noise, slide", "noise", "slide", "none")
+"""The cases of the first table (cluster spreads 4 and 6 mm, plain SCoRE)."""
+NOISE_WINDOWS = (1, SMOOTH_FRAMES)
+"""Moving averages (frames at 60 Hz) the clusters' noise alone is studied with: none, and the
+shaft protocol's 0.1 s."""
+
+CORRECTED = (("slides fitted, data SD < placement prior", False),
+             ("slides fitted, rotation noise undone", True))  # fmt: skip
+"""The estimators of :func:`digit_corrected` compared: (name, ``corrected``)."""
 
 
 def errors_mm(simulator: str, n: int, seed: int, spread: float, case: str,
-              slides: bool = False, tolerance: float = RANK_TOLERANCE) -> np.ndarray:  # fmt: skip
-    """Per subject, digit and segment the length error (S, 5, 3) in mm; ``slides``: the
-    clusters' slides fitted with the centres (:func:`digit_with_slides`); ``tolerance``: the
-    directions left to the skin markers (:data:`RANK_TOLERANCE`)."""
+              methods=(("SCoRE", False, RANK_TOLERANCE),), window: int = SMOOTH_FRAMES,
+              rigid_palm: bool = False) -> dict:  # fmt: skip
+    """Per method the length errors (S, 5, 3) in mm, per subject, digit and segment.
+
+    Args:
+        methods: ``(name, slides fitted, tolerance)`` (:data:`METHODS`: plain SCoRE, or
+            :func:`digit_with_slides` with that tolerance) or ``(name, corrected)``
+            (:data:`CORRECTED`, :func:`digit_corrected`); the keys of the result.
+        window: the moving average's frames.
+        rigid_palm: the palm's cluster rigid (a plate on the back of the hand): its metacarpal
+            markers without their slide and its WRIST marker at its median place in the palm
+            (with the clusters' noise), instead of the trial's WRIST skin marker.
+    """
     noisy, sliding = CASES[case]
     skin = SkinArtefacts(gaps=False) if noisy else SkinArtefacts.none()
+    cluster_noise_m = SkinArtefacts().noise_m if case == "cluster noise" else skin.noise_m
     slide = 1.0 if sliding else 0.0
     study = studies.simulate_study(n, seed, "right", MARKER_SPEC, skin, True, simulator, "paper")
-    out = []
+    out = {m: [] for m in methods}
     for i, (grasp, cal) in enumerate(study):
         rng_place = np.random.default_rng([seed, i, 5])
         noise = np.random.default_rng([seed, i, 6])
+        plate_noise = np.random.default_rng([seed, i, 7])  # a rigid plate's wrist marker
         if simulator == "ours":
             placement = shaft.sample_shaft_placement(rng_place, grasp.truth, SkinArtefacts())
         else:
@@ -244,41 +343,62 @@ def errors_mm(simulator: str, n: int, seed: int, spread: float, case: str,
         for sim in (grasp, cal):
             make = ours_clusters if simulator == "ours" else myohand_clusters
             bones, palm = make(sim, placement, spread, slide)
+            if rigid_palm:
+                palm = make(sim, placement, spread, 0.0)[1]
 
             def measured(x, sim=sim, noise=noise):
                 lab = to_lab(sim, x)
-                lab = lab + noise.normal(0.0, skin.noise_m, lab.shape)
-                return uniform_filter1d(lab, SMOOTH_FRAMES, axis=0, mode="nearest")
+                lab = lab + noise.normal(0.0, cluster_noise_m, lab.shape)
+                return uniform_filter1d(lab, window, axis=0, mode="nearest")
 
-            palm_lab = np.concatenate([measured(palm), sim.trial.marker("WRIST")[:, None]], axis=1)
-            joints = {d: [uniform_filter1d(sim.trial.marker(m), SMOOTH_FRAMES, axis=0,
+            wrist = sim.trial.marker("WRIST")
+            if rigid_palm:  # the WRIST marker rigid with the palm too, at its median place
+                local = np.einsum("tji,tj->ti", sim.palm_rotation, wrist - sim.palm_origin_m)
+                wrist = to_lab(sim, np.broadcast_to(np.nanmedian(local, axis=0), local.shape))
+                wrist = uniform_filter1d(wrist + plate_noise.normal(0.0, cluster_noise_m,
+                                                                    wrist.shape),
+                                         window, axis=0, mode="nearest")  # fmt: skip
+            palm_lab = np.concatenate([measured(palm), wrist[:, None]], axis=1)
+            joints = {d: [uniform_filter1d(sim.trial.marker(m), window, axis=0,
                                            mode="nearest") for m in digit_markers(d)]
                       for d in DIGITS}  # fmt: skip
             per_trial.append(({d: [measured(b) for b in bones[d]] for d in DIGITS}, palm_lab,
                               joints))  # fmt: skip
-        palm_pose = poses(np.concatenate([p[1] for p in per_trial]))
-        subject = []
+        palm_pts = np.concatenate([p[1] for p in per_trial])
+        palm_pose = poses(palm_pts)
+        subject = {m: [] for m in methods}
         for d in DIGITS:
-            frames = [palm_pose] + [poses(np.concatenate([p[0][d][j] for p in per_trial]))
-                                    for j in range(3)]  # fmt: skip
+            pts = [palm_pts] + [np.concatenate([p[0][d][j] for p in per_trial]) for j in range(3)]
+            frames = [palm_pose] + [poses(x) for x in pts[1:]]
+            shrink = None
             joint = [np.concatenate([p[2][d][j] for p in per_trial]) for j in range(4)]
-            centres = []
-            for j in range(3):
-                ok = np.isfinite(joint[j]).all(axis=1)
-                (ra, ta), (rb, tb) = frames[j], frames[j + 1]
-                first = RANK_TOLERANCE if tolerance == "prior" else tolerance
-                centres.append(score(ra[ok], ta[ok], rb[ok], tb[ok], joint[j][ok], first))
-            rd, td = frames[3]
-            tip = np.nanmedian(np.einsum("tji,tj->ti", rd, joint[3] - td), axis=0)
-            lengths = [np.linalg.norm(centres[0][1] - centres[1][0]),
-                       np.linalg.norm(centres[1][1] - centres[2][0]),
-                       np.linalg.norm(centres[2][1] - tip)]  # fmt: skip
-            if slides:
-                lengths = digit_with_slides(frames, joint, centres, tip, tolerance)
-            subject.append(1e3 * (np.array(lengths) - np.array(grasp.truth.digit(d).lengths_m)))
-        out.append(subject)
-        print(simulator, spread, case, i, np.round(subject, 2).tolist(), file=sys.stderr)
-    return np.array(out)
+            truth = np.array(grasp.truth.digit(d).lengths_m)
+            for m in methods:
+                first = m[2] if len(m) == 3 and m[2] != "prior" else RANK_TOLERANCE
+                centres = []
+                for j in range(3):
+                    ok = np.isfinite(joint[j]).all(axis=1)
+                    (ra, ta), (rb, tb) = frames[j], frames[j + 1]
+                    centres.append(score(ra[ok], ta[ok], rb[ok], tb[ok], joint[j][ok], first))
+                rd, td = frames[3]
+                tip = np.nanmedian(np.einsum("tji,tj->ti", rd, joint[3] - td), axis=0)
+                if len(m) == 2:  # digit_corrected
+                    if shrink is None:
+                        shrink = [attenuation(x, f) for x, f in zip(pts, frames)]
+                    lengths = digit_corrected(frames, shrink, joint, centres, tip, window, m[1])
+                elif m[1]:
+                    lengths = digit_with_slides(frames, joint, centres, tip, m[2])
+                else:
+                    lengths = [np.linalg.norm(centres[0][1] - centres[1][0]),
+                               np.linalg.norm(centres[1][1] - centres[2][0]),
+                               np.linalg.norm(centres[2][1] - tip)]  # fmt: skip
+                subject[m].append(1e3 * (np.array(lengths) - truth))
+        for m in methods:
+            out[m].append(subject[m])
+        print(simulator, spread, case, i,
+              {m[0]: round(float(np.sqrt(np.mean(np.square(subject[m])))), 2) for m in methods},
+              file=sys.stderr)  # fmt: skip
+    return {m: np.array(v) for m, v in out.items()}
 
 
 def summary(e: np.ndarray) -> dict:
@@ -297,17 +417,30 @@ def main(argv: list[str] | None = None) -> int:
     args, json_path, t0, load = cohort_study(__doc__, 6, "docs/results/clusters.md", argv)
     rows = []
     for simulator in ("ours", "myohand"):
-        for case in CASES:
+        for case in ROW_CASES:
             for spread in (0.004, 0.006):
-                e = errors_mm(simulator, args.subjects, args.seed, spread, case)
+                e = errors_mm(simulator, args.subjects, args.seed, spread, case)[METHODS[0]]
                 rows.append({"simulator": simulator, "spread_m": spread, "artefacts": case,
                              **summary(e)})  # fmt: skip
-    methods = []
+    methods, corrected, windows = [], [], []
     for simulator in ("ours", "myohand"):
-        for name, slides, tol in METHODS:
-            e = errors_mm(simulator, args.subjects, args.seed, 0.006, "noise, slide", slides, tol)
-            methods.append({"simulator": simulator, "method": name, "tolerance": tol,
-                            **summary(e)})  # fmt: skip
+        e = errors_mm(simulator, args.subjects, args.seed, 0.006, "noise, slide",
+                      METHODS + CORRECTED)  # fmt: skip
+        for m in METHODS:
+            methods.append({"simulator": simulator, "method": m[0], "tolerance": m[2],
+                            **summary(e[m])})  # fmt: skip
+        rigid = errors_mm(simulator, args.subjects, args.seed, 0.006, "noise, slide",
+                          CORRECTED, rigid_palm=True)  # fmt: skip
+        for palm, res in (("metacarpal markers", e), ("rigid plate", rigid)):
+            for m in CORRECTED:
+                corrected.append({"simulator": simulator, "method": m[0], "palm": palm,
+                                  **summary(res[m])})  # fmt: skip
+        for window in NOISE_WINDOWS:
+            res = errors_mm(simulator, args.subjects, args.seed, 0.006, "cluster noise",
+                            CORRECTED, window)  # fmt: skip
+            for m in CORRECTED:
+                windows.append({"simulator": simulator, "method": m[0], "window_frames": window,
+                                **summary(res[m])})  # fmt: skip
     machine = benchrun_machine()
     seg = signed
 
@@ -364,9 +497,46 @@ def main(argv: list[str] | None = None) -> int:
         cells = (r["simulator"], r["method"], tol,
                  f"{r['fingers_rms_mm']:.2f}", fb, f"{r['thumb_rms_mm']:.2f}", tb)  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "## The clusters' rotation noise, undone",
+        "",
+        "Each cluster's rotation is estimated from noisy markers, and the estimate is shrunk "
+        "toward no rotation (`E[R_est] = R (I - K)`, `K` from the cluster's shape and the "
+        "noise its rigid fit leaves, by Monte Carlo: `attenuation`). In the normal equations "
+        "of the digit's system the products of two bones' rotations then come out shrunk, and "
+        "the centres are pulled toward the clusters. First the clusters' noise alone (the "
+        "paper's markers exact, no slide), without filtering and with the 0.1 s moving "
+        "average; then the full artefacts. *Data SD < placement prior*: a direction of the "
+        "unknowns is kept where the SD the residuals give it (the moving average's frames "
+        "counted as one) is below the placement prior's 1.5 mm, the rule a package could "
+        "state in advance; *rotation noise undone*: the same, the products of different "
+        "bones' rotations de-attenuated (`digit_corrected`). *Rigid plate*: the palm's "
+        "cluster rigid with the palm, a plate on the back of the hand (its metacarpal markers "
+        "without their slide, its wrist marker without the WRIST skin marker's artefacts), "
+        "instead of the metacarpal and WRIST skin markers.",
+        "",
+        "| simulator | moving average frames | estimator | fingers RMS mm | fingers bias prox "
+        "/ mid / dist mm |",
+        "|---|---:|---|---:|---|",
+    ]
+    for r in windows:
+        rms, fb = f"{r['fingers_rms_mm']:.2f}", seg(r["fingers_bias_per_segment_mm"])
+        lines.append(f"| {r['simulator']} | {r['window_frames']} | {r['method']} | {rms} | {fb} |")
+    lines += [
+        "",
+        "| simulator | palm cluster | estimator | fingers RMS mm | fingers bias prox / mid / "
+        "dist mm | thumb RMS mm | thumb bias mc / prox / dist mm |",
+        "|---|---|---|---:|---|---:|---|",
+    ]
+    for r in corrected:
+        cells = (r["simulator"], r["palm"], r["method"], f"{r['fingers_rms_mm']:.2f}",
+                 seg(r["fingers_bias_per_segment_mm"]), f"{r['thumb_rms_mm']:.2f}",
+                 seg(r["thumb_bias_per_segment_mm"]))  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     data = {"machine": machine, "subjects": args.subjects, "seed": args.seed, "rows": rows,
-            "methods": methods}  # fmt: skip
+            "methods": methods, "corrected": corrected, "noise_windows": windows}  # fmt: skip
     return write_results(args.out, json_path, "\n".join(lines), data, args.force)
 
 
