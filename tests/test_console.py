@@ -132,3 +132,39 @@ def test_a_library_that_turns_the_signal_into_its_own_error_is_still_interrupted
     assert {s: signal.getsignal(s) for s in saved} == saved  # the caller's handlers back
     assert rc == 128 + int(signal.SIGTERM)
     assert err.getvalue().splitlines() == ["handmodel: interrupted"]
+
+
+def test_python_m_exits_with_its_status_after_a_caught_interrupt(tmp_path):
+    """``python -m handmodel`` ends with the command's status even when a KeyboardInterrupt
+    escaped an ``eval`` of a string during the run and was caught (CPython then ends a ``-m``
+    run by SIGINT: a batch interrupted inside xacro's expression evaluation exited -2, not
+    130). A ``sitecustomize`` makes argparse leave that trace first thing; ``--help`` is 0."""
+    import os
+
+    (tmp_path / "sitecustomize.py").write_text(textwrap.dedent(
+        """
+        import argparse
+
+        _parse = argparse.ArgumentParser.parse_args
+
+        def parse_args(self, *args, **kwargs):
+            try:
+                exec("raise KeyboardInterrupt")
+            except KeyboardInterrupt:
+                pass
+            return _parse(self, *args, **kwargs)
+
+        argparse.ArgumentParser.parse_args = parse_args
+        """
+    ))  # fmt: skip
+    plain_py = "import argparse\nargparse.ArgumentParser().parse_args([])\n"
+    (tmp_path / "plain.py").write_text(plain_py)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    # the trace is left: a plain module run by -m that returns normally ends by SIGINT
+    plain = subprocess.run([sys.executable, "-m", "plain"], env=env, capture_output=True,
+                           cwd=tmp_path)  # fmt: skip
+    assert plain.returncode == -signal.SIGINT
+    done = subprocess.run([sys.executable, "-m", "handmodel", "--help"], env=env,
+                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "usage: handmodel" in done.stdout
