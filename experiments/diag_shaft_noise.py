@@ -64,7 +64,7 @@ def summary(errors: list[np.ndarray]) -> dict:
     e = np.array(errors)  # (subjects, 4, 3)
     return {"rms_mm": float(np.sqrt(np.mean(e**2))),
             "bias_per_segment_mm": e.mean(axis=(0, 1)).round(4).tolist(),
-            "pairs": int(e[..., :].size)}  # fmt: skip
+            "pairs": int(e.size)}  # fmt: skip
 
 
 def noise_rows(simulator: str, noise_mm: float, alone: bool, n: int, seed: int) -> dict:
@@ -106,10 +106,9 @@ def butterworth(cutoff_hz: float, order: int = 4):
     return smoothed
 
 
-def filter_rows(simulator: str, cutoff_hz: float | None, n: int, seed: int) -> dict:
-    """The default artefacts with the fit's filter (None) or a Butterworth at ``cutoff_hz``."""
-    if cutoff_hz is None:
-        return noise_rows(simulator, SkinArtefacts().noise_m * 1e3, False, n, seed)
+def filter_rows(simulator: str, cutoff_hz: float, n: int, seed: int) -> dict:
+    """The default artefacts with a Butterworth at ``cutoff_hz`` instead of the fit's filter
+    (the fit's own is the first table's default row at 0.3 mm)."""
     f = butterworth(cutoff_hz)
     with mock.patch.object(markerfit, "smoothed", f), mock.patch.object(uncertainty, "smoothed", f):
         return noise_rows(simulator, SkinArtefacts().noise_m * 1e3, False, n, seed)
@@ -195,9 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     draws = draw_rows(max(2, n // 2), seed)
     print(draws, file=sys.stderr)
     filters = []
+    default_noise_mm = SkinArtefacts().noise_m * 1e3
     for simulator in ("ours", "myohand"):
+        (fits,) = [{k: r[k] for k in ("rms_mm", "bias_per_segment_mm", "pairs")} for r in rows
+                   if r["simulator"] == simulator and r["artefacts"] == "default"
+                   and np.isclose(r["noise_mm"], default_noise_mm)]  # fmt: skip
         for cutoff in (None, 4.0, 6.0):
-            r = filter_rows(simulator, cutoff, n, seed)
+            r = fits if cutoff is None else filter_rows(simulator, cutoff, n, seed)
             name = "moving average 0.1 s (the fit's)" if cutoff is None else (
                 f"Butterworth 4th order, {cutoff:g} Hz, zero lag")  # fmt: skip
             filters.append({"simulator": simulator, "filter": name, "cutoff_hz": cutoff, **r})

@@ -66,19 +66,22 @@ noise-free motions do determine is dropped (its metacarpal then 4 mm off, two su
 
 
 def _cluster(centre, along, lateral, dorsal, spread):
-    """Three markers (T, 3, 3): ``spread`` to either side across the bone, one along it."""
+    """Three markers (..., 3, 3) around ``centre`` (..., 3): ``spread`` to either side across
+    the bone, one along it."""
     return np.stack([centre - spread * lateral, centre + spread * lateral,
-                     centre + spread * along + 0.3 * spread * dorsal], axis=1)  # fmt: skip
+                     centre + spread * along + 0.3 * spread * dorsal], axis=-2)  # fmt: skip
 
 
-def ours_clusters(sim, placement, spread: float, slide: float):
+def ours_clusters(sim, placement, spread: float, slide: float, palm_slide: float):
     """Our simulator: per digit its bones' clusters (T, 3, 3) in the palm frame (chain order),
     and the finger metacarpals' shaft markers (T, 4, 3): each cluster around the simulator's
     own shaft marker (:func:`handmodel.simulate.shaft.shaft_in_palm`, its slide ``slide``
-    times the subject's), across and along its bone."""
+    times the subject's; a metacarpal marker's ``palm_slide`` times), across and along its
+    bone."""
     truth, names = sim.truth, list(sim.joint_names)
     q = {d: sim.q[:, [names.index(j) for j in DIGIT_JOINTS[d]]] for d in DIGITS}
-    rates = {d: slide * np.asarray(v) for d, v in placement.sliding_m_per_rad.items()}
+    rates = {d: np.where(np.array(SHAFT_CHAIN_POSITION[d]) == 0, palm_slide, slide)
+             * np.asarray(v) for d, v in placement.sliding_m_per_rad.items()}  # fmt: skip
     points = shaft.shaft_in_palm(truth, q, dataclasses.replace(placement, sliding_m_per_rad=rates))
     bones, palm, k = {}, [], 0
     for d in DIGITS:
@@ -94,22 +97,22 @@ def ours_clusters(sim, placement, spread: float, slide: float):
     return bones, np.stack(palm, axis=1)
 
 
-def myohand_clusters(sim, placed, spread: float, slide: float):
+def myohand_clusters(sim, placed, spread: float, slide: float, palm_slide: float):
     """MyoHand: the same, on its bones (``placed``: its shaft markers and scaled model)."""
     from handmodel.simulate.myohand import shaft as myoshaft
     from handmodel.simulate.myohand.placement import _palm_frame, _poses
 
     model, markers = placed
     groups = []
-    for sm in markers:
+    positions = [i for d in DIGITS for i in SHAFT_CHAIN_POSITION[d]]  # the markers' order
+    for sm, i in zip(markers, positions, strict=True):
         along = sm.slide_in_body / np.linalg.norm(sm.slide_in_body)
         off = sm.offset_in_body_m
         dorsal = off - (off @ along) * along  # the bone's origin lies on its axis
         dorsal /= np.linalg.norm(dorsal)
         lateral = np.cross(along, dorsal)
-        pts = [off - spread * lateral, off + spread * lateral,
-               off + spread * along + 0.3 * spread * dorsal]  # fmt: skip
-        rate = slide * sm.sliding_m_per_rad
+        pts = _cluster(off, along, lateral, dorsal, spread)
+        rate = (palm_slide if i == 0 else slide) * sm.sliding_m_per_rad
         groups.append([dataclasses.replace(sm, offset_in_body_m=p, sliding_m_per_rad=rate)
                        for p in pts])  # fmt: skip
     world = myoshaft.shaft_world(model, [m for g in groups for m in g], sim.q)
@@ -169,9 +172,13 @@ def attenuation(pts, pose, samples: int = MC_SAMPLES) -> np.ndarray:
     return 0.5 * (kk + kk.T)
 
 
-def score(rot_a, t_a, rot_b, t_b, reference, tolerance=RANK_TOLERANCE):
+def score(rot_a, t_a, rot_b, t_b, reference, tolerance=RANK_TOLERANCE, rows=None):
     """SCoRE: the point fixed in bones A and B, in A's and B's frames; along directions the
-    motion leaves free, the point nearest ``reference`` (T, 3, lab)."""
+    motion leaves free, the point nearest ``reference`` (T, 3, lab); ``rows``: the frames to
+    use (default all)."""
+    if rows is not None:
+        rot_a, t_a, rot_b, t_b, reference = (x[rows] for x in (rot_a, t_a, rot_b, t_b,
+                                                                reference))  # fmt: skip
     n = rot_a.shape[0]
     a = np.concatenate([rot_a, -rot_b], axis=2).reshape(3 * n, 6)
     x0 = np.concatenate([np.einsum("tji,tj->ti", rot_a, reference - t_a).mean(axis=0),
@@ -342,9 +349,7 @@ def errors_mm(simulator: str, n: int, seed: int, spread: float, case: str,
         per_trial = []
         for sim in (grasp, cal):
             make = ours_clusters if simulator == "ours" else myohand_clusters
-            bones, palm = make(sim, placement, spread, slide)
-            if rigid_palm:
-                palm = make(sim, placement, spread, 0.0)[1]
+            bones, palm = make(sim, placement, spread, slide, 0.0 if rigid_palm else slide)
 
             def measured(x, sim=sim, noise=noise):
                 lab = to_lab(sim, x)
@@ -373,15 +378,16 @@ def errors_mm(simulator: str, n: int, seed: int, spread: float, case: str,
             shrink = None
             joint = [np.concatenate([p[2][d][j] for p in per_trial]) for j in range(4)]
             truth = np.array(grasp.truth.digit(d).lengths_m)
+            rd, td = frames[3]
+            tip = np.nanmedian(np.einsum("tji,tj->ti", rd, joint[3] - td), axis=0)
+            first_pass = {}  # SCoRE's centres per tolerance, shared by the methods
             for m in methods:
                 first = m[2] if len(m) == 3 and m[2] != "prior" else RANK_TOLERANCE
-                centres = []
-                for j in range(3):
-                    ok = np.isfinite(joint[j]).all(axis=1)
-                    (ra, ta), (rb, tb) = frames[j], frames[j + 1]
-                    centres.append(score(ra[ok], ta[ok], rb[ok], tb[ok], joint[j][ok], first))
-                rd, td = frames[3]
-                tip = np.nanmedian(np.einsum("tji,tj->ti", rd, joint[3] - td), axis=0)
+                if first not in first_pass:
+                    first_pass[first] = [score(*frames[j], *frames[j + 1], joint[j], first,
+                                               np.isfinite(joint[j]).all(axis=1))
+                                         for j in range(3)]  # fmt: skip
+                centres = first_pass[first]
                 if len(m) == 2:  # digit_corrected
                     if shrink is None:
                         shrink = [attenuation(x, f) for x, f in zip(pts, frames)]
