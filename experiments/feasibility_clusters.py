@@ -360,9 +360,8 @@ def errors_mm(simulator: str, n: int, seed: int, spread: float, case: str,
             if rigid_palm:  # the WRIST marker rigid with the palm too, at its median place
                 local = np.einsum("tji,tj->ti", sim.palm_rotation, wrist - sim.palm_origin_m)
                 wrist = to_lab(sim, np.broadcast_to(np.nanmedian(local, axis=0), local.shape))
-                wrist = uniform_filter1d(wrist + plate_noise.normal(0.0, cluster_noise_m,
-                                                                    wrist.shape),
-                                         window, axis=0, mode="nearest")  # fmt: skip
+                wrist = wrist + plate_noise.normal(0.0, cluster_noise_m, wrist.shape)
+            wrist = uniform_filter1d(wrist, window, axis=0, mode="nearest")  # like the others
             palm_lab = np.concatenate([measured(palm), wrist[:, None]], axis=1)
             joints = {d: [uniform_filter1d(sim.trial.marker(m), window, axis=0,
                                            mode="nearest") for m in digit_markers(d)]
