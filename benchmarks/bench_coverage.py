@@ -6,6 +6,8 @@ Usage: python benchmarks/bench_coverage.py [--subjects 8] [--replicates 200]
        [--protocols paper,placements] [--force]
        python benchmarks/bench_coverage.py --protocols shaft --no-keypoints
        --out docs/results/coverage_shaft.md (the shaft protocol's rows)
+       python benchmarks/bench_coverage.py --protocols cluster --no-keypoints
+       --out docs/results/coverage_cluster.md (the cluster protocol's rows)
        python benchmarks/bench_coverage.py --no-markers --keypoint-bias-sd 0.04
        --out docs/results/coverage_detector_bias.md (the keypoint rows with a stated
        detector bias: what it does to trials whose keypoints have none)
@@ -19,7 +21,8 @@ Nominal 95 %; the target is 90-98 % over at least 100 pairs.
 * Marker fit (default options, default skin artefacts): the 15 phalanges per subject, per
   simulator (ours, MyoHand), motion (grasp, grasp + calibration) and protocol (the paper's
   markers; the same with a placements file; the shaft marker set, one more marker rigid on
-  the dorsal shaft of every metacarpal and phalanx, written to its own result).
+  the dorsal shaft of every metacarpal and phalanx; the cluster marker set, a rigid triad on
+  every phalanx; each written to its own result).
 
 Runs on one core (BLAS threads pinned) and writes a Markdown report and its JSON beside it.
 """
@@ -98,8 +101,12 @@ def keypoint_coverage(
 
 
 MOTIONS = ("grasp", "grasp+calibration")
-PROTOCOLS = ("paper", "paper + placements file", "shaft markers")
-PROTOCOL_KEYS = {"paper": PROTOCOLS[0], "placements": PROTOCOLS[1], "shaft": PROTOCOLS[2]}
+PROTOCOLS = ("paper", "paper + placements file", "shaft markers", "clusters")
+PROTOCOL_KEYS = {"paper": PROTOCOLS[0], "placements": PROTOCOLS[1], "shaft": PROTOCOLS[2],
+                 "cluster": PROTOCOLS[3]}  # fmt: skip
+IDENTIFYING = ("shaft markers", "clusters")
+"""The protocols issue 23's identifying-protocol bars apply to (grasp + calibration)."""
+MARKERSETS = {"shaft markers": "shaft", "clusters": "cluster"}
 PLACEMENT_SD_M = 0.0005  # the measurement SD of a lab's placements file in the benchmark
 
 
@@ -108,7 +115,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
     """One row: the marker fit (default options and intervals) on simulated subjects."""
     from handmodel.hand.placements import simulated_placements
 
-    markerset = "shaft" if protocol == "shaft markers" else "paper"
+    markerset = MARKERSETS.get(protocol, "paper")
     name = "myohand" if simulator.lower() == "myohand" else "ours"
     study = studies.simulate_study(n_subjects, seed, "right", MARKER_SPEC, None, motion != "grasp",
                                    name, markerset)  # fmt: skip
@@ -181,7 +188,7 @@ def _verdict(s: dict) -> str:
     cov = 0.90 <= s["coverage"] <= 0.98
     width = s["median_half_width_mm"] <= 2.5 * s["rms_error_mm"]
     checks = [("coverage", cov), ("half-width > 2.5 x RMS", width)]
-    if s.get("protocol") == "shaft markers" and s.get("motion") == "grasp+calibration":
+    if s.get("protocol") in IDENTIFYING and s.get("motion") == "grasp+calibration":
         # the identifying protocol's bars (issue 23): RMS and bias per segment
         checks += [
             ("RMS > 0.4 mm", s["rms_error_mm"] <= 0.4),
@@ -200,7 +207,7 @@ def main(argv=None) -> int:
     ap.add_argument("--simulators", default="ours,MyoHand")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--protocols", default="paper,placements",
-                    help="comma-separated: paper, placements, shaft")  # fmt: skip
+                    help="comma-separated: paper, placements, shaft, cluster")  # fmt: skip
     ap.add_argument("--no-keypoints", action="store_true", help="only the marker rows")
     ap.add_argument("--no-markers", action="store_true", help="only the keypoint rows")
     ap.add_argument("--keypoint-bias-sd", type=float, default=0.0,
@@ -258,7 +265,11 @@ def main(argv=None) -> int:
         '`handmodel.hand.placements.simulated_placements`); "shaft markers": the `shaft` '
         "marker set (the paper's 21 plus one marker on the dorsal shaft of every metacarpal and "
         "phalanx, 40; `handmodel synth --markerset shaft`), each joint marker's offset along the "
-        'digit fitted from the motion (docs/method.md, "The shaft protocol"). '
+        'digit fitted from the motion (docs/method.md, "The shaft protocol"); "clusters": the '
+        "`cluster` marker set (the paper's 21, a marker on each finger metacarpal's shaft and a "
+        "rigid triad on every phalanx and the thumb's metacarpal, 70; `handmodel synth "
+        "--markerset cluster`), the phalanges' lengths from the clusters' joint centres, the "
+        'thumb\'s metacarpal from the marker fit (docs/method.md, "The cluster protocol"). '
         "Target: the 95 % interval covers the "
         "true length in 90-98 % of (subject, link) pairs (>= 100 pairs) and its median "
         "half-width is at most 2.5 x the RMS error.",

@@ -85,3 +85,31 @@ PALM_COORDINATES: tuple[str, ...] = ("palm_rx", "palm_ry", "palm_rz", "palm_tx",
 """The palm's pose in the lab as the exported .osim's free joint and the .mot's columns: the
 palm frame's rotation as body-fixed X-Y-Z angles (R = Rx Ry Rz; radians, degrees in a .mot),
 then the palm origin (the wrist centre) in the lab (metres)."""
+
+
+CLUSTER_SEGMENTS: dict[str, tuple[str, ...]] = {
+    "thumb": ("MC", "PP", "DP"),
+    **{f: ("PP", "MP", "DP") for f in FINGERS},
+}
+"""Per digit the bones that carry a rigid three-marker cluster in the ``cluster`` marker set:
+the thumb's metacarpal and phalanges, a finger's three phalanges (a finger's metacarpal is
+rigid with the palm, whose cluster is :data:`PALM_CLUSTER_MARKERS`)."""
+
+CLUSTER_SIZE = 3
+"""Markers per bone's cluster."""
+
+
+def cluster_markers(digit: str) -> tuple[tuple[str, ...], ...]:
+    """Per bone of :data:`CLUSTER_SEGMENTS` its cluster's labels, proximal to distal
+    (``INDEX_PP_C1``, ``INDEX_PP_C2``, ``INDEX_PP_C3``, then ``INDEX_MP_C1`` ...)."""
+    return tuple(tuple(f"{digit.upper()}_{b}_C{k + 1}" for k in range(CLUSTER_SIZE))
+                 for b in CLUSTER_SEGMENTS[digit])  # fmt: skip
+
+
+CLUSTER_MARKERS: tuple[str, ...] = tuple(m for d in DIGITS for bone in cluster_markers(d)
+                                         for m in bone)  # fmt: skip
+"""The 45 bone-cluster markers of the ``cluster`` marker set."""
+
+PALM_CLUSTER_MARKERS: tuple[str, ...] = tuple(f"{f.upper()}_MC_SHAFT" for f in FINGERS)
+"""The palm's markers of the ``cluster`` marker set besides ``WRIST``: one on the dorsal
+shaft of each finger metacarpal (the ``shaft`` set's labels)."""

@@ -513,9 +513,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--simulator", choices=("ours", "myohand"), default="ours",
                    help="ours (default) or MyoHand, the anatomical hand of myo-sim "
                    "(pip install handmodel[myohand])")  # fmt: skip
-    p.add_argument("--markerset", choices=("paper", "shaft"), default="paper",
+    p.add_argument("--markerset", choices=("paper", "shaft", "cluster"), default="paper",
                    help="paper (default): the paper's 21 skin markers; shaft: plus one marker on "
-                   "the dorsal shaft of every metacarpal and phalanx (40)")  # fmt: skip
+                   "the dorsal shaft of every metacarpal and phalanx (40); cluster: plus a rigid "
+                   "triad on every phalanx and the thumb's metacarpal and a marker on each "
+                   "finger metacarpal (70)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=cmd_synth)
 
@@ -551,9 +553,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "population on both simulators with a protocol (marker set, motion, "
                        "measured placements), fit each with its default intervals and print "
                        "per link the median 95 % half-width and what it rests on.")  # fmt: skip
-    p.add_argument("--markerset", choices=("paper", "keypoints", "shaft"), default="paper",
-                   help="the paper's 21 skin markers, keypoints (3 mm noise), or shaft (the "
-                   "paper's plus one on every bone's dorsal shaft)")  # fmt: skip
+    p.add_argument("--markerset", default="paper",
+                   choices=("paper", "keypoints", "shaft", "cluster"),
+                   help="the paper's 21 skin markers, keypoints (3 mm noise), shaft (plus one "
+                   "on every bone's shaft) or cluster (plus a triad on every phalanx)")  # fmt: skip
     p.add_argument("--motion", choices=("grasp", "grasp+calibration"), default="grasp+calibration")
     p.add_argument("--placements", type=Path, metavar="FILE", help="a placements file: its SDs")
     p.add_argument("--simulator", choices=("ours", "myohand", "both"), default="both")

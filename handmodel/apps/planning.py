@@ -27,9 +27,11 @@ from ..names import DIGITS, FINGERS
 from ..output import check_writable, write_atomic
 from ..simulate import studies, synth
 
-MARKERSETS = ("paper", "keypoints", "shaft")
+MARKERSETS = ("paper", "keypoints", "shaft", "cluster")
 """``paper``: the paper's 21 skin markers; ``keypoints``: joint-centre keypoints (markerless);
-``shaft``: the paper's markers plus one on the dorsal shaft of every metacarpal and phalanx."""
+``shaft``: the paper's markers plus one on the dorsal shaft of every metacarpal and phalanx;
+``cluster``: the paper's markers, one on each finger metacarpal's shaft and a rigid triad on
+every phalanx and the thumb's metacarpal."""
 MOTIONS = ("grasp", "grasp+calibration")
 PLAN_SUBJECTS = 10
 """Simulated subjects per simulator by default: a per-link median of few subjects moves by
@@ -336,7 +338,7 @@ def plan(
     pool_weight = {}
     for sim_name in simulators:
         try:
-            marker_set = "shaft" if markerset == "shaft" else "paper"
+            marker_set = markerset if markerset in ("shaft", "cluster") else "paper"
             study = studies.simulate_study(subjects, seed, "right", spec, skin, True, sim_name,
                                            marker_set)  # fmt: skip
         except (ImportError, DependencyError) as exc:
@@ -386,8 +388,9 @@ def run_plan(markerset, motion, placements_path, simulator, subjects, seed, json
     sims = SIMULATORS if simulator == "both" else (simulator,)
     subjects = PLAN_SUBJECTS if subjects is None else subjects
     result = plan(markerset, motion, placements, subjects, sims, seed, noise_m)
+    if json_path is not None:  # before the table: a closed pipe (| head) must not lose it
+        write_atomic(json_path, result.to_json(), force=force)
     print(result.table())
     if json_path is not None:
-        write_atomic(json_path, result.to_json(), force=force)
         print(json_path)
     return 0

@@ -17,6 +17,7 @@ from ..errors import FitError
 from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_fit
+from .clusterfit import cluster_fit, cluster_variances, has_clusters, with_cluster_lengths
 from .keypointfit import fit_keypoints
 from .markerfit import combine_trials, fit_markers, thin_frames
 from .plausibility import plausible_fit
@@ -96,7 +97,29 @@ def fit_trial(
         return fit_keypoints(trial, subject, side)
     result = fit_markers(trial, subject, side, options, progress)
     params = with_shaft_markers(result.params, trial)  # the shaft protocol's markers, if any
-    return result if params is result.params else dataclasses.replace(result, params=params)
+    if params is not result.params:
+        result = dataclasses.replace(result, params=params)
+    return with_cluster_lengths(result, trial, options)  # the cluster protocol's, if any
+
+
+def with_cluster_variances(unc, trial, options, frames):
+    """The marker fit's uncertainty with the cluster protocol's variances on the links it
+    estimates (:func:`handmodel.estimate.clusterfit.cluster_variances`: frames, drift and the
+    reference's prior; no other source applies to them)."""
+    from .clusterfit import CLUSTER_LINKS
+    from .uncertainty import LinkUncertainty, PriorWidths, combine
+
+    fits = cluster_fit(trial, PriorWidths().placement_m, frames)
+    var = {k: np.array(v, dtype=float) ** 2 for k, v in unc.sd_by_source_m.items()}
+    by_digit = cluster_variances(fits, trial.n_frames, trial.rate_hz, frames, options.seed,
+                                 options.bootstrap)  # fmt: skip
+    for d, sources in by_digit.items():
+        i, cols = DIGITS.index(d), list(CLUSTER_LINKS[d])
+        for k in var:
+            v = sources.get(k)
+            var[k][i, cols] = 0.0 if v is None else v[np.array(cols) - 1]
+    sd = {k: np.sqrt(v) for k, v in var.items()}
+    return LinkUncertainty(sd, combine(sd, unc.student_t), unc.student_t)
 
 
 def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, options, progress=None):
@@ -142,6 +165,8 @@ def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, option
             note = (f"keypoint_bias_sd {options.keypoint_bias_sd:g} ignored: these are skin "
                     "markers, not keypoints")  # fmt: skip
             result = dataclasses.replace(result, warnings=(*result.warnings, note))
+        if has_clusters(trial):
+            unc = with_cluster_variances(unc, trial, options, frames)
     if options.trials_repeat and len(frames) < 2:
         note = "repeated trials (trials_repeat) ignored: one trial has no spread between trials"
         result = dataclasses.replace(result, warnings=(*result.warnings, note))

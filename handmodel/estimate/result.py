@@ -33,6 +33,8 @@ SOURCE_WORDS = {
     "depth": "marker-depth prior",
     "skin": "skin-model prior (compression, sliding)",
     "placement": "marker-placement prior (offset along the digit)",
+    "reference": "the joint markers' point where the clusters leave a centre free (cluster "
+    "protocol)",
     "nail": "nail-height prior",
     "wrist": "wrist-depth prior",
     "base": "thumb-base prior (where along the metacarpal the CMC's centre lies)",
@@ -41,7 +43,7 @@ SOURCE_WORDS = {
 """Each variance source in words, in the order of the fit's table."""
 SOURCES = tuple(SOURCE_WORDS)
 """Variance sources, in the order of the fit's table."""
-PRIOR_SOURCES = ("depth", "skin", "placement", "nail", "wrist", "base", "detector")
+PRIOR_SOURCES = ("depth", "skin", "placement", "reference", "nail", "wrist", "base", "detector")
 MAJOR_SHARE = 0.05
 """A source with at least this share of a link's variance is named in the tables."""
 

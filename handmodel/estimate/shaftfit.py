@@ -81,11 +81,24 @@ def smoothed(trial: MarkerTrial, trial_frames=()) -> MarkerTrial:
     other trial, as they are."""
     if shaft_chains(trial, DIGITS) is None:
         return trial
+    labels = {m for d in FITTED_DIGITS for m in (*digit_markers(d), *shaft_markers(d))}
+    return moving_average(trial, labels, trial_frames)
+
+
+def smoothing_frames(rate_hz: float) -> int:
+    """Frames of the moving average of :data:`SMOOTH_WINDOW_S` at ``rate_hz`` (odd, >= 3)."""
+    return max(3, round(rate_hz * SMOOTH_WINDOW_S) | 1)
+
+
+def moving_average(trial: MarkerTrial, labels, trial_frames=()) -> MarkerTrial:
+    """The trial with the markers ``labels`` each a centred moving average of
+    :func:`smoothing_frames` within each of the trials put together in it (``trial_frames``),
+    gaps kept as gaps (a frame next to one averages the frames it has)."""
     from scipy.ndimage import uniform_filter1d
 
-    w = max(3, round(trial.rate_hz * SMOOTH_WINDOW_S) | 1)
-    labels = {m for d in FITTED_DIGITS for m in (*digit_markers(d), *shaft_markers(d))}
-    cols = [i for i, lab in enumerate(trial.labels) if lab in labels]
+    w = smoothing_frames(trial.rate_hz)
+    wanted = set(labels)
+    cols = [i for i, lab in enumerate(trial.labels) if lab in wanted]
     x = trial.positions_m[:, cols]
     ok = np.isfinite(x)
     out = np.full_like(x, np.nan)
@@ -226,16 +239,35 @@ def fitted_offsets(fits: dict) -> tuple[tuple[str, float, float], ...]:
 
 def with_shaft_markers(params, trial: MarkerTrial):
     """The fitted hand with its shaft markers in its marker model, rigid on their links
-    (``"segment"`` markers, :mod:`handmodel.hand.markermodel`): each at the median over the
-    frames of its position in its link's frame, the hand posed by the IK on the paper's
-    markers. The hand as it is when the trial has no shaft markers."""
+    (:func:`with_rigid_markers`). The hand as it is when the trial has no shaft markers."""
     if shaft_chains(trial, DIGITS) is None:
         return params
+    from ..trials.markersets import SHAFT_LINKS
+
+    rigid = [
+        (label, d, i, link)
+        for d in DIGITS
+        for label, i, link in zip(shaft_markers(d), SHAFT_CHAIN_POSITION[d], SHAFT_LINKS[d])
+    ]
+    return with_rigid_markers(params, trial, rigid)  # fmt: skip
+
+
+def with_rigid_markers(params, trial: MarkerTrial, rigid):
+    """The fitted hand with markers rigid on its links in its marker model (``"segment"``
+    markers, :mod:`handmodel.hand.markermodel`): each at the median over the frames of its
+    position in its link's frame, the hand posed by the IK on the paper's markers.
+
+    Args:
+        params: the fitted hand.
+        trial: the trial with those markers.
+        rigid: per marker (label, digit, chain position ``i``, URDF link): the marker sits on
+            the bone from the digit's chain point ``i - 1`` to ``i`` (0: rigid with the palm,
+            ``handmodel.names.SHAFT_CHAIN_POSITION``).
+    """
     from ..hand.kinematics import digit_fk
     from ..hand.markermodel import MarkerModel, MarkerPlacement, derived_marker_model
     from ..motion.ik import solve
     from ..names import DIGIT_JOINTS, REQUIRED_MARKERS
-    from ..trials.markersets import SHAFT_LINKS
 
     posture = solve(trial.select(REQUIRED_MARKERS), params)
     names = list(posture.joint_names)
@@ -245,19 +277,21 @@ def with_shaft_markers(params, trial: MarkerTrial):
     extra = []
     palm = np.einsum("tji,tmj->tmi", posture.palm_rotation,
                      trial.positions_m - posture.palm_origin_m[:, None])  # fmt: skip
-    for d in DIGITS:
-        q = posture.q[:, [names.index(j) for j in DIGIT_JOINTS[d]]]
-        centres, frames = digit_fk(d, params.digit(d), q, s)
-        for label, i, link in zip(shaft_markers(d), SHAFT_CHAIN_POSITION[d], SHAFT_LINKS[d]):
-            m = palm[:, labels.index(label)]
-            if i == 0:  # rigid with the palm
-                local = m
-            else:
-                seg = i - 1
-                local = np.einsum("tji,tj->ti", frames[:, seg], m - centres[:, seg])
-            ok = np.isfinite(local).all(axis=1) & posture.converged
-            if ok.sum() < 3:
-                continue
-            offset = tuple(float(v) for v in np.median(local[ok], axis=0))
-            extra.append(MarkerPlacement(label, "segment", link, offset))
+    chains = {}
+    for label, d, i, link in rigid:
+        if d not in chains:
+            q = posture.q[:, [names.index(j) for j in DIGIT_JOINTS[d]]]
+            chains[d] = digit_fk(d, params.digit(d), q, s)
+        centres, frames = chains[d]
+        m = palm[:, labels.index(label)]
+        if i == 0:  # rigid with the palm
+            local = m
+        else:
+            seg = i - 1
+            local = np.einsum("tji,tj->ti", frames[:, seg], m - centres[:, seg])
+        ok = np.isfinite(local).all(axis=1) & posture.converged
+        if ok.sum() < 3:
+            continue
+        offset = tuple(float(v) for v in np.median(local[ok], axis=0))
+        extra.append(MarkerPlacement(label, "segment", link, offset))
     return params.replace(markers=MarkerModel((*base.placements, *extra), base.back_normal))

@@ -108,17 +108,20 @@ def shaft_gaps(markers: np.ndarray, rng: np.random.Generator, skin: SkinArtefact
     return noise_and_gaps(markers, rng, skin, markers.shape[1], GAPPED_SHAFT_MARKERS)
 
 
-def with_shaft_markers(sim, shaft_in_palm_m: np.ndarray, rng, skin: SkinArtefacts):
+def with_shaft_markers(sim, shaft_in_palm_m: np.ndarray, rng, skin: SkinArtefacts,
+                       labels=SHAFT_MARKERS, markerset: str = "shaft"):  # fmt: skip
     """The simulated trial ``sim`` (either simulator) with its shaft markers (T, 19, 3), in its
     palm frame (right-hand coordinates mirrored already), moved into the lab with the trial's
-    palm pose, measured (:func:`shaft_gaps`) and appended; its marker set is ``shaft``."""
+    palm pose, measured (:func:`shaft_gaps`) and appended; its marker set is ``shaft``. Other
+    markers rigid on the bones likewise: ``labels`` theirs, ``markerset`` the trial's marker
+    set (the ``cluster`` set, :mod:`handmodel.simulate.cluster`)."""
     lab = np.einsum("tij,tmj->tmi", sim.palm_rotation, shaft_in_palm_m)
     lab = lab + sim.palm_origin_m[:, None, :]
     lab = shaft_gaps(lab, rng, skin)
     t = sim.trial
     trial = MarkerTrial(
-        np.concatenate([t.positions_m, lab], axis=1), (*t.labels, *SHAFT_MARKERS), t.rate_hz,
-        t.side, t.source, t.subject, MarkerSet.from_name("shaft"),
+        np.concatenate([t.positions_m, lab], axis=1), (*t.labels, *labels), t.rate_hz,
+        t.side, t.source, t.subject, MarkerSet.from_name(markerset),
     )  # fmt: skip
     return dataclasses.replace(sim, trial=trial)
 

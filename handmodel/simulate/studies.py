@@ -1,10 +1,14 @@
 """A simulated study on either simulator with either marker protocol: per subject a grasp and
-(optionally) a calibration trial, the paper's markers or the ``shaft`` marker set.
+(optionally) a calibration trial, the paper's markers, the ``shaft`` or the ``cluster`` marker
+set.
 
 With ``markerset="shaft"`` every trial carries, besides the paper's 21 markers (the same ones,
 drawn the same way, as with ``"paper"``), one marker on the dorsal shaft of each metacarpal and
 phalanx (:mod:`handmodel.simulate.shaft`, :mod:`handmodel.simulate.myohand.shaft`); a subject's
 shaft markers sit where they sit in both its trials, drawn from a generator of their own.
+With ``markerset="cluster"`` each phalanx (and the thumb's metacarpal) carries a rigid triad
+around the place its shaft marker would have, drawn from the same generators
+(:mod:`handmodel.simulate.cluster`, :mod:`handmodel.simulate.myohand.cluster`).
 """
 
 from __future__ import annotations
@@ -12,10 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import HandModelError
-from . import shaft, synth
+from . import cluster, shaft, synth
 
 SIMULATORS: tuple[str, ...] = ("ours", "myohand")
-MARKERSETS: tuple[str, ...] = ("paper", "shaft")
+MARKERSETS: tuple[str, ...] = ("paper", "shaft", "cluster")
 
 
 def _shaft_generators(seed: int, n: int) -> list[tuple[np.random.Generator, ...]]:
@@ -39,7 +43,7 @@ def simulate_study(
     markerset: str = "paper",
 ) -> list[tuple]:
     """Per subject a grasp and (optionally) a calibration trial (the simulators'
-    ``simulate_study``), with the marker set ``markerset`` (``"paper"`` or ``"shaft"``).
+    ``simulate_study``), with the marker set ``markerset`` (:data:`MARKERSETS`).
 
     Raises:
         HandModelError: an unknown simulator or marker set.
@@ -64,8 +68,11 @@ def simulate_study(
             placement = shaft.sample_shaft_placement(rng_place, grasp.truth, skin)
 
             def add(sim, rng, placement=placement):
+                if markerset == "cluster":
+                    return cluster.add_cluster_markers(sim, placement, rng, skin)
                 return shaft.add_shaft_markers(sim, placement, rng, skin)
         else:
+            from .myohand import cluster as myocluster
             from .myohand import shaft as myoshaft
             from .myohand.subject import subject_model
 
@@ -73,6 +80,8 @@ def simulate_study(
             markers = myoshaft.place_shaft_markers(model, rng_place, skin)
 
             def add(sim, rng, markers=markers, model=model):
+                if markerset == "cluster":
+                    return myocluster.add_cluster_markers(sim, markers, rng, skin, model)
                 return myoshaft.add_shaft_markers(sim, markers, rng, skin, model)
 
         out.append((add(grasp, rng_g), None if cal is None else add(cal, rng_c)))

@@ -23,12 +23,26 @@ Each entry is the keyword arguments of a :class:`~handmodel.trials.markerset.Mar
   ``INDEX_MP_SHAFT``, ``INDEX_DP_SHAFT``; the thumb ``THUMB_MC_SHAFT``, ``THUMB_PP_SHAFT``,
   ``THUMB_DP_SHAFT``), 40 markers: the protocol whose motion tells where along the digit each
   joint marker sits (docs/method.md, "The shaft protocol").
+- ``cluster``: the paper's 21 skin markers, the four finger metacarpals' shaft markers
+  (``INDEX_MC_SHAFT`` ...: with ``WRIST`` the palm's cluster) and a rigid triad on the dorsal
+  shaft of every phalanx and of the thumb's metacarpal (``INDEX_PP_C1`` .. ``INDEX_PP_C3``,
+  ``INDEX_MP_C1`` ..., ``THUMB_MC_C1`` ...), 70 markers: the protocol whose bones' poses give
+  the joint centres without a skin model (docs/method.md, "The cluster protocol").
 """
 
 from __future__ import annotations
 
 from ..errors import TrialError
-from ..names import DIGITS, FINGERS, REQUIRED_MARKERS, SHAFT_MARKERS, shaft_markers
+from ..names import (
+    CLUSTER_MARKERS,
+    DIGITS,
+    FINGERS,
+    PALM_CLUSTER_MARKERS,
+    REQUIRED_MARKERS,
+    SHAFT_MARKERS,
+    cluster_markers,
+    shaft_markers,
+)
 from .labels import SEGMENT_MARKER_LABELS
 
 MEDIAPIPE_HAND_LANDMARKS: tuple[str, ...] = (
@@ -152,11 +166,33 @@ def _shaft() -> dict:
     )
 
 
+CLUSTER_LINKS: dict[str, tuple[str, ...]] = {
+    "thumb": ("thumb_metacarpal", "thumb_proximal", "thumb_distal"),
+    **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in FINGERS},
+}
+"""Per digit the URDF link of each bone's cluster (``handmodel.names.CLUSTER_SEGMENTS``)."""
+
+
+def _cluster() -> dict:
+    segments = {lab: "palm" for lab in PALM_CLUSTER_MARKERS}
+    for d in DIGITS:
+        for bone, link in zip(cluster_markers(d), CLUSTER_LINKS[d], strict=True):
+            segments.update({lab: link for lab in bone})
+    return dict(
+        mapping={},
+        name="cluster",
+        kinds={label: "segment" for label in segments},
+        segments=segments,
+        required=REQUIRED_MARKERS + PALM_CLUSTER_MARKERS + CLUSTER_MARKERS,
+    )
+
+
 _BUILDERS = {
     "mediapipe": _mediapipe,
     "keypoints": _keypoints,
     "dfki-glove": _dfki_glove,
     "shaft": _shaft,
+    "cluster": _cluster,
 }
 
 BUILTIN_NAMES: tuple[str, ...] = tuple(_BUILDERS)

@@ -1,0 +1,436 @@
+"""The cluster protocol's lengths: the joint centres where the bones' own poses put them
+(docs/method.md, "The cluster protocol").
+
+With a rigid triad on every phalanx (and the thumb's metacarpal) and the palm's markers (the
+four finger metacarpals' shaft markers and ``WRIST``), each bone's pose per frame is the
+least-squares rigid fit of its cluster (:func:`cluster_poses`), and each joint's centre the
+point fixed in both bones (SCoRE, Ehrig et al. 2006, J Biomech 39:2798), found for a whole
+digit at once with each cluster's skin slide along its bone (one coefficient per bone and
+radian of its distal joint's bend): one linear least-squares problem per digit
+(:func:`digit_system`). A phalanx's length is the distance between its two centres in its own
+frame; the distal phalanx's runs to the fingertip marker (on the nail, rigid on the distal
+cluster), as in the paper's model.
+
+Two things the motion cannot give are said as such:
+
+* the directions of the unknowns the data pin less well than the placement prior (a hinge's
+  axis, which no flexion moves; what a motion barely moves): those keep the reference, the
+  point nearest the joint's skin marker (a direction is kept when the SD the residuals give it,
+  the moving average's frames counted as one, is below ``PriorWidths.placement_m``); their
+  prior SD goes into the intervals ("reference");
+* the thumb's CMC: its centre is weakly determined by the grasp and calibration motions (one
+  direction's singular value 1e-3 to 1e-2 of the largest on both simulators), so the thumb's
+  metacarpal, like the palm's links, keeps the marker fit's length and interval; the cluster
+  protocol gives the thumb's proximal and distal phalanges and every finger's three.
+
+A cluster's rotation fitted to noisy markers comes out shrunk toward no rotation
+(``E[R_est] = R (I - K)``); the products of two bones' rotations in the normal equations then
+pull every centre toward its cluster (a proximal phalanx came out 2 mm short at 0.3 mm of
+unfiltered noise). ``K`` is computed by Monte Carlo from each cluster's shape and the noise
+its rigid fit leaves (:func:`attenuation`, a fixed seed) and undone in the cross-bone products
+(:func:`digit_estimate`); nothing in it was chosen on a simulator. The markers are low-pass
+filtered first like the shaft protocol's (``shaftfit.SMOOTH_WINDOW_S``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..hand.landmarks import _kabsch
+from ..names import (
+    CLUSTER_MARKERS,
+    DIGITS,
+    PALM_CLUSTER_MARKERS,
+    WRIST_MARKER,
+    cluster_markers,
+    digit_markers,
+)
+from ..trials.markers import MarkerTrial
+from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames
+
+ATTENUATION_SAMPLES = 5000
+"""Noisy copies of a cluster's shape :func:`attenuation` fits."""
+ATTENUATION_SEED = 0
+"""Seed of :func:`attenuation`'s draws (the same trial gives the same lengths)."""
+FIRST_PASS_TOLERANCE = 1e-3
+"""The first pass (SCoRE per joint, for the bones' directions and the reference): directions
+whose singular value is below this fraction of the largest keep the skin marker's point (a
+hinge's axis)."""
+MIN_FRAMES = 30
+"""Fewest complete frames (every cluster of the digit, the palm's and its tip marker) a digit
+needs."""
+
+CLUSTER_LINKS: dict[str, tuple[int, ...]] = {"thumb": (2, 3), **{f: (1, 2, 3) for f in DIGITS[1:]}}
+"""Per digit the links (of its four, ``LINK_NAMES`` order) the cluster protocol estimates:
+a finger's three phalanges, the thumb's two (its metacarpal and every digit's palm link keep
+the marker fit's)."""
+
+PALM_LABELS: tuple[str, ...] = (*PALM_CLUSTER_MARKERS, WRIST_MARKER)
+"""The palm's cluster."""
+
+POINT_BONES = (0, 1, 1, 2, 2, 3, 3)
+"""The bone (palm or thumb metacarpal's parent 0, then the three clustered bones) each of a
+digit's seven points is in."""
+
+
+def has_clusters(trial: MarkerTrial) -> bool:
+    """Whether the trial carries the ``cluster`` marker set's markers."""
+    return all(trial.has(lab) for lab in (*PALM_LABELS, *CLUSTER_MARKERS))
+
+
+def smoothed(trial: MarkerTrial, trial_frames=()) -> MarkerTrial:
+    """A cluster-protocol trial with its clusters, joint, tip and wrist markers filtered by the
+    shaft protocol's moving average (:func:`handmodel.estimate.shaftfit.moving_average`)."""
+    labels = (*PALM_LABELS, *CLUSTER_MARKERS, *(m for d in DIGITS for m in digit_markers(d)))
+    return moving_average(trial, labels, trial_frames)
+
+
+def cluster_poses(pts: np.ndarray):
+    """A cluster's pose per frame: rotations (T, 3, 3) and translations (T, 3) with
+    ``pts ~ R ref + t`` against its mean shape ``ref`` (K, 3) centred on its centroid, and
+    that shape; NaN in a frame missing any of its markers."""
+    ok = np.isfinite(pts).all(axis=(1, 2))
+    sub = pts[ok]
+    every = np.ones(sub.shape[:2], dtype=bool)
+    ref = sub[0] - sub[0].mean(axis=0)
+    for _ in range(3):
+        rot, t = _kabsch(ref, sub, every)
+        ref = np.einsum("tji,tkj->tki", rot, sub - t[:, None]).mean(axis=0)
+        ref -= ref.mean(axis=0)
+    rot_s, t_s = _kabsch(ref, sub, every)
+    rot = np.full((pts.shape[0], 3, 3), np.nan)
+    t = np.full((pts.shape[0], 3), np.nan)
+    rot[ok], t[ok] = rot_s, t_s
+    return rot, t, ref
+
+
+def attenuation(pts: np.ndarray, rot: np.ndarray, t: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """How much the cluster's estimated rotation is shrunk by its markers' noise: ``K`` (3, 3,
+    in the cluster's frame) with ``E[R_est] = R (I - K)``, by Monte Carlo: its shape with white
+    noise of the variance its rigid fit leaves (3 k - 6 degrees of freedom per frame), fitted by
+    the same Kabsch (:data:`ATTENUATION_SAMPLES` draws, :data:`ATTENUATION_SEED`). To first
+    order ``K = (tr(C) I - C) / 2`` for the rotation noise's covariance ``C``; about a small
+    cluster's weak axes the shrinkage is about twice that, hence the simulation."""
+    ok = np.isfinite(t).all(axis=1)
+    local = np.einsum("tji,tkj->tki", rot[ok], pts[ok] - t[ok, None])
+    k = ref.shape[0]
+    var = np.sum((local - ref) ** 2) / (ok.sum() * (3 * k - 6))
+    rng = np.random.default_rng(ATTENUATION_SEED)
+    noisy = ref[None] + rng.normal(0.0, np.sqrt(var), (ATTENUATION_SAMPLES, k, 3))
+    r_mc, _ = _kabsch(ref, noisy, np.ones(noisy.shape[:2], dtype=bool))
+    kk = np.eye(3) - r_mc.mean(axis=0)
+    return 0.5 * (kk + kk.T)
+
+
+def score(rot_a, t_a, rot_b, t_b, reference, tolerance=FIRST_PASS_TOLERANCE):
+    """SCoRE: the point fixed in bones A and B (in A's and B's frames) over the frames given;
+    along directions the motion leaves free, the point nearest ``reference`` (T, 3, lab)."""
+    n = rot_a.shape[0]
+    a = np.concatenate([rot_a, -rot_b], axis=2).reshape(3 * n, 6)
+    x0 = np.concatenate([np.einsum("tji,tj->ti", rot_a, reference - t_a).mean(axis=0),
+                         np.einsum("tji,tj->ti", rot_b, reference - t_b).mean(axis=0)])  # fmt: skip
+    b = (t_b - t_a).reshape(-1) - a @ x0
+    u, sv, vt = np.linalg.svd(a, full_matrices=False)
+    keep = sv > tolerance * sv[0]
+    x = x0 + vt[keep].T @ ((u[:, keep].T @ b) / sv[keep])
+    return x[:3], x[3:]
+
+
+def _angle(rot_a, rot_b):
+    rel = np.einsum("tji,tjk->tik", rot_a, rot_b)
+    return np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+
+
+def digit_system(poses, tip_lab, centres, tip, undo=None):
+    """One digit's linear system over its frames: ``A`` (n, 12, 24) and ``b`` (n, 12) per
+    frame, and the reference ``x0`` (24,). Unknowns: the digit's seven points (each joint's
+    centre in its two bones' frames, then the tip point in the distal bone's), then each
+    clustered bone's slide (per radian of its distal joint's bend, along the bone as the
+    reference gives it). ``poses``: the four bones' (R, t) (the palm, or for the thumb the
+    palm too, first); ``tip_lab`` (n, 3) the tip marker; ``centres``, ``tip``: the first pass.
+    With ``undo`` (per bone a 3 x 3 matrix) each rotation is right-multiplied by it (the bends
+    stay those of the rotations as estimated)."""
+    c = [np.asarray(x) for pair in centres for x in pair]
+    u = [c[2] - c[1], c[4] - c[3], tip - c[5]]
+    u = [v / np.linalg.norm(v) for v in u]
+    rots, ts = [p[0] for p in poses], [p[1] for p in poses]
+    bend = [_angle(rots[1], rots[2]), _angle(rots[2], rots[3]), _angle(rots[2], rots[3])]
+    if undo is not None:
+        rots = [r @ m for r, m in zip(rots, undo, strict=True)]
+    n = tip_lab.shape[0]
+    a = np.zeros((n, 4, 3, 24))
+    b = np.zeros((n, 4, 3))
+    for j in range(3):  # joint j between bone j and bone j + 1
+        a[:, j, :, 6 * j : 6 * j + 3] = rots[j]
+        a[:, j, :, 6 * j + 3 : 6 * j + 6] = -rots[j + 1]
+        if j >= 1:  # bone j slides (the palm does not)
+            a[:, j, :, 21 + j - 1] = -bend[j - 1][:, None] * (rots[j] @ u[j - 1])
+        a[:, j, :, 21 + j] = bend[j][:, None] * (rots[j + 1] @ u[j])
+        b[:, j] = ts[j + 1] - ts[j]
+    a[:, 3, :, 18:21] = rots[3]  # the tip marker, rigid on the distal cluster
+    a[:, 3, :, 23] = -bend[2][:, None] * (rots[3] @ u[2])
+    b[:, 3] = tip_lab - ts[3]
+    x0 = np.concatenate([*c, tip, np.zeros(3)])
+    return a.reshape(n, 12, 24), b.reshape(n, 12), x0
+
+
+def lengths_of(x: np.ndarray) -> np.ndarray:
+    """The three bones' lengths (..., 3) of solutions ``x`` (..., 24)."""
+    p = x[..., :21].reshape(*x.shape[:-1], 7, 3)
+    return np.linalg.norm(p[..., [2, 4, 6], :] - p[..., [1, 3, 5], :], axis=-1)
+
+
+def _length_jacobian(x: np.ndarray) -> np.ndarray:
+    p = x[:21].reshape(7, 3)
+    jac = np.zeros((3, 24))
+    for k, (a, b) in enumerate(((1, 2), (3, 4), (5, 6))):
+        e = (p[b] - p[a]) / np.linalg.norm(p[b] - p[a])
+        jac[k, 3 * b : 3 * b + 3], jac[k, 3 * a : 3 * a + 3] = e, -e
+    return jac
+
+
+@dataclass(frozen=True)
+class DigitClusters:
+    """One digit's cluster estimate and what its intervals need.
+
+    Attributes:
+        digit: the digit.
+        lengths_m: its three clustered bones' lengths (the thumb: metacarpal, proximal,
+            distal; only the last two are used).
+        rows: the trial's frames the estimate used (complete in every cluster).
+        gram: (n, 24, 24) each frame's normal-equation matrix (rotation noise undone).
+        rhs: (n, 24) each frame's right-hand side.
+        x0: the reference (24,); ``basis`` (24, r) the directions the data pin (the rest keep
+            ``x0``); ``x`` the solution.
+        reference_var_m2: (3,) the lengths' variance from the prior of the directions left
+            to the reference.
+        frame_sd_m: (3,) the SD over the frames of each bone's length seen from its
+            neighbours (its proximal centre through the proximal bone's pose, its distal
+            centre through the distal bone's, the tip marker itself): how well the clusters'
+            centres agree frame by frame.
+    """
+
+    digit: str
+    lengths_m: np.ndarray
+    rows: np.ndarray
+    gram: np.ndarray
+    rhs: np.ndarray
+    x0: np.ndarray
+    basis: np.ndarray
+    x: np.ndarray
+    reference_var_m2: np.ndarray
+    frame_sd_m: np.ndarray
+
+    def weighted_lengths(self, weights: np.ndarray) -> np.ndarray:
+        """The lengths (W, 3) of the estimate with the frames reweighted (W, n) in the
+        directions it keeps (a bootstrap replicate, a time block)."""
+        g = np.einsum("wt,tij->wij", weights, self.gram)
+        h = np.einsum("wt,ti->wi", weights, self.rhs) - g @ self.x0
+        v = self.basis
+        small = np.einsum("ia,wij,jb->wab", v, g, v)
+        coef = np.linalg.solve(small, np.einsum("ia,wi->wa", v, h)[..., None])[..., 0]
+        return lengths_of(self.x0 + coef @ v.T)
+
+
+def digit_estimate(
+    digit: str,
+    palm: np.ndarray,
+    bones: list[np.ndarray],
+    joints: np.ndarray,
+    window: int,
+    placement_sd_m: float,
+    cache: dict | None = None,
+) -> DigitClusters:
+    """One digit's cluster estimate (module doc).
+
+    Args:
+        digit: the digit.
+        palm: (T, 5, 3) the palm's cluster; ``bones``: the three bones' clusters (T, 3, 3).
+        joints: (T, 4, 3) the digit's joint and tip markers (the reference, the tip).
+        window: the moving average's frames (its frames count as one in the kept directions'
+            SDs).
+        placement_sd_m: the placement prior (``PriorWidths.placement_m``): a direction is kept
+            where the data pin it better; it is also the SD of the reference in the others.
+        cache: clusters' poses and shrinkage already computed (by ``id``; the palm's, shared
+            by the digits of a trial).
+
+    Raises:
+        ValueError: fewer than :data:`MIN_FRAMES` complete frames.
+    """
+    clusters = [palm, *bones]
+    ok = np.isfinite(joints).all(axis=(1, 2))
+    for c in clusters:
+        ok &= np.isfinite(c).all(axis=(1, 2))
+    rows = np.flatnonzero(ok)
+    if rows.size < MIN_FRAMES:
+        raise ValueError(f"{digit}: {rows.size} frames with every cluster complete")
+    cache = {} if cache is None else cache
+    for c in clusters:  # a cluster's pose and shrinkage, once per trial (the palm's)
+        if id(c) not in cache:
+            rot, t, ref = cluster_poses(c)
+            # the array itself is kept, so that its id is not reused while the cache lives
+            cache[id(c)] = ((rot, t, ref), attenuation(c, rot, t, ref), c)
+    fitted = [cache[id(c)][0] for c in clusters]
+    poses = [(rot[rows], t[rows]) for rot, t, _ in fitted]
+    shrink = [cache[id(c)][1] for c in clusters]
+    ref = joints[rows]
+    centres = [score(*poses[j], *poses[j + 1], ref[:, j]) for j in range(3)]
+    r3, t3 = poses[3]
+    tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)
+    a, b, x0 = digit_system(poses, ref[:, 3], centres, tip)
+    undo = [np.linalg.inv(np.eye(3) - k) for k in shrink]
+    de = digit_system(poses, ref[:, 3], centres, tip, undo)[0]
+    bone = np.array([k for k in POINT_BONES for _ in range(3)] + [1, 2, 3])
+    same = bone[:, None] == bone[None, :]
+    gram = np.where(same, np.einsum("tri,trj->tij", a, a), np.einsum("tri,trj->tij", de, de))
+    rhs = np.einsum("tri,tr->ti", de, b)
+    g_all, h_all = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
+    lam, vec = np.linalg.eigh(g_all)
+    pos = lam > 1e-9 * lam.max()
+    full = vec[:, pos] @ ((vec[:, pos].T @ h_all) / lam[pos])
+    resid = b - np.einsum("tri,i->tr", a, x0 + full)
+    sigma2 = np.sum(resid**2) / max(resid.size - 24, 1)
+    sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
+    keep = pos & (sd < placement_sd_m)
+    basis = vec[:, keep]
+    x = x0 + basis @ ((basis.T @ h_all) / lam[keep])
+    drop = vec[:, ~keep]
+    prior = np.r_[np.full(21, placement_sd_m), np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2
+    cov = drop @ (drop.T * prior) @ drop @ drop.T  # the prior's, in the dropped directions
+    jac = _length_jacobian(x)
+    placement = np.einsum("ki,ij,kj->k", jac, cov, jac)
+    p = x[:21].reshape(7, 3)
+    lab = [np.einsum("tij,j->ti", poses[k][0], p[i]) + poses[k][1]
+           for k, i in ((0, 0), (2, 3), (1, 2), (3, 5), (2, 4))]  # fmt: skip
+    per_frame = [np.linalg.norm(lab[0] - lab[1], axis=1), np.linalg.norm(lab[2] - lab[3], axis=1),
+                 np.linalg.norm(lab[4] - ref[:, 3], axis=1)]  # fmt: skip
+    frame_sd = np.array([np.std(v) for v in per_frame])
+    return DigitClusters(digit, lengths_of(x), rows, gram, rhs, x0, basis, x, placement,
+                         frame_sd)  # fmt: skip
+
+
+def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=()) -> dict:
+    """Every digit's cluster estimate (:func:`digit_estimate`), on the trial filtered as the
+    protocol filters it; a digit with too few complete frames is left out."""
+    trial = smoothed(trial, trial_frames)
+    window = smoothing_frames(trial.rate_hz)
+    palm = np.stack([trial.marker(lab) for lab in PALM_LABELS], axis=1)
+    out, cache = {}, {}
+    for d in DIGITS:
+        bones = [np.stack([trial.marker(lab) for lab in bone], axis=1)
+                 for bone in cluster_markers(d)]  # fmt: skip
+        joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
+        try:
+            out[d] = digit_estimate(d, palm, bones, joints, window, placement_sd_m, cache)
+        except ValueError:
+            continue
+    return out
+
+
+def with_cluster_lengths(result, trial: MarkerTrial, options):
+    """A marker fit's result with the cluster protocol's lengths (:data:`CLUSTER_LINKS`) in its
+    hand and its link diagnostics, and its clusters rigid on their links in its marker model
+    (:func:`handmodel.estimate.shaftfit.with_rigid_markers`); the result as it is when the
+    trial has no clusters."""
+    import dataclasses
+
+    from ..trials.markersets import CLUSTER_LINKS as URDF_LINKS
+    from .result import LinkDiagnostics
+    from .shaftfit import with_rigid_markers
+    from .uncertainty import PriorWidths
+
+    if not has_clusters(trial):
+        return result
+    fits = cluster_fit(trial, PriorWidths().placement_m, options.trial_frames)
+    digits, diagnostics = {}, {}
+    for d, f in fits.items():
+        p = result.params.digit(d)
+        lengths = list(p.lengths_m)
+        links = list(result.digits[d].links)
+        for j in CLUSTER_LINKS[d]:
+            lengths[j - 1] = float(f.lengths_m[j - 1])
+            links[j] = LinkDiagnostics(links[j].name, lengths[j - 1], float(f.frame_sd_m[j - 1]),
+                                       int(f.rows.size))  # fmt: skip
+        digits[d] = dataclasses.replace(p, lengths_m=tuple(lengths))
+        diagnostics[d] = dataclasses.replace(result.digits[d], links=tuple(links))
+    missing = [d for d in DIGITS if d not in fits]
+    note = ("cluster protocol: the phalanges' lengths are the clusters' joint centres (the "
+            "thumb's metacarpal and the palm's links the marker fit's)")  # fmt: skip
+    if missing:
+        note += f"; too few complete cluster frames for {', '.join(missing)}: marker fit there"
+    params = result.params.replace(**digits)
+    rigid = [(lab, d, 0, "palm") for d, lab in zip(DIGITS[1:], PALM_CLUSTER_MARKERS)]
+    rigid += [(lab, d, k + 1, link) for d in DIGITS
+              for k, (bone, link) in enumerate(zip(cluster_markers(d), URDF_LINKS[d]))
+              for lab in bone]  # fmt: skip
+    params = with_rigid_markers(params, trial, rigid)
+    return dataclasses.replace(result, params=params, digits={**result.digits, **diagnostics},
+                               warnings=(*result.warnings, note))  # fmt: skip
+
+
+def cluster_variances(fits: dict, n_frames: int, rate_hz: float, trial_frames, seed: int,
+                      replicates: int) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
+    """Per digit of ``fits`` the variance (3,) of its clustered lengths per source.
+
+    * "frames": the circular block bootstrap of :mod:`handmodel.estimate.bootstrap` (the same
+      draw as the marker fit's), each replicate the estimate reweighted in its kept
+      directions.
+    * "drift": the spread between the marker fit's time blocks
+      (:func:`handmodel.estimate.uncertainty.time_blocks`) beyond each block's
+      own frame noise (its own block bootstrap): a block holds part of the motion, so its
+      estimate's variance is not the whole trial's scaled by its frames (on simulated trials
+      without drift that scaling gave "drift" of up to 3 mm).
+    * "reference": the reference's prior in the directions left to it.
+    """
+    from .bootstrap import block_count, block_rows
+    from .uncertainty import time_blocks
+
+    rows = block_rows(n_frames, rate_hz, replicates, seed)
+    counts = np.stack([np.bincount(r, minlength=n_frames) for r in rows]).astype(float)
+    kk = max(block_count(n_frames, rate_hz), 2.0)
+    blocks = time_blocks(list(trial_frames) or [n_frames], rate_hz)
+    per_block = max(replicates // 4, 20)
+    within = []  # per trial, per block: (frames' counts of its own bootstrap, its indicator)
+    for trial_blocks in blocks:
+        parts = []
+        for k, (a, b) in enumerate(trial_blocks):
+            r = a + block_rows(b - a, rate_hz, per_block, seed + 1 + k)
+            parts.append((np.stack([np.bincount(x, minlength=n_frames) for x in r]).astype(float),
+                          (np.arange(n_frames) >= a) & (np.arange(n_frames) < b)))  # fmt: skip
+        within.append(parts)
+    out = {}
+    for d, fit in fits.items():
+        reps = fit.weighted_lengths(counts[:, fit.rows])
+        frame_var = np.var(reps, axis=0) * kk / (kk - 1.0)
+        ss, expected, dof = np.zeros(3), np.zeros(3), 0
+        for parts in within:
+            est, var = [], []
+            for boot, inside in parts:
+                if inside[fit.rows].sum() < MIN_FRAMES:
+                    continue
+                est.append(fit.weighted_lengths(inside[None, fit.rows].astype(float))[0])
+                kb = max(block_count(int(inside.sum()), rate_hz), 2.0)
+                var.append(np.var(fit.weighted_lengths(boot[:, fit.rows]), axis=0) * kb / (kb - 1))
+            if len(est) < 2:
+                continue
+            est, var = np.array(est), np.array(var)
+            ss += np.sum((est - est.mean(axis=0)) ** 2, axis=0)
+            expected += var.sum(axis=0) * (len(est) - 1) / len(est)
+            dof += len(est) - 1
+        drift = np.maximum(ss - expected, 0.0) / dof if dof else np.full(3, np.nan)
+        out[d] = {"frames": frame_var, "drift": drift, "reference": fit.reference_var_m2}
+    return out
+
+
+__all__ = [
+    "CLUSTER_LINKS",
+    "DigitClusters",
+    "cluster_fit",
+    "cluster_poses",
+    "cluster_variances",
+    "digit_estimate",
+    "has_clusters",
+    "with_cluster_lengths",
+]

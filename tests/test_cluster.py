@@ -1,0 +1,190 @@
+"""The cluster protocol (docs/method.md, "The cluster protocol"): its marker set, both
+simulators' clusters, the estimator of the phalanges' lengths from the clusters' joint
+centres, its intervals, and the fit that carries them."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from handmodel.estimate import clusterfit
+from handmodel.estimate.fit import fit_trial
+from handmodel.estimate.markerfit import combine_trials
+from handmodel.estimate.result import FitOptions
+from handmodel.names import (
+    CLUSTER_MARKERS,
+    DIGITS,
+    PALM_CLUSTER_MARKERS,
+    cluster_markers,
+)
+from handmodel.simulate import studies, synth
+from handmodel.trials.formats import load_trial, write_trial
+from handmodel.trials.markerset import MarkerSet
+
+SPEC = synth.GraspSpec(duration_s=4.0, rate_hz=60.0, cycles=2)
+CLEAN = synth.SkinArtefacts.none()
+EXTRA = PALM_CLUSTER_MARKERS + CLUSTER_MARKERS
+
+
+def _palm(sim, label: str) -> np.ndarray:
+    x = sim.trial.marker(label)
+    return np.einsum("tji,tj->ti", sim.palm_rotation, x - sim.palm_origin_m)
+
+
+def test_the_cluster_marker_set_names_a_triad_on_every_phalanx():
+    ms = MarkerSet.from_name("cluster")
+    assert len(CLUSTER_MARKERS) == 45 and len(ms.required) == 70
+    assert cluster_markers("index")[0] == ("INDEX_PP_C1", "INDEX_PP_C2", "INDEX_PP_C3")
+    assert ms.segment("INDEX_MC_SHAFT") == "palm"
+    assert ms.segment("INDEX_MP_C2") == "index_middle"
+    assert ms.segment("THUMB_MC_C3") == "thumb_metacarpal"
+    assert ms.segment("LITTLE_DP_C1") == "little_distal"
+    assert ms.kind("THUMB_PP_C1") == "segment" and ms.kind("INDEX_PIP") == "skin"
+
+
+def test_the_paper_markers_do_not_change_with_the_cluster_set(tmp_path):
+    paper = studies.simulate_study(1, 4, "right", SPEC, None, True, "ours", "paper")[0]
+    clus = studies.simulate_study(1, 4, "right", SPEC, None, True, "ours", "cluster")[0]
+    for a, b in zip(paper, clus):
+        np.testing.assert_array_equal(b.trial.positions_m[:, :21], a.trial.positions_m)
+        assert b.trial.labels[21:] == EXTRA
+    path = tmp_path / "s.trc"
+    write_trial(clus[0].trial, path)
+    back = load_trial(path, markerset="cluster")
+    assert clusterfit.has_clusters(back) and back.kind("RING_DP_C3") == "segment"
+    np.testing.assert_allclose(back.marker("RING_DP_C3"), clus[0].trial.marker("RING_DP_C3"),
+                               atol=1e-6, equal_nan=True)  # fmt: skip
+
+
+def _rigid_in(points: np.ndarray, ends) -> None:
+    """Every distance among the points and to the bone's ends is constant over the frames."""
+    pts = [points[:, k] for k in range(points.shape[1])] + list(ends)
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            assert np.ptp(np.linalg.norm(pts[i] - pts[j], axis=-1)) < 1e-9
+
+
+def test_our_clusters_are_rigid_on_the_bone_they_name():
+    sim = studies.simulate_study(1, 5, "right", SPEC, CLEAN, False, "ours", "cluster")[0][0]
+    for d in DIGITS:
+        c = sim.centres_in_palm_m[:, DIGITS.index(d)]
+        for k, bone in enumerate(cluster_markers(d)):
+            pts = np.stack([_palm(sim, lab) for lab in bone], axis=1)
+            _rigid_in(pts, (c[:, k], c[:, k + 1]))
+            spread = np.linalg.norm(pts[0, 0] - pts[0, 1])
+            assert 0.011 < spread < 0.013  # 6 mm to either side of the bone
+
+
+def test_myohand_clusters_are_rigid_on_the_bone_they_name():
+    pytest.importorskip("mujoco")
+    pytest.importorskip("myo_sim")
+    from handmodel.simulate.myohand.cluster import cluster_markers_on_bones
+    from handmodel.simulate.myohand.placement import _poses
+    from handmodel.simulate.myohand.shaft import place_shaft_markers, shaft_world
+    from handmodel.simulate.myohand.subject import subject_model
+
+    sim = studies.simulate_study(1, 2, "right", SPEC, CLEAN, False, "myohand", "cluster")[0][0]
+    model = subject_model(sim.subject_info)
+    markers = cluster_markers_on_bones(place_shaft_markers(model, np.random.default_rng(0),
+                                                           CLEAN))  # fmt: skip
+    assert tuple(m.label for m in markers) == EXTRA
+    world = shaft_world(model, markers, sim.q[::10])
+    xpos, xmat, _, _ = _poses(model, sim.q[::10])
+    names = {m.body for m in markers}
+    assert len(names) == 19  # a body per triad and per finger metacarpal
+    for k, m in enumerate(markers):
+        b = model.body(m.body).id
+        in_body = np.einsum("tji,tj->ti", xmat[:, b], world[:, k] - xpos[:, b])
+        assert np.ptp(in_body, axis=0).max() < 1e-9, m.label
+
+
+def test_the_clusters_give_the_true_lengths_without_artefacts():
+    """Our simulator, no artefact: the phalanges the protocol estimates (every finger's three,
+    the thumb's proximal and distal) come out at the true lengths (a hinge's centre is fixed
+    in both bones whatever the skin markers say)."""
+    grasp, cal = studies.simulate_study(1, 6, "right", SPEC, CLEAN, True, "ours", "cluster")[0]
+    trial = combine_trials([grasp.trial, cal.trial])
+    fits = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
+    assert set(fits) == set(DIGITS)
+    for d in DIGITS:
+        cols = np.array(clusterfit.CLUSTER_LINKS[d]) - 1
+        err = fits[d].lengths_m[cols] - np.array(grasp.truth.digit(d).lengths_m)[cols]
+        assert np.max(np.abs(err)) < 1e-4, (d, err)
+
+
+def test_the_rotation_shrinkage_matches_its_first_order_value_for_a_large_cluster():
+    """``attenuation`` (Monte Carlo) against the closed form ``K = (tr C I - C) / 2`` with the
+    rotation noise's covariance ``C = s^2 (sum |r|^2 I - r r^T)^-1``, for a cluster large
+    against its noise (where the first order holds)."""
+    ref = np.array([[0.02, 0.0, 0.0], [-0.01, 0.015, 0.0], [-0.01, -0.015, 0.0],
+                    [0.0, 0.0, 0.01]])  # fmt: skip
+    ref -= ref.mean(axis=0)
+    s = 0.0004
+    rng = np.random.default_rng(3)
+    pts = ref[None] + rng.normal(0.0, s, (400, *ref.shape))
+    k_mc = clusterfit.attenuation(pts, *clusterfit.cluster_poses(pts))
+    inertia = sum(r @ r * np.eye(3) - np.outer(r, r) for r in ref)
+    c = s**2 * np.linalg.inv(inertia)
+    k_first = 0.5 * (np.trace(c) * np.eye(3) - c)
+    np.testing.assert_allclose(k_mc, k_first, rtol=0.15, atol=2e-5)
+
+
+def test_the_reweighted_estimate_with_every_frame_once_is_the_estimate():
+    grasp, cal = studies.simulate_study(1, 7, "right", SPEC, None, True, "ours", "cluster")[0]
+    trial = combine_trials([grasp.trial, cal.trial])
+    fit = clusterfit.cluster_fit(trial, 0.0015)["middle"]
+    again = fit.weighted_lengths(np.ones((1, fit.rows.size)))[0]
+    np.testing.assert_allclose(again, fit.lengths_m, atol=1e-12)
+
+
+def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():
+    """Default artefacts: the phalanges' lengths are the clusters', their intervals rest only
+    on the frames, drift and the reference, the thumb's metacarpal keeps the marker fit's,
+    the clusters join the marker model on their links and the IK explains them."""
+    from handmodel.motion.ik import solve
+
+    grasp, cal = studies.simulate_study(1, 8, "right", SPEC, None, True, "ours", "cluster")[0]
+    r = fit_trial([grasp.trial, cal.trial], options=FitOptions(bootstrap=50))
+    assert any(w.startswith("cluster protocol") for w in r.warnings)
+    trial = combine_trials([grasp.trial, cal.trial])
+    fits = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
+    for d in DIGITS:
+        p = r.params.digit(d)
+        cols = list(clusterfit.CLUSTER_LINKS[d])
+        np.testing.assert_allclose(np.array(p.lengths_m)[np.array(cols) - 1],
+                                   fits[d].lengths_m[np.array(cols) - 1], atol=1e-9)  # fmt: skip
+        for source, sd in p.links_sd_by_source_m.items():
+            if source not in ("frames", "drift", "reference"):
+                assert all(sd[j] == 0.0 for j in cols), (d, source)
+        assert all(p.links_sd_by_source_m["frames"][j] > 0 for j in cols)
+        lo, hi = np.array(p.links_ci95_m).T
+        if d != "thumb":  # data-bound, unlike the paper markers' (4 s grasps: not the thumb's)
+            assert np.all(hi[cols] - lo[cols] < 0.004), d
+    # the thumb's metacarpal is not the clusters': its interval rests on the priors
+    assert r.params.digit("thumb").links_sd_by_source_m["base"][1] > 0
+    kinds = {m.label: (m.kind, m.link) for m in r.params.markers.placements}
+    assert kinds["INDEX_PP_C2"] == ("segment", "index_proximal")
+    assert kinds["THUMB_MC_C1"] == ("segment", "thumb_metacarpal")
+    assert kinds["LITTLE_MC_SHAFT"] == ("segment", "palm")
+    post = solve(grasp.trial, r.params)
+    clus = [i for i, lab in enumerate(post.model_labels) if lab in CLUSTER_MARKERS]
+    assert len(clus) == 45
+    assert np.nanmedian(post.residuals_m[:, clus]) < 0.001
+
+
+def test_a_digit_whose_clusters_are_missing_keeps_the_marker_fit(caplog):
+    grasp, cal = studies.simulate_study(1, 9, "right", SPEC, None, True, "ours", "cluster")[0]
+    trials = []
+    for sim in (grasp, cal):
+        x = np.array(sim.trial.positions_m)
+        x[:, sim.trial.labels.index("RING_MP_C2")] = np.nan
+        trials.append(dataclasses.replace(sim.trial, positions_m=x))
+    plain = fit_trial([grasp.trial.select(grasp.trial.labels[:21]),
+                       cal.trial.select(cal.trial.labels[:21])])  # fmt: skip
+    r = fit_trial(trials)
+    note = next(w for w in r.warnings if w.startswith("cluster protocol"))
+    assert "for ring" in note
+    assert r.params.digit("ring").lengths_m == plain.params.digit("ring").lengths_m
+    assert r.params.digit("index").lengths_m != plain.params.digit("index").lengths_m
