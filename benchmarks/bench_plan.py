@@ -5,12 +5,14 @@ Usage: python benchmarks/bench_plan.py [--coverage docs/results/coverage.json]
        [--protocols paper,placements] [--out docs/results/plan.md] [--force]
        python benchmarks/bench_plan.py --protocols shaft
        --coverage docs/results/coverage_shaft.json --out docs/results/plan_shaft.md
+       python benchmarks/bench_plan.py --protocols cluster
+       --coverage docs/results/coverage_cluster.json --out docs/results/plan_cluster.md
 
 For the paper's marker set and for it with a placements file (every joint marker measured
 with the benchmark's SD), both motions: `handmodel.apps.planning.plan` (10 subjects per simulator,
 seed 1) against the per-link median half-widths `benchmarks/bench_coverage.py` measured on its
 own cohort (its ``--marker-subjects``, seed 0); the shaft marker set (``--protocols shaft``)
-against the coverage benchmark's shaft rows. Target: every phalanx within 25 %.
+against the coverage benchmark's shaft rows, the cluster marker set likewise. Target: every phalanx within 25 %.
 
 Both are medians of a few simulated subjects, and a link's half-width differs between
 subjects (MyoHand's thumb metacarpal 2.6-6.5 mm): each median has its own sampling spread.
@@ -35,7 +37,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from bench_coverage import PLACEMENT_SD_M, PROTOCOL_KEYS  # noqa: E402
+from bench_coverage import MARKERSETS, PLACEMENT_SD_M, PROTOCOL_KEYS  # noqa: E402
 from benchrun import pin_to_one_core, result_json, write_results  # noqa: E402
 
 from handmodel.apps.planning import PLAN_SUBJECTS, plan, pooled_over_fingers, subject_spread  # noqa: E402
@@ -85,7 +87,7 @@ def main(argv=None) -> int:
                     help="experiments/plan_population.py's JSON: compare both with it")  # fmt: skip
     ap.add_argument("--subjects", type=int, default=PLAN_SUBJECTS)
     ap.add_argument("--protocols", default="paper,placements",
-                    help="comma-separated: paper, placements, shaft")  # fmt: skip
+                    help="comma-separated: paper, placements, shaft, cluster")  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("docs/results/plan.md"))
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
@@ -106,7 +108,7 @@ def main(argv=None) -> int:
             if protocol == "paper + placements file":
                 placements = tuple((m, 0.0, PLACEMENT_SD_M) for m in JOINT_MARKERS)
             t0, c0 = time.perf_counter(), time.process_time()
-            markerset = "shaft" if protocol == "shaft markers" else "paper"
+            markerset = MARKERSETS.get(protocol, "paper")
             pl = plan(markerset, motion, placements, args.subjects)
             seconds, cpu_seconds = time.perf_counter() - t0, time.process_time() - c0
             for r in bench:
