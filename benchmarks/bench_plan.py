@@ -12,7 +12,8 @@ For the paper's marker set and for it with a placements file (every joint marker
 with the benchmark's SD), both motions: `handmodel.apps.planning.plan` (10 subjects per simulator,
 seed 1) against the per-link median half-widths `benchmarks/bench_coverage.py` measured on its
 own cohort (its ``--marker-subjects``, seed 0); the shaft marker set (``--protocols shaft``)
-against the coverage benchmark's shaft rows, the cluster marker set likewise. Target: every phalanx within 25 %.
+against the coverage benchmark's shaft rows, the cluster marker set likewise. Target: every
+phalanx within 25 %.
 
 Both are medians of a few simulated subjects, and a link's half-width differs between
 subjects (MyoHand's thumb metacarpal 2.6-6.5 mm): each median has its own sampling spread.

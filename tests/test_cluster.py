@@ -188,3 +188,21 @@ def test_a_digit_whose_clusters_are_missing_keeps_the_marker_fit(caplog):
     assert "for ring" in note
     assert r.params.digit("ring").lengths_m == plain.params.digit("ring").lengths_m
     assert r.params.digit("index").lengths_m != plain.params.digit("index").lengths_m
+
+
+def test_a_cluster_trial_is_evaluated_and_viewed_on_the_paper_markers():
+    """The clusters sit on the fitted hand alone: the evaluation poses every hand (fitted,
+    baseline, oracle) on the paper's markers, and the viewer shows the markers it was posed
+    on."""
+    from handmodel.apps.study import viewer_data
+    from handmodel.evaluation.accuracy import evaluate
+
+    grasp, cal = studies.simulate_study(1, 10, "right", SPEC, None, True, "ours", "cluster")[0]
+    p = fit_trial([grasp.trial, cal.trial], options=FitOptions()).params
+    paper = grasp.trial.select(grasp.trial.labels[:21])
+    a = evaluate(grasp.trial, p, truth=grasp.oracle_hand())
+    b = evaluate(paper, p, truth=grasp.oracle_hand())
+    for row in ("model", "baseline", "oracle"):
+        assert a.to_dict()[row] == b.to_dict()[row]
+    data = viewer_data(grasp.trial, a)
+    assert data.marker_labels == tuple(grasp.trial.labels[:21])

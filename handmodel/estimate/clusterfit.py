@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import FitError
 from ..hand.landmarks import _kabsch
 from ..names import (
     CLUSTER_MARKERS,
@@ -257,7 +258,7 @@ def digit_estimate(
             by the digits of a trial).
 
     Raises:
-        ValueError: fewer than :data:`MIN_FRAMES` complete frames.
+        FitError: fewer than :data:`MIN_FRAMES` complete frames.
     """
     clusters = [palm, *bones]
     ok = np.isfinite(joints).all(axis=(1, 2))
@@ -265,7 +266,8 @@ def digit_estimate(
         ok &= np.isfinite(c).all(axis=(1, 2))
     rows = np.flatnonzero(ok)
     if rows.size < MIN_FRAMES:
-        raise ValueError(f"{digit}: {rows.size} frames with every cluster complete")
+        raise FitError(f"{digit}: {rows.size} frames with every cluster complete, "
+                       f"{MIN_FRAMES} needed")  # fmt: skip
     cache = {} if cache is None else cache
     for c in clusters:  # a cluster's pose and shrinkage, once per trial (the palm's)
         if id(c) not in cache:
@@ -324,7 +326,7 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=()) -> d
         joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
         try:
             out[d] = digit_estimate(d, palm, bones, joints, window, placement_sd_m, cache)
-        except ValueError:
+        except FitError:
             continue
     return out
 

@@ -32,7 +32,14 @@ from ..hand.parameters import HandParameters
 from ..motion.coupling import PUBLISHED_DIP_PIP_RATIO, hand_coupling_prior
 from ..motion.ik import COUPLED_JOINT, IKOptions, estimate_posture
 from ..motion.posture import Posture
-from ..names import DIGIT_JOINTS, DIGITS, JOINT_NAMES, SHAFT_MARKERS, digit_markers
+from ..names import (
+    CLUSTER_MARKERS,
+    DIGIT_JOINTS,
+    DIGITS,
+    JOINT_NAMES,
+    SHAFT_MARKERS,
+    digit_markers,
+)
 from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_evaluation
 
@@ -454,9 +461,10 @@ def evaluate(
             :data:`WHOLE_FRAMES` frames) and leaves ``posture`` None.
     """
     keep = keep_postures
-    if any(trial.has(m) for m in SHAFT_MARKERS):  # every hand on the same markers: the
-        # shaft protocol's sit on the fitted hand alone (neither the baseline nor the oracle)
-        trial = trial.select(tuple(lab for lab in trial.labels if lab not in SHAFT_MARKERS))
+    extra = set(SHAFT_MARKERS) | set(CLUSTER_MARKERS)
+    if any(trial.has(m) for m in extra):  # every hand on the same markers: the shaft and
+        # cluster protocols' sit on the fitted hand alone (neither the baseline nor the oracle)
+        trial = trial.select(tuple(lab for lab in trial.labels if lab not in extra))
     model = evaluate_hand(trial, params, "model", coupling=coupling, keep_postures=keep)
     if hand_length_m is None or hand_breadth_m is None:
         hand_length_m = hand_length_m or params.hand_length_m
