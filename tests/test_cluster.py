@@ -174,10 +174,16 @@ def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():
     assert np.nanmedian(post.residuals_m[:, clus]) < 0.001
 
 
-def test_a_digit_whose_clusters_are_missing_keeps_the_marker_fit(caplog):
+@pytest.mark.parametrize("how", ["gap", "absent"])
+def test_a_digit_whose_clusters_are_missing_keeps_the_marker_fit(how):
+    """A cluster marker never seen (a gap over the whole trial) or not in the file at all:
+    that digit keeps the marker fit, the others the clusters', and the fit says which."""
     grasp, cal = studies.simulate_study(1, 9, "right", SPEC, None, True, "ours", "cluster")[0]
     trials = []
     for sim in (grasp, cal):
+        if how == "absent":
+            trials.append(sim.trial.select(tuple(x for x in sim.trial.labels if x != "RING_MP_C2")))
+            continue
         x = np.array(sim.trial.positions_m)
         x[:, sim.trial.labels.index("RING_MP_C2")] = np.nan
         trials.append(dataclasses.replace(sim.trial, positions_m=x))

@@ -77,8 +77,15 @@ digit's seven points is in."""
 
 
 def has_clusters(trial: MarkerTrial) -> bool:
-    """Whether the trial carries the ``cluster`` marker set's markers."""
-    return all(trial.has(lab) for lab in (*PALM_LABELS, *CLUSTER_MARKERS))
+    """Whether the trial carries clusters (any of the ``cluster`` marker set's bone-cluster
+    markers; a digit whose markers are missing keeps the marker fit, and the fit says so)."""
+    return any(trial.has(lab) for lab in CLUSTER_MARKERS)
+
+
+def _points(trial: MarkerTrial, labels) -> np.ndarray:
+    """The markers ``labels`` (T, k, 3), a marker the trial lacks all NaN."""
+    gap = np.full((trial.n_frames, 3), np.nan)
+    return np.stack([trial.marker(lab) if trial.has(lab) else gap for lab in labels], axis=1)
 
 
 def smoothed(trial: MarkerTrial, trial_frames=()) -> MarkerTrial:
@@ -318,11 +325,10 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=()) -> d
     protocol filters it; a digit with too few complete frames is left out."""
     trial = smoothed(trial, trial_frames)
     window = smoothing_frames(trial.rate_hz)
-    palm = np.stack([trial.marker(lab) for lab in PALM_LABELS], axis=1)
+    palm = _points(trial, PALM_LABELS)
     out, cache = {}, {}
     for d in DIGITS:
-        bones = [np.stack([trial.marker(lab) for lab in bone], axis=1)
-                 for bone in cluster_markers(d)]  # fmt: skip
+        bones = [_points(trial, bone) for bone in cluster_markers(d)]
         joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
         try:
             out[d] = digit_estimate(d, palm, bones, joints, window, placement_sd_m, cache)
@@ -367,7 +373,7 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
     rigid += [(lab, d, k + 1, link) for d in DIGITS
               for k, (bone, link) in enumerate(zip(cluster_markers(d), URDF_LINKS[d]))
               for lab in bone]  # fmt: skip
-    params = with_rigid_markers(params, trial, rigid)
+    params = with_rigid_markers(params, trial, [r for r in rigid if trial.has(r[0])])
     return dataclasses.replace(result, params=params, digits={**result.digits, **diagnostics},
                                warnings=(*result.warnings, note))  # fmt: skip
 
