@@ -68,3 +68,9 @@ def wrist_postures(side: str, seed: int, n: int):
         "FOREARM": np.array([-0.15, 0.0, 0.0]),
     }
     return model, q, s, in_forearm, rng
+
+
+def marker_in_palm(sim, label: str) -> np.ndarray:
+    """A marker of a simulated trial in its palm frame (T, 3)."""
+    x = sim.trial.marker(label)
+    return np.einsum("tji,tj->ti", sim.palm_rotation, x - sim.palm_origin_m)

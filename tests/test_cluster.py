@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import marker_in_palm
 
 from handmodel.estimate import clusterfit
 from handmodel.estimate.fit import fit_trial
@@ -26,11 +27,6 @@ from handmodel.trials.markerset import MarkerSet
 SPEC = synth.GraspSpec(duration_s=4.0, rate_hz=60.0, cycles=2)
 CLEAN = synth.SkinArtefacts.none()
 EXTRA = PALM_CLUSTER_MARKERS + CLUSTER_MARKERS
-
-
-def _palm(sim, label: str) -> np.ndarray:
-    x = sim.trial.marker(label)
-    return np.einsum("tji,tj->ti", sim.palm_rotation, x - sim.palm_origin_m)
 
 
 def test_the_cluster_marker_set_names_a_triad_on_every_phalanx():
@@ -71,7 +67,7 @@ def test_our_clusters_are_rigid_on_the_bone_they_name():
     for d in DIGITS:
         c = sim.centres_in_palm_m[:, DIGITS.index(d)]
         for k, bone in enumerate(cluster_markers(d)):
-            pts = np.stack([_palm(sim, lab) for lab in bone], axis=1)
+            pts = np.stack([marker_in_palm(sim, lab) for lab in bone], axis=1)
             _rigid_in(pts, (c[:, k], c[:, k + 1]))
             spread = np.linalg.norm(pts[0, 0] - pts[0, 1])
             assert 0.011 < spread < 0.013  # 6 mm to either side of the bone
@@ -148,6 +144,8 @@ def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():
     grasp, cal = studies.simulate_study(1, 8, "right", SPEC, None, True, "ours", "cluster")[0]
     r = fit_trial([grasp.trial, cal.trial], options=FitOptions(bootstrap=50))
     assert any(w.startswith("cluster protocol") for w in r.warnings)
+    paper = fit_trial([t.select(t.labels[:21]) for t in (grasp.trial, cal.trial)],
+                      options=FitOptions(bootstrap=50))  # fmt: skip
     trial = combine_trials([grasp.trial, cal.trial])
     fits = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
     for d in DIGITS:
@@ -160,8 +158,9 @@ def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():
                 assert all(sd[j] == 0.0 for j in cols), (d, source)
         assert all(p.links_sd_by_source_m["frames"][j] > 0 for j in cols)
         lo, hi = np.array(p.links_ci95_m).T
-        if d != "thumb":  # data-bound, unlike the paper markers' (4 s grasps: not the thumb's)
-            assert np.all(hi[cols] - lo[cols] < 0.004), d
+        if d != "thumb":  # narrower than the paper markers' (placement-bound) on these trials
+            plo, phi = np.array(paper.params.digit(d).links_ci95_m).T
+            assert np.all(hi[cols] - lo[cols] < phi[cols] - plo[cols]), d
     # the thumb's metacarpal is not the clusters': its interval rests on the priors
     assert r.params.digit("thumb").links_sd_by_source_m["base"][1] > 0
     kinds = {m.label: (m.kind, m.link) for m in r.params.markers.placements}

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import marker_in_palm
 
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.result import FitOptions
@@ -18,12 +19,6 @@ from handmodel.trials.markerset import MarkerSet
 
 SPEC = synth.GraspSpec(duration_s=4.0, rate_hz=60.0, cycles=2)
 CLEAN = synth.SkinArtefacts.none()
-
-
-def _palm(sim, label: str) -> np.ndarray:
-    """A marker of a simulated trial in its palm frame (T, 3)."""
-    x = sim.trial.marker(label)
-    return np.einsum("tji,tj->ti", sim.palm_rotation, x - sim.palm_origin_m)
 
 
 def test_the_shaft_marker_set_names_a_marker_on_every_bone():
@@ -75,7 +70,7 @@ def test_our_shaft_markers_sit_on_the_skin_over_the_bone_they_name():
     for d in DIGITS:
         depths = np.array(sim.truth.digit(d).marker_depths_m)
         for label, i in zip(shaft_markers(d), SHAFT_CHAIN_POSITION[d]):
-            m = _palm(sim, label)
+            m = marker_in_palm(sim, label)
             a, b = _bone_ends(sim, d, i)
             for end in (a, b):
                 assert np.ptp(np.linalg.norm(m - end, axis=-1)) < 1e-9, label
@@ -227,7 +222,7 @@ def _true_along_offsets(sim) -> np.ndarray:
     out = []
     for f in FINGERS:
         c = sim.centres_in_palm_m[:, DIGITS.index(f)]
-        m = np.stack([_palm(sim, lab) for lab in digit_markers(f)], axis=1)
+        m = np.stack([marker_in_palm(sim, lab) for lab in digit_markers(f)], axis=1)
         z = np.broadcast_to([0.0, 0.0, 1.0], (c.shape[0], 3))
         a = lm.flexion_axis(f, c, z)
         h = FitOptions().nail_height_ratio * float(np.linalg.norm(m[0, 2] - c[0, 2]))

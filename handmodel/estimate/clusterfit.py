@@ -13,11 +13,13 @@ cluster), as in the paper's model.
 
 Two things the motion cannot give are said as such:
 
-* the directions of the unknowns the data pin less well than the placement prior (a hinge's
-  axis, which no flexion moves; what a motion barely moves): those keep the reference, the
-  point nearest the joint's skin marker (a direction is kept when the SD the residuals give it,
-  the moving average's frames counted as one, is below ``PriorWidths.placement_m``); their
-  prior SD goes into the intervals ("reference");
+* the directions of the unknowns the data pin less well than the placement prior (what a
+  motion barely moves): those keep the reference, the point nearest the joint's skin marker.
+  A direction is kept where its block-bootstrap SD is below ``PriorWidths.placement_m``
+  (:func:`direction_sd`), first in each joint's SCoRE, which gives the reference of the
+  digit's system, then in that system. A hinge's axis (the model's PIP, DIP and thumb IP,
+  :data:`HINGES`) is left to the reference whatever the data seem to say. Their prior SD goes
+  into the intervals ("reference");
 * the thumb's CMC: its centre is weakly determined by the grasp and calibration motions (one
   direction's singular value 1e-3 to 1e-2 of the largest on both simulators), so the thumb's
   metacarpal, like the palm's links, keeps the marker fit's length and interval; the cluster
@@ -55,10 +57,20 @@ ATTENUATION_SAMPLES = 5000
 """Noisy copies of a cluster's shape :func:`attenuation` fits."""
 ATTENUATION_SEED = 0
 """Seed of :func:`attenuation`'s draws (the same trial gives the same lengths)."""
-FIRST_PASS_TOLERANCE = 1e-3
-"""The first pass (SCoRE per joint, for the bones' directions and the reference): directions
-whose singular value is below this fraction of the largest keep the skin marker's point (a
-hinge's axis)."""
+SELECTION = "bootstrap"
+"""How a direction of the unknowns is judged pinned by the data, in both passes (SCoRE per
+joint, then the digit's system): ``"bootstrap"``, its block-bootstrap SD
+(:func:`direction_sd`) below the placement prior. The alternatives compared in
+``experiments/diag_cluster_rules.py``: ``"residual"`` (the SD the residuals give it, the
+moving average's frames counted as one, the feasibility study's rule, which kept directions
+that only the artefacts' systematic parts determine: with less noise the lengths got worse)
+and, for the first pass, a singular value above :data:`RANK_TOLERANCE` of the largest."""
+RANK_TOLERANCE = 1e-3
+"""The ``"residual"`` rule's first pass (:data:`SELECTION`)."""
+SELECT_REPLICATES = 50
+"""Block-bootstrap replicates :func:`direction_sd` judges each direction by."""
+SELECT_SEED = 0
+"""Their seed (the same trial gives the same lengths)."""
 MIN_FRAMES = 30
 """Fewest complete frames (every cluster of the digit, the palm's and its tip marker) a digit
 needs."""
@@ -70,6 +82,13 @@ the marker fit's)."""
 
 PALM_LABELS: tuple[str, ...] = (*PALM_CLUSTER_MARKERS, WRIST_MARKER)
 """The palm's cluster."""
+
+HINGES: dict[str, tuple[int, ...]] = {"thumb": (2,), **{f: (1, 2) for f in DIGITS[1:]}}
+"""Per digit the joints (0-2, proximal to distal) the hand model makes hinges: the fingers'
+PIP and DIP, the thumb's IP. A hinge's centre may lie anywhere on its axis (every point of it
+is fixed in both bones); whatever little the data seem to say about where (the axis's wobble,
+which the markers' filter and skin distort) is not taken: the point nearest the joint's skin
+marker is, with the reference's prior in the intervals."""
 
 POINT_BONES = (0, 1, 1, 2, 2, 3, 3)
 """The bone (palm or thumb metacarpal's parent 0, then the three clustered bones) each of a
@@ -132,18 +151,52 @@ def attenuation(pts: np.ndarray, rot: np.ndarray, t: np.ndarray, ref: np.ndarray
     return 0.5 * (kk + kk.T)
 
 
-def score(rot_a, t_a, rot_b, t_b, reference, tolerance=FIRST_PASS_TOLERANCE):
-    """SCoRE: the point fixed in bones A and B (in A's and B's frames) over the frames given;
-    along directions the motion leaves free, the point nearest ``reference`` (T, 3, lab)."""
+def direction_sd(gram, rhs, x0, basis, rate_hz: float) -> np.ndarray:
+    """The SD (r,) of the least-squares solution's coordinate along each direction of
+    ``basis`` (N, r), from the frames' normal equations ``gram`` (n, N, N) and ``rhs``
+    (n, N) about ``x0``, by a block bootstrap over the frames (:data:`SELECT_REPLICATES`
+    replicates of 1 s blocks, :data:`SELECT_SEED`): what the data pin, whatever the residuals'
+    structure (the markers' filter, the skin under the palm's markers and the clusters' slides
+    make them neither white nor free of systematic parts)."""
+    from .bootstrap import block_count, block_rows
+
+    n = gram.shape[0]
+    reps = block_rows(n, rate_hz, SELECT_REPLICATES, SELECT_SEED)
+    counts = np.stack([np.bincount(r, minlength=n) for r in reps]).astype(float)
+    g = np.einsum("wt,tij->wij", counts, gram)
+    h = np.einsum("wt,ti->wi", counts, rhs) - g @ x0
+    small = np.einsum("ia,wij,jb->wab", basis, g, basis)
+    coef = np.linalg.solve(small, np.einsum("ia,wi->wa", basis, h)[..., None])[..., 0]
+    k = max(block_count(n, rate_hz), 2.0)
+    return np.std(coef, axis=0) * np.sqrt(k / (k - 1.0))
+
+
+def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
+          hinge: bool = False):  # fmt: skip
+    """SCoRE: the point fixed in bones A and B (in A's and B's frames) over the frames given,
+    in the directions the data pin (:data:`SELECTION`); along the others the point nearest
+    ``reference`` (T, 3, lab). A ``hinge`` leaves its axis (the direction of the smallest
+    singular value) to the reference whatever the data, and returns it (6,) too (None
+    otherwise)."""
     n = rot_a.shape[0]
-    a = np.concatenate([rot_a, -rot_b], axis=2).reshape(3 * n, 6)
+    a = np.concatenate([rot_a, -rot_b], axis=2)  # (n, 3, 6)
     x0 = np.concatenate([np.einsum("tji,tj->ti", rot_a, reference - t_a).mean(axis=0),
                          np.einsum("tji,tj->ti", rot_b, reference - t_b).mean(axis=0)])  # fmt: skip
-    b = (t_b - t_a).reshape(-1) - a @ x0
-    u, sv, vt = np.linalg.svd(a, full_matrices=False)
-    keep = sv > tolerance * sv[0]
-    x = x0 + vt[keep].T @ ((u[:, keep].T @ b) / sv[keep])
-    return x[:3], x[3:]
+    _, sv, vt = np.linalg.svd(a.reshape(3 * n, 6), full_matrices=False)
+    if SELECTION == "bootstrap":
+        keep = sv > 1e-9 * sv[0]
+    else:
+        keep = sv > RANK_TOLERANCE * sv[0]
+    if hinge:
+        keep[-1] = False
+    gram = np.einsum("tri,trj->tij", a, a)
+    rhs = np.einsum("tri,tr->ti", a, t_b - t_a)
+    if SELECTION == "bootstrap" and keep.any():
+        keep[keep] = direction_sd(gram, rhs, x0, vt[keep].T, rate_hz) < prior_sd_m
+    basis = vt[keep].T
+    g, h = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
+    x = x0 + basis @ np.linalg.solve(basis.T @ g @ basis, basis.T @ h)
+    return x[:3], x[3:], (vt[-1] if hinge else None)
 
 
 def _angle(rot_a, rot_b):
@@ -247,8 +300,9 @@ def digit_estimate(
     palm: np.ndarray,
     bones: list[np.ndarray],
     joints: np.ndarray,
-    window: int,
+    rate_hz: float,
     placement_sd_m: float,
+    window: int,
     cache: dict | None = None,
 ) -> DigitClusters:
     """One digit's cluster estimate (module doc).
@@ -257,10 +311,11 @@ def digit_estimate(
         digit: the digit.
         palm: (T, 5, 3) the palm's cluster; ``bones``: the three bones' clusters (T, 3, 3).
         joints: (T, 4, 3) the digit's joint and tip markers (the reference, the tip).
-        window: the moving average's frames (its frames count as one in the kept directions'
-            SDs).
+        rate_hz: the trial's frame rate (the bootstrap's blocks, :func:`direction_sd`).
         placement_sd_m: the placement prior (``PriorWidths.placement_m``): a direction is kept
-            where the data pin it better; it is also the SD of the reference in the others.
+            where the data pin it better (:data:`SELECTION`); it is also the SD of the
+            reference in the others.
+        window: the moving average's frames (the ``"residual"`` rule counts them as one).
         cache: clusters' poses and shrinkage already computed (by ``id``; the palm's, shared
             by the digits of a trial).
 
@@ -285,7 +340,9 @@ def digit_estimate(
     poses = [(rot[rows], t[rows]) for rot, t, _ in fitted]
     shrink = [cache[id(c)][1] for c in clusters]
     ref = joints[rows]
-    centres = [score(*poses[j], *poses[j + 1], ref[:, j]) for j in range(3)]
+    first = [score(*poses[j], *poses[j + 1], ref[:, j], rate_hz, placement_sd_m,
+                   j in HINGES[digit]) for j in range(3)]  # fmt: skip
+    centres = [(ca, cb) for ca, cb, _ in first]
     r3, t3 = poses[3]
     tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)
     a, b, x0 = digit_system(poses, ref[:, 3], centres, tip)
@@ -295,14 +352,27 @@ def digit_estimate(
     same = bone[:, None] == bone[None, :]
     gram = np.where(same, np.einsum("tri,trj->tij", a, a), np.einsum("tri,trj->tij", de, de))
     rhs = np.einsum("tri,tr->ti", de, b)
+    axes = np.zeros((24, 0))  # each hinge's axis (in both bones' frames): left to x0
+    for j, (_, _, axis) in enumerate(first):
+        if axis is not None:
+            v = np.zeros((24, 1))
+            v[6 * j : 6 * j + 6, 0] = axis
+            axes = np.concatenate([axes, v], axis=1)
+    proj = np.eye(24) - axes @ axes.T
+    gram = proj @ gram @ proj
+    rhs = rhs @ proj
     g_all, h_all = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
     lam, vec = np.linalg.eigh(g_all)
     pos = lam > 1e-9 * lam.max()
-    full = vec[:, pos] @ ((vec[:, pos].T @ h_all) / lam[pos])
-    resid = b - np.einsum("tri,i->tr", a, x0 + full)
-    sigma2 = np.sum(resid**2) / max(resid.size - 24, 1)
-    sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
-    keep = pos & (sd < placement_sd_m)
+    if SELECTION == "bootstrap":
+        keep = pos.copy()
+        keep[pos] = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz) < placement_sd_m
+    else:
+        full = vec[:, pos] @ ((vec[:, pos].T @ h_all) / lam[pos])
+        resid = b - np.einsum("tri,i->tr", a, x0 + full)
+        sigma2 = np.sum(resid**2) / max(resid.size - 24, 1)
+        sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
+        keep = pos & (sd < placement_sd_m)
     basis = vec[:, keep]
     x = x0 + basis @ ((basis.T @ h_all) / lam[keep])
     drop = vec[:, ~keep]
@@ -331,7 +401,9 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=()) -> d
         bones = [_points(trial, bone) for bone in cluster_markers(d)]
         joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
         try:
-            out[d] = digit_estimate(d, palm, bones, joints, window, placement_sd_m, cache)
+            out[d] = digit_estimate(
+                d, palm, bones, joints, trial.rate_hz, placement_sd_m, window, cache
+            )
         except FitError:
             continue
     return out

@@ -14,9 +14,7 @@ from ...names import CLUSTER_MARKERS, DIGITS, PALM_CLUSTER_MARKERS, SHAFT_CHAIN_
 from ..cluster import triad
 from ..shaft import with_shaft_markers
 from ..synth import SkinArtefacts
-from .placement import _palm_frame, _poses
-from .shaft import ShaftMarker, shaft_world
-from .subject import subject_model
+from .shaft import ShaftMarker, markers_in_palm
 
 
 def cluster_markers_on_bones(shaft: list[ShaftMarker]) -> list[ShaftMarker]:
@@ -39,23 +37,13 @@ def cluster_markers_on_bones(shaft: list[ShaftMarker]) -> list[ShaftMarker]:
     return [dataclasses.replace(m, label=lab) for m, lab in zip(palm + bones, labels, strict=True)]
 
 
-_MIRROR = np.diag([1.0, -1.0, 1.0])
-
-
 def add_cluster_markers(sim, shaft: list[ShaftMarker], rng: np.random.Generator,
                         skin: SkinArtefacts, model=None):  # fmt: skip
     """A MyoHand trial with the subject's clusters, in the lab like its other markers
     (:func:`handmodel.simulate.shaft.with_shaft_markers`); its marker set is ``cluster``."""
-    model = model if model is not None else subject_model(sim.subject_info)
     markers = cluster_markers_on_bones(shaft)
-    world = shaft_world(model, markers, sim.q)
-    _, _, xanchor, _ = _poses(model, sim.q)
-    origin, palm = _palm_frame(model, xanchor)
-    in_palm = np.einsum("tji,tmj->tmi", palm, world - origin[:, None, :])
-    if sim.subject_info.side == "left":
-        in_palm = in_palm @ _MIRROR
-    return with_shaft_markers(sim, in_palm, rng, skin, tuple(m.label for m in markers),
-                              "cluster")  # fmt: skip
+    return with_shaft_markers(sim, markers_in_palm(sim, markers, model), rng, skin,
+                              tuple(m.label for m in markers), "cluster")  # fmt: skip
 
 
 __all__ = ["add_cluster_markers", "cluster_markers_on_bones"]

@@ -114,18 +114,29 @@ def shaft_world(model, markers: list[ShaftMarker], qpos: np.ndarray) -> np.ndarr
 _MIRROR = np.diag([1.0, -1.0, 1.0])
 
 
-def add_shaft_markers(sim, markers: list[ShaftMarker], rng: np.random.Generator,
-                      skin: SkinArtefacts, model=None):  # fmt: skip
-    """A MyoHand trial with the subject's shaft markers, in the lab like its other markers
-    (:func:`handmodel.simulate.shaft.with_shaft_markers`)."""
+def markers_in_palm(sim, markers: list[ShaftMarker], model=None) -> np.ndarray:
+    """Markers rigid on MyoHand's bones (T, M, 3) over a trial's configurations, in its palm
+    frame, a left hand mirrored into right-hand coordinates (what
+    :func:`handmodel.simulate.shaft.with_shaft_markers` takes)."""
     model = model if model is not None else subject_model(sim.subject_info)
     world = shaft_world(model, markers, sim.q)
     _, _, xanchor, _ = _poses(model, sim.q)
     origin, palm = _palm_frame(model, xanchor)
     in_palm = np.einsum("tji,tmj->tmi", palm, world - origin[:, None, :])
-    if sim.subject_info.side == "left":
-        in_palm = in_palm @ _MIRROR
-    return with_shaft_markers(sim, in_palm, rng, skin)
+    return in_palm @ _MIRROR if sim.subject_info.side == "left" else in_palm
 
 
-__all__ = ["ShaftMarker", "add_shaft_markers", "place_shaft_markers", "shaft_world"]
+def add_shaft_markers(sim, markers: list[ShaftMarker], rng: np.random.Generator,
+                      skin: SkinArtefacts, model=None):  # fmt: skip
+    """A MyoHand trial with the subject's shaft markers, in the lab like its other markers
+    (:func:`handmodel.simulate.shaft.with_shaft_markers`)."""
+    return with_shaft_markers(sim, markers_in_palm(sim, markers, model), rng, skin)
+
+
+__all__ = [
+    "ShaftMarker",
+    "add_shaft_markers",
+    "markers_in_palm",
+    "place_shaft_markers",
+    "shaft_world",
+]
