@@ -74,3 +74,16 @@ def marker_in_palm(sim, label: str) -> np.ndarray:
     """A marker of a simulated trial in its palm frame (T, 3)."""
     x = sim.trial.marker(label)
     return np.einsum("tji,tj->ti", sim.palm_rotation, x - sim.palm_origin_m)
+
+
+def assert_evaluated_on_the_paper_markers(sim, params) -> None:
+    """The evaluation of a simulated trial with extra markers (a protocol's, rigid on the
+    fitted hand alone) equals that of its paper markers: every hand (fitted, baseline, oracle)
+    is posed on the same 21."""
+    from handmodel.evaluation.accuracy import evaluate
+
+    paper = sim.trial.select(sim.trial.labels[:21])
+    a = evaluate(sim.trial, params, truth=sim.oracle_hand())
+    b = evaluate(paper, params, truth=sim.oracle_hand())
+    for row in ("model", "baseline", "oracle"):
+        assert a.to_dict()[row] == b.to_dict()[row]

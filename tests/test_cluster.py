@@ -8,7 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import marker_in_palm
+from helpers import assert_evaluated_on_the_paper_markers, marker_in_palm
 
 from handmodel.estimate import clusterfit
 from handmodel.estimate.fit import fit_trial
@@ -204,10 +204,6 @@ def test_a_cluster_trial_is_evaluated_and_viewed_on_the_paper_markers():
 
     grasp, cal = studies.simulate_study(1, 10, "right", SPEC, None, True, "ours", "cluster")[0]
     p = fit_trial([grasp.trial, cal.trial], options=FitOptions()).params
-    paper = grasp.trial.select(grasp.trial.labels[:21])
-    a = evaluate(grasp.trial, p, truth=grasp.oracle_hand())
-    b = evaluate(paper, p, truth=grasp.oracle_hand())
-    for row in ("model", "baseline", "oracle"):
-        assert a.to_dict()[row] == b.to_dict()[row]
-    data = viewer_data(grasp.trial, a)
+    assert_evaluated_on_the_paper_markers(grasp, p)
+    data = viewer_data(grasp.trial, evaluate(grasp.trial, p, truth=grasp.oracle_hand()))
     assert data.marker_labels == tuple(grasp.trial.labels[:21])

@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import marker_in_palm
+from helpers import assert_evaluated_on_the_paper_markers, marker_in_palm
 
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.result import FitOptions
@@ -185,15 +185,9 @@ def test_the_fitted_hand_carries_its_shaft_markers_and_the_ik_poses_them():
 def test_the_evaluation_compares_every_hand_on_the_same_markers():
     """The shaft markers sit on the fitted hand alone: the evaluation leaves them out, so the
     fitted hand, the baseline and the oracle are posed on the same (the paper's) markers."""
-    from handmodel.evaluation.accuracy import evaluate
-
     grasp, cal = studies.simulate_study(1, 9, "right", SPEC, None, True, "ours", "shaft")[0]
     p = fit_trial([grasp.trial, cal.trial], options=FitOptions()).params
-    paper = grasp.trial.select(grasp.trial.labels[:21])
-    a = evaluate(grasp.trial, p, truth=grasp.oracle_hand())
-    b = evaluate(paper, p, truth=grasp.oracle_hand())
-    for row in ("model", "baseline", "oracle"):
-        assert a.to_dict()[row] == b.to_dict()[row]
+    assert_evaluated_on_the_paper_markers(grasp, p)
 
 
 def test_the_viewer_shows_a_shaft_trial_with_the_markers_it_was_posed_on():
