@@ -48,17 +48,17 @@ from benchrun import cohort_study, signed, write_results  # noqa: E402
 from benchrun import machine as benchrun_machine  # noqa: E402
 from scipy.ndimage import uniform_filter1d  # noqa: E402
 
+from handmodel.estimate import clusterfit  # noqa: E402
+from handmodel.estimate.clusterfit import cluster_poses  # noqa: E402
 from handmodel.estimate.uncertainty import PriorWidths  # noqa: E402
 from handmodel.hand.kinematics import digit_fk  # noqa: E402
-from handmodel.hand.landmarks import _kabsch  # noqa: E402
 from handmodel.names import DIGIT_JOINTS, DIGITS, SHAFT_CHAIN_POSITION, digit_markers  # noqa: E402
 from handmodel.simulate import shaft, studies  # noqa: E402
+from handmodel.simulate.cluster import triad  # noqa: E402
 from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
 
 SMOOTH_FRAMES = 7
 """The shaft protocol's moving average at 60 Hz (``shaftfit.SMOOTH_WINDOW_S``, 0.1 s)."""
-MC_SAMPLES = 5000
-"""Noisy copies of a cluster :func:`attenuation` fits."""
 RANK_TOLERANCE = 1e-3
 """Directions of a joint's centre the motion leaves free: singular values below this fraction
 of the largest (a hinge's axis). At 1e-2 a direction of the thumb's CMC centre that the
@@ -67,9 +67,8 @@ noise-free motions do determine is dropped (its metacarpal then 4 mm off, two su
 
 def _cluster(centre, along, lateral, dorsal, spread):
     """Three markers (..., 3, 3) around ``centre`` (..., 3): ``spread`` to either side across
-    the bone, one along it."""
-    return np.stack([centre - spread * lateral, centre + spread * lateral,
-                     centre + spread * along + 0.3 * spread * dorsal], axis=-2)  # fmt: skip
+    the bone, one along it (the package's :func:`handmodel.simulate.cluster.triad`)."""
+    return triad(centre, along, lateral, dorsal, spread)
 
 
 def ours_clusters(sim, placement, spread: float, slide: float, palm_slide: float):
@@ -142,34 +141,19 @@ def to_lab(sim, points):
 
 def poses(pts):
     """A cluster's pose per frame (rotations (T, 3, 3), translations (T, 3), ``pts ~ R ref +
-    t``), against its mean shape over the frames centred on its centroid (``t`` the cluster's
-    centroid; :func:`handmodel.hand.landmarks._kabsch`)."""
-    every = np.ones(pts.shape[:2], dtype=bool)
-    ref = pts[0] - pts[0].mean(axis=0)
-    for _ in range(3):
-        rot, t = _kabsch(ref, pts, every)
-        ref = np.einsum("tji,tkj->tki", rot, pts - t[:, None]).mean(axis=0)
-        ref -= ref.mean(axis=0)
-    return _kabsch(ref, pts, every)
+    t``), against its mean shape over the frames centred on its centroid: the package's
+    :func:`handmodel.estimate.clusterfit.cluster_poses`."""
+    rot, t, _ = cluster_poses(pts)
+    return rot, t
 
 
-def attenuation(pts, pose, samples: int = MC_SAMPLES) -> np.ndarray:
-    """How much a cluster's estimated rotation is shrunk by its markers' noise: ``K`` (3, 3,
-    in the cluster's frame) with ``E[R_est] = R (I - K)``, by Monte Carlo: the cluster's mean
-    shape with white noise of the variance its rigid fit leaves (the residuals over the
-    frames, 3 k - 6 degrees of freedom per frame), fitted by the same Kabsch, from a fixed
-    seed. To first order ``K`` is ``(tr(C) I - C) / 2`` for the rotation noise's covariance
-    ``C``; the estimate shrinks about twice that about the cluster's weak axes, hence the
-    simulation."""
+def attenuation(pts, pose) -> np.ndarray:
+    """How much a cluster's estimated rotation is shrunk by its markers' noise (``K`` with
+    ``E[R_est] = R (I - K)``): the package's :func:`handmodel.estimate.clusterfit.attenuation`
+    against the cluster's mean shape in the frame of ``pose``."""
     rot, t = pose
-    local = np.einsum("tji,tkj->tki", rot, pts - t[:, None])
-    ref = local.mean(axis=0)
-    k = ref.shape[0]
-    var = np.sum((local - ref) ** 2) / (pts.shape[0] * (3 * k - 6))
-    noisy = ref[None] + np.random.default_rng(0).normal(0.0, np.sqrt(var), (samples, k, 3))
-    r_mc, _ = _kabsch(ref, noisy, np.ones(noisy.shape[:2], dtype=bool))
-    kk = np.eye(3) - r_mc.mean(axis=0)
-    return 0.5 * (kk + kk.T)
+    ref = np.einsum("tji,tkj->tki", rot, pts - t[:, None]).mean(axis=0)
+    return clusterfit.attenuation(pts, rot, t, ref)
 
 
 def score(rot_a, t_a, rot_b, t_b, reference, tolerance=RANK_TOLERANCE, rows=None):

@@ -105,7 +105,7 @@ def test_the_clusters_give_the_true_lengths_without_artefacts():
     fits = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
     assert set(fits) == set(DIGITS)
     for d in DIGITS:
-        cols = np.array(clusterfit.CLUSTER_LINKS[d]) - 1
+        cols = np.array(clusterfit.CLUSTERED_LINKS[d]) - 1
         err = fits[d].lengths_m[cols] - np.array(grasp.truth.digit(d).lengths_m)[cols]
         assert np.max(np.abs(err)) < 1e-4, (d, err)
 
@@ -150,7 +150,7 @@ def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():
     fits = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
     for d in DIGITS:
         p = r.params.digit(d)
-        cols = list(clusterfit.CLUSTER_LINKS[d])
+        cols = list(clusterfit.CLUSTERED_LINKS[d])
         np.testing.assert_allclose(np.array(p.lengths_m)[np.array(cols) - 1],
                                    fits[d].lengths_m[np.array(cols) - 1], atol=1e-9)  # fmt: skip
         for source, sd in p.links_sd_by_source_m.items():

@@ -338,7 +338,7 @@ def plan(
     pool_weight = {}
     for sim_name in simulators:
         try:
-            marker_set = markerset if markerset in ("shaft", "cluster") else "paper"
+            marker_set = markerset if markerset in studies.MARKERSETS else "paper"
             study = studies.simulate_study(subjects, seed, "right", spec, skin, True, sim_name,
                                            marker_set)  # fmt: skip
         except (ImportError, DependencyError) as exc:

@@ -36,6 +36,7 @@ filtered first like the shaft protocol's (``shaftfit.SMOOTH_WINDOW_S``).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,13 +46,18 @@ from ..hand.landmarks import _kabsch
 from ..names import (
     CLUSTER_MARKERS,
     DIGITS,
+    FINGERS,
     PALM_CLUSTER_MARKERS,
     WRIST_MARKER,
     cluster_markers,
     digit_markers,
 )
 from ..trials.markers import MarkerTrial
-from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames
+from ..trials.markersets import CLUSTER_LINKS as URDF_LINKS
+from .bootstrap import block_count, block_rows
+from .result import LinkDiagnostics
+from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames, with_rigid_markers
+from .uncertainty import PriorWidths, time_blocks
 
 ATTENUATION_SAMPLES = 5000
 """Noisy copies of a cluster's shape :func:`attenuation` fits."""
@@ -75,7 +81,7 @@ MIN_FRAMES = 30
 """Fewest complete frames (every cluster of the digit, the palm's and its tip marker) a digit
 needs."""
 
-CLUSTER_LINKS: dict[str, tuple[int, ...]] = {"thumb": (2, 3), **{f: (1, 2, 3) for f in DIGITS[1:]}}
+CLUSTERED_LINKS: dict[str, tuple[int, ...]] = {"thumb": (2, 3), **{f: (1, 2, 3) for f in FINGERS}}
 """Per digit the links (of its four, ``LINK_NAMES`` order) the cluster protocol estimates:
 a finger's three phalanges, the thumb's two (its metacarpal and every digit's palm link keep
 the marker fit's)."""
@@ -83,7 +89,7 @@ the marker fit's)."""
 PALM_LABELS: tuple[str, ...] = (*PALM_CLUSTER_MARKERS, WRIST_MARKER)
 """The palm's cluster."""
 
-HINGES: dict[str, tuple[int, ...]] = {"thumb": (2,), **{f: (1, 2) for f in DIGITS[1:]}}
+HINGES: dict[str, tuple[int, ...]] = {"thumb": (2,), **{f: (1, 2) for f in FINGERS}}
 """Per digit the joints (0-2, proximal to distal) the hand model makes hinges: the fingers'
 PIP and DIP, the thumb's IP. A hinge's centre may lie anywhere on its axis (every point of it
 is fixed in both bones); whatever little the data seem to say about where (the axis's wobble,
@@ -151,6 +157,26 @@ def attenuation(pts: np.ndarray, rot: np.ndarray, t: np.ndarray, ref: np.ndarray
     return 0.5 * (kk + kk.T)
 
 
+def _reweighted(gram, rhs, x0, basis, weights) -> np.ndarray:
+    """The least-squares solution's coordinates (W, r) along ``basis`` (N, r) about ``x0``
+    with the frames' normal equations (``gram`` (n, N, N), ``rhs`` (n, N)) weighted by
+    ``weights`` (W, n)."""
+    g = np.einsum("wt,tij->wij", weights, gram)
+    h = np.einsum("wt,ti->wi", weights, rhs) - g @ x0
+    small = np.einsum("ia,wij,jb->wab", basis, g, basis)
+    return np.linalg.solve(small, np.einsum("ia,wi->wa", basis, h)[..., None])[..., 0]
+
+
+def _bootstrap_counts(n_frames: int, rate_hz: float, replicates: int, seed: int, start: int = 0,
+                      length: int | None = None) -> np.ndarray:  # fmt: skip
+    """How often each of ``n_frames`` frames is drawn (replicates, n_frames) by the circular
+    block bootstrap (:func:`handmodel.estimate.bootstrap.block_rows`) of the ``length`` frames
+    from ``start`` (default: all)."""
+    length = n_frames if length is None else length
+    rows = start + block_rows(length, rate_hz, replicates, seed)
+    return np.stack([np.bincount(r, minlength=n_frames) for r in rows]).astype(float)
+
+
 def direction_sd(gram, rhs, x0, basis, rate_hz: float) -> np.ndarray:
     """The SD (r,) of the least-squares solution's coordinate along each direction of
     ``basis`` (N, r), from the frames' normal equations ``gram`` (n, N, N) and ``rhs``
@@ -158,15 +184,9 @@ def direction_sd(gram, rhs, x0, basis, rate_hz: float) -> np.ndarray:
     replicates of 1 s blocks, :data:`SELECT_SEED`): what the data pin, whatever the residuals'
     structure (the markers' filter, the skin under the palm's markers and the clusters' slides
     make them neither white nor free of systematic parts)."""
-    from .bootstrap import block_count, block_rows
-
     n = gram.shape[0]
-    reps = block_rows(n, rate_hz, SELECT_REPLICATES, SELECT_SEED)
-    counts = np.stack([np.bincount(r, minlength=n) for r in reps]).astype(float)
-    g = np.einsum("wt,tij->wij", counts, gram)
-    h = np.einsum("wt,ti->wi", counts, rhs) - g @ x0
-    small = np.einsum("ia,wij,jb->wab", basis, g, basis)
-    coef = np.linalg.solve(small, np.einsum("ia,wi->wa", basis, h)[..., None])[..., 0]
+    counts = _bootstrap_counts(n, rate_hz, SELECT_REPLICATES, SELECT_SEED)
+    coef = _reweighted(gram, rhs, x0, basis, counts)
     k = max(block_count(n, rate_hz), 2.0)
     return np.std(coef, axis=0) * np.sqrt(k / (k - 1.0))
 
@@ -287,12 +307,8 @@ class DigitClusters:
     def weighted_lengths(self, weights: np.ndarray) -> np.ndarray:
         """The lengths (W, 3) of the estimate with the frames reweighted (W, n) in the
         directions it keeps (a bootstrap replicate, a time block)."""
-        g = np.einsum("wt,tij->wij", weights, self.gram)
-        h = np.einsum("wt,ti->wi", weights, self.rhs) - g @ self.x0
-        v = self.basis
-        small = np.einsum("ia,wij,jb->wab", v, g, v)
-        coef = np.linalg.solve(small, np.einsum("ia,wi->wa", v, h)[..., None])[..., 0]
-        return lengths_of(self.x0 + coef @ v.T)
+        coef = _reweighted(self.gram, self.rhs, self.x0, self.basis, weights)
+        return lengths_of(self.x0 + coef @ self.basis.T)
 
 
 def digit_estimate(
@@ -352,12 +368,10 @@ def digit_estimate(
     same = bone[:, None] == bone[None, :]
     gram = np.where(same, np.einsum("tri,trj->tij", a, a), np.einsum("tri,trj->tij", de, de))
     rhs = np.einsum("tri,tr->ti", de, b)
-    axes = np.zeros((24, 0))  # each hinge's axis (in both bones' frames): left to x0
+    axes = np.zeros((24, 3))  # each hinge's axis (in both bones' frames): left to x0
     for j, (_, _, axis) in enumerate(first):
         if axis is not None:
-            v = np.zeros((24, 1))
-            v[6 * j : 6 * j + 6, 0] = axis
-            axes = np.concatenate([axes, v], axis=1)
+            axes[6 * j : 6 * j + 6, j] = axis
     proj = np.eye(24) - axes @ axes.T
     gram = proj @ gram @ proj
     rhs = rhs @ proj
@@ -409,27 +423,41 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=()) -> d
     return out
 
 
+@dataclass(frozen=True)
+class ClusterFit:
+    """A trial's cluster estimates and the frames they rest on (what their intervals need).
+
+    Attributes:
+        digits: per digit with enough complete frames its :class:`DigitClusters`.
+        n_frames, rate_hz: the fitted trial's frames and rate.
+        trial_frames: the frames of each trial put together in it (the filter's and the
+            drift blocks' boundaries).
+    """
+
+    digits: dict[str, DigitClusters]
+    n_frames: int
+    rate_hz: float
+    trial_frames: tuple[int, ...]
+
+
 def with_cluster_lengths(result, trial: MarkerTrial, options):
-    """A marker fit's result with the cluster protocol's lengths (:data:`CLUSTER_LINKS`) in its
-    hand and its link diagnostics, and its clusters rigid on their links in its marker model
-    (:func:`handmodel.estimate.shaftfit.with_rigid_markers`); the result as it is when the
-    trial has no clusters."""
-    import dataclasses
-
-    from ..trials.markersets import CLUSTER_LINKS as URDF_LINKS
-    from .result import LinkDiagnostics
-    from .shaftfit import with_rigid_markers
-    from .uncertainty import PriorWidths
-
+    """A marker fit's result with the cluster protocol's lengths (:data:`CLUSTERED_LINKS`) in
+    its hand and its link diagnostics, its clusters rigid on their links in its marker model
+    (:func:`handmodel.estimate.shaftfit.with_rigid_markers`) and its estimate
+    (:class:`ClusterFit`) in ``result.clusters``; the result as it is when the trial has no
+    clusters."""
     if not has_clusters(trial):
         return result
-    fits = cluster_fit(trial, PriorWidths().placement_m, options.trial_frames)
+    frames = tuple(options.trial_frames)
+    if sum(frames) != trial.n_frames:  # the filter then takes the frames as one trial
+        frames = (trial.n_frames,)
+    fits = cluster_fit(trial, PriorWidths().placement_m, frames)
     digits, diagnostics = {}, {}
     for d, f in fits.items():
         p = result.params.digit(d)
         lengths = list(p.lengths_m)
         links = list(result.digits[d].links)
-        for j in CLUSTER_LINKS[d]:
+        for j in CLUSTERED_LINKS[d]:
             lengths[j - 1] = float(f.lengths_m[j - 1])
             links[j] = LinkDiagnostics(links[j].name, lengths[j - 1], float(f.frame_sd_m[j - 1]),
                                        int(f.rows.size))  # fmt: skip
@@ -441,18 +469,19 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
     if missing:
         note += f"; too few complete cluster frames for {', '.join(missing)}: marker fit there"
     params = result.params.replace(**digits)
-    rigid = [(lab, d, 0, "palm") for d, lab in zip(DIGITS[1:], PALM_CLUSTER_MARKERS)]
+    rigid = [(lab, d, 0, "palm") for d, lab in zip(FINGERS, PALM_CLUSTER_MARKERS)]
     rigid += [(lab, d, k + 1, link) for d in DIGITS
               for k, (bone, link) in enumerate(zip(cluster_markers(d), URDF_LINKS[d]))
               for lab in bone]  # fmt: skip
     params = with_rigid_markers(params, trial, [r for r in rigid if trial.has(r[0])])
+    clusters = ClusterFit(fits, trial.n_frames, trial.rate_hz, frames)
     return dataclasses.replace(result, params=params, digits={**result.digits, **diagnostics},
-                               warnings=(*result.warnings, note))  # fmt: skip
+                               warnings=(*result.warnings, note), clusters=clusters)  # fmt: skip
 
 
-def cluster_variances(fits: dict, n_frames: int, rate_hz: float, trial_frames, seed: int,
+def cluster_variances(fit: ClusterFit, seed: int,
                       replicates: int) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
-    """Per digit of ``fits`` the variance (3,) of its clustered lengths per source.
+    """Per digit of ``fit`` the variance (3,) of its clustered lengths per source.
 
     * "frames": the circular block bootstrap of :mod:`handmodel.estimate.bootstrap` (the same
       draw as the marker fit's), each replicate the estimate reweighted in its kept
@@ -464,35 +493,29 @@ def cluster_variances(fits: dict, n_frames: int, rate_hz: float, trial_frames, s
       without drift that scaling gave "drift" of up to 3 mm).
     * "reference": the reference's prior in the directions left to it.
     """
-    from .bootstrap import block_count, block_rows
-    from .uncertainty import time_blocks
-
-    rows = block_rows(n_frames, rate_hz, replicates, seed)
-    counts = np.stack([np.bincount(r, minlength=n_frames) for r in rows]).astype(float)
-    kk = max(block_count(n_frames, rate_hz), 2.0)
-    blocks = time_blocks(list(trial_frames) or [n_frames], rate_hz)
+    n, rate = fit.n_frames, fit.rate_hz
+    counts = _bootstrap_counts(n, rate, replicates, seed)
+    kk = max(block_count(n, rate), 2.0)
     per_block = max(replicates // 4, 20)
+    frame = np.arange(n)
     within = []  # per trial, per block: (frames' counts of its own bootstrap, its indicator)
-    for trial_blocks in blocks:
-        parts = []
-        for k, (a, b) in enumerate(trial_blocks):
-            r = a + block_rows(b - a, rate_hz, per_block, seed + 1 + k)
-            parts.append((np.stack([np.bincount(x, minlength=n_frames) for x in r]).astype(float),
-                          (np.arange(n_frames) >= a) & (np.arange(n_frames) < b)))  # fmt: skip
-        within.append(parts)
+    for trial_blocks in time_blocks(list(fit.trial_frames), rate):
+        within.append([(_bootstrap_counts(n, rate, per_block, seed + 1 + k, a, b - a),
+                        (frame >= a) & (frame < b))
+                       for k, (a, b) in enumerate(trial_blocks)])  # fmt: skip
     out = {}
-    for d, fit in fits.items():
-        reps = fit.weighted_lengths(counts[:, fit.rows])
+    for d, dc in fit.digits.items():
+        reps = dc.weighted_lengths(counts[:, dc.rows])
         frame_var = np.var(reps, axis=0) * kk / (kk - 1.0)
         ss, expected, dof = np.zeros(3), np.zeros(3), 0
         for parts in within:
             est, var = [], []
             for boot, inside in parts:
-                if inside[fit.rows].sum() < MIN_FRAMES:
+                if inside[dc.rows].sum() < MIN_FRAMES:
                     continue
-                est.append(fit.weighted_lengths(inside[None, fit.rows].astype(float))[0])
-                kb = max(block_count(int(inside.sum()), rate_hz), 2.0)
-                var.append(np.var(fit.weighted_lengths(boot[:, fit.rows]), axis=0) * kb / (kb - 1))
+                est.append(dc.weighted_lengths(inside[None, dc.rows].astype(float))[0])
+                kb = max(block_count(int(inside.sum()), rate), 2.0)
+                var.append(np.var(dc.weighted_lengths(boot[:, dc.rows]), axis=0) * kb / (kb - 1))
             if len(est) < 2:
                 continue
             est, var = np.array(est), np.array(var)
@@ -500,12 +523,13 @@ def cluster_variances(fits: dict, n_frames: int, rate_hz: float, trial_frames, s
             expected += var.sum(axis=0) * (len(est) - 1) / len(est)
             dof += len(est) - 1
         drift = np.maximum(ss - expected, 0.0) / dof if dof else np.full(3, np.nan)
-        out[d] = {"frames": frame_var, "drift": drift, "reference": fit.reference_var_m2}
+        out[d] = {"frames": frame_var, "drift": drift, "reference": dc.reference_var_m2}
     return out
 
 
 __all__ = [
-    "CLUSTER_LINKS",
+    "CLUSTERED_LINKS",
+    "ClusterFit",
     "DigitClusters",
     "cluster_fit",
     "cluster_poses",

@@ -17,13 +17,19 @@ from ..errors import FitError
 from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_fit
-from .clusterfit import cluster_fit, cluster_variances, has_clusters, with_cluster_lengths
+from .clusterfit import CLUSTERED_LINKS, ClusterFit, cluster_variances, with_cluster_lengths
 from .keypointfit import fit_keypoints
 from .markerfit import combine_trials, fit_markers, thin_frames
 from .plausibility import plausible_fit
 from .result import FitOptions, FitResult
 from .shaftfit import with_shaft_markers
-from .uncertainty import attach, keypoint_uncertainty, marker_uncertainty
+from .uncertainty import (
+    LinkUncertainty,
+    attach,
+    combine,
+    keypoint_uncertainty,
+    marker_uncertainty,
+)
 
 
 def _with_note(result: FitResult, note: str) -> FitResult:
@@ -102,19 +108,14 @@ def fit_trial(
     return with_cluster_lengths(result, trial, options)  # the cluster protocol's, if any
 
 
-def with_cluster_variances(unc, trial, options, frames):
+def with_cluster_variances(unc, clusters: ClusterFit, options):
     """The marker fit's uncertainty with the cluster protocol's variances on the links it
     estimates (:func:`handmodel.estimate.clusterfit.cluster_variances`: frames, drift and the
     reference's prior; no other source applies to them)."""
-    from .clusterfit import CLUSTER_LINKS
-    from .uncertainty import LinkUncertainty, PriorWidths, combine
-
-    fits = cluster_fit(trial, PriorWidths().placement_m, frames)
     var = {k: np.array(v, dtype=float) ** 2 for k, v in unc.sd_by_source_m.items()}
-    by_digit = cluster_variances(fits, trial.n_frames, trial.rate_hz, frames, options.seed,
-                                 options.bootstrap)  # fmt: skip
+    by_digit = cluster_variances(clusters, options.seed, options.bootstrap)
     for d, sources in by_digit.items():
-        i, cols = DIGITS.index(d), list(CLUSTER_LINKS[d])
+        i, cols = DIGITS.index(d), list(CLUSTERED_LINKS[d])
         for k in var:
             v = sources.get(k)
             var[k][i, cols] = 0.0 if v is None else v[np.array(cols) - 1]
@@ -165,8 +166,8 @@ def with_intervals(trial: MarkerTrial | list[MarkerTrial], subject, side, option
             note = (f"keypoint_bias_sd {options.keypoint_bias_sd:g} ignored: these are skin "
                     "markers, not keypoints")  # fmt: skip
             result = dataclasses.replace(result, warnings=(*result.warnings, note))
-        if has_clusters(trial):
-            unc = with_cluster_variances(unc, trial, options, frames)
+        if result.clusters is not None:  # the point fit's own cluster estimate
+            unc = with_cluster_variances(unc, result.clusters, options)
     if options.trials_repeat and len(frames) < 2:
         note = "repeated trials (trials_repeat) ignored: one trial has no spread between trials"
         result = dataclasses.replace(result, warnings=(*result.warnings, note))

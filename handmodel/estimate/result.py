@@ -261,6 +261,8 @@ class FitResult:
         warnings: things the user must know (unidentifiable depths, side mismatch, ...).
         seconds: wall time of the fit.
         esm: the paper's ESM result when ``method`` is "refined" (for comparison).
+        clusters: with the cluster protocol its estimate, for its intervals
+            (:class:`handmodel.estimate.clusterfit.ClusterFit`).
     """
 
     params: HandParameters
@@ -269,6 +271,8 @@ class FitResult:
     warnings: tuple[str, ...] = ()
     seconds: float = 0.0
     esm: FitResult | None = field(default=None, repr=False)
+    # a clusterfit.ClusterFit (not imported here: clusterfit builds on this module)
+    clusters: object | None = field(default=None, repr=False, compare=False)
 
     def table(self) -> str:
         """A per-link text table of fitted lengths, their 95 % intervals (when computed) with
