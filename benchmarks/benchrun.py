@@ -68,4 +68,9 @@ def machine() -> str:
 
 def signed(values) -> str:
     """Per-segment figures as a table cell: ``+0.13 / -0.02 / +0.25``."""
-    return " / ".join(f"{x:+.2f}" for x in values)
+    return slashed(values, "+.2f")
+
+
+def slashed(values, spec: str = ".2f") -> str:
+    """Figures as one table cell, ``0.13 / 0.02 / 0.25`` (``spec`` their format)."""
+    return " / ".join(f"{x:{spec}}" for x in values)

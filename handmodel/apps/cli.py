@@ -145,6 +145,7 @@ def _check_sides_agree(args, trials, paths) -> None:
 def cmd_synth(args) -> int:
     from ..output import check_outputs, output_set
     from ..simulate import synth
+    from ..simulate.studies import simulate_study as simulate
     from ..simulate.synth import GraspSpec, SkinArtefacts
 
     out = Path(args.out)
@@ -165,10 +166,8 @@ def cmd_synth(args) -> int:
     )
     spec = GraspSpec(duration_s=args.duration_s, rate_hz=args.rate_hz)
     t0 = time.perf_counter()
-    from ..simulate.studies import simulate_study as simulate
-
-    study = simulate(args.subjects, args.seed, args.side, spec, skin, args.calibration,
-                     args.simulator, args.markerset)  # fmt: skip
+    study = simulate(args.subjects, args.seed, args.side, spec, skin, bool(args.calibration),
+                     args.simulator, args.markerset, args.calibration == "spread")  # fmt: skip
     sims, paths = [], []
     for grasp, cal in study:
         sims.append(grasp)
@@ -508,8 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate-hz", type=float, default=60.0)
     p.add_argument("--no-sliding", action="store_true", help="no skin sliding or compression")
     p.add_argument("--no-gaps", action="store_true", help="no occlusion gaps")
-    p.add_argument("--calibration", action="store_true",
-                   help="also write ID_cal.<format>: each joint level flexing alone")  # fmt: skip
+    p.add_argument("--calibration", nargs="?", const="levels", choices=("levels", "spread"),
+                   help="also write ID_cal.<format>: each joint level flexing alone; 'spread': "
+                   "then the fingers spread, the thumb's CMC flexes across the palm")  # fmt: skip
     p.add_argument("--simulator", choices=("ours", "myohand"), default="ours",
                    help="ours (default) or MyoHand, the anatomical hand of myo-sim "
                    "(pip install handmodel[myohand])")  # fmt: skip

@@ -42,7 +42,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FitError
-from ..hand.landmarks import _kabsch
+from ..hand.landmarks import (
+    _kabsch,
+    back_normal,
+    centres_from_markers,
+    palm_frame,
+    thumb_axis_reference,
+)
 from ..names import (
     CLUSTER_MARKERS,
     DIGITS,
@@ -404,16 +410,48 @@ def digit_estimate(
                          frame_sd)  # fmt: skip
 
 
-def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=()) -> dict:
+def reference_centres(trial: MarkerTrial, depths_m: dict, side_sign: int) -> dict:
+    """Per digit of ``depths_m`` (its three joint markers' depths, the marker fit's) the joint
+    centres below its skin markers (T, 4, 3; the tip stays the tip marker): each marker moved
+    by its depth into the digit along its joint's bisector
+    (:func:`handmodel.hand.landmarks.centres_from_markers`, the back of the hand's normal from
+    the wrist and MCP markers). The reference of :func:`digit_estimate` (where a skin marker
+    itself would put a centre its depth, 5-15 mm, too far dorsal in the directions a motion
+    leaves open)."""
+    mcp = {d: trial.marker(digit_markers(d)[0]) for d in ("index", "middle", "little")}
+    wrist = trial.marker(WRIST_MARKER)
+    z = back_normal(wrist, mcp["index"], mcp["middle"], mcp["little"], side_sign)
+    rot, _ = palm_frame(wrist, mcp["index"], mcp["middle"], mcp["little"], side_sign)
+    thumb_ref = np.einsum("tij,j->ti", rot, thumb_axis_reference(side_sign))
+    out = {}
+    for d, depths in depths_m.items():
+        markers = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
+        ok = np.isfinite(markers).all(axis=(1, 2)) & np.isfinite(z).all(axis=1)
+        ok &= np.isfinite(thumb_ref).all(axis=1)
+        centres = np.full(markers.shape, np.nan)
+        if ok.any():
+            centres[ok] = centres_from_markers(d, markers[ok], np.asarray(depths)[None], z[ok],
+                                               thumb_ref[ok], iterations=4)  # fmt: skip
+        out[d] = centres
+    return out
+
+
+def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=(),
+                depths_m: dict | None = None, side_sign: int = 1) -> dict:  # fmt: skip
     """Every digit's cluster estimate (:func:`digit_estimate`), on the trial filtered as the
-    protocol filters it; a digit with too few complete frames is left out."""
+    protocol filters it; a digit with too few complete frames is left out. The reference: with
+    ``depths_m`` (per digit its joint markers' depths) the centres below the skin markers
+    (:func:`reference_centres`), without it the skin markers themselves."""
     trial = smoothed(trial, trial_frames)
     window = smoothing_frames(trial.rate_hz)
     palm = _points(trial, PALM_LABELS)
+    below = {} if depths_m is None else reference_centres(trial, depths_m, side_sign)
     out, cache = {}, {}
     for d in DIGITS:
         bones = [_points(trial, bone) for bone in cluster_markers(d)]
         joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
+        if d in below:  # the base joint's reference below its marker (reference_centres)
+            joints[:, 0] = below[d][:, 0]
         try:
             out[d] = digit_estimate(
                 d, palm, bones, joints, trial.rate_hz, placement_sd_m, window, cache

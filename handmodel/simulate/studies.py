@@ -41,6 +41,7 @@ def simulate_study(
     calibration: bool = True,
     simulator: str = "ours",
     markerset: str = "paper",
+    spread: bool = False,
 ) -> list[tuple]:
     """Per subject a grasp and (optionally) a calibration trial (the simulators'
     ``simulate_study``), with the marker set ``markerset`` (:data:`MARKERSETS`).
@@ -55,11 +56,11 @@ def simulate_study(
         )
     skin = skin or synth.SkinArtefacts()
     if simulator == "ours":
-        study = synth.simulate_study(n_subjects, seed, side, spec, skin, calibration)
+        study = synth.simulate_study(n_subjects, seed, side, spec, skin, calibration, spread)
     else:
         from . import myohand  # the myohand extra (myo-sim, mujoco)
 
-        study = myohand.simulate_study(n_subjects, seed, side, spec, skin, calibration)
+        study = myohand.simulate_study(n_subjects, seed, side, spec, skin, calibration, spread)
     if markerset == "paper":
         return study
     out = []

@@ -334,6 +334,26 @@ def simulate_grasp(
     )  # fmt: skip
 
 
+SPREAD: dict[str, tuple[int, float]] = {
+    "thumb": (0, 0.40),
+    "index": (0, 0.18),
+    "middle": (0, 0.15),
+    "ring": (0, -0.15),
+    "little": (0, -0.15),
+}
+"""The calibration's ``spread`` segment: per digit the joint (its index in the digit's
+joints) and its change (rad) from natural extension: the thumb's CMC flexion across the palm
+(its level-one segment moves abduction and axial rotation), each finger's MCP abduction away
+from the middle finger (the middle radially), all within both simulators' joint limits."""
+
+
+def _bump(t: np.ndarray, level: int, seconds: float, rng: np.random.Generator) -> np.ndarray:
+    """The calibration's ``level``-th segment: 0 to 1 and back (sin^2) over ``seconds``, from a
+    start jittered by up to 0.1 s (one draw of ``rng``)."""
+    phase = (t - level * seconds - rng.uniform(0.0, 0.1)) / seconds
+    return np.where((phase > 0) & (phase < 1), np.sin(np.pi * np.clip(phase, 0, 1)) ** 2, 0)
+
+
 def simulate_calibration(
     truth: HandParameters,
     rng: np.random.Generator,
@@ -341,18 +361,24 @@ def simulate_calibration(
     seconds_per_joint: float = 1.2,
     skin: SkinArtefacts | None = None,
     excursions: dict[str, np.ndarray] | None = None,
+    spread: bool = False,
 ) -> SimulatedTrial:
     """A calibration trial: from natural extension, each joint level flexes and extends alone.
 
     First the MCP joints of all digits (thumb: CMC), then the PIP (thumb: MCP), then the DIP
     (thumb: IP), each through most of the grasp's range while the others stay extended. Fitted
-    together with a grasp it separates marker depth from skin sliding (docs/method.md).
+    together with a grasp it separates marker depth from skin sliding (docs/method.md). With
+    ``spread`` a fourth segment moves each base joint about its other axis (:data:`SPREAD`):
+    the fingers spread and close again, the thumb's CMC flexes across the palm and back, so
+    that the base joints turn about two axes (what locates their centres, docs/method.md "The
+    cluster protocol").
     """
     skin = skin or SkinArtefacts()
     if excursions is None:
         excursions = skin_excursions(rng, skin)
     n_seg = round(seconds_per_joint * rate_hz)
-    n = 3 * n_seg + round(0.3 * rate_hz)
+    levels = 4 if spread else 3
+    n = levels * n_seg + round(0.3 * rate_hz)
     t = np.arange(n) / rate_hz
     groups = {  # joint indices per level, per digit kind
         "thumb": ((0, 1, 2), (3,), (5,)),
@@ -364,10 +390,12 @@ def simulate_calibration(
         syn = np.array(_SYNERGY[d])
         q = np.tile(ext, (n, 1))
         for level, joints in enumerate(groups["thumb" if d == "thumb" else "finger"]):
-            phase = (t - level * seconds_per_joint - rng.uniform(0.0, 0.1)) / seconds_per_joint
-            bump = np.where((phase > 0) & (phase < 1), np.sin(np.pi * np.clip(phase, 0, 1)) ** 2, 0)
+            bump = _bump(t, level, seconds_per_joint, rng)
             for j in joints:
                 q[:, j] = ext[j] + 0.85 * syn[j] * bump
+        if spread:
+            joint, change = SPREAD[d]
+            q[:, joint] = ext[joint] + change * _bump(t, 3, seconds_per_joint, rng)
         q_digits[d] = q
     return _simulate_markers(truth, q_digits, rng, rate_hz, skin, excursions)
 
@@ -602,8 +630,10 @@ def simulate_study(
     spec: GraspSpec | None = None,
     skin: SkinArtefacts | None = None,
     calibration: bool = True,
+    spread: bool = False,
 ) -> list[tuple[SimulatedTrial, SimulatedTrial | None]]:
-    """Per subject a ball grasp and (optionally) a calibration trial with the same skin.
+    """Per subject a ball grasp and (optionally) a calibration trial with the same skin (with
+    ``spread``, its base joints' second segment, :func:`simulate_calibration`).
 
     The grasps are identical to :func:`simulate_cohort`'s for the same seed.
     """
@@ -620,9 +650,9 @@ def simulate_study(
         cal = None
         if calibration:
             rate = (spec or GraspSpec()).rate_hz
-            cal = simulate_calibration(
-                truth, np.random.default_rng(cal_seed), rate, skin=skin, excursions=excursions
-            )
+            cal_rng = np.random.default_rng(cal_seed)
+            cal = simulate_calibration(truth, cal_rng, rate, skin=skin, excursions=excursions,
+                                       spread=spread)  # fmt: skip
         out.append((grasp, cal))
     return out
 

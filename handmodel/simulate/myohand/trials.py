@@ -10,8 +10,9 @@ import numpy as np
 
 from ...errors import HandModelError
 from ...hand.parameters import SIDES, HandParameters
-from ...names import DIGITS, digit_markers
+from ...names import DIGITS, FINGERS, digit_markers
 from ...trials.markers import MarkerTrial
+from .. import synth
 from ..synth import (
     GraspSpec,
     SimulatedTrial,
@@ -272,25 +273,38 @@ def _grasp(
     )  # fmt: skip
 
 
+MYOHAND_SPREAD: dict[str, tuple[str, float]] = {
+    "thumb": ("cmc_flexion_r", -0.40),
+    **{f: (_JOINTS[f][0][1], synth.SPREAD[f][1]) for f in FINGERS},
+}
+"""The calibration's ``spread`` segment on MyoHand (our simulator's
+:data:`handmodel.simulate.synth.SPREAD`): per digit MyoHand's joint and its change (rad): the
+thumb's CMC flexion across the palm alone (negative toward the little finger; its level-one
+segment moves flexion and abduction together), each finger's MCP abduction as ours."""
+
+
 def _calibration(
     hand: _Hand,
     rng: np.random.Generator,
     rate_hz: float,
     seconds_per_joint: float,
     skin: SkinArtefacts,
+    spread: bool = False,
 ) -> MyoHandTrial:
     n_seg = round(seconds_per_joint * rate_hz)
-    n = 3 * n_seg + round(0.3 * rate_hz)
+    n = (4 if spread else 3) * n_seg + round(0.3 * rate_hz)
     t = np.arange(n) / rate_hz
     q_by_name: dict[str, np.ndarray] = {}
     for d in DIGITS:
         for level, joints in enumerate(_JOINTS[d]):
-            phase = (t - level * seconds_per_joint - rng.uniform(0.0, 0.1)) / seconds_per_joint
-            bump = np.where((phase > 0) & (phase < 1), np.sin(np.pi * np.clip(phase, 0, 1)) ** 2, 0)
+            bump = synth._bump(t, level, seconds_per_joint, rng)
             moving = joints if (d == "thumb" or level > 0) else joints[:1]  # MCP: flexion only
             for j in joints:
                 gain = 0.85 * _SYNERGY_Q[j] if j in moving else 0.0
                 q_by_name[j] = _REST_Q[j] + gain * bump
+        if spread:
+            joint, change = MYOHAND_SPREAD[d]
+            q_by_name[joint] = q_by_name[joint] + change * synth._bump(t, 3, seconds_per_joint, rng)
     return _simulate(hand, q_by_name, rng, rate_hz, skin)
 
 
@@ -320,11 +334,13 @@ def simulate_calibration(
     rate_hz: float = 60.0,
     seconds_per_joint: float = 1.2,
     skin: SkinArtefacts | None = None,
+    spread: bool = False,
 ) -> MyoHandTrial:
     """A calibration trial: each joint level flexes and extends alone, as in our simulator
-    (MCP flexion of every finger and the thumb's CMC, then PIP and MP, then DIP and IP)."""
+    (MCP flexion of every finger and the thumb's CMC, then PIP and MP, then DIP and IP); with
+    ``spread`` then each base joint about its other axis (:data:`MYOHAND_SPREAD`)."""
     skin = skin or SkinArtefacts()
-    return _calibration(_Hand.build(subject, skin), rng, rate_hz, seconds_per_joint, skin)
+    return _calibration(_Hand.build(subject, skin), rng, rate_hz, seconds_per_joint, skin, spread)
 
 
 def simulate_study(
@@ -334,6 +350,7 @@ def simulate_study(
     spec: GraspSpec | None = None,
     skin: SkinArtefacts | None = None,
     calibration: bool = True,
+    spread: bool = False,
 ) -> list[tuple[MyoHandTrial, MyoHandTrial | None]]:
     """Per MyoHand subject a ball grasp and (optionally) a calibration trial with the same skin.
 
@@ -354,7 +371,8 @@ def simulate_study(
         grasp = _grasp(hand, rng, spec, skin)
         cal = None
         if calibration:
-            cal = _calibration(hand, np.random.default_rng(cal_seed), spec.rate_hz, 1.2, skin)
+            cal = _calibration(hand, np.random.default_rng(cal_seed), spec.rate_hz, 1.2, skin,
+                               spread)  # fmt: skip
         out.append((grasp, cal))
     return out
 

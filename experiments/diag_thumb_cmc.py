@@ -1,0 +1,146 @@
+#!/usr/bin/env python
+"""Can the cluster protocol give the thumb's metacarpal? What its CMC's centre needs, on both
+simulators.
+
+Result: docs/results/thumb_cmc.md and docs/results/thumb_cmc.json.
+
+Usage: python experiments/diag_thumb_cmc.py [--subjects 8] [--seed 0]
+       [--out docs/results/thumb_cmc.md] [--force]
+
+The fit takes the thumb's metacarpal from the marker fit, not from the clusters
+(:mod:`handmodel.estimate.clusterfit`): with the grasp and the calibration motion the CMC's
+centre came out millimetres off. Two reasons, each tested here:
+
+* the motion: both simulators' calibration moves the CMC's two axes together (one synergy),
+  and so does the grasp, so the metacarpal turns about one axis and SCoRE cannot locate the
+  centre along it. The calibration's ``spread`` segment
+  (:func:`handmodel.simulate.synth.simulate_calibration`, ``synth --calibration spread``)
+  turns each base joint about its other axis alone (the thumb's CMC flexes across the palm,
+  the fingers spread). Column "CMC rotation SD": the principal SDs of the metacarpal's
+  rotation relative to the palm's cluster (median over subjects), the second one what the
+  segment adds;
+* the reference: a direction the data pin less well than the placement prior keeps the
+  reference, the skin marker; over the CMC that marker is its depth (5-15 mm) dorsal of the
+  centre, and with two axes the direction left open has a part along it. Reference "below the
+  base marker": the base joint's marker moved by its depth into the digit
+  (:func:`handmodel.estimate.clusterfit.reference_centres`; the hinges keep the skin markers,
+  whose feet on their axes do not depend on the depth), by the nominal depth or, as an
+  oracle, by the simulator's true one.
+
+Lengths from the clusters alone (no marker fit, no intervals), every digit's three, the
+simulators' default artefacts, grasp + calibration.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import numpy as np  # noqa: E402
+from bench_coverage import MARKER_SPEC  # noqa: E402
+from benchrun import cohort_study, signed, slashed, write_results  # noqa: E402
+from benchrun import machine as benchrun_machine  # noqa: E402
+
+from handmodel.estimate import clusterfit  # noqa: E402
+from handmodel.estimate.markerfit import combine_trials  # noqa: E402
+from handmodel.estimate.uncertainty import PriorWidths  # noqa: E402
+from handmodel.hand.anthropometry import NOMINAL_MARKER_DEPTH_M  # noqa: E402
+from handmodel.names import DIGITS, cluster_markers  # noqa: E402
+from handmodel.simulate import studies  # noqa: E402
+from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
+
+REFERENCES = ("skin markers", "below the base marker", "below the base marker, true depths")
+"""The clusters' references: the skin markers; the base joint's marker moved by the nominal
+depth into the digit; the same by the simulator's true depth (an oracle: what the depth's
+error costs)."""
+
+
+def rotation_sd_deg(trial) -> np.ndarray:
+    """The principal SDs (3,, largest first, degrees) of the thumb metacarpal's rotation
+    relative to the palm's cluster (rotation vectors about their mean's frame)."""
+    from scipy.spatial.transform import Rotation
+
+    palm = clusterfit._points(trial, clusterfit.PALM_LABELS)
+    mc = clusterfit._points(trial, cluster_markers("thumb")[0])
+    ra, rb = clusterfit.cluster_poses(palm)[0], clusterfit.cluster_poses(mc)[0]
+    ok = np.isfinite(ra).all(axis=(1, 2)) & np.isfinite(rb).all(axis=(1, 2))
+    rel = Rotation.from_matrix(np.einsum("tji,tjk->tik", ra[ok], rb[ok]))
+    vec = (rel.mean().inv() * rel).as_rotvec()
+    return np.degrees(np.sqrt(np.linalg.eigvalsh(np.cov(vec.T))))[::-1]
+
+
+def study_rows(simulator: str, n: int, seed: int, spread: bool) -> list[dict]:
+    """One row per reference for the simulator and calibration."""
+    study = studies.simulate_study(n, seed, "right", MARKER_SPEC, SkinArtefacts(), True,
+                                   simulator, "cluster", spread)  # fmt: skip
+    nominal = {d: NOMINAL_MARKER_DEPTH_M[d] for d in DIGITS}
+    errors = {r: [] for r in REFERENCES}
+    sds = []
+    for grasp, cal in study:
+        trial = combine_trials([grasp.trial, cal.trial])
+        frames = (grasp.trial.n_frames, cal.trial.n_frames)
+        sds.append(rotation_sd_deg(clusterfit.smoothed(trial, frames)))
+        true = {d: grasp.truth.digit(d).marker_depths_m for d in DIGITS}
+        for ref, depths in zip(REFERENCES, (None, nominal, true), strict=True):
+            fits = clusterfit.cluster_fit(trial, PriorWidths().placement_m, frames, depths)
+            errors[ref].append([1e3 * (fits[d].lengths_m - np.array(grasp.truth.digit(d).lengths_m))
+                                if d in fits else np.full(3, np.nan) for d in DIGITS])  # fmt: skip
+    rows = []
+    for ref, e in errors.items():
+        e = np.array(e)
+        rows.append({
+            "simulator": simulator, "calibration": "levels + spread" if spread else "levels",
+            "reference": ref,
+            "cmc_rotation_sd_deg": np.median(sds, axis=0).round(2).tolist(),
+            "rms_mm": float(np.sqrt(np.nanmean(e**2))),
+            "bias_per_segment_mm": np.nanmean(e, axis=(0, 1)).tolist(),
+            "fingers_rms_mm": float(np.sqrt(np.nanmean(e[:, 1:] ** 2))),
+            "thumb_bias_mm": np.nanmean(e[:, 0], axis=0).tolist(),
+            "thumb_rms_mm": np.sqrt(np.nanmean(e[:, 0] ** 2, axis=0)).tolist(),
+            "errors_mm": e.round(4).tolist(),
+        })  # fmt: skip
+        print(simulator, spread, ref, round(rows[-1]["rms_mm"], 3), file=sys.stderr)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, json_path, t0, load = cohort_study(__doc__, 8, "docs/results/thumb_cmc.md", argv)
+    rows = [r for simulator in ("ours", "myohand") for spread in (False, True)
+            for r in study_rows(simulator, args.subjects, args.seed, spread)]  # fmt: skip
+    machine = benchrun_machine()
+    lines = [
+        "# The thumb's metacarpal from the clusters: what its CMC's centre needs",
+        "",
+        f"Produced by `python experiments/diag_thumb_cmc.py --subjects {args.subjects} "
+        f"--seed {args.seed}` ({machine}, one core, load average {load:.1f}; "
+        f"{time.perf_counter() - t0:.0f} s). Right hands, grasp + calibration (without and with "
+        "the calibration's spread segment), the simulators' default artefacts, the `cluster` "
+        "marker set, every digit's three lengths from the clusters alone (the script's doc). "
+        "All: the 15 lengths of each subject; bias per segment over the five digits (the "
+        "thumb's metacarpal counted as a proximal segment).",
+        "",
+        "| simulator | calibration | reference | CMC rotation SD deg | all RMS mm | bias prox / "
+        "mid / dist mm | fingers RMS mm | thumb bias mc / prox / dist mm | thumb RMS mc / prox / "
+        "dist mm |",
+        "|---|---|---|---|---:|---|---:|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['simulator']} | {r['calibration']} | {r['reference']} | "
+                     f"{slashed(r['cmc_rotation_sd_deg'], '.1f')} | {r['rms_mm']:.2f} | "
+                     f"{signed(r['bias_per_segment_mm'])} | {r['fingers_rms_mm']:.2f} | "
+                     f"{signed(r['thumb_bias_mm'])} | {slashed(r['thumb_rms_mm'])} |")  # fmt: skip
+    lines.append("")
+    data = {"machine": machine, "subjects": args.subjects, "seed": args.seed, "rows": rows}
+    return write_results(args.out, json_path, "\n".join(lines), data, args.force)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
