@@ -24,8 +24,10 @@ centre came out millimetres off. Two reasons, each tested here:
   centre, and with two axes the direction left open has a part along it. Reference "below the
   base marker": the base joint's marker moved by its depth into the digit
   (:func:`handmodel.estimate.clusterfit.reference_centres`; the hinges keep the skin markers,
-  whose feet on their axes do not depend on the depth), by the nominal depth or, as an
-  oracle, by the simulator's true one.
+  whose feet on their axes do not depend on the depth), by the nominal depth, by the marker
+  fit's or, as an oracle, by the simulator's true one.
+
+And beside them the fit as it stands on the same trials (``handmodel fit``, no intervals).
 
 Lengths from the clusters alone (no marker fit, no intervals), every digit's three, the
 simulators' default artefacts, grasp + calibration.
@@ -50,6 +52,7 @@ from benchrun import cohort_study, signed, slashed, write_results  # noqa: E402
 from benchrun import machine as benchrun_machine  # noqa: E402
 
 from handmodel.estimate import clusterfit  # noqa: E402
+from handmodel.estimate.fit import FitOptions, fit_trial  # noqa: E402
 from handmodel.estimate.markerfit import combine_trials  # noqa: E402
 from handmodel.estimate.uncertainty import PriorWidths  # noqa: E402
 from handmodel.hand.anthropometry import NOMINAL_MARKER_DEPTH_M  # noqa: E402
@@ -57,10 +60,14 @@ from handmodel.names import DIGITS, cluster_markers  # noqa: E402
 from handmodel.simulate import studies  # noqa: E402
 from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
 
-REFERENCES = ("skin markers", "below the base marker", "below the base marker, true depths")
+FIT = "the fit as it stands (its metacarpal the marker fit's)"
+"""``handmodel fit``'s lengths (default options, no intervals): the clusters' phalanges with
+the skin markers as reference, the marker fit's thumb metacarpal."""
+REFERENCES = ("skin markers", "below the base marker", "below the base marker, true depths",
+              "below the base marker, the marker fit's depths", FIT)  # fmt: skip
 """The clusters' references: the skin markers; the base joint's marker moved by the nominal
 depth into the digit; the same by the simulator's true depth (an oracle: what the depth's
-error costs)."""
+error costs); the same by the marker fit's depth. Then the fit as it stands (:data:`FIT`)."""
 
 
 def rotation_sd_deg(trial) -> np.ndarray:
@@ -89,10 +96,15 @@ def study_rows(simulator: str, n: int, seed: int, spread: bool) -> list[dict]:
         frames = (grasp.trial.n_frames, cal.trial.n_frames)
         sds.append(rotation_sd_deg(clusterfit.smoothed(trial, frames)))
         true = {d: grasp.truth.digit(d).marker_depths_m for d in DIGITS}
-        for ref, depths in zip(REFERENCES, (None, nominal, true), strict=True):
+        fit = fit_trial([grasp.trial, cal.trial], options=FitOptions(seed=seed, bootstrap=0))
+        fitted = {d: fit.params.digit(d).marker_depths_m for d in DIGITS}
+        truth = np.array([grasp.truth.digit(d).lengths_m for d in DIGITS])
+        errors[FIT].append(1e3 * (np.array([fit.params.digit(d).lengths_m for d in DIGITS])
+                                  - truth))  # fmt: skip
+        for ref, depths in zip(REFERENCES, (None, nominal, true, fitted), strict=False):
             fits = clusterfit.cluster_fit(trial, PriorWidths().placement_m, frames, depths)
-            errors[ref].append([1e3 * (fits[d].lengths_m - np.array(grasp.truth.digit(d).lengths_m))
-                                if d in fits else np.full(3, np.nan) for d in DIGITS])  # fmt: skip
+            errors[ref].append([1e3 * (fits[d].lengths_m - truth[k]) if d in fits
+                                else np.full(3, np.nan) for k, d in enumerate(DIGITS)])  # fmt: skip
     rows = []
     for ref, e in errors.items():
         e = np.array(e)
