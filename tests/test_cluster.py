@@ -195,15 +195,27 @@ def test_a_digit_whose_clusters_are_missing_keeps_the_marker_fit(how):
     assert r.params.digit("index").lengths_m != plain.params.digit("index").lengths_m
 
 
-def test_a_cluster_trial_is_evaluated_and_viewed_on_the_paper_markers():
+def test_a_cluster_trial_is_evaluated_on_the_paper_markers_and_viewed_with_its_clusters():
     """The clusters sit on the fitted hand alone: the evaluation poses every hand (fitted,
-    baseline, oracle) on the paper's markers, and the viewer shows the markers it was posed
-    on."""
+    baseline, oracle) on the paper's markers. The viewer shows those and then the clusters,
+    measured, in the posture's palm frame: where the fitted hand, posed on the paper's
+    markers alone, puts its rigid cluster markers, so a user sees whether the clusters sit on
+    the bones."""
     from handmodel.apps.study import viewer_data
     from handmodel.evaluation.accuracy import evaluate
 
     grasp, cal = studies.simulate_study(1, 10, "right", SPEC, None, True, "ours", "cluster")[0]
     p = fit_trial([grasp.trial, cal.trial], options=FitOptions()).params
     assert_evaluated_on_the_paper_markers(grasp, p)
-    data = viewer_data(grasp.trial, evaluate(grasp.trial, p, truth=grasp.oracle_hand()))
-    assert data.marker_labels == tuple(grasp.trial.labels[:21])
+    ev = evaluate(grasp.trial, p, truth=grasp.oracle_hand())
+    data = viewer_data(grasp.trial, ev)
+    assert data.marker_labels[:21] == tuple(grasp.trial.labels[:21])
+    assert set(data.marker_labels) == set(grasp.trial.labels)
+    post = ev.posture
+    shown = np.stack([data.markers_m[:, data.marker_labels.index(lab)] for lab in CLUSTER_MARKERS])
+    model = np.stack([post.model_markers_in_palm_m[:, post.model_labels.index(lab)]
+                      for lab in CLUSTER_MARKERS])  # fmt: skip
+    assert np.nanmedian(np.linalg.norm(shown - model, axis=-1)) < 1.5e-3
+    # in the lab frame the same markers are centimetres from the model's palm-frame ones
+    lab = np.stack([grasp.trial.marker(m) for m in CLUSTER_MARKERS])
+    assert np.nanmedian(np.linalg.norm(lab - model, axis=-1)) > 0.02

@@ -192,7 +192,8 @@ def test_the_evaluation_compares_every_hand_on_the_same_markers():
 
 def test_the_viewer_shows_a_shaft_trial_with_the_markers_it_was_posed_on():
     """``handmodel view`` of a shaft trial refused it ("40 marker labels for 21 markers"): the
-    viewer took the trial's labels for the posture's markers, posed on the paper's 21."""
+    viewer took the trial's labels for the posture's markers, posed on the paper's 21. It shows
+    those 21 first (the posture's own), then the shaft markers."""
     from handmodel.apps.study import viewer_data
     from handmodel.evaluation.accuracy import evaluate
 
@@ -200,7 +201,8 @@ def test_the_viewer_shows_a_shaft_trial_with_the_markers_it_was_posed_on():
     p = fit_trial([grasp.trial, cal.trial], options=FitOptions()).params
     ev = evaluate(grasp.trial, p, truth=grasp.oracle_hand())
     data = viewer_data(grasp.trial, ev)
-    assert data.marker_labels == tuple(grasp.trial.labels[:21])
+    assert data.marker_labels[:21] == tuple(grasp.trial.labels[:21])
+    assert set(data.marker_labels[21:]) == set(grasp.trial.labels[21:])  # the shaft markers too
     index = grasp.trial.labels.index("INDEX_TIP")
     got = data.markers_m[:, data.marker_labels.index("INDEX_TIP")]
     want = ev.posture.markers_in_palm_m[:, index]

@@ -71,7 +71,8 @@ def viewer_data(
     trial: MarkerTrial, evaluation: Evaluation, title: str | None = None, truth_arrays=None
 ):
     """The :class:`handmodel.apps.viewer.ViewerData` of an evaluated trial (with the ball of a
-    simulated grasp when its ``truth_arrays`` are given)."""
+    simulated grasp when its ``truth_arrays`` are given): the markers the hand was posed on,
+    then the trial's others (a shaft or cluster protocol's), in the posture's palm frame."""
     from .viewer import ViewerData
 
     post = evaluation.posture
@@ -79,11 +80,17 @@ def viewer_data(
     base = evaluation.baseline.posture
     column = {n: i for i, n in enumerate(base.joint_names)}
     baseline_q = base.q[:, [column[n] for n in post.joint_names]]  # in the posture's order
+    markers, labels = post.markers_in_palm_m, post.marker_labels  # what it was posed on
+    extra = [lab for lab in trial.labels if lab not in labels]  # a protocol's shaft, clusters
+    if extra and post.q.shape[0] == trial.n_frames:
+        lab_m = np.stack([trial.marker(lab) for lab in extra], axis=1)
+        in_palm = to_frame(lab_m, post.palm_rotation, post.palm_origin_m)
+        markers, labels = np.concatenate([markers, in_palm], axis=1), (*labels, *extra)
     return ViewerData(
         q=post.q,
         joint_names=post.joint_names,
-        markers_m=post.markers_in_palm_m,
-        marker_labels=post.marker_labels,  # the markers it was posed on (the paper's)
+        markers_m=markers,
+        marker_labels=labels,
         measured_tips_m=post.tips_in_palm_m,
         predicted_tips_m=evaluation.model.predicted_tips_m,
         rate_hz=trial.rate_hz,
