@@ -30,6 +30,13 @@ def write_results(out: Path, json_path: Path, text: str, data: dict, force: bool
     return 0
 
 
+def write_cohort(args, json_path: Path, lines: list[str], rows: list, machine: str) -> int:
+    """The end of a :func:`cohort_study`: its table ``lines`` (a blank line added) and its JSON
+    (the machine, subjects, seed and ``rows``) written by :func:`write_results`."""
+    data = {"machine": machine, "subjects": args.subjects, "seed": args.seed, "rows": rows}
+    return write_results(args.out, json_path, "\n".join([*lines, ""]), data, args.force)
+
+
 def pin_to_one_core() -> None:
     """Run this process on one core (the first it may use), where the OS allows it.
 

@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import numpy as np  # noqa: E402
 from bench_coverage import MARKER_SPEC  # noqa: E402
-from benchrun import cohort_study, signed, write_results  # noqa: E402
+from benchrun import cohort_study, signed, write_cohort  # noqa: E402
 from benchrun import machine as benchrun_machine  # noqa: E402
 
 from handmodel.estimate import clusterfit  # noqa: E402
@@ -116,9 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {r['simulator']} | {r['rule']} | {r['noise_mm']:.1f} | "
                      f"{r['fingers_rms_mm']:.2f} | {signed(r['fingers_bias_per_segment_mm'])} | "
                      f"{r['thumb_phalanges_rms_mm']:.2f} |")  # fmt: skip
-    lines.append("")
-    data = {"machine": machine, "subjects": args.subjects, "seed": args.seed, "rows": rows}
-    return write_results(args.out, json_path, "\n".join(lines), data, args.force)
+    return write_cohort(args, json_path, lines, rows, machine)
 
 
 if __name__ == "__main__":

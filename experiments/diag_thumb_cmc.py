@@ -48,7 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import numpy as np  # noqa: E402
 from bench_coverage import MARKER_SPEC  # noqa: E402
-from benchrun import cohort_study, signed, slashed, write_results  # noqa: E402
+from benchrun import cohort_study, signed, slashed, write_cohort  # noqa: E402
 from benchrun import machine as benchrun_machine  # noqa: E402
 
 from handmodel.estimate import clusterfit  # noqa: E402
@@ -149,9 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{slashed(r['cmc_rotation_sd_deg'], '.1f')} | {r['rms_mm']:.2f} | "
                      f"{signed(r['bias_per_segment_mm'])} | {r['fingers_rms_mm']:.2f} | "
                      f"{signed(r['thumb_bias_mm'])} | {slashed(r['thumb_rms_mm'])} |")  # fmt: skip
-    lines.append("")
-    data = {"machine": machine, "subjects": args.subjects, "seed": args.seed, "rows": rows}
-    return write_results(args.out, json_path, "\n".join(lines), data, args.force)
+    return write_cohort(args, json_path, lines, rows, machine)
 
 
 if __name__ == "__main__":
