@@ -70,31 +70,19 @@ depth into the digit; the same by the simulator's true depth (an oracle: what th
 error costs); the same by the marker fit's depth. Then the fit as it stands (:data:`FIT`)."""
 
 
-def rotation_sd_deg(trial) -> np.ndarray:
-    """The principal SDs (3,, largest first, degrees) of the thumb metacarpal's rotation
-    relative to the palm's cluster (rotation vectors about their mean's frame)."""
-    from scipy.spatial.transform import Rotation
-
-    palm = clusterfit._points(trial, clusterfit.PALM_LABELS)
-    mc = clusterfit._points(trial, cluster_markers("thumb")[0])
-    ra, rb = clusterfit.cluster_poses(palm)[0], clusterfit.cluster_poses(mc)[0]
-    ok = np.isfinite(ra).all(axis=(1, 2)) & np.isfinite(rb).all(axis=(1, 2))
-    rel = Rotation.from_matrix(np.einsum("tji,tjk->tik", ra[ok], rb[ok]))
-    vec = (rel.mean().inv() * rel).as_rotvec()
-    return np.degrees(np.sqrt(np.linalg.eigvalsh(np.cov(vec.T))))[::-1]
-
-
 def study_rows(simulator: str, n: int, seed: int, spread: bool) -> list[dict]:
     """One row per reference for the simulator and calibration."""
     study = studies.simulate_study(n, seed, "right", MARKER_SPEC, SkinArtefacts(), True,
                                    simulator, "cluster", spread)  # fmt: skip
     nominal = {d: NOMINAL_MARKER_DEPTH_M[d] for d in DIGITS}
     errors = {r: [] for r in REFERENCES}
-    sds = []
+    sds, thumb_mc = [], cluster_markers("thumb")[0]
     for grasp, cal in study:
         trial = combine_trials([grasp.trial, cal.trial])
         frames = (grasp.trial.n_frames, cal.trial.n_frames)
-        sds.append(rotation_sd_deg(clusterfit.smoothed(trial, frames)))
+        smooth = clusterfit.smoothed(trial, frames)
+        sds.append(clusterfit.rotation_sd_deg(clusterfit._points(smooth, clusterfit.PALM_LABELS),
+                                              clusterfit._points(smooth, thumb_mc)))  # fmt: skip
         true = {d: grasp.truth.digit(d).marker_depths_m for d in DIGITS}
         fit = fit_trial([grasp.trial, cal.trial], options=FitOptions(seed=seed, bootstrap=0))
         fitted = {d: fit.params.digit(d).marker_depths_m for d in DIGITS}

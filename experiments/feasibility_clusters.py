@@ -174,50 +174,14 @@ def score(rot_a, t_a, rot_b, t_b, reference, tolerance=RANK_TOLERANCE, rows=None
     return x[:3], x[3:]
 
 
-def _angle(rot_a, rot_b):
-    """The rotation angle (T,) between two bones' frames."""
-    rel = np.einsum("tji,tjk->tik", rot_a, rot_b)
-    return np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
-
-
 def _digit_system(frames, joint, centres, tip, undo=None):
-    """The linear system of :func:`digit_with_slides` (A (E, 24), b (E,), the reference x0
-    (24,)): unknowns the digit's 7 points (21, each in its bone's frame), then 3 slides; with
-    ``undo`` (per bone a 3 x 3 matrix) each bone's rotation in A right-multiplied by it (the
-    bends stay those of the rotations as estimated)."""
-    (rp, tp), (r1, t1), (r2, t2), (r3, t3) = frames
-    c = [np.asarray(x) for pair in centres for x in pair]  # P_mcp, 1_mcp, 1_pip, 2_pip, ...
-    u = [c[2] - c[1], c[4] - c[3], tip - c[5]]
-    u = [v / np.linalg.norm(v) for v in u]
-    bend = [_angle(r1, r2), _angle(r2, r3), _angle(r2, r3)]  # each bone's distal joint
-    rots, ts = [rp, r1, r2, r3], [tp, t1, t2, t3]
-    if undo is not None:
-        rots = [r @ m for r, m in zip(rots, undo)]
-        r3 = rots[3]
+    """The linear system of :func:`digit_with_slides` on the frames with a tip marker: the
+    package's :func:`handmodel.estimate.clusterfit.digit_system` (A (E, 24), b (E,), the
+    reference x0 (24,), and A with the rotations undone, None without ``undo``)."""
     ok = np.isfinite(joint[3]).all(axis=1)
-    n = ok.sum()
-    rows = []  # (3n, 24) per equation, unknowns: 7 points (21), then 3 slides
-    rhs = []
-    for j in range(3):  # joint j between bone j (A) and bone j + 1 (B)
-        a = np.zeros((n, 3, 24))
-        a[:, :, 6 * j : 6 * j + 3] = rots[j][ok]
-        a[:, :, 6 * j + 3 : 6 * j + 6] = -rots[j + 1][ok]
-        if j >= 1:  # bone A slides (palm: no)
-            a[:, :, 21 + j - 1] = -bend[j - 1][ok, None] * (rots[j][ok] @ u[j - 1])
-        a[:, :, 21 + j] = bend[j][ok, None] * (rots[j + 1][ok] @ u[j])
-        rows.append(a.reshape(-1, 24))
-        rhs.append((ts[j + 1][ok] - ts[j][ok]).reshape(-1))
-    a = np.zeros((n, 3, 24))  # the tip marker, on the distal cluster
-    a[:, :, 18:21] = r3[ok]
-    a[:, :, 23] = -bend[2][ok, None] * (r3[ok] @ u[2])
-    rows.append(a.reshape(-1, 24))
-    rhs.append((joint[3][ok] - t3[ok]).reshape(-1))
-    return np.concatenate(rows), np.concatenate(rhs), np.concatenate([*c, tip, np.zeros(3)])
-
-
-def _lengths(x):
-    p = x[:21].reshape(7, 3)
-    return [np.linalg.norm(p[2] - p[1]), np.linalg.norm(p[4] - p[3]), np.linalg.norm(p[6] - p[5])]
+    a, b, x0, de = clusterfit.digit_system([(r[ok], t[ok]) for r, t in frames], joint[3][ok],
+                                           centres, tip, undo)  # fmt: skip
+    return a.reshape(-1, 24), b.reshape(-1), x0, None if de is None else de.reshape(-1, 24)
 
 
 def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
@@ -226,7 +190,7 @@ def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
     distal joint's bend (the simulators' slide, the shaft fit's model), linear least squares
     over the frames; the first pass's ``centres`` and ``tip`` give the bones' directions and
     the reference the free directions keep. Returns the three phalanx lengths (m)."""
-    big, b, x0 = _digit_system(frames, joint, centres, tip)
+    big, b, x0, _ = _digit_system(frames, joint, centres, tip)
     uu, sv, vt = np.linalg.svd(big, full_matrices=False)
     if tolerance == "prior":  # keep a direction where the data pin it better than the prior
         full = vt.T @ ((uu.T @ (b - big @ x0)) / sv)
@@ -235,11 +199,7 @@ def digit_with_slides(frames, joint, centres, tip, tolerance=RANK_TOLERANCE):
         keep = sigma / sv < PriorWidths().placement_m
     else:
         keep = sv > tolerance * sv[0]
-    return _lengths(x0 + vt[keep].T @ ((uu[:, keep].T @ (b - big @ x0)) / sv[keep]))
-
-
-POINT_BONES = (0, 1, 1, 2, 2, 3, 3)
-"""The bone (palm 0, proximal, middle, distal phalanx) each of a digit's 7 points is in."""
+    return clusterfit.lengths_of(x0 + vt[keep].T @ ((uu[:, keep].T @ (b - big @ x0)) / sv[keep]))
 
 
 def digit_corrected(frames, shrink, joint, centres, tip, window: int, corrected: bool = True):
@@ -256,13 +216,12 @@ def digit_corrected(frames, shrink, joint, centres, tip, window: int, corrected:
     direction is kept where the SD the residuals give it, counting the moving average's
     ``window`` frames as one, is below the placement prior's (``PriorWidths.placement_m``);
     the others keep the reference (the skin markers)."""
-    big, b, x0 = _digit_system(frames, joint, centres, tip)
+    undo = [np.linalg.inv(np.eye(3) - k) for k in shrink] if corrected else None
+    big, b, x0, de = _digit_system(frames, joint, centres, tip, undo)
     gram = big.T @ big
     rhs = big.T @ b
     if corrected:
-        bone = np.array([k for k in POINT_BONES for _ in range(3)] + [1, 2, 3])
-        undo = [np.linalg.inv(np.eye(3) - k) for k in shrink]
-        de = _digit_system(frames, joint, centres, tip, undo)[0]
+        bone = np.array([k for k in clusterfit.POINT_BONES for _ in range(3)] + [1, 2, 3])
         gram = np.where(bone[:, None] == bone[None, :], gram, de.T @ de)
         rhs = de.T @ b
     g = rhs - gram @ x0
@@ -272,7 +231,7 @@ def digit_corrected(frames, shrink, joint, centres, tip, window: int, corrected:
     sigma2 = np.sum((b - big @ (x0 + full)) ** 2) / max(big.shape[0] - big.shape[1], 1)
     sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
     keep = pos & (sd < PriorWidths().placement_m)
-    return _lengths(x0 + vec[:, keep] @ ((vec[:, keep].T @ g) / lam[keep]))
+    return clusterfit.lengths_of(x0 + vec[:, keep] @ ((vec[:, keep].T @ g) / lam[keep]))
 
 
 METHODS = (("SCoRE", False, RANK_TOLERANCE), ("slides fitted", True, RANK_TOLERANCE),

@@ -88,12 +88,12 @@ then the palm origin (the wrist centre) in the lab (metres)."""
 
 
 CLUSTER_SEGMENTS: dict[str, tuple[str, ...]] = {
-    "thumb": ("MC", "PP", "DP"),
-    **{f: ("PP", "MP", "DP") for f in FINGERS},
+    d: tuple(b for b, i in zip(SHAFT_SEGMENTS[d], SHAFT_CHAIN_POSITION[d]) if i > 0) for d in DIGITS
 }
 """Per digit the bones that carry a rigid three-marker cluster in the ``cluster`` marker set:
-the thumb's metacarpal and phalanges, a finger's three phalanges (a finger's metacarpal is
-rigid with the palm, whose cluster is :data:`PALM_CLUSTER_MARKERS`)."""
+those of :data:`SHAFT_SEGMENTS` that move against the palm (the thumb's metacarpal and
+phalanges, a finger's three phalanges; a finger's metacarpal is rigid with the palm, whose
+cluster is :data:`PALM_CLUSTER_MARKERS`)."""
 
 CLUSTER_SIZE = 3
 """Markers per bone's cluster."""
@@ -110,6 +110,8 @@ CLUSTER_MARKERS: tuple[str, ...] = tuple(m for d in DIGITS for bone in cluster_m
                                          for m in bone)  # fmt: skip
 """The 45 bone-cluster markers of the ``cluster`` marker set."""
 
-PALM_CLUSTER_MARKERS: tuple[str, ...] = tuple(f"{f.upper()}_MC_SHAFT" for f in FINGERS)
-"""The palm's markers of the ``cluster`` marker set besides ``WRIST``: one on the dorsal
-shaft of each finger metacarpal (the ``shaft`` set's labels)."""
+PALM_CLUSTER_MARKERS: tuple[str, ...] = tuple(
+    m for d in DIGITS for m, i in zip(shaft_markers(d), SHAFT_CHAIN_POSITION[d]) if i == 0
+)
+"""The palm's markers of the ``cluster`` marker set besides ``WRIST``: the ``shaft`` set's
+markers rigid with the palm, one on the dorsal shaft of each finger metacarpal."""

@@ -72,8 +72,9 @@ def wrist_postures(side: str, seed: int, n: int):
 
 def marker_in_palm(sim, label: str) -> np.ndarray:
     """A marker of a simulated trial in its palm frame (T, 3)."""
-    x = sim.trial.marker(label)
-    return np.einsum("tji,tj->ti", sim.palm_rotation, x - sim.palm_origin_m)
+    from handmodel.hand.landmarks import to_frame
+
+    return to_frame(sim.trial.marker(label), sim.palm_rotation, sim.palm_origin_m)
 
 
 def assert_evaluated_on_the_paper_markers(sim, params) -> None:

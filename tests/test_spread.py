@@ -20,14 +20,9 @@ CLEAN = dataclasses.replace(SkinArtefacts.none(), gaps=False)
 def _second_axis_deg(trial) -> float:
     """The second principal SD (degrees) of the thumb metacarpal's rotation relative to the
     palm's cluster: how much it turns about a second axis."""
-    from scipy.spatial.transform import Rotation
-
     palm = clusterfit._points(trial, clusterfit.PALM_LABELS)
     mc = clusterfit._points(trial, cluster_markers("thumb")[0])
-    ra, rb = clusterfit.cluster_poses(palm)[0], clusterfit.cluster_poses(mc)[0]
-    rel = Rotation.from_matrix(np.einsum("tji,tjk->tik", ra, rb))
-    vec = (rel.mean().inv() * rel).as_rotvec()
-    return float(np.degrees(np.sqrt(np.linalg.eigvalsh(np.cov(vec.T))))[1])
+    return float(clusterfit.rotation_sd_deg(palm, mc)[1])
 
 
 @pytest.mark.parametrize("simulator", ["ours", "myohand"])

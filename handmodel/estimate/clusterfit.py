@@ -145,6 +145,22 @@ def cluster_poses(pts: np.ndarray):
     return rot, t, ref
 
 
+def rotation_sd_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
+    """How much bone B turns against bone A about each axis: the principal SDs (3,, largest
+    first, degrees) of B's rotation relative to A's (each from its cluster,
+    :func:`cluster_poses`; rotation vectors about their mean) over the frames where both are
+    complete. SCoRE places a joint's centre only along the axes it turns about: a second SD
+    near the noise floor (the third's, about 1 degree at 0.3 mm of noise) leaves the centre
+    free along the first axis (docs/method.md, "The cluster protocol")."""
+    from scipy.spatial.transform import Rotation
+
+    ra, rb = cluster_poses(pts_a)[0], cluster_poses(pts_b)[0]
+    ok = np.isfinite(ra).all(axis=(1, 2)) & np.isfinite(rb).all(axis=(1, 2))
+    rel = Rotation.from_matrix(np.einsum("tji,tjk->tik", ra[ok], rb[ok]))
+    vec = (rel.mean().inv() * rel).as_rotvec()
+    return np.degrees(np.sqrt(np.linalg.eigvalsh(np.cov(vec.T))))[::-1]
+
+
 def attenuation(pts: np.ndarray, rot: np.ndarray, t: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """How much the cluster's estimated rotation is shrunk by its markers' noise: ``K`` (3, 3,
     in the cluster's frame) with ``E[R_est] = R (I - K)``, by Monte Carlo: its shape with white
@@ -232,47 +248,56 @@ def _angle(rot_a, rot_b):
 
 def digit_system(poses, tip_lab, centres, tip, undo=None):
     """One digit's linear system over its frames: ``A`` (n, 12, 24) and ``b`` (n, 12) per
-    frame, and the reference ``x0`` (24,). Unknowns: the digit's seven points (each joint's
-    centre in its two bones' frames, then the tip point in the distal bone's), then each
-    clustered bone's slide (per radian of its distal joint's bend, along the bone as the
-    reference gives it). ``poses``: the four bones' (R, t) (the palm, or for the thumb the
-    palm too, first); ``tip_lab`` (n, 3) the tip marker; ``centres``, ``tip``: the first pass.
-    With ``undo`` (per bone a 3 x 3 matrix) each rotation is right-multiplied by it (the bends
-    stay those of the rotations as estimated)."""
+    frame, the reference ``x0`` (24,), and ``A`` with each rotation right-multiplied by its
+    bone's ``undo`` (3 x 3; the bends stay those of the rotations as estimated), None without
+    ``undo``. Unknowns: the digit's seven points (each joint's centre in its two bones'
+    frames, then the tip point in the distal bone's), then each clustered bone's slide (per
+    radian of its distal joint's bend, along the bone as the reference gives it). ``poses``:
+    the four bones' (R, t) (the palm, or for the thumb the palm too, first); ``tip_lab`` (n, 3)
+    the tip marker; ``centres``, ``tip``: the first pass."""
     c = [np.asarray(x) for pair in centres for x in pair]
     u = [c[2] - c[1], c[4] - c[3], tip - c[5]]
     u = [v / np.linalg.norm(v) for v in u]
     rots, ts = [p[0] for p in poses], [p[1] for p in poses]
-    bend = [_angle(rots[1], rots[2]), _angle(rots[2], rots[3]), _angle(rots[2], rots[3])]
+    bend = [_angle(rots[1], rots[2]), _angle(rots[2], rots[3])]
+    bend.append(bend[1])  # the distal bone slides with the DIP (IP), its proximal joint
+
+    def matrix(rots):
+        a = np.zeros((tip_lab.shape[0], 4, 3, 24))
+        for j in range(3):  # joint j between bone j and bone j + 1
+            a[:, j, :, 6 * j : 6 * j + 3] = rots[j]
+            a[:, j, :, 6 * j + 3 : 6 * j + 6] = -rots[j + 1]
+            if j >= 1:  # bone j slides (the palm does not)
+                a[:, j, :, 21 + j - 1] = -bend[j - 1][:, None] * (rots[j] @ u[j - 1])
+            a[:, j, :, 21 + j] = bend[j][:, None] * (rots[j + 1] @ u[j])
+        a[:, 3, :, 18:21] = rots[3]  # the tip marker, rigid on the distal cluster
+        a[:, 3, :, 23] = -bend[2][:, None] * (rots[3] @ u[2])
+        return a.reshape(-1, 12, 24)
+
+    b = np.stack([ts[1] - ts[0], ts[2] - ts[1], ts[3] - ts[2], tip_lab - ts[3]], axis=1)
+    undone = None
     if undo is not None:
-        rots = [r @ m for r, m in zip(rots, undo, strict=True)]
-    n = tip_lab.shape[0]
-    a = np.zeros((n, 4, 3, 24))
-    b = np.zeros((n, 4, 3))
-    for j in range(3):  # joint j between bone j and bone j + 1
-        a[:, j, :, 6 * j : 6 * j + 3] = rots[j]
-        a[:, j, :, 6 * j + 3 : 6 * j + 6] = -rots[j + 1]
-        if j >= 1:  # bone j slides (the palm does not)
-            a[:, j, :, 21 + j - 1] = -bend[j - 1][:, None] * (rots[j] @ u[j - 1])
-        a[:, j, :, 21 + j] = bend[j][:, None] * (rots[j + 1] @ u[j])
-        b[:, j] = ts[j + 1] - ts[j]
-    a[:, 3, :, 18:21] = rots[3]  # the tip marker, rigid on the distal cluster
-    a[:, 3, :, 23] = -bend[2][:, None] * (rots[3] @ u[2])
-    b[:, 3] = tip_lab - ts[3]
+        undone = matrix([r @ m for r, m in zip(rots, undo, strict=True)])
     x0 = np.concatenate([*c, tip, np.zeros(3)])
-    return a.reshape(n, 12, 24), b.reshape(n, 12), x0
+    return matrix(rots), b.reshape(-1, 12), x0, undone
+
+
+BONE_POINTS = ((1, 2), (3, 4), (5, 6))
+"""Per clustered bone its two points of a digit's seven (its proximal centre, its distal
+centre or the tip point): its length is their distance."""
 
 
 def lengths_of(x: np.ndarray) -> np.ndarray:
     """The three bones' lengths (..., 3) of solutions ``x`` (..., 24)."""
     p = x[..., :21].reshape(*x.shape[:-1], 7, 3)
-    return np.linalg.norm(p[..., [2, 4, 6], :] - p[..., [1, 3, 5], :], axis=-1)
+    near, far = zip(*BONE_POINTS, strict=True)
+    return np.linalg.norm(p[..., list(far), :] - p[..., list(near), :], axis=-1)
 
 
 def _length_jacobian(x: np.ndarray) -> np.ndarray:
     p = x[:21].reshape(7, 3)
     jac = np.zeros((3, 24))
-    for k, (a, b) in enumerate(((1, 2), (3, 4), (5, 6))):
+    for k, (a, b) in enumerate(BONE_POINTS):
         e = (p[b] - p[a]) / np.linalg.norm(p[b] - p[a])
         jac[k, 3 * b : 3 * b + 3], jac[k, 3 * a : 3 * a + 3] = e, -e
     return jac
@@ -367,9 +392,8 @@ def digit_estimate(
     centres = [(ca, cb) for ca, cb, _ in first]
     r3, t3 = poses[3]
     tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)
-    a, b, x0 = digit_system(poses, ref[:, 3], centres, tip)
     undo = [np.linalg.inv(np.eye(3) - k) for k in shrink]
-    de = digit_system(poses, ref[:, 3], centres, tip, undo)[0]
+    a, b, x0, de = digit_system(poses, ref[:, 3], centres, tip, undo)
     bone = np.array([k for k in POINT_BONES for _ in range(3)] + [1, 2, 3])
     same = bone[:, None] == bone[None, :]
     gram = np.where(same, np.einsum("tri,trj->tij", a, a), np.einsum("tri,trj->tij", de, de))
@@ -574,5 +598,6 @@ __all__ = [
     "cluster_variances",
     "digit_estimate",
     "has_clusters",
+    "rotation_sd_deg",
     "with_cluster_lengths",
 ]

@@ -334,17 +334,12 @@ def simulate_grasp(
     )  # fmt: skip
 
 
-SPREAD: dict[str, tuple[int, float]] = {
-    "thumb": (0, 0.40),
-    "index": (0, 0.18),
-    "middle": (0, 0.15),
-    "ring": (0, -0.15),
-    "little": (0, -0.15),
-}
-"""The calibration's ``spread`` segment: per digit the joint (its index in the digit's
-joints) and its change (rad) from natural extension: the thumb's CMC flexion across the palm
-(its level-one segment moves abduction and axial rotation), each finger's MCP abduction away
-from the middle finger (the middle radially), all within both simulators' joint limits."""
+SPREAD: dict[str, float] = {"thumb": 0.40, "index": 0.18, "middle": 0.15, "ring": -0.15,
+                            "little": -0.15}  # fmt: skip
+"""The calibration's ``spread`` segment: per digit the change (rad) from natural extension of
+its first joint (``DIGIT_JOINTS`` order): the thumb's CMC flexion across the palm (its
+level-one segment moves abduction and axial rotation), each finger's MCP abduction away from
+the middle finger (the middle radially), all within both simulators' joint limits."""
 
 
 def _bump(t: np.ndarray, level: int, seconds: float, rng: np.random.Generator) -> np.ndarray:
@@ -394,8 +389,7 @@ def simulate_calibration(
             for j in joints:
                 q[:, j] = ext[j] + 0.85 * syn[j] * bump
         if spread:
-            joint, change = SPREAD[d]
-            q[:, joint] = ext[joint] + change * _bump(t, 3, seconds_per_joint, rng)
+            q[:, 0] = ext[0] + SPREAD[d] * _bump(t, 3, seconds_per_joint, rng)
         q_digits[d] = q
     return _simulate_markers(truth, q_digits, rng, rate_hz, skin, excursions)
 

@@ -167,10 +167,10 @@ def _shaft() -> dict:
 
 
 CLUSTER_LINKS: dict[str, tuple[str, ...]] = {
-    "thumb": ("thumb_metacarpal", "thumb_proximal", "thumb_distal"),
-    **{f: (f"{f}_proximal", f"{f}_middle", f"{f}_distal") for f in FINGERS},
+    d: tuple(link for link in SHAFT_LINKS[d] if link != "palm") for d in DIGITS
 }
-"""Per digit the URDF link of each bone's cluster (``handmodel.names.CLUSTER_SEGMENTS``)."""
+"""Per digit the URDF link of each bone's cluster (``handmodel.names.CLUSTER_SEGMENTS``): the
+shaft markers' links but the palm."""
 
 
 def _cluster() -> dict:

@@ -275,7 +275,7 @@ def _grasp(
 
 MYOHAND_SPREAD: dict[str, tuple[str, float]] = {
     "thumb": ("cmc_flexion_r", -0.40),
-    **{f: (_JOINTS[f][0][1], synth.SPREAD[f][1]) for f in FINGERS},
+    **{f: (_JOINTS[f][0][1], synth.SPREAD[f]) for f in FINGERS},
 }
 """The calibration's ``spread`` segment on MyoHand (our simulator's
 :data:`handmodel.simulate.synth.SPREAD`): per digit MyoHand's joint and its change (rad): the
