@@ -186,6 +186,7 @@ ALLOWED: dict[str, str] = {
     "every offset a 95 % interval": "the glove intervals' level",
     "sandwich over 1 s blocks": "the glove sandwich's block length (a setting)",
     "placement prior (10 mm per offset component)": "the prior's stated width (an input)",
+    "under 10 degrees per angle": "the joint-axis prior's stated width (an input, docs/method.md)",
     "at 0 / 0.15 / 0.3 mm of noise": "the noise levels diag_shaft_noise simulates (inputs)",
     "system with 0.15 mm of noise": "a noise level diag_shaft_noise simulates (an input)",
     "the 0.4 mm bar": "issue 23's bar for the identifying protocol (a target)",

@@ -4,13 +4,17 @@ The linear sensitivities are checked against real refits of the fitter (a placem
 a millimetre through a placements file), the placements file against its bad inputs.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from handmodel.errors import PlacementError
+from handmodel.errors import FitError, PlacementError
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.result import FitOptions
+from handmodel.estimate.shaftfit import N_TILT
 from handmodel.estimate.uncertainty import (
+    PriorWidths,
     digit_model,
     drift_variance,
     final_prep,
@@ -72,6 +76,63 @@ def test_thumb_base_sensitivity_matches_a_refit(fitted):
     assert "base" not in index.groups and not prior_variances(index)["base"].any()
 
 
+def _refit_with_tilt(trial, result, opts, digit, k, tilt_rad):
+    """The lengths (4,) of a refit of one digit's refined estimator with joint axis tilt
+    ``k`` (of :data:`N_TILT`) pinned at ``tilt_rad``: every fitted parameter free, from the
+    fit's solution, on the estimator's own frames, priors and weights."""
+    from scipy.optimize import least_squares
+
+    from handmodel.estimate import markerfit as F
+
+    prep = final_prep(trial, result, opts)
+    fit = result.digits[digit]
+    full = F._DigitCost(digit, prep, "refined", opts.slide_penalty, opts.nail_height_ratio)
+    full.n_tilt = N_TILT
+    noise = max(full.length_noise(fit.x[None]), opts.min_length_noise_m)
+    cost = full.subset(opts.max_frames)
+    cost.noise_m, cost.iterations = noise, 3
+    held = np.zeros(3 + N_TILT)  # no offsets along the digit; the tilts
+    held[3 + k] = tilt_rad
+    cost.prior_mean = np.r_[full.prior_mean[:9], held]  # the held ones add no residual
+    cost.prior_sd = np.r_[full.prior_sd[:9], np.ones(held.size)]
+    lo = np.r_[np.full(3, opts.depth_bounds_m[0]), np.full(6, -opts.skin_bound_m_per_rad)]
+    hi = np.r_[np.full(3, opts.depth_bounds_m[1]), np.full(6, opts.skin_bound_m_per_rad)]
+    res = least_squares(lambda v: cost.residuals(np.r_[v, held][None])[0], fit.x[:9],
+                        bounds=(lo, hi), x_scale=1e-3, xtol=1e-10, ftol=1e-12)  # fmt: skip
+    full.iterations = 6
+    return full.lengths(np.r_[res.x, held][None])[0].mean(axis=0)
+
+
+def test_axis_tilt_sensitivity_matches_a_refit(fitted):
+    """Each joint's axis, held at the digit's one axis by the paper's markers, moves the
+    lengths as refits with the tilt pinned at +-10 degrees do: on the index the MCP's roll
+    moves the wrist-MCP link by about a third of a millimetre (within 25 %); on the thumb the
+    CMC's tilts move the metacarpal by a millimetre, where the linear model errs wide (1.3 to
+    2.5 x the refits', the refit's depths moving less than linearly). A zero width removes
+    the source; a negative one is refused."""
+    trial, opts, result = fitted
+    prep = final_prep(trial, result, opts)
+    sd = np.radians(10.0)
+    for digit, k, link, bounds in (("index", 1, 0, (0.75, 1.25)), ("thumb", 0, 1, (1.0, 3.0)),
+                                   ("thumb", 1, 1, (1.0, 3.0))):  # fmt: skip
+        m = digit_model(digit, prep, result.digits[digit], opts, PriorWidths(axis_tilt_rad=sd))
+        cols = [j for j, g in enumerate(m.groups) if g == "axis"]
+        assert len(cols) == N_TILT and m.fitted.size == 9
+        only = np.zeros_like(m.prior_sd)
+        only[cols[k]] = sd
+        weight = np.where(np.arange(only.size) < 9, m.prior_weight, 0.0)  # the cost's priors
+        one = dataclasses.replace(m, prior_sd=only, prior_weight=weight)
+        predicted = np.sqrt(prior_variances(one)["axis"][link])
+        lengths = [_refit_with_tilt(trial, result, opts, digit, k, s * sd) for s in (-1, 1)]
+        change = abs(lengths[1][link] - lengths[0][link]) / 2
+        assert change > 0.2e-3, (digit, k, change)
+        assert bounds[0] < predicted / change < bounds[1], (digit, k, predicted, change)
+    index = digit_model("index", prep, result.digits["index"], opts, PriorWidths(axis_tilt_rad=0))
+    assert "axis" not in index.groups and not prior_variances(index)["axis"].any()
+    with pytest.raises(FitError, match="axis_tilt_rad"):
+        PriorWidths(axis_tilt_rad=-0.1)
+
+
 def _widths(sd, base=2e-3):
     from handmodel.estimate.uncertainty import PriorWidths
 
@@ -80,8 +141,6 @@ def _widths(sd, base=2e-3):
 
 def _only(m, j):
     """The model with every prior SD zero but parameter j's."""
-    import dataclasses
-
     sd = np.zeros_like(m.prior_sd)
     sd[j] = m.prior_sd[j]
     return dataclasses.replace(m, prior_sd=sd, prior_weight=np.zeros_like(m.prior_weight),
@@ -215,13 +274,20 @@ def test_intervals_in_chunks_are_the_whole_computation(fitted, monkeypatch):
     est, frames = U.block_lengths(m, n, ranges, full)
     np.testing.assert_allclose(est, one, rtol=0, atol=1e-12)
     assert frames == [int(c) for c in w[keep].sum(axis=1)]
+    # the steps on the fitted parameters alone are the whole model's (the held ones,
+    # placements, axes, nail, wrist, never step), with a smaller system
+    part = U.fitted_part(m)
+    assert part.jac.shape[-1] == m.fitted.size < m.jac.shape[-1]
+    np.testing.assert_allclose(U.full_step_lengths(part, n), full, rtol=0, atol=1e-12)
+    part_reps = U.replicate_lengths(part, n, starts, block, full)
+    np.testing.assert_allclose(part_reps, chunked, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(U.block_lengths(part, n, ranges, full)[0], est, rtol=0, atol=1e-12)
 
 
 def test_repeated_trials_add_their_spread_only_when_they_disagree():
     """With ``trials_repeat`` a second grasp whose index proximal phalanx is 3 mm longer
     gives that link a "trials" SD near 3 mm / sqrt 2, far above what two grasps of one hand
     give and what the other fingers get; without the option there is no such source."""
-    import dataclasses
 
     rng = np.random.default_rng(8)
     truth = synth.sample_subject(rng, "R01")
@@ -255,7 +321,6 @@ def test_repeated_trials_add_their_spread_only_when_they_disagree():
 def test_repeated_keypoint_trials_add_their_spread():
     """The keypoint fit's "trials" source: two trials of one hand's joint centres, the second
     with the index proximal phalanx 3 mm longer, give that link about 3 mm / sqrt 2."""
-    import dataclasses
 
     rng = np.random.default_rng(9)
     truth = synth.sample_subject(rng, "K01")

@@ -33,6 +33,7 @@ SOURCE_WORDS = {
     "depth": "marker-depth prior",
     "skin": "skin-model prior (compression, sliding)",
     "placement": "marker-placement prior (offset along the digit)",
+    "axis": "joint-axis prior (each joint's flexion axis tilted from the digit's one axis)",
     "reference": "the joint markers' point where the clusters leave a centre free (cluster "
     "protocol)",
     "nail": "nail-height prior",
@@ -43,7 +44,8 @@ SOURCE_WORDS = {
 """Each variance source in words, in the order of the fit's table."""
 SOURCES = tuple(SOURCE_WORDS)
 """Variance sources, in the order of the fit's table."""
-PRIOR_SOURCES = ("depth", "skin", "placement", "reference", "nail", "wrist", "base", "detector")
+PRIOR_SOURCES = tuple(k for k in SOURCE_WORDS if k not in ("frames", "drift", "trials"))
+"""The sources that are stated priors (the others are what the recording shows)."""
 MAJOR_SHARE = 0.05
 """A source with at least this share of a link's variance is named in the tables."""
 

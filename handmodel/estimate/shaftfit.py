@@ -62,8 +62,9 @@ N_TILT = 6
 AXIS_TILT_PRIOR_SD_RAD = float(np.radians(10.0))
 """Prior SD of each joint's flexion axis tilt from the digit's axis, per angle: 10 degrees, of
 the order of finger axes' obliquity to their bones (module doc); 20 degrees changed MyoHand's
-finger RMSE by 0.03 mm (three subjects). In the intervals their share counts with the skin
-model's ("skin"), the model of how a marker moves with its joint."""
+finger RMSE by 0.03 mm (three subjects). In the intervals their share is the "axis" source's,
+which the other protocols' intervals hold at the digit's one axis under the same width
+(:class:`handmodel.estimate.uncertainty.PriorWidths`)."""
 
 AXIS_TILT_BOUND_RAD = float(np.radians(35.0))
 """Bound of each axis tilt angle."""

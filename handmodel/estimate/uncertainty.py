@@ -8,11 +8,12 @@ A length's 95 % interval combines these kinds of uncertainty (docs/method.md, "I
   Jacobian of the link lengths: linear algebra instead of 30 local refits.
 * **what the motion does not identify**: every parameter the estimator holds at a stated
   prior (each joint marker's offset along the digit, the nail marker's height, the wrist
-  marker's depth, and for a digit fitted without the skin model its compression and
-  sliding), and the pull of the priors on the parameters it fits (marker depths, skin
-  model). Each is propagated into the lengths with its prior's SD through the estimator's
-  own sensitivity (the implicit-function theorem on its normal equations: a held parameter
-  moves the fitted ones as a refit would).
+  marker's depth, each joint's own flexion axis, which the fit takes to be the digit's one
+  axis, and for a digit fitted without the skin model its compression and sliding), and the
+  pull of the priors on the parameters it fits (marker depths, skin model). Each is
+  propagated into the lengths with its prior's SD through the estimator's own sensitivity
+  (the implicit-function theorem on its normal equations: a held parameter moves the fitted
+  ones as a refit would).
 * **non-stationarity**: the spread of the estimate between time blocks of at least
   :data:`DRIFT_BLOCK_S` within each trial, beyond what frame noise explains, and, when the
   trials repeat one motion (``FitOptions.trials_repeat``), between the trials.
@@ -45,6 +46,7 @@ from .result import PRIOR_SOURCES, SOURCES, LinkDiagnostics, rests_on
 from .shaftfit import (
     ALONG_PRIOR_SD_M,
     AXIS_TILT_PRIOR_SD_RAD,
+    N_TILT,
     SHAFT_SLIDE_PRIOR_SD,
     shaft_chains,
     smoothed,
@@ -61,6 +63,9 @@ REPLICATE_CHUNK = 25
 
 PRIOR_SHARE_FLAG = 0.5
 """A link whose interval owes at least this share of its variance to priors is flagged."""
+
+AXIS_TILT_MAX_RAD = 0.6
+"""Widest axis-tilt prior accepted (about 34 degrees, the fit's own tilt bound)."""
 
 
 @dataclass(frozen=True)
@@ -82,12 +87,18 @@ class PriorWidths:
             fit's CMC is one fixed centre, the saddle joint's is not (its metacarpal base
             travels millimetres on the trapezium over the thumb's range), so no placement
             measurement fixes it.
+        axis_tilt_rad: each joint's flexion axis tilted from the digit's one axis, one SD per
+            angle (two per joint, :func:`handmodel.hand.landmarks.tilted_axes`): the paper's
+            markers give one axis per digit, real joints' axes are oblique to the bones and
+            differ from joint to joint (``shaftfit.AXIS_TILT_PRIOR_SD_RAD``, its sources).
+            The shaft protocol fits the tilts under this prior instead of holding them.
     """
 
     placement_m: float = 0.0015
     nail_height_m: float = 0.0015
     wrist_depth_m: float = 0.0030
     thumb_base_m: float = 0.0020
+    axis_tilt_rad: float = AXIS_TILT_PRIOR_SD_RAD
     depth_m: float | None = None
     compression_m_per_rad: float | None = None
     slide_m_per_rad: float | None = None
@@ -98,6 +109,9 @@ class PriorWidths:
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 <= v < 0.02):
                 raise FitError(f"prior width {name} must lie in [0, 0.02) m, not {v}")
+        if not (math.isfinite(self.axis_tilt_rad) and 0 <= self.axis_tilt_rad < AXIS_TILT_MAX_RAD):
+            raise FitError(f"prior width axis_tilt_rad must lie in [0, {AXIS_TILT_MAX_RAD:.2f}) "
+                           f"rad, not {self.axis_tilt_rad}")  # fmt: skip
         for label, v in self.placement_by_marker_m:
             if not (math.isfinite(v) and 0 <= v < 0.02):
                 raise FitError(f"placement SD of {label} must lie in [0, 0.02) m, not {v}")
@@ -281,20 +295,23 @@ def digit_model(digit, prep, fit, options, widths: PriorWidths) -> _DigitModel:
     else:
         fitted = np.arange(0)
     dsd, csd, ssd = _skin_sds(widths)
-    # the extras: the shaft markers' slides, then the joints' axis tilts (shaftfit)
+    # the extras: the shaft markers' slides, then the joints' axis tilts (shaftfit), whose
+    # prior in the fit's cost is shaftfit's and whose stated width is the intervals'
     extra_sd = np.full(n_extra, SHAFT_SLIDE_PRIOR_SD)
-    if cost.n_tilt:
-        extra_sd[n_extra - cost.n_tilt :] = AXIS_TILT_PRIOR_SD_RAD
+    extra_weight = 1.0 / extra_sd
+    groups = [_group(j) for j in range(N_THETA + n_extra)] + ["placement"] * n_lat
+    if cost.n_tilt and n_extra:
+        tilts = slice(N_THETA + n_extra - cost.n_tilt, N_THETA + n_extra)
+        extra_sd[n_extra - cost.n_tilt :] = widths.axis_tilt_rad
+        extra_weight[n_extra - cost.n_tilt :] = 1.0 / AXIS_TILT_PRIOR_SD_RAD
+        groups[tilts] = ["axis"] * cost.n_tilt
     prior_sd = np.concatenate(
         [np.full(3, dsd), np.full(3, csd), np.full(3, ssd), widths.placement_sd(digit),
          [widths.nail_height_m, widths.wrist_depth_m], extra_sd,
          np.full(n_lat, widths.placement_m)]
     )  # fmt: skip
     prior_weight = np.zeros(n_theta)
-    prior_weight[N_THETA : N_THETA + n_extra] = 1.0 / extra_sd
-    groups = ()
-    if n_lat:  # the lateral offsets are placement (where across the joint a marker sits)
-        groups = tuple(_group(j) for j in range(N_THETA + n_extra)) + ("placement",) * n_lat
+    prior_weight[N_THETA : N_THETA + n_extra] = extra_weight
     if refined:  # the refined cost's own priors
         prior_weight[:9] = 1.0 / np.concatenate(
             [np.full(3, F.PRIOR_DEPTH_SD_M), np.full(3, F.PRIOR_COMPRESSION_SD),
@@ -321,14 +338,38 @@ def digit_model(digit, prep, fit, options, widths: PriorWidths) -> _DigitModel:
     if refined:
         noise = max(cost.length_noise(theta[None, :12]), options.min_length_noise_m)
     channels = np.arange(obs.shape[-1]) if refined else np.arange(4)
+    if not cost.n_tilt and widths.axis_tilt_rad > 0:  # each joint's axis, held at the digit's
+        jac = np.concatenate([jac, _axis_columns(cost, theta, widths.axis_tilt_rad)], axis=-1)
+        prior_sd = np.r_[prior_sd, np.full(N_TILT, widths.axis_tilt_rad)]
+        prior_weight = np.r_[prior_weight, np.zeros(N_TILT)]
+        groups += ["axis"] * N_TILT
     if digit == "thumb":  # the thumb's base: its CMC centre moved along the metacarpal
         jac, prior_sd, prior_weight, groups = _with_thumb_base(
             jac, prior_sd, prior_weight, groups, widths.thumb_base_m
         )
     return _DigitModel(
         obs[0], jac, channels, fitted, prior_sd, prior_weight, noise,
-        min(options.max_frames or 10**9, obs.shape[1]), np.flatnonzero(cost.valid), groups,
+        min(options.max_frames or 10**9, obs.shape[1]), np.flatnonzero(cost.valid),
+        tuple(groups),
     )  # fmt: skip
+
+
+def _axis_columns(cost, theta: np.ndarray, sd_rad: float) -> np.ndarray:
+    """The observables' slopes (T, C, N_TILT) in each joint's axis tilt, held at zero by a fit
+    with one axis per digit: secants over +-``sd_rad`` (the prior's SD), not derivatives. The
+    fit's centre construction is smooth in the tilt on average over the frames but not in
+    every frame (a bisector turning through a near-straight joint), and a derivative of
+    ``h = 1e-5`` rad picks such a frame's jump up as tens of millimetres per radian where
+    the tilt's SD moves the lengths by tenths of a millimetre; on a planar digit both are
+    zero to first order."""
+    if theta.size != N_THETA:
+        raise FitError("held axis tilts need a fit without extra parameters")
+    tilted = copy.copy(cost)
+    tilted.n_tilt = N_TILT
+    step = sd_rad * np.eye(N_TILT)
+    pop = np.hstack([np.repeat(theta[None], 2 * N_TILT, axis=0), np.vstack([-step, step])])
+    obs = _observables(tilted, pop, cost.wc)  # (2 N_TILT, T, C)
+    return np.moveaxis((obs[N_TILT:] - obs[:N_TILT]) / (2 * sd_rad), 0, -1)
 
 
 def _with_thumb_base(jac, prior_sd, prior_weight, groups, sd_m: float):
@@ -405,6 +446,22 @@ def _normal_terms(m: _DigitModel, weights: np.ndarray):
     Gl = (w @ gl).reshape(-1, 4, N) / W[:, None, None]
     lengths = (w @ m.obs[:, :4]) / W[:, None]
     return A, b, lengths, Gl
+
+
+def fitted_part(m: _DigitModel) -> _DigitModel:
+    """The model on its fitted parameters alone: what a Gauss-Newton step of the estimator
+    (a replicate, a time block) needs, since the held parameters' step is zero. The steps
+    and lengths are the same as the whole model's; its normal equations are the fitted
+    block's, so their per-frame products are (F x F) instead of (N x N) (N: every held
+    prior too)."""
+    f = m.fitted
+    if f.size == 0 or f.size == m.prior_sd.size:
+        return m
+    groups = tuple(_group(j, m) for j in f)
+    return dataclasses.replace(
+        m, jac=np.ascontiguousarray(m.jac[..., f]), fitted=np.arange(f.size),
+        prior_sd=m.prior_sd[f], prior_weight=m.prior_weight[f], groups=groups,
+    )  # fmt: skip
 
 
 def _solve_fitted(m: _DigitModel, A, b) -> np.ndarray:
@@ -610,12 +667,13 @@ def marker_uncertainty(
     var["drift"] = np.full((5, 4), np.nan)
     for i, d in enumerate(DIGITS):
         m = digit_model(d, prep, result.digits[d], options, widths)
+        for k, v in prior_variances(m).items():
+            var[k][i] = v
+        m = fitted_part(m)  # the steps below need the fitted parameters only
         full = full_step_lengths(m, n)
         reps = replicate_lengths(m, n, starts, block, full)
         kk = max(k_blocks, 2.0)
         var["frames"][i] = np.var(reps, axis=0) * kk / (kk - 1.0)
-        for k, v in prior_variances(m).items():
-            var[k][i] = v
         est, frames = zip(*(block_lengths(m, n, b, full) for b in blocks))
         var["drift"][i] = drift_variance(est, frames, m.rows.size, var["frames"][i])
         if options.trials_repeat:  # each trial one block: the spread between the trials
