@@ -228,8 +228,9 @@ def _signals_deferred() -> Iterator[None]:
         arrived.append(signum)
 
     try:
-        for signum in _DEFERRED:
-            old[signum] = signal.signal(signum, record)
+        for signum in _DEFERRED:  # one ignored when the block starts (nohup) stays ignored
+            if signal.getsignal(signum) is not signal.SIG_IGN:
+                old[signum] = signal.signal(signum, record)
         yield
     finally:
         for signum, handler in old.items():

@@ -520,9 +520,38 @@ def test_signal_exit_codes_are_128_plus_the_signal(sig, tmp_path, capsys, monkey
         time.sleep(1.0)
 
     monkeypatch.setattr(cli, "check_ranges", signalled)
-    rc, _, err = run(capsys, "export", "-o", tmp_path / "x.urdf")
+    before = signal.signal(sig, signal.SIG_DFL)  # as a shell starts it (not under nohup)
+    try:
+        rc, _, err = run(capsys, "export", "-o", tmp_path / "x.urdf")
+        after = signal.getsignal(sig)
+    finally:
+        signal.signal(sig, before)
     assert rc == 128 + sig and err.strip() == "handmodel export: interrupted"
-    assert signal.getsignal(sig) is signal.SIG_DFL  # the handlers are restored after main
+    assert after is signal.SIG_DFL  # the handlers are restored after main
+
+
+def test_a_signal_ignored_at_start_stays_ignored(tmp_path, capsys, monkeypatch):
+    """Under ``nohup`` SIGHUP is ignored when the command starts: a hangup then does not stop
+    it (the output is written, exit 0), and SIGHUP is still ignored after main."""
+    import handmodel.apps.cli as cli
+
+    real = cli.check_ranges
+
+    def hung_up(args):
+        os.kill(os.getpid(), signal.SIGHUP)
+        time.sleep(0.2)
+        return real(args)
+
+    monkeypatch.setattr(cli, "check_ranges", hung_up)
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        rc, _, err = run(capsys, "export", "--hand-length", "0.19", "--hand-breadth", "0.085",
+                         "-o", tmp_path / "x.urdf")  # fmt: skip
+        after = signal.getsignal(signal.SIGHUP)
+    finally:
+        signal.signal(signal.SIGHUP, before)
+    assert rc == 0 and "interrupted" not in err and (tmp_path / "x.urdf").is_file()
+    assert after is signal.SIG_IGN
 
 
 def test_outliers_are_dropped_by_evaluate_too(w, tmp_path, capsys):

@@ -706,7 +706,8 @@ def _one_line(message: object, limit: int = 600) -> str:
 
 @contextlib.contextmanager
 def _signals(state: dict):
-    """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (SIGTERM/SIGHUP as _Signal)."""
+    """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (SIGTERM/SIGHUP as _Signal); one
+    ignored when the command starts (nohup's SIGHUP) stays ignored."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -715,9 +716,8 @@ def _signals(state: dict):
         state.setdefault("signal", signum)
         raise KeyboardInterrupt if signum == signal.SIGINT else _Signal(signum)
 
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        old[sig] = signal.signal(sig, on_signal)
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM,
+           signal.SIGHUP) if signal.getsignal(sig) is not signal.SIG_IGN}  # fmt: skip
     try:
         yield
     finally:
