@@ -42,13 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FitError
-from ..hand.landmarks import (
-    _kabsch,
-    back_normal,
-    centres_from_markers,
-    palm_frame,
-    thumb_axis_reference,
-)
+from ..hand.landmarks import _kabsch, centres_from_markers, palm_axes, thumb_axis_reference
 from ..names import (
     CLUSTER_MARKERS,
     DIGITS,
@@ -442,10 +436,9 @@ def reference_centres(trial: MarkerTrial, depths_m: dict, side_sign: int) -> dic
     the wrist and MCP markers). The reference of :func:`digit_estimate` (where a skin marker
     itself would put a centre its depth, 5-15 mm, too far dorsal in the directions a motion
     leaves open)."""
-    mcp = {d: trial.marker(digit_markers(d)[0]) for d in ("index", "middle", "little")}
-    wrist = trial.marker(WRIST_MARKER)
-    z = back_normal(wrist, mcp["index"], mcp["middle"], mcp["little"], side_sign)
-    rot, _ = palm_frame(wrist, mcp["index"], mcp["middle"], mcp["little"], side_sign)
+    mcp = [trial.marker(digit_markers(d)[0]) for d in ("index", "middle", "little")]
+    # the back normal, and the palm axes from the wrist marker itself (no depth)
+    rot, _, z = palm_axes(trial.marker(WRIST_MARKER), *mcp, 0.0, side_sign, fill_gaps=False)
     thumb_ref = np.einsum("tij,j->ti", rot, thumb_axis_reference(side_sign))
     out = {}
     for d, depths in depths_m.items():

@@ -135,14 +135,9 @@ def _skin_sds(widths: PriorWidths):
 
 # ------------------------------------------------------------------ the digit's linear model
 N_THETA = 14  # depths (3), compression (3), sliding (3), placement (3), nail height, wrist depth
-GROUP_OF = ["depth"] * 3 + ["skin"] * 6 + ["placement"] * 3 + ["nail", "wrist"]
-# with the shaft protocol the shaft markers' slides follow (shaftfit), in the "skin" group
-
-
-def _group(j: int, m=None) -> str:
-    if m is not None and m.groups:
-        return m.groups[j]
-    return GROUP_OF[j] if j < N_THETA else "skin"
+GROUP_OF = ("depth",) * 3 + ("skin",) * 6 + ("placement",) * 3 + ("nail", "wrist")
+"""The source group of each of the first :data:`N_THETA` parameters; the shaft protocol's
+shaft-marker slides follow in "skin", its axis tilts in "axis" (:func:`digit_model`)."""
 
 
 N_LATERAL = 3
@@ -164,7 +159,7 @@ class _DigitModel:
     noise_m: float  # the estimator's weight of the data (length noise)
     n_opt: int  # frames the estimator iterates on (sets the data's weight against the priors)
     rows: np.ndarray  # (T,) frame index of every row in the trial
-    groups: tuple[str, ...] = ()  # each parameter's source group (empty: :func:`_group`)
+    groups: tuple[str, ...]  # each parameter's source group (:data:`SOURCES`)
 
     @functools.cached_property
     def products(self) -> tuple[np.ndarray, ...]:
@@ -299,7 +294,7 @@ def digit_model(digit, prep, fit, options, widths: PriorWidths) -> _DigitModel:
     # prior in the fit's cost is shaftfit's and whose stated width is the intervals'
     extra_sd = np.full(n_extra, SHAFT_SLIDE_PRIOR_SD)
     extra_weight = 1.0 / extra_sd
-    groups = [_group(j) for j in range(N_THETA + n_extra)] + ["placement"] * n_lat
+    groups = [*GROUP_OF, *["skin"] * n_extra, *["placement"] * n_lat]
     if cost.n_tilt and n_extra:
         tilts = slice(N_THETA + n_extra - cost.n_tilt, N_THETA + n_extra)
         extra_sd[n_extra - cost.n_tilt :] = widths.axis_tilt_rad
@@ -377,8 +372,6 @@ def _with_thumb_base(jac, prior_sd, prior_weight, groups, sd_m: float):
     position along the metacarpal. The centre is the CMC marker less its offset along the
     digit (``centres_from_markers``), so moving the centre by ``s`` is moving that offset by
     ``-s``: the column is the CMC marker's placement column (index 9), with its own SD."""
-    n = prior_sd.size
-    groups = tuple(groups) if groups else tuple(_group(j) for j in range(n))
     jac = np.concatenate([jac, -jac[..., 9:10]], axis=-1)
     return jac, np.r_[prior_sd, sd_m], np.r_[prior_weight, 0.0], (*groups, "base")
 
@@ -457,7 +450,7 @@ def fitted_part(m: _DigitModel) -> _DigitModel:
     f = m.fitted
     if f.size == 0 or f.size == m.prior_sd.size:
         return m
-    groups = tuple(_group(j, m) for j in f)
+    groups = tuple(m.groups[j] for j in f)
     return dataclasses.replace(
         m, jac=np.ascontiguousarray(m.jac[..., f]), fitted=np.arange(f.size),
         prior_sd=m.prior_sd[f], prior_weight=m.prior_weight[f], groups=groups,
@@ -563,11 +556,11 @@ def prior_variances(m: _DigitModel) -> dict[str, np.ndarray]:
         k_held = g[:, held] - gA @ A[np.ix_(f, held)]
         pulled = (gA * m.prior_weight[f] ** 2 * m.prior_sd[f]) ** 2  # (4, F)
         for i, j in enumerate(f):
-            out[_group(j, m)] += pulled[:, i]
+            out[m.groups[j]] += pulled[:, i]
     else:
         k_held = g[:, held]
     for i, j in enumerate(held):
-        out[_group(j, m)] += (k_held[:, i] * m.prior_sd[j]) ** 2
+        out[m.groups[j]] += (k_held[:, i] * m.prior_sd[j]) ** 2
     return out
 
 

@@ -342,6 +342,13 @@ level-one segment moves abduction and axial rotation), each finger's MCP abducti
 the middle finger (the middle radially), all within both simulators' joint limits."""
 
 
+def _calibration_times(rate_hz: float, seconds_per_joint: float, spread: bool) -> np.ndarray:
+    """The calibration's frame times (s): its three segments, the ``spread`` segment if asked,
+    then 0.3 s of rest (both simulators')."""
+    n = (4 if spread else 3) * round(seconds_per_joint * rate_hz) + round(0.3 * rate_hz)
+    return np.arange(n) / rate_hz
+
+
 def _bump(t: np.ndarray, level: int, seconds: float, rng: np.random.Generator) -> np.ndarray:
     """The calibration's ``level``-th segment: 0 to 1 and back (sin^2) over ``seconds``, from a
     start jittered by up to 0.1 s (one draw of ``rng``)."""
@@ -371,10 +378,7 @@ def simulate_calibration(
     skin = skin or SkinArtefacts()
     if excursions is None:
         excursions = skin_excursions(rng, skin)
-    n_seg = round(seconds_per_joint * rate_hz)
-    levels = 4 if spread else 3
-    n = levels * n_seg + round(0.3 * rate_hz)
-    t = np.arange(n) / rate_hz
+    t = _calibration_times(rate_hz, seconds_per_joint, spread)
     groups = {  # joint indices per level, per digit kind
         "thumb": ((0, 1, 2), (3,), (5,)),
         "finger": ((1,), (2,), (3,)),
@@ -383,7 +387,7 @@ def simulate_calibration(
     for d in DIGITS:
         ext = np.array(_EXTENSION[d])
         syn = np.array(_SYNERGY[d])
-        q = np.tile(ext, (n, 1))
+        q = np.tile(ext, (t.size, 1))
         for level, joints in enumerate(groups["thumb" if d == "thumb" else "finger"]):
             bump = _bump(t, level, seconds_per_joint, rng)
             for j in joints:

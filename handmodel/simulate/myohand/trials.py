@@ -291,9 +291,7 @@ def _calibration(
     skin: SkinArtefacts,
     spread: bool = False,
 ) -> MyoHandTrial:
-    n_seg = round(seconds_per_joint * rate_hz)
-    n = (4 if spread else 3) * n_seg + round(0.3 * rate_hz)
-    t = np.arange(n) / rate_hz
+    t = synth._calibration_times(rate_hz, seconds_per_joint, spread)
     q_by_name: dict[str, np.ndarray] = {}
     for d in DIGITS:
         for level, joints in enumerate(_JOINTS[d]):
