@@ -110,6 +110,70 @@ def test_the_clusters_give_the_true_lengths_without_artefacts():
         assert np.max(np.abs(err)) < 1e-4, (d, err)
 
 
+def _nearest_on_line(point, axis, a, b) -> float:
+    """The signed distance along the line ``point + s axis`` of its point nearest the line
+    through ``a`` and ``b`` (least squares on both lines' parameters)."""
+    coef = np.linalg.lstsq(np.stack([axis, a - b], axis=1), a - point, rcond=None)[0]
+    return float(coef[0])
+
+
+def test_a_hinge_centre_lies_where_the_midline_placements_put_it_on_myohands_axes():
+    """MyoHand, no artefact: a hinge's centre may lie anywhere on its axis, and the protocol
+    takes the digit's dorsal midline's place on it (``clusterfit.midline_place``: halfway
+    between the joint marker's place and that of the line through the adjacent triads'
+    straddling pairs). Each finger's middle and distal phalanx then equals the distance
+    between those places on MyoHand's own PIP and DIP axes (its joint anchors and axes, at
+    rest), within 0.05 mm; the joint marker's places alone differ from that by up to 0.4 mm
+    on this subject. No clustered length is far from MyoHand's truth (its middle finger's
+    MCP turns about one axis only: that axis is not the data's)."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("myo_sim")
+    from handmodel.names import FINGERS, SHAFT_CHAIN_POSITION, digit_markers
+    from handmodel.simulate.myohand import model as mm
+    from handmodel.simulate.myohand import placement as mp
+    from handmodel.simulate.myohand import truth as mt
+    from handmodel.simulate.myohand.shaft import place_shaft_markers, shaft_world
+    from handmodel.simulate.myohand.subject import subject_model
+
+    seed = 3
+    grasp, cal = studies.simulate_study(1, seed, "right", SPEC, CLEAN, True, "myohand",
+                                        "cluster")[0]  # fmt: skip
+    fits = clusterfit.cluster_fit(combine_trials([grasp.trial, cal.trial]), 0.0015,
+                                  (grasp.trial.n_frames, cal.trial.n_frames))  # fmt: skip
+    model = subject_model(grasp.subject_info)
+    q0 = mp.rest_qpos(model)
+    _, _, anchor, axis = (a[0] for a in mp._poses(model, q0))
+    rest = mt._rest_markers(model, list(grasp.placements), q0)
+    marker = {p.label: rest[i] for i, p in enumerate(grasp.placements)}
+    # the study's shaft placement (a triad's C1 and C2 straddle its shaft marker's place)
+    shaft = place_shaft_markers(model, studies._shaft_generators(seed, 1)[0][0], CLEAN)
+    where = [(d, i) for d in DIGITS for i in SHAFT_CHAIN_POSITION[d]]
+    shaft_at = dict(zip(where, shaft_world(model, shaft, q0[None])[0], strict=True))
+    apart = []
+    for d in FINGERS:
+        feet = {"midline": [], "marker": []}
+        for lv in (1, 2):  # the PIP, the DIP
+            j = mm._joint_id(model, mm._JOINTS[d][lv][0])
+            a, u = anchor[j], axis[j]
+            on_marker = (marker[digit_markers(d)[lv]] - a) @ u
+            on_line = _nearest_on_line(a, u, shaft_at[(d, lv)], shaft_at[(d, lv + 1)])
+            feet["midline"].append(a + 0.5 * (on_marker + on_line) * u)
+            feet["marker"].append(a + on_marker * u)
+        tip = marker[digit_markers(d)[3]]
+
+        def lengths(f, tip=tip):
+            return np.array([np.linalg.norm(f[1] - f[0]), np.linalg.norm(tip - f[1])])
+
+        np.testing.assert_allclose(fits[d].lengths_m[1:], lengths(feet["midline"]), atol=5e-5,
+                                   err_msg=d)  # fmt: skip
+        apart.append(np.abs(lengths(feet["marker"]) - lengths(feet["midline"])).max())
+    assert max(apart) > 2e-4  # the test tells the two places apart
+    for d in DIGITS:
+        cols = np.array(clusterfit.CLUSTERED_LINKS[d]) - 1
+        err = fits[d].lengths_m[cols] - np.array(grasp.truth.digit(d).lengths_m)[cols]
+        assert np.max(np.abs(err)) < 5e-4, (d, err)
+
+
 def test_the_rotation_shrinkage_matches_its_first_order_value_for_a_large_cluster():
     """``attenuation`` (Monte Carlo) against the closed form ``K = (tr C I - C) / 2`` with the
     rotation noise's covariance ``C = s^2 (sum |r|^2 I - r r^T)^-1``, for a cluster large

@@ -14,7 +14,8 @@ cluster), as in the paper's model.
 Two things the motion cannot give are said as such:
 
 * the directions of the unknowns the data pin less well than the placement prior (what a
-  motion barely moves): those keep the reference, the point nearest the joint's skin marker.
+  motion barely moves): those keep the reference, the point nearest the joint's skin marker
+  (along the axis a joint turns about, the digit's midline there: :func:`midline_place`).
   A direction is kept where its block-bootstrap SD is below ``PriorWidths.placement_m``
   (:func:`direction_sd`), first in each joint's SCoRE, which gives the reference of the
   digit's system, then in that system. A hinge's axis (the model's PIP, DIP and thumb IP,
@@ -70,9 +71,13 @@ joint, then the digit's system): ``"bootstrap"``, its block-bootstrap SD
 ``experiments/diag_cluster_rules.py``: ``"residual"`` (the SD the residuals give it, the
 moving average's frames counted as one, the feasibility study's rule, which kept directions
 that only the artefacts' systematic parts determine: with less noise the lengths got worse)
-and, for the first pass, a singular value above :data:`RANK_TOLERANCE` of the largest."""
+and, for the first pass, a singular value above :data:`RANK_TOLERANCE` of the largest alone."""
 RANK_TOLERANCE = 1e-3
-"""The ``"residual"`` rule's first pass (:data:`SELECTION`)."""
+"""A direction of the unknowns whose singular value is below this fraction of the largest is
+never taken from the data, whatever the rule (:data:`SELECTION`): it amplifies any misfit of
+the rigid model a thousandfold. On MyoHand's error-free trials the middle finger's MCP, which
+its motions turn about its flexion axis alone (singular value 2e-5 of the largest), put the
+proximal phalanx 150-330 mm off: with no noise the bootstrap saw no spread."""
 SELECT_REPLICATES = 50
 """Block-bootstrap replicates :func:`direction_sd` judges each direction by."""
 SELECT_SEED = 0
@@ -94,7 +99,8 @@ HINGES: dict[str, tuple[int, ...]] = {"thumb": (2,), **{f: (1, 2) for f in FINGE
 PIP and DIP, the thumb's IP. A hinge's centre may lie anywhere on its axis (every point of it
 is fixed in both bones); whatever little the data seem to say about where (the axis's wobble,
 which the markers' filter and skin distort) is not taken: the point nearest the joint's skin
-marker is, with the reference's prior in the intervals."""
+marker moved along the axis to the digit's midline there (:func:`midline_place`) is, with the
+reference's prior in the intervals."""
 
 POINT_BONES = (0, 1, 1, 2, 2, 3, 3)
 """The bone (palm or thumb metacarpal's parent 0, then the three clustered bones) each of a
@@ -208,31 +214,66 @@ def direction_sd(gram, rhs, x0, basis, rate_hz: float) -> np.ndarray:
 
 
 def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
-          hinge: bool = False):  # fmt: skip
+          hinge: bool = False, midline=None):  # fmt: skip
     """SCoRE: the point fixed in bones A and B (in A's and B's frames) over the frames given,
     in the directions the data pin (:data:`SELECTION`); along the others the point nearest
     ``reference`` (T, 3, lab). A ``hinge`` leaves its axis (the direction of the smallest
     singular value) to the reference whatever the data, and returns it (6,) too (None
-    otherwise)."""
+    otherwise). A direction whose singular value is below :data:`RANK_TOLERANCE` of the
+    largest is never taken from the data (the axis of a joint the motion turns about one axis
+    only: error-free data that the rigid model does not quite fit put it anywhere). With
+    ``midline`` (the joint marker and the digit's midline on either side of the joint, each
+    (T, 3, lab): :func:`midline_place`) and the smallest singular value's direction (the axis
+    the joint turns about most) left to the reference, the reference is moved along that axis
+    to the midline's place on it."""
     n = rot_a.shape[0]
     a = np.concatenate([rot_a, -rot_b], axis=2)  # (n, 3, 6)
-    x0 = np.concatenate([np.einsum("tji,tj->ti", rot_a, reference - t_a).mean(axis=0),
-                         np.einsum("tji,tj->ti", rot_b, reference - t_b).mean(axis=0)])  # fmt: skip
     _, sv, vt = np.linalg.svd(a.reshape(3 * n, 6), full_matrices=False)
-    if SELECTION == "bootstrap":
-        keep = sv > 1e-9 * sv[0]
-    else:
-        keep = sv > RANK_TOLERANCE * sv[0]
+    keep = sv > RANK_TOLERANCE * sv[0]
     if hinge:
         keep[-1] = False
     gram = np.einsum("tri,trj->tij", a, a)
     rhs = np.einsum("tri,tr->ti", a, t_b - t_a)
+
+    def centre(reference):
+        in_a = np.einsum("tji,tj->ti", rot_a, reference - t_a).mean(axis=0)
+        return np.concatenate([in_a, np.einsum("tji,tj->ti", rot_b, reference - t_b).mean(axis=0)])
+
+    x0 = centre(reference)
     if SELECTION == "bootstrap" and keep.any():
         keep[keep] = direction_sd(gram, rhs, x0, vt[keep].T, rate_hz) < prior_sd_m
+    if midline is not None and not keep[-1]:  # the axis it turns about: the midline's place
+        axis = np.einsum("tij,j->ti", rot_a, vt[-1, :3] / np.linalg.norm(vt[-1, :3]))
+        along = midline_place(reference, axis, *midline)
+        x0 = centre(reference + along[:, None] * axis)
     basis = vt[keep].T
     g, h = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
     x = x0 + basis @ np.linalg.solve(basis.T @ g @ basis, basis.T @ h)
     return x[:3], x[3:], (vt[-1] if hinge else None)
+
+
+def midline_place(point, axis, marker, near, far) -> np.ndarray:
+    """Where along a joint's axis (the line through ``point`` along the unit ``axis``, each
+    (T, 3)) the digit's dorsal midline crosses it, as a signed distance from ``point`` (T,):
+    the mean of the joint marker's place on the axis and of the place nearest the midline's
+    line from ``near`` to ``far``, the midline on either side of the joint (a triad's
+    straddling pair's midpoint, a finger metacarpal's shaft marker). The motion cannot tell
+    that place (every point of a hinge's axis is fixed in both bones); a placement to one side
+    (a marker on one condyle of the joint's head) lengthens or shortens the bone between two
+    joints whose axes are not parallel. The line, not its points, because an axis is not
+    square to its bones: a point on the shaft 15 mm away sits 3 mm along a 12-degree tilted
+    axis from the point above the joint."""
+    w = point - near
+    d = far - near
+    b, c = np.sum(axis * d, axis=1), np.sum(d * d, axis=1)
+    s_line = (b * np.sum(d * w, axis=1) - c * np.sum(axis * w, axis=1)) / (c - b * b)
+    return 0.5 * (np.sum((marker - point) * axis, axis=1) + s_line)
+
+
+def _straddle(cluster: np.ndarray) -> np.ndarray:
+    """A bone's midline point (T, 3) from its triad: the midpoint of ``C1`` and ``C2``, which
+    sit either side of the bone's dorsal midline."""
+    return 0.5 * (cluster[:, 0] + cluster[:, 1])
 
 
 def _angle(rot_a, rot_b):
@@ -381,8 +422,13 @@ def digit_estimate(
     poses = [(rot[rows], t[rows]) for rot, t, _ in fitted]
     shrink = [cache[id(c)][1] for c in clusters]
     ref = joints[rows]
+    # the midline on either side of each joint: a finger's metacarpal shaft marker, the triads
+    sides = [None if digit == "thumb" else palm[rows, FINGERS.index(digit)],
+             *(_straddle(c[rows]) for c in bones)]  # fmt: skip
+    lateral = [None if sides[j] is None else (ref[:, j], sides[j], sides[j + 1])
+               for j in range(3)]  # fmt: skip
     first = [score(*poses[j], *poses[j + 1], ref[:, j], rate_hz, placement_sd_m,
-                   j in HINGES[digit]) for j in range(3)]  # fmt: skip
+                   j in HINGES[digit], lateral[j]) for j in range(3)]  # fmt: skip
     centres = [(ca, cb) for ca, cb, _ in first]
     r3, t3 = poses[3]
     tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)
@@ -401,7 +447,7 @@ def digit_estimate(
     rhs = rhs @ proj
     g_all, h_all = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
     lam, vec = np.linalg.eigh(g_all)
-    pos = lam > 1e-9 * lam.max()
+    pos = lam > RANK_TOLERANCE**2 * lam.max()
     if SELECTION == "bootstrap":
         keep = pos.copy()
         keep[pos] = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz) < placement_sd_m
