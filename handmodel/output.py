@@ -218,25 +218,35 @@ def _signals_deferred() -> Iterator[None]:
     done, to the handlers that were in place before it.
     The Python-level handlers are swapped (not the thread's signal mask): a signal sent to
     the process may be taken by any thread, but its Python handler runs in the main one."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old, arrived = {}, []
+    arrived = []
 
     def record(signum, frame):
         DEFERRED_SIGNALS.append(signum)
         arrived.append(signum)
 
-    try:
-        for signum in _DEFERRED:  # one ignored when the block starts (nohup) stays ignored
-            if signal.getsignal(signum) is not signal.SIG_IGN:
-                old[signum] = signal.signal(signum, record)
+    with signal_handlers(_DEFERRED, record):
         yield
-    finally:
-        for signum, handler in old.items():
-            signal.signal(signum, handler)
     if arrived:  # deferred, not dropped: a caller with more work to do (batch) stops now
         signal.raise_signal(arrived[0])
+
+
+@contextlib.contextmanager
+def signal_handlers(signums: Iterable[int], handler) -> Iterator[None]:
+    """``handler`` for each of ``signums`` over the block, the previous handlers back after
+    it. Only in the main thread (Python runs signal handlers there; elsewhere the block runs
+    as it is); a signal ignored when the block starts (nohup's SIGHUP) stays ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    try:
+        for signum in signums:
+            if signal.getsignal(signum) is not signal.SIG_IGN:
+                old[signum] = signal.signal(signum, handler)
+        yield
+    finally:
+        for signum, previous in old.items():
+            signal.signal(signum, previous)
 
 
 def _temp_name(path: Path, suffix: str = ".tmp") -> str:

@@ -12,7 +12,6 @@ import os
 import re
 import signal
 import sys
-import threading
 import time
 import warnings
 from pathlib import Path
@@ -708,21 +707,14 @@ def _one_line(message: object, limit: int = 600) -> str:
 def _signals(state: dict):
     """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (SIGTERM/SIGHUP as _Signal); one
     ignored when the command starts (nohup's SIGHUP) stays ignored."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    from ..output import signal_handlers
 
     def on_signal(signum, frame):
         state.setdefault("signal", signum)
         raise KeyboardInterrupt if signum == signal.SIGINT else _Signal(signum)
 
-    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM,
-           signal.SIGHUP) if signal.getsignal(sig) is not signal.SIG_IGN}  # fmt: skip
-    try:
+    with signal_handlers((signal.SIGINT, signal.SIGTERM, signal.SIGHUP), on_signal):
         yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
 
 
 def _show_warning(command: str):

@@ -222,10 +222,10 @@ def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
     otherwise). A direction whose singular value is below :data:`RANK_TOLERANCE` of the
     largest is never taken from the data (the axis of a joint the motion turns about one axis
     only: error-free data that the rigid model does not quite fit put it anywhere). With
-    ``midline`` (the joint marker and the digit's midline on either side of the joint, each
-    (T, 3, lab): :func:`midline_place`) and the smallest singular value's direction (the axis
-    the joint turns about most) left to the reference, the reference is moved along that axis
-    to the midline's place on it."""
+    ``midline`` (the digit's midline on either side of the joint, two (T, 3, lab):
+    :func:`midline_place`) and the smallest singular value's direction (the axis the joint
+    turns about most) left to the reference, the reference is moved along that axis to the
+    midline's place on it."""
     n = rot_a.shape[0]
     a = np.concatenate([rot_a, -rot_b], axis=2)  # (n, 3, 6)
     _, sv, vt = np.linalg.svd(a.reshape(3 * n, 6), full_matrices=False)
@@ -252,12 +252,13 @@ def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
     return x[:3], x[3:], (vt[-1] if hinge else None)
 
 
-def midline_place(point, axis, marker, near, far) -> np.ndarray:
-    """Where along a joint's axis (the line through ``point`` along the unit ``axis``, each
-    (T, 3)) the digit's dorsal midline crosses it, as a signed distance from ``point`` (T,):
-    the mean of the joint marker's place on the axis and of the place nearest the midline's
-    line from ``near`` to ``far``, the midline on either side of the joint (a triad's
-    straddling pair's midpoint, a finger metacarpal's shaft marker). The motion cannot tell
+def midline_place(point, axis, near, far) -> np.ndarray:
+    """Where along a joint's axis (the line through the joint's skin marker ``point`` along the
+    unit ``axis``, each (T, 3)) the digit's dorsal midline crosses it, as a signed distance
+    from ``point`` (T,): the mean of the marker's own place on the axis (0) and of the place
+    nearest the midline's line from ``near`` to ``far``, the midline on either side of the
+    joint (a triad's straddling pair's midpoint, a finger metacarpal's shaft marker). The
+    motion cannot tell
     that place (every point of a hinge's axis is fixed in both bones); a placement to one side
     (a marker on one condyle of the joint's head) lengthens or shortens the bone between two
     joints whose axes are not parallel. The line, not its points, because an axis is not
@@ -267,7 +268,7 @@ def midline_place(point, axis, marker, near, far) -> np.ndarray:
     d = far - near
     b, c = np.sum(axis * d, axis=1), np.sum(d * d, axis=1)
     s_line = (b * np.sum(d * w, axis=1) - c * np.sum(axis * w, axis=1)) / (c - b * b)
-    return 0.5 * (np.sum((marker - point) * axis, axis=1) + s_line)
+    return 0.5 * s_line
 
 
 def _straddle(cluster: np.ndarray) -> np.ndarray:
@@ -425,10 +426,9 @@ def digit_estimate(
     # the midline on either side of each joint: a finger's metacarpal shaft marker, the triads
     sides = [None if digit == "thumb" else palm[rows, FINGERS.index(digit)],
              *(_straddle(c[rows]) for c in bones)]  # fmt: skip
-    lateral = [None if sides[j] is None else (ref[:, j], sides[j], sides[j + 1])
-               for j in range(3)]  # fmt: skip
+    midlines = [None if sides[j] is None else (sides[j], sides[j + 1]) for j in range(3)]
     first = [score(*poses[j], *poses[j + 1], ref[:, j], rate_hz, placement_sd_m,
-                   j in HINGES[digit], lateral[j]) for j in range(3)]  # fmt: skip
+                   j in HINGES[digit], midlines[j]) for j in range(3)]  # fmt: skip
     centres = [(ca, cb) for ca, cb, _ in first]
     r3, t3 = poses[3]
     tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)

@@ -294,12 +294,13 @@ def digit_model(digit, prep, fit, options, widths: PriorWidths) -> _DigitModel:
     # prior in the fit's cost is shaftfit's and whose stated width is the intervals'
     extra_sd = np.full(n_extra, SHAFT_SLIDE_PRIOR_SD)
     extra_weight = 1.0 / extra_sd
-    groups = [*GROUP_OF, *["skin"] * n_extra, *["placement"] * n_lat]
-    if cost.n_tilt and n_extra:
-        tilts = slice(N_THETA + n_extra - cost.n_tilt, N_THETA + n_extra)
-        extra_sd[n_extra - cost.n_tilt :] = widths.axis_tilt_rad
-        extra_weight[n_extra - cost.n_tilt :] = 1.0 / AXIS_TILT_PRIOR_SD_RAD
-        groups[tilts] = ["axis"] * cost.n_tilt
+    extra_groups = ["skin"] * n_extra
+    if cost.n_tilt and n_extra:  # the tilts fitted (the last extras)
+        tilts = slice(n_extra - cost.n_tilt, n_extra)
+        extra_sd[tilts] = widths.axis_tilt_rad
+        extra_weight[tilts] = 1.0 / AXIS_TILT_PRIOR_SD_RAD
+        extra_groups[tilts] = ["axis"] * cost.n_tilt
+    groups = [*GROUP_OF, *extra_groups, *["placement"] * n_lat]
     prior_sd = np.concatenate(
         [np.full(3, dsd), np.full(3, csd), np.full(3, ssd), widths.placement_sd(digit),
          [widths.nail_height_m, widths.wrist_depth_m], extra_sd,

@@ -342,7 +342,7 @@ level-one segment moves abduction and axial rotation), each finger's MCP abducti
 the middle finger (the middle radially), all within both simulators' joint limits."""
 
 
-def _calibration_times(rate_hz: float, seconds_per_joint: float, spread: bool) -> np.ndarray:
+def calibration_times(rate_hz: float, seconds_per_joint: float, spread: bool) -> np.ndarray:
     """The calibration's frame times (s): its three segments, the ``spread`` segment if asked,
     then 0.3 s of rest (both simulators')."""
     n = (4 if spread else 3) * round(seconds_per_joint * rate_hz) + round(0.3 * rate_hz)
@@ -378,7 +378,7 @@ def simulate_calibration(
     skin = skin or SkinArtefacts()
     if excursions is None:
         excursions = skin_excursions(rng, skin)
-    t = _calibration_times(rate_hz, seconds_per_joint, spread)
+    t = calibration_times(rate_hz, seconds_per_joint, spread)
     groups = {  # joint indices per level, per digit kind
         "thumb": ((0, 1, 2), (3,), (5,)),
         "finger": ((1,), (2,), (3,)),

@@ -291,7 +291,7 @@ def _calibration(
     skin: SkinArtefacts,
     spread: bool = False,
 ) -> MyoHandTrial:
-    t = synth._calibration_times(rate_hz, seconds_per_joint, spread)
+    t = synth.calibration_times(rate_hz, seconds_per_joint, spread)
     q_by_name: dict[str, np.ndarray] = {}
     for d in DIGITS:
         for level, joints in enumerate(_JOINTS[d]):
