@@ -34,8 +34,8 @@ SOURCE_WORDS = {
     "skin": "skin-model prior (compression, sliding)",
     "placement": "marker-placement prior (offset along the digit)",
     "axis": "joint-axis prior (each joint's flexion axis tilted from the digit's one axis)",
-    "reference": "the joint markers' point where the clusters leave a centre free (cluster "
-    "protocol)",
+    "reference": "the joint markers' point, on a joint's axis the digit's midline, where the "
+    "clusters leave a centre free (cluster protocol)",
     "nail": "nail-height prior",
     "wrist": "wrist-depth prior",
     "base": "thumb-base prior (where along the metacarpal the CMC's centre lies)",
