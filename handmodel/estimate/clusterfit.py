@@ -183,10 +183,11 @@ def _reweighted(gram, rhs, x0, basis, weights) -> np.ndarray:
     """The least-squares solution's coordinates (W, r) along ``basis`` (N, r) about ``x0``
     with the frames' normal equations (``gram`` (n, N, N), ``rhs`` (n, N)) weighted by
     ``weights`` (W, n)."""
-    g = np.einsum("wt,tij->wij", weights, gram)
-    h = np.einsum("wt,ti->wi", weights, rhs) - g @ x0
-    small = np.einsum("ia,wij,jb->wab", basis, g, basis)
-    return np.linalg.solve(small, np.einsum("ia,wi->wa", basis, h)[..., None])[..., 0]
+    n, size = gram.shape[0], gram.shape[1]
+    g = (weights @ gram.reshape(n, size * size)).reshape(-1, size, size)  # BLAS, not einsum
+    h = weights @ rhs - g @ x0
+    small = basis.T @ g @ basis
+    return np.linalg.solve(small, (h @ basis)[..., None])[..., 0]
 
 
 def _bootstrap_counts(n_frames: int, rate_hz: float, replicates: int, seed: int, start: int = 0,
