@@ -8,6 +8,9 @@ Usage: python benchmarks/bench_coverage.py [--subjects 8] [--replicates 200]
        --out docs/results/coverage_shaft.md (the shaft protocol's rows)
        python benchmarks/bench_coverage.py --protocols cluster --no-keypoints
        --out docs/results/coverage_cluster.md (the cluster protocol's rows)
+       python benchmarks/bench_coverage.py --protocols cluster --no-keypoints
+       --motions grasp+spread --out docs/results/coverage_cluster_spread.md (the same with
+       the calibration's spread segment, the thumb circling its CMC)
        python benchmarks/bench_coverage.py --no-markers --keypoint-bias-sd 0.04
        --out docs/results/coverage_detector_bias.md (the keypoint rows with a stated
        detector bias: what it does to trials whose keypoints have none)
@@ -19,7 +22,8 @@ Nominal 95 %; the target is 90-98 % over at least 100 pairs.
   Gaussian noise per coordinate, at two noise levels; all 20 links per subject (the base
   link included).
 * Marker fit (default options, default skin artefacts): the 15 phalanges per subject, per
-  simulator (ours, MyoHand), motion (grasp, grasp + calibration) and protocol (the paper's
+  simulator (ours, MyoHand), motion (grasp, grasp + calibration, ``--motions``: with the
+  calibration's spread segment too) and protocol (the paper's
   markers; the same with a placements file; the shaft marker set, one more marker rigid on
   the dorsal shaft of every metacarpal and phalanx; the cluster marker set, a rigid triad on
   every phalanx; each written to its own result).
@@ -44,6 +48,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from benchrun import pin_to_one_core, result_json  # noqa: E402
 
+from handmodel.estimate.clusterfit import CMC_SPAN_DEG  # noqa: E402
 from handmodel.estimate.fit import fit_trial  # noqa: E402
 from handmodel.estimate.result import (  # noqa: E402
     SOURCES,
@@ -100,7 +105,10 @@ def keypoint_coverage(
     return out
 
 
-MOTIONS = ("grasp", "grasp+calibration")
+MOTIONS = ("grasp", "grasp+calibration", "grasp+spread")
+"""The motions: a grasp; with the levels calibration; with the calibration and its spread
+segment (the fingers spread, the thumb circles its CMC: ``synth --calibration spread``)."""
+CALIBRATED = MOTIONS[1:]
 PROTOCOLS = ("paper", "paper + placements file", "shaft markers", "clusters")
 PROTOCOL_KEYS = {"paper": PROTOCOLS[0], "placements": PROTOCOLS[1], "shaft": PROTOCOLS[2],
                  "cluster": PROTOCOLS[3]}  # fmt: skip
@@ -118,9 +126,9 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
     markerset = MARKERSETS.get(protocol, "paper")
     name = "myohand" if simulator.lower() == "myohand" else "ours"
     study = studies.simulate_study(n_subjects, seed, "right", MARKER_SPEC, None, motion != "grasp",
-                                   name, markerset)  # fmt: skip
+                                   name, markerset, motion == "grasp+spread")  # fmt: skip
     true, est, ci, per_link, shares = [], [], [], [], []
-    fit_s, without = [], []
+    fit_s, without, thumb_mc = [], [], 0
     for k, (grasp, cal) in enumerate(study):
         trials = [grasp.trial] + ([cal.trial] if motion != "grasp" else [])
         placements = ()
@@ -134,6 +142,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
         p = fit.params
         fit_s.append(time.perf_counter() - t0)
         without.append([not fit.digits[d].skin_model for d in DIGITS])
+        thumb_mc += fit.clusters is not None and 1 in fit.clusters.digits["thumb"].links
         for d in DIGITS:
             true.extend(grasp.truth.digit(d).lengths_m)
             est.extend(p.digit(d).lengths_m)
@@ -168,6 +177,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
     # every subject's own, so that the reference's sampling spread can be measured (bench_plan)
     out["half_width_per_subject_mm"] = per_subject.tolist()
     out["without_skin_model_per_subject"] = without  # per subject and digit
+    out["thumb_metacarpal_from_clusters"] = int(thumb_mc)  # subjects
     total = sum(sum(v.sum() for v in sh.values()) for sh in shares)
     out["variance_share"] = {s: float(sum(sh[s].sum() for sh in shares) / total) for s in shares[0]}
     out["fit_seconds_median"] = float(np.median(fit_s))
@@ -188,7 +198,7 @@ def _verdict(s: dict) -> str:
     cov = 0.90 <= s["coverage"] <= 0.98
     width = s["median_half_width_mm"] <= 2.5 * s["rms_error_mm"]
     checks = [("coverage", cov), ("half-width > 2.5 x RMS", width)]
-    if s.get("protocol") in IDENTIFYING and s.get("motion") == "grasp+calibration":
+    if s.get("protocol") in IDENTIFYING and s.get("motion") in CALIBRATED:
         # the identifying protocol's bars (issue 23): RMS and bias per segment
         checks += [
             ("RMS > 0.4 mm", s["rms_error_mm"] <= 0.4),
@@ -208,6 +218,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--protocols", default="paper,placements",
                     help="comma-separated: paper, placements, shaft, cluster")  # fmt: skip
+    ap.add_argument("--motions", default="grasp,grasp+calibration",
+                    help=f"comma-separated: {', '.join(MOTIONS)}")  # fmt: skip
     ap.add_argument("--no-keypoints", action="store_true", help="only the marker rows")
     ap.add_argument("--no-markers", action="store_true", help="only the keypoint rows")
     ap.add_argument("--keypoint-bias-sd", type=float, default=0.0,
@@ -220,6 +232,9 @@ def main(argv=None) -> int:
     load_before = os.getloadavg()[0]
     results = {"keypoints": [], "markers": []}
     protocols = [PROTOCOL_KEYS[k.strip()] for k in args.protocols.split(",")]
+    motions = [k.strip() for k in args.motions.split(",")]
+    if any(m not in MOTIONS for m in motions):
+        ap.error(f"--motions: each of {', '.join(MOTIONS)}, got {args.motions!r}")
     for noise in () if args.no_keypoints else NOISE_LEVELS_M:
         r = keypoint_coverage(args.subjects, args.replicates, noise, args.seed,
                               args.keypoint_bias_sd)  # fmt: skip
@@ -227,7 +242,7 @@ def main(argv=None) -> int:
         print(f"keypoints {noise * 1e3:.0f} mm: coverage {100 * r['coverage']:.1f} % "
               f"of {r['pairs']}", file=sys.stderr)  # fmt: skip
     for sim in () if args.no_markers else args.simulators.split(","):
-        for motion in MOTIONS:
+        for motion in motions:
             for protocol in protocols:
                 m = marker_coverage(args.marker_subjects, args.marker_replicates, args.seed,
                                     sim, motion, protocol)  # fmt: skip
@@ -246,6 +261,7 @@ def main(argv=None) -> int:
         f"`python benchmarks/bench_coverage.py --subjects {args.subjects} --replicates "
         f"{args.replicates} --marker-subjects {args.marker_subjects} --marker-replicates "
         f"{args.marker_replicates} --seed {args.seed} --protocols {args.protocols}"
+        f"{f' --motions {args.motions}' if args.motions != 'grasp,grasp+calibration' else ''}"
         f"{' --no-keypoints' if args.no_keypoints else ''}"
         f"{' --no-markers' if args.no_markers else ''}"
         f"{f' --keypoint-bias-sd {args.keypoint_bias_sd:g}' if args.keypoint_bias_sd else ''}` "
@@ -256,7 +272,9 @@ def main(argv=None) -> int:
         "linearised), the stated priors propagated through the estimator's sensitivity, and "
         "drift between time blocks of at least 5 s. Keypoint trials: simulated grasps of 20 s "
         "at 30 Hz (6 grasps), the true joint centres plus white noise; marker trials: the "
-        "10 s grasp at 60 Hz (3 grasps) alone or with the 3.9 s calibration motion, default "
+        "10 s grasp at 60 Hz (3 grasps) alone or with the 3.9 s calibration motion (grasp+spread: "
+        "with its 1.2 s spread segment too, the fingers spreading and the thumb circling its CMC, "
+        "`synth --calibration spread`), default "
         "skin artefacts (0.3 mm noise, sliding, compression, gaps), every fit with its default "
         'options. Protocol "paper": the paper\'s 21 markers, placements at their priors; '
         '"placements file": the same markers plus each joint marker\'s offset along the digit '
@@ -269,7 +287,8 @@ def main(argv=None) -> int:
         "`cluster` marker set (the paper's 21, a marker on each finger metacarpal's shaft and a "
         "rigid triad on every phalanx and the thumb's metacarpal, 70; `handmodel synth "
         "--markerset cluster`), the phalanges' lengths from the clusters' joint centres, the "
-        'thumb\'s metacarpal from the marker fit (docs/method.md, "The cluster protocol"). '
+        "thumb's metacarpal from the marker fit unless the motion turns its CMC about two axes "
+        '(docs/method.md, "The cluster protocol"). '
         "Target: the 95 % interval covers the "
         "true length in 90-98 % of (subject, link) pairs (>= 100 pairs) and its median "
         "half-width is at most 2.5 x the RMS error.",
@@ -314,6 +333,13 @@ def main(argv=None) -> int:
                 cells.append(f"{100 * part['coverage']:.1f} % | {part['rms_error_mm']:.2f} | {b}")
             lines.append(f"| {m['simulator']}, {m['motion']}, {m['protocol']} | "
                          f"{' | '.join(cells)} |")  # fmt: skip
+    cluster_rows = [m for m in results["markers"] if m["protocol"] == "clusters"]
+    if cluster_rows:
+        counts = ", ".join(f"{m['simulator']}, {m['motion']}: {m['thumb_metacarpal_from_clusters']}"
+                           for m in cluster_rows)  # fmt: skip
+        lines += ["", "Subjects whose thumb metacarpal is the clusters' (its CMC turned about two "
+                  f"axes by {CMC_SPAN_DEG:g} degrees or more; the others' is the marker fit's): "
+                  f"{counts} of {args.marker_subjects}."]  # fmt: skip
     shaft_rows = [m for m in results["markers"] if m["protocol"] == "shaft markers"]
     if shaft_rows:
         lines += [

@@ -7,13 +7,16 @@ Usage: python benchmarks/bench_plan.py [--coverage docs/results/coverage.json]
        --coverage docs/results/coverage_shaft.json --out docs/results/plan_shaft.md
        python benchmarks/bench_plan.py --protocols cluster
        --coverage docs/results/coverage_cluster.json --out docs/results/plan_cluster.md
+       python benchmarks/bench_plan.py --protocols cluster
+       --coverage docs/results/coverage_cluster_spread.json
+       --out docs/results/plan_cluster_spread.md
 
 For the paper's marker set and for it with a placements file (every joint marker measured
-with the benchmark's SD), both motions: `handmodel.apps.planning.plan` (10 subjects per simulator,
-seed 1) against the per-link median half-widths `benchmarks/bench_coverage.py` measured on its
-own cohort (its ``--marker-subjects``, seed 0); the shaft marker set (``--protocols shaft``)
-against the coverage benchmark's shaft rows, the cluster marker set likewise. Target: every
-phalanx within 25 %.
+with the benchmark's SD), the motions of the coverage JSON: `handmodel.apps.planning.plan`
+(10 subjects per simulator, seed 1) against the per-link median half-widths
+`benchmarks/bench_coverage.py` measured on its own cohort (its ``--marker-subjects``, seed
+0); the shaft marker set (``--protocols shaft``) against the coverage benchmark's shaft rows,
+the cluster marker set likewise. Target: every phalanx within 25 %.
 
 Both are medians of a few simulated subjects, and a link's half-width differs between
 subjects (MyoHand's thumb metacarpal 2.6-6.5 mm): each median has its own sampling spread.
@@ -103,7 +106,7 @@ def main(argv=None) -> int:
         for r in json.loads(args.population.read_text())["rows"]:
             population[r["simulator"], r["motion"], r["protocol"]] = r
     rows, spread_rows, pop_rows, out = [], [], [], []
-    for motion in ("grasp", "grasp+calibration"):
+    for motion in dict.fromkeys(r["motion"] for r in bench):  # the benchmark's, in its order
         for protocol in (PROTOCOL_KEYS[k.strip()] for k in args.protocols.split(",")):
             placements = ()
             if protocol == "paper + placements file":

@@ -36,12 +36,17 @@ def bench_coverage(monkeypatch):
     return importlib.import_module("bench_coverage")
 
 
-def test_the_plan_and_the_coverage_benchmark_measure_the_same_half_widths(bench_coverage):
+@pytest.mark.parametrize(("markerset", "motion"), [("paper", "grasp"), ("cluster", "grasp+spread")])
+def test_the_plan_and_the_coverage_benchmark_measure_the_same_half_widths(
+    bench_coverage, markerset, motion
+):
     """The plan's cohort of seed 0 is the benchmark's: the same trials, the same fit options,
     so every subject's half-widths agree (the plan's and the benchmark's loops are separate
-    code; a change of one's trial or options shows here)."""
-    row = bench_coverage.marker_coverage(1, 200, 0, "ours", "grasp", "paper")
-    pl = plan("paper", "grasp", (), 1, ("ours",), seed=0)
+    code; a change of one's trial or options shows here), also for the calibration's spread
+    segment, where the clusters give the thumb's metacarpal."""
+    protocol = {"paper": "paper", "cluster": "clusters"}[markerset]
+    row = bench_coverage.marker_coverage(1, 200, 0, "ours", motion, protocol)
+    pl = plan(markerset, motion, (), 1, ("ours",), seed=0)
     np.testing.assert_allclose(pl.per_subject_m["ours"][:, :, 1:] * 1e3,
                                row["half_width_per_subject_mm"], rtol=1e-9)  # fmt: skip
     assert pl.without_per_subject["ours"].tolist() == row["without_skin_model_per_subject"]

@@ -37,22 +37,56 @@ def test_spread_turns_the_thumb_cmc_about_a_second_axis(simulator):
     assert before < 1.0 < 4.0 < after
 
 
-def test_spread_and_the_reference_below_locate_the_thumb_cmc():
-    """Our simulator's CMC is one point. With the spread segment, 0.3 mm of marker noise and
-    the reference below the base markers (the true depths), the clusters' thumb metacarpal is
-    within 1 mm of its true length; the skin marker as reference puts it millimetres long
-    (the direction the noise leaves open has a part along the marker's depth)."""
+def test_the_thumb_metacarpal_is_the_clusters_where_the_cmc_turns_about_two_axes():
+    """Our simulator's CMC is one point. With the levels calibration its metacarpal turns about
+    one axis, and with the default skin artefacts the clusters put it millimetres off even with
+    the true depths as reference (the artefacts' systematic part over a small second angle):
+    the fit keeps the marker fit's (links 2 and 3). With the spread segment's circumduction
+    and 0.3 mm of marker noise the clusters take it (links 1-3), within 1 mm of its true
+    length with the nominal depth below the CMC marker as reference."""
     noisy = dataclasses.replace(CLEAN, noise_m=3e-4)
-    grasp, cal = studies.simulate_study(2, 1, "right", None, noisy, True, "ours", "cluster",
-                                        True)[1]  # fmt: skip
-    trial = combine_trials([grasp.trial, cal.trial])
-    frames = (grasp.trial.n_frames, cal.trial.n_frames)
-    depths = {d: grasp.truth.digit(d).marker_depths_m for d in DIGITS}
-    true = grasp.truth.digit("thumb").lengths_m[0]
-    below = clusterfit.cluster_fit(trial, 0.0015, frames, depths)["thumb"].lengths_m[0]
-    skin = clusterfit.cluster_fit(trial, 0.0015, frames)["thumb"].lengths_m[0]
-    assert abs(below - true) < 1e-3
-    assert skin - true > 3e-3
+    for spread, skin in ((False, SkinArtefacts()), (True, noisy)):
+        grasp, cal = studies.simulate_study(2, 1, "right", None, skin, True, "ours", "cluster",
+                                            spread)[1]  # fmt: skip
+        trial = combine_trials([grasp.trial, cal.trial])
+        frames = (grasp.trial.n_frames, cal.trial.n_frames)
+        true = grasp.truth.digit("thumb").lengths_m[0]
+        fit = clusterfit.cluster_fit(trial, 0.0015, frames)["thumb"]
+        if spread:
+            assert fit.links == (1, 2, 3)
+            assert abs(fit.lengths_m[0] - true) < 1e-3
+        else:
+            depths = {d: grasp.truth.digit(d).marker_depths_m for d in DIGITS}
+            below = clusterfit.cluster_fit(trial, 0.0015, frames, depths)["thumb"]
+            assert fit.links == below.links == (2, 3)
+            assert abs(below.lengths_m[0] - true) > 3e-3
+
+
+def test_rotation_span_is_the_range_about_each_principal_axis():
+    """A bone turning against a fixed one by +-25 degrees about z and 0-30 degrees about x
+    (one after the other) spans about 50 and 30 degrees, also when frames that hold it still
+    are four times as many (the axes' order, by variance, may change); the SD of the same
+    motion is diluted by them."""
+    from scipy.spatial.transform import Rotation
+
+    t = np.linspace(0, 1, 400)
+    angles = np.zeros((t.size * 2, 3))
+    angles[: t.size, 2] = np.radians(25) * np.sin(2 * np.pi * t)
+    angles[t.size :, 0] = np.radians(30) * np.sin(np.pi * t) ** 2
+    rot = Rotation.from_rotvec(angles).as_matrix()
+    shape = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.015, 0.005]])
+    still = np.broadcast_to(shape, (rot.shape[0], 3, 3))
+    moving = np.einsum("tij,kj->tki", rot, shape)
+    span = clusterfit.rotation_span_deg(still, moving)
+    assert 47 < span[0] < 51 and 27 < span[1] < 31 and span[2] < 1
+    held = np.concatenate([moving, np.broadcast_to(shape, (3200, 3, 3))])
+    still = np.broadcast_to(shape, held.shape)
+    np.testing.assert_allclose(
+        np.sort(clusterfit.rotation_span_deg(still, held)), np.sort(span), rtol=0.06, atol=0.1
+    )
+    diluted = np.sort(clusterfit.rotation_sd_deg(still, held))[1:]
+    whole = np.sort(clusterfit.rotation_sd_deg(np.broadcast_to(shape, moving.shape), moving))[1:]
+    assert np.all(diluted < 0.6 * whole)
 
 
 def test_reference_centres_are_the_true_base_centres():
@@ -88,3 +122,26 @@ def test_synth_calibration_spread(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "spread" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_with_the_spread_segment_the_fit_takes_the_clusters_thumb_metacarpal_and_its_interval():
+    """Default artefacts, grasp + calibration with the spread segment: the fitted thumb's
+    metacarpal is the clusters' (the same CMC reference below its marker), its interval rests
+    on the frames, drift and the reference alone (no thumb-base prior), and the fit says so."""
+    from handmodel.estimate.fit import fit_trial
+    from handmodel.estimate.result import FitOptions
+
+    grasp, cal = studies.simulate_study(1, 8, "right", None, None, True, "ours", "cluster",
+                                        True)[0]  # fmt: skip
+    r = fit_trial([grasp.trial, cal.trial], options=FitOptions(bootstrap=50))
+    note = next(w for w in r.warnings if w.startswith("cluster protocol"))
+    assert "the thumb's metacarpal the clusters'" in note
+    trial = combine_trials([grasp.trial, cal.trial])
+    fit = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
+    thumb = r.params.digit("thumb")
+    np.testing.assert_allclose(thumb.lengths_m, fit["thumb"].lengths_m, atol=1e-9)
+    for source, sd in thumb.links_sd_by_source_m.items():
+        if source not in ("frames", "drift", "reference"):
+            assert sd[1] == 0.0, source  # the thumb base's prior among them
+    assert thumb.links_sd_by_source_m["frames"][1] > 0
+    assert r.clusters.digits["thumb"].links == (1, 2, 3)

@@ -508,7 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-gaps", action="store_true", help="no occlusion gaps")
     p.add_argument("--calibration", nargs="?", const="levels", choices=("levels", "spread"),
                    help="also write ID_cal.<format>: each joint level flexing alone; 'spread': "
-                   "then the fingers spread, the thumb's CMC flexes across the palm")  # fmt: skip
+                   "then the fingers spread and the thumb circles its CMC (what lets the cluster "
+                   "protocol place the CMC)")  # fmt: skip
     p.add_argument("--simulator", choices=("ours", "myohand"), default="ours",
                    help="ours (default) or MyoHand, the anatomical hand of myo-sim "
                    "(pip install handmodel[myohand])")  # fmt: skip
@@ -556,7 +557,10 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("paper", "keypoints", "shaft", "cluster"),
                    help="the paper's 21 skin markers, keypoints (3 mm noise), shaft (plus one "
                    "on every bone's shaft) or cluster (plus a triad on every phalanx)")  # fmt: skip
-    p.add_argument("--motion", choices=("grasp", "grasp+calibration"), default="grasp+calibration")
+    p.add_argument("--motion", choices=("grasp", "grasp+calibration", "grasp+spread"),
+                   default="grasp+calibration",
+                   help="grasp+spread: the calibration ends with the fingers spreading and the "
+                   "thumb circling its CMC (synth --calibration spread)")  # fmt: skip
     p.add_argument("--placements", type=Path, metavar="FILE", help="a placements file: its SDs")
     p.add_argument("--simulator", choices=("ours", "myohand", "both"), default="both")
     p.add_argument("--noise-mm", type=float, metavar="SD",

@@ -32,7 +32,9 @@ MARKERSETS = ("paper", "keypoints", "shaft", "cluster")
 ``shaft``: the paper's markers plus one on the dorsal shaft of every metacarpal and phalanx;
 ``cluster``: the paper's markers, one on each finger metacarpal's shaft and a rigid triad on
 every phalanx and the thumb's metacarpal."""
-MOTIONS = ("grasp", "grasp+calibration")
+MOTIONS = ("grasp", "grasp+calibration", "grasp+spread")
+"""A grasp; with the levels calibration; with the calibration and its spread segment (the
+fingers spread, the thumb circles its CMC: ``synth --calibration spread``)."""
 PLAN_SUBJECTS = 10
 """Simulated subjects per simulator by default: a per-link median of few subjects moves by
 tens of per cent by sampling alone (MyoHand's thumb, docs/results/plan.md), and that spread
@@ -340,7 +342,7 @@ def plan(
         try:
             marker_set = markerset if markerset in studies.MARKERSETS else "paper"
             study = studies.simulate_study(subjects, seed, "right", spec, skin, True, sim_name,
-                                           marker_set)  # fmt: skip
+                                           marker_set, motion == "grasp+spread")  # fmt: skip
         except (ImportError, DependencyError) as exc:
             skipped[sim_name] = str(exc).splitlines()[0]
             continue

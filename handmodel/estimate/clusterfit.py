@@ -21,10 +21,14 @@ Two things the motion cannot give are said as such:
   digit's system, then in that system. A hinge's axis (the model's PIP, DIP and thumb IP,
   :data:`HINGES`) is left to the reference whatever the data seem to say. Their prior SD goes
   into the intervals ("reference");
-* the thumb's CMC: its centre is weakly determined by the grasp and calibration motions (one
-  direction's singular value 1e-3 to 1e-2 of the largest on both simulators), so the thumb's
-  metacarpal, like the palm's links, keeps the marker fit's length and interval; the cluster
-  protocol gives the thumb's proximal and distal phalanges and every finger's three.
+* the thumb's CMC: a grasp and the levels calibration turn its metacarpal about one axis (one
+  synergy), and a centre fitted to them can be millimetres off along that axis with a
+  bootstrap SD of tenths (on ours 7 mm short). The metacarpal then keeps the marker fit's
+  length and interval, like the palm's links. Where the motion turns it about a second axis
+  by :data:`CMC_SPAN_DEG` or more (the calibration's thumb circumduction,
+  ``synth --calibration spread``; :func:`rotation_span_deg`), its length is the clusters' too,
+  with the CMC's reference below its marker by the nominal depth
+  (:func:`reference_centres`). ``DigitClusters.links`` says which lengths the fit takes.
 
 A cluster's rotation fitted to noisy markers comes out shrunk toward no rotation
 (``E[R_est] = R (I - K)``); the products of two bones' rotations in the normal equations then
@@ -43,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FitError
+from ..hand.anthropometry import NOMINAL_MARKER_DEPTH_M
 from ..hand.landmarks import _kabsch, centres_from_markers, palm_axes, thumb_axis_reference
 from ..names import (
     CLUSTER_MARKERS,
@@ -56,6 +61,7 @@ from ..names import (
 from ..trials.markers import MarkerTrial
 from ..trials.markersets import CLUSTER_LINKS as URDF_LINKS
 from .bootstrap import block_count, block_rows
+from .markerfit import PRIOR_DEPTH_SD_M
 from .result import LinkDiagnostics
 from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames, with_rigid_markers
 from .uncertainty import PriorWidths, time_blocks
@@ -72,6 +78,14 @@ joint, then the digit's system): ``"bootstrap"``, its block-bootstrap SD
 moving average's frames counted as one, the feasibility study's rule, which kept directions
 that only the artefacts' systematic parts determine: with less noise the lengths got worse)
 and, for the first pass, a singular value above :data:`RANK_TOLERANCE` of the largest alone."""
+CMC_SPAN_DEG = 20.0
+"""The thumb's metacarpal is the clusters' where its rotation against the palm's cluster spans
+at least this about two of its principal axes (:func:`rotation_span_deg`, the 1-99 % range):
+SCoRE's error along the weakest axis is the markers' unmodelled motion over the angle turned
+about it, and at 20 degrees (0.35 rad) the 0.2-0.4 mm that skin moves a cluster against its
+bone gives 0.6-1.2 mm, within the placement prior. Measured on 12 subjects of each simulator
+(docs/results/thumb_cmc.md): a grasp with the levels calibration spans 6-13 degrees (ours'
+metacarpal 4-11 mm short from the clusters), with the spread segment's circumduction 26-36."""
 RANK_TOLERANCE = 1e-3
 """A direction of the unknowns whose singular value is below this fraction of the largest is
 never taken from the data, whatever the rule (:data:`SELECTION`): it amplifies any misfit of
@@ -87,9 +101,10 @@ MIN_FRAMES = 30
 needs."""
 
 CLUSTERED_LINKS: dict[str, tuple[int, ...]] = {"thumb": (2, 3), **{f: (1, 2, 3) for f in FINGERS}}
-"""Per digit the links (of its four, ``LINK_NAMES`` order) the cluster protocol estimates:
-a finger's three phalanges, the thumb's two (its metacarpal and every digit's palm link keep
-the marker fit's)."""
+"""Per digit the links (of its four, ``LINK_NAMES`` order) the cluster protocol always
+estimates: a finger's three phalanges, the thumb's two. Every digit's palm link keeps the
+marker fit's; the thumb's metacarpal too unless its CMC turns about two axes
+(:func:`cmc_turns_twice`; ``DigitClusters.links`` has the links of a trial)."""
 
 PALM_LABELS: tuple[str, ...] = (*PALM_CLUSTER_MARKERS, WRIST_MARKER)
 """The palm's cluster."""
@@ -145,20 +160,37 @@ def cluster_poses(pts: np.ndarray):
     return rot, t, ref
 
 
-def rotation_sd_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
-    """How much bone B turns against bone A about each axis: the principal SDs (3,, largest
-    first, degrees) of B's rotation relative to A's (each from its cluster,
-    :func:`cluster_poses`; rotation vectors about their mean) over the frames where both are
-    complete. SCoRE places a joint's centre only along the axes it turns about: a second SD
-    near the noise floor (the third's, about 1 degree at 0.3 mm of noise) leaves the centre
-    free along the first axis (docs/method.md, "The cluster protocol")."""
+def _principal_rotations(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
+    """Bone B's rotation relative to bone A (each from its cluster, :func:`cluster_poses`)
+    over the frames where both are complete, as rotation vectors about their mean in their
+    principal axes (n, 3; largest variance first; radians)."""
     from scipy.spatial.transform import Rotation
 
     ra, rb = cluster_poses(pts_a)[0], cluster_poses(pts_b)[0]
     ok = np.isfinite(ra).all(axis=(1, 2)) & np.isfinite(rb).all(axis=(1, 2))
     rel = Rotation.from_matrix(np.einsum("tji,tjk->tik", ra[ok], rb[ok]))
     vec = (rel.mean().inv() * rel).as_rotvec()
-    return np.degrees(np.sqrt(np.linalg.eigvalsh(np.cov(vec.T))))[::-1]
+    vec -= vec.mean(axis=0)
+    return vec @ np.linalg.eigh(np.cov(vec.T))[1][:, ::-1]
+
+
+def rotation_sd_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
+    """How much bone B turns against bone A about each axis: the principal SDs (3,, largest
+    first, degrees) of B's rotation relative to A's (:func:`_principal_rotations`). SCoRE
+    places a joint's centre only along the axes it turns about: a second SD near the noise
+    floor (the third's, about 1 degree at 0.3 mm of noise) leaves the centre free along the
+    first axis (docs/method.md, "The cluster protocol")."""
+    return np.degrees(np.std(_principal_rotations(pts_a, pts_b), axis=0, ddof=1))
+
+
+def rotation_span_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
+    """The range (3,, degrees) of bone B's rotation against bone A's about each principal axis
+    (:func:`_principal_rotations`, largest variance first) between its 1st and 99th
+    percentiles: how far a motion turns the joint about each axis, as long as it takes more
+    than 2 % of the frames (an SD over the whole trial is diluted by every frame that holds
+    the joint still; :data:`CMC_SPAN_DEG`)."""
+    rot = _principal_rotations(pts_a, pts_b)
+    return np.degrees(np.percentile(rot, 99, axis=0) - np.percentile(rot, 1, axis=0))
 
 
 def attenuation(pts: np.ndarray, rot: np.ndarray, t: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -359,6 +391,9 @@ class DigitClusters:
             neighbours (its proximal centre through the proximal bone's pose, its distal
             centre through the distal bone's, the tip marker itself): how well the clusters'
             centres agree frame by frame.
+        links: the digit's links (1-3) whose lengths the fit takes from here
+            (:data:`CLUSTERED_LINKS`, and the thumb's metacarpal where its CMC turns about two
+            axes: :data:`CMC_SPAN_DEG`).
     """
 
     digit: str
@@ -371,6 +406,7 @@ class DigitClusters:
     x: np.ndarray
     reference_var_m2: np.ndarray
     frame_sd_m: np.ndarray
+    links: tuple[int, ...] = ()
 
     def weighted_lengths(self, weights: np.ndarray) -> np.ndarray:
         """The lengths (W, 3) of the estimate with the frames reweighted (W, n) in the
@@ -388,6 +424,7 @@ def digit_estimate(
     placement_sd_m: float,
     window: int,
     cache: dict | None = None,
+    base_sd_m: float | None = None,
 ) -> DigitClusters:
     """One digit's cluster estimate (module doc).
 
@@ -402,6 +439,9 @@ def digit_estimate(
         window: the moving average's frames (the ``"residual"`` rule counts them as one).
         cache: clusters' poses and shrinkage already computed (by ``id``; the palm's, shared
             by the digits of a trial).
+        base_sd_m: the SD of the base joint's reference in the directions left to it
+            (default ``placement_sd_m``; below its marker by a prior depth, the depth's SD
+            too: :func:`cluster_fit`).
 
     Raises:
         FitError: fewer than :data:`MIN_FRAMES` complete frames.
@@ -461,7 +501,9 @@ def digit_estimate(
     basis = vec[:, keep]
     x = x0 + basis @ ((basis.T @ h_all) / lam[keep])
     drop = vec[:, ~keep]
-    prior = np.r_[np.full(21, placement_sd_m), np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2
+    base_sd = placement_sd_m if base_sd_m is None else base_sd_m
+    prior = np.r_[np.full(6, base_sd), np.full(15, placement_sd_m),
+                  np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
     cov = drop @ (drop.T * prior) @ drop @ drop.T  # the prior's, in the dropped directions
     jac = _length_jacobian(x)
     placement = np.einsum("ki,ij,kj->k", jac, cov, jac)
@@ -472,7 +514,7 @@ def digit_estimate(
                  np.linalg.norm(lab[4] - ref[:, 3], axis=1)]  # fmt: skip
     frame_sd = np.array([np.std(v) for v in per_frame])
     return DigitClusters(digit, lengths_of(x), rows, gram, rhs, x0, basis, x, placement,
-                         frame_sd)  # fmt: skip
+                         frame_sd, CLUSTERED_LINKS[digit])  # fmt: skip
 
 
 def reference_centres(trial: MarkerTrial, depths_m: dict, side_sign: int) -> dict:
@@ -505,7 +547,11 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=(),
     """Every digit's cluster estimate (:func:`digit_estimate`), on the trial filtered as the
     protocol filters it; a digit with too few complete frames is left out. The reference: with
     ``depths_m`` (per digit its joint markers' depths) the centres below the skin markers
-    (:func:`reference_centres`), without it the skin markers themselves."""
+    (:func:`reference_centres`), without it the skin markers themselves; the thumb's CMC,
+    where the motion turns it about two axes (:data:`CMC_SPAN_DEG`: its metacarpal is then
+    the clusters' too), below its marker by the nominal depth if ``depths_m`` has no thumb.
+    A base joint's reference below its marker has the depth prior's SD
+    (``markerfit.PRIOR_DEPTH_SD_M``) besides the placement's in the directions left to it."""
     trial = smoothed(trial, trial_frames)
     window = smoothing_frames(trial.rate_hz)
     palm = _points(trial, PALM_LABELS)
@@ -514,15 +560,32 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=(),
     for d in DIGITS:
         bones = [_points(trial, bone) for bone in cluster_markers(d)]
         joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
+        links = CLUSTERED_LINKS[d]
+        if d == "thumb" and cmc_turns_twice(palm, bones[0]):
+            links = (1, *links)
+            if d not in below:
+                below |= reference_centres(trial, {d: NOMINAL_MARKER_DEPTH_M[d]}, side_sign)
+        base_sd_m = None
         if d in below:  # the base joint's reference below its marker (reference_centres)
             joints[:, 0] = below[d][:, 0]
+            base_sd_m = float(np.hypot(placement_sd_m, PRIOR_DEPTH_SD_M))
         try:
-            out[d] = digit_estimate(
-                d, palm, bones, joints, trial.rate_hz, placement_sd_m, window, cache
-            )
+            est = digit_estimate(d, palm, bones, joints, trial.rate_hz, placement_sd_m, window,
+                                 cache, base_sd_m)  # fmt: skip
         except FitError:
             continue
+        out[d] = dataclasses.replace(est, links=links)
     return out
+
+
+def cmc_turns_twice(palm: np.ndarray, metacarpal: np.ndarray) -> bool:
+    """Whether the thumb's metacarpal cluster turns against the palm's about two axes by
+    :data:`CMC_SPAN_DEG` or more (the second largest range of :func:`rotation_span_deg`;
+    False with fewer than :data:`MIN_FRAMES` frames where both are complete)."""
+    both = np.isfinite(palm).all(axis=(1, 2)) & np.isfinite(metacarpal).all(axis=(1, 2))
+    if both.sum() < MIN_FRAMES:
+        return False
+    return bool(np.sort(rotation_span_deg(palm, metacarpal))[-2] >= CMC_SPAN_DEG)
 
 
 @dataclass(frozen=True)
@@ -553,21 +616,27 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
     frames = tuple(options.trial_frames)
     if sum(frames) != trial.n_frames:  # the filter then takes the frames as one trial
         frames = (trial.n_frames,)
-    fits = cluster_fit(trial, PriorWidths().placement_m, frames)
+    side_sign = 1 if result.params.side == "right" else -1
+    fits = cluster_fit(trial, PriorWidths().placement_m, frames, side_sign=side_sign)
     digits, diagnostics = {}, {}
     for d, f in fits.items():
         p = result.params.digit(d)
         lengths = list(p.lengths_m)
         links = list(result.digits[d].links)
-        for j in CLUSTERED_LINKS[d]:
+        for j in f.links:
             lengths[j - 1] = float(f.lengths_m[j - 1])
             links[j] = LinkDiagnostics(links[j].name, lengths[j - 1], float(f.frame_sd_m[j - 1]),
                                        int(f.rows.size))  # fmt: skip
         digits[d] = dataclasses.replace(p, lengths_m=tuple(lengths))
         diagnostics[d] = dataclasses.replace(result.digits[d], links=tuple(links))
     missing = [d for d in DIGITS if d not in fits]
+    thumb_mc = "thumb" in fits and 1 in fits["thumb"].links
     note = ("cluster protocol: the phalanges' lengths are the clusters' joint centres (the "
-            "thumb's metacarpal and the palm's links the marker fit's)")  # fmt: skip
+            + ("palm's links the marker fit's; the thumb's metacarpal the clusters', its CMC "
+               "turned about two axes" if thumb_mc else
+               "thumb's metacarpal and the palm's links the marker fit's: the motion turns "
+               f"the CMC about a second axis by less than {CMC_SPAN_DEG:g} degrees")
+            + ")")  # fmt: skip
     if missing:
         note += f"; too few complete cluster frames for {', '.join(missing)}: marker fit there"
     params = result.params.replace(**digits)
@@ -636,8 +705,10 @@ __all__ = [
     "cluster_fit",
     "cluster_poses",
     "cluster_variances",
+    "cmc_turns_twice",
     "digit_estimate",
     "has_clusters",
     "rotation_sd_deg",
+    "rotation_span_deg",
     "with_cluster_lengths",
 ]

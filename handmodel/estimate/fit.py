@@ -17,7 +17,7 @@ from ..errors import FitError
 from ..names import DIGITS, WRIST_MARKER
 from ..trials.markers import MarkerTrial
 from ..trials.outliers import screened_fit
-from .clusterfit import CLUSTERED_LINKS, ClusterFit, cluster_variances, with_cluster_lengths
+from .clusterfit import ClusterFit, cluster_variances, with_cluster_lengths
 from .keypointfit import fit_keypoints
 from .markerfit import combine_trials, fit_markers, thin_frames
 from .plausibility import plausible_fit
@@ -115,7 +115,7 @@ def with_cluster_variances(unc, clusters: ClusterFit, options):
     var = {k: np.array(v, dtype=float) ** 2 for k, v in unc.sd_by_source_m.items()}
     by_digit = cluster_variances(clusters, options.seed, options.bootstrap)
     for d, sources in by_digit.items():
-        i, cols = DIGITS.index(d), list(CLUSTERED_LINKS[d])
+        i, cols = DIGITS.index(d), list(clusters.digits[d].links)
         for k in var:
             v = sources.get(k)
             var[k][i, cols] = 0.0 if v is None else v[np.array(cols) - 1]

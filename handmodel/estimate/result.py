@@ -34,7 +34,8 @@ SOURCE_WORDS = {
     "skin": "skin-model prior (compression, sliding)",
     "placement": "marker-placement prior (offset along the digit)",
     "axis": "joint-axis prior (each joint's flexion axis tilted from the digit's one axis)",
-    "reference": "the joint markers' point, on a joint's axis the digit's midline, where the "
+    "reference": "the joint markers' point (below the thumb's CMC marker by the nominal depth "
+    "where the clusters give its metacarpal), on a joint's axis the digit's midline, where the "
     "clusters leave a centre free (cluster protocol)",
     "nail": "nail-height prior",
     "wrist": "wrist-depth prior",

@@ -334,12 +334,33 @@ def simulate_grasp(
     )  # fmt: skip
 
 
-SPREAD: dict[str, float] = {"thumb": 0.40, "index": 0.18, "middle": 0.15, "ring": -0.15,
-                            "little": -0.15}  # fmt: skip
-"""The calibration's ``spread`` segment: per digit the change (rad) from natural extension of
-its first joint (``DIGIT_JOINTS`` order): the thumb's CMC flexion across the palm (its
-level-one segment moves abduction and axial rotation), each finger's MCP abduction away from
-the middle finger (the middle radially), all within both simulators' joint limits."""
+SPREAD: dict[str, float] = {"index": 0.18, "middle": 0.15, "ring": -0.15, "little": -0.15}
+"""The calibration's ``spread`` segment for the fingers: per finger the change (rad) of its MCP
+abduction from natural extension, away from the middle finger (the middle radially), within
+both simulators' joint limits. The thumb circles (:data:`CIRCUMDUCTION_RAD`)."""
+
+CIRCUMDUCTION_RAD: tuple[float, float] = (0.28, 0.70)
+"""The ``spread`` segment's thumb circumduction, the same in both simulators: its CMC's flexion
+swings +-0.28 rad (16 degrees, across the palm and back beyond extension) while its abduction
+rises 0.70 rad (40 degrees) and falls again, a quarter cycle apart (:func:`circumduction`), so
+that its metacarpal turns about two axes by tens of degrees each, what the cluster protocol
+needs to place the CMC's centre (docs/method.md, "The cluster protocol"). Within both
+simulators' joint limits; about 60 and 95 % of the thumb CMC's flexion-extension and
+abduction-adduction ranges in vivo (53 and 42 degrees, Cooney et al. 1981, J Bone Joint Surg
+Am 63:1371)."""
+
+
+def circumduction(t: np.ndarray, seconds: float, rng: np.random.Generator):
+    """The ``spread`` segment's thumb circle: the change (rad) of the CMC's flexion
+    (``a sin 2 pi phase``) and abduction (``b (1 - cos 2 pi phase) / 2``) over ``seconds`` from
+    the segment's start jittered by up to 0.1 s (one draw of ``rng``, as :func:`_bump`), with
+    ``(a, b)`` :data:`CIRCUMDUCTION_RAD`; zero outside the segment."""
+    phase = (t - 3 * seconds - rng.uniform(0.0, 0.1)) / seconds
+    inside = (phase > 0) & (phase < 1)
+    turn = 2 * np.pi * np.clip(phase, 0, 1)
+    a, b = CIRCUMDUCTION_RAD
+    flexion = np.where(inside, a * np.sin(turn), 0.0)
+    return flexion, np.where(inside, b * (1 - np.cos(turn)) / 2, 0.0)
 
 
 def calibration_times(rate_hz: float, seconds_per_joint: float, spread: bool) -> np.ndarray:
@@ -370,8 +391,8 @@ def simulate_calibration(
     First the MCP joints of all digits (thumb: CMC), then the PIP (thumb: MCP), then the DIP
     (thumb: IP), each through most of the grasp's range while the others stay extended. Fitted
     together with a grasp it separates marker depth from skin sliding (docs/method.md). With
-    ``spread`` a fourth segment moves each base joint about its other axis (:data:`SPREAD`):
-    the fingers spread and close again, the thumb's CMC flexes across the palm and back, so
+    ``spread`` a fourth segment moves each base joint about its other axis: the fingers spread
+    and close again (:data:`SPREAD`), the thumb circles its CMC (:func:`circumduction`), so
     that the base joints turn about two axes (what locates their centres, docs/method.md "The
     cluster protocol").
     """
@@ -392,7 +413,10 @@ def simulate_calibration(
             bump = _bump(t, level, seconds_per_joint, rng)
             for j in joints:
                 q[:, j] = ext[j] + 0.85 * syn[j] * bump
-        if spread:
+        if spread and d == "thumb":  # the CMC's flexion and abduction
+            flex, abd = circumduction(t, seconds_per_joint, rng)
+            q[:, 0], q[:, 1] = q[:, 0] + flex, q[:, 1] + abd
+        elif spread:
             q[:, 0] = ext[0] + SPREAD[d] * _bump(t, 3, seconds_per_joint, rng)
         q_digits[d] = q
     return _simulate_markers(truth, q_digits, rng, rate_hz, skin, excursions)

@@ -21,7 +21,7 @@ from ..synth import (
     lab_drift,
     measured,
 )
-from .model import _JOINTS, _REST_Q, _SYNERGY_Q, _body_id, _hand_bodies, _joint_id
+from .model import _FLEXION_SIGN, _JOINTS, _REST_Q, _SYNERGY_Q, _body_id, _hand_bodies, _joint_id
 from .oracle import oracle_parameters
 from .placement import (
     MarkerPlacement,
@@ -273,14 +273,12 @@ def _grasp(
     )  # fmt: skip
 
 
-MYOHAND_SPREAD: dict[str, tuple[str, float]] = {
-    "thumb": ("cmc_flexion_r", -0.40),
-    **{f: (_JOINTS[f][0][1], synth.SPREAD[f]) for f in FINGERS},
-}
-"""The calibration's ``spread`` segment on MyoHand (our simulator's
-:data:`handmodel.simulate.synth.SPREAD`): per digit MyoHand's joint and its change (rad): the
-thumb's CMC flexion across the palm alone (negative toward the little finger; its level-one
-segment moves flexion and abduction together), each finger's MCP abduction as ours."""
+MYOHAND_SPREAD: dict[str, tuple[str, float]] = {f: (_JOINTS[f][0][1], synth.SPREAD[f])
+                                                 for f in FINGERS}  # fmt: skip
+"""The calibration's ``spread`` segment on MyoHand for the fingers (our simulator's
+:data:`handmodel.simulate.synth.SPREAD`): per finger MyoHand's MCP abduction joint and its
+change (rad). The thumb circles its CMC as in ours (:func:`handmodel.simulate.synth.circumduction`:
+flexion negative toward the little finger, abduction positive radially)."""
 
 
 def _calibration(
@@ -300,7 +298,11 @@ def _calibration(
             for j in joints:
                 gain = 0.85 * _SYNERGY_Q[j] if j in moving else 0.0
                 q_by_name[j] = _REST_Q[j] + gain * bump
-        if spread:
+        if spread and d == "thumb":  # the CMC's flexion and abduction
+            flex, abd = synth.circumduction(t, seconds_per_joint, rng)
+            q_by_name["cmc_flexion_r"] = q_by_name["cmc_flexion_r"] + _FLEXION_SIGN[d] * flex
+            q_by_name["cmc_abduction_r"] = q_by_name["cmc_abduction_r"] + abd
+        elif spread:
             joint, change = MYOHAND_SPREAD[d]
             q_by_name[joint] = q_by_name[joint] + change * synth._bump(t, 3, seconds_per_joint, rng)
     return _simulate(hand, q_by_name, rng, rate_hz, skin)
@@ -336,7 +338,8 @@ def simulate_calibration(
 ) -> MyoHandTrial:
     """A calibration trial: each joint level flexes and extends alone, as in our simulator
     (MCP flexion of every finger and the thumb's CMC, then PIP and MP, then DIP and IP); with
-    ``spread`` then each base joint about its other axis (:data:`MYOHAND_SPREAD`)."""
+    ``spread`` then each base joint about its other axis (the fingers :data:`MYOHAND_SPREAD`,
+    the thumb's circumduction)."""
     skin = skin or SkinArtefacts()
     return _calibration(_Hand.build(subject, skin), rng, rate_hz, seconds_per_joint, skin, spread)
 
