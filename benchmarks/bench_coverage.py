@@ -142,7 +142,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
         p = fit.params
         fit_s.append(time.perf_counter() - t0)
         without.append([not fit.digits[d].skin_model for d in DIGITS])
-        thumb_mc += fit.clusters is not None and 1 in fit.clusters.digits["thumb"].links
+        thumb_mc += fit.clusters is not None and 1 in fit.clusters.links("thumb")
         for d in DIGITS:
             true.extend(grasp.truth.digit(d).lengths_m)
             est.extend(p.digit(d).lengths_m)

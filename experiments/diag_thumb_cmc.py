@@ -19,9 +19,9 @@ centre came out millimetres off. Two reasons, each tested here:
   Column "CMC rotation SD": the principal SDs of the metacarpal's rotation relative to the
   palm's cluster (median over subjects), the second one what the segment adds; "CMC second
   span": the second largest 1-99 % range of that rotation about its principal axes
-  (:func:`handmodel.estimate.clusterfit.rotation_span_deg`), least and most over the
-  subjects: the fit takes the metacarpal from the clusters where it is
-  ``clusterfit.CMC_SPAN_DEG`` or more (column "mc from clusters", subjects);
+  (:func:`handmodel.estimate.clusterfit.cmc_span_deg`), least and most over the subjects:
+  the fit takes the metacarpal from the clusters where it is ``clusterfit.CMC_SPAN_DEG`` or
+  more (column "mc from clusters": the subjects whose fit did);
 * the reference: a direction the data pin less well than the placement prior keeps the
   reference; over the CMC the skin marker is its depth (5-15 mm) dorsal of the centre, and
   with two axes the direction left open has a part along it. Reference "below the base
@@ -86,7 +86,7 @@ def study_rows(simulator: str, n: int, seed: int, spread: bool) -> list[dict]:
                                    simulator, "cluster", spread)  # fmt: skip
     nominal = {d: NOMINAL_MARKER_DEPTH_M[d] for d in DIGITS}
     errors = {r: [] for r in REFERENCES}
-    sds, spans, thumb_mc = [], [], cluster_markers("thumb")[0]
+    sds, spans, from_clusters, thumb_mc = [], [], 0, cluster_markers("thumb")[0]
     for grasp, cal in study:
         trial = combine_trials([grasp.trial, cal.trial])
         frames = (grasp.trial.n_frames, cal.trial.n_frames)
@@ -94,9 +94,11 @@ def study_rows(simulator: str, n: int, seed: int, spread: bool) -> list[dict]:
         palm = clusterfit._points(smooth, clusterfit.PALM_LABELS)
         mc = clusterfit._points(smooth, thumb_mc)
         sds.append(clusterfit.rotation_sd_deg(palm, mc))
-        spans.append(float(np.sort(clusterfit.rotation_span_deg(palm, mc))[-2]))
+        spans.append(clusterfit.cmc_span_deg(clusterfit.cluster_poses(palm)[0],
+                                             clusterfit.cluster_poses(mc)[0]))  # fmt: skip
         true = {d: grasp.truth.digit(d).marker_depths_m for d in DIGITS}
         fit = fit_trial([grasp.trial, cal.trial], options=FitOptions(seed=seed, bootstrap=0))
+        from_clusters += 1 in fit.clusters.links("thumb")
         fitted = {d: fit.params.digit(d).marker_depths_m for d in DIGITS}
         truth = np.array([grasp.truth.digit(d).lengths_m for d in DIGITS])
         errors[FIT].append(1e3 * (np.array([fit.params.digit(d).lengths_m for d in DIGITS])
@@ -113,7 +115,7 @@ def study_rows(simulator: str, n: int, seed: int, spread: bool) -> list[dict]:
             "reference": ref,
             "cmc_rotation_sd_deg": np.median(sds, axis=0).round(2).tolist(),
             "cmc_second_span_deg": [round(min(spans), 2), round(max(spans), 2)],
-            "metacarpal_from_clusters": int(sum(v >= clusterfit.CMC_SPAN_DEG for v in spans)),
+            "metacarpal_from_clusters": int(from_clusters),
             "rms_mm": float(np.sqrt(np.nanmean(e**2))),
             "bias_per_segment_mm": np.nanmean(e, axis=(0, 1)).tolist(),
             "fingers_rms_mm": float(np.sqrt(np.nanmean(e[:, 1:] ** 2))),

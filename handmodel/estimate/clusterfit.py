@@ -160,13 +160,12 @@ def cluster_poses(pts: np.ndarray):
     return rot, t, ref
 
 
-def _principal_rotations(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
-    """Bone B's rotation relative to bone A (each from its cluster, :func:`cluster_poses`)
-    over the frames where both are complete, as rotation vectors about their mean in their
-    principal axes (n, 3; largest variance first; radians)."""
+def _principal_rotations(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """Bone B's rotation relative to bone A (their clusters' rotations (T, 3, 3),
+    :func:`cluster_poses`) over the frames where both are known, as rotation vectors about
+    their mean in their principal axes (n, 3; largest variance first; radians)."""
     from scipy.spatial.transform import Rotation
 
-    ra, rb = cluster_poses(pts_a)[0], cluster_poses(pts_b)[0]
     ok = np.isfinite(ra).all(axis=(1, 2)) & np.isfinite(rb).all(axis=(1, 2))
     rel = Rotation.from_matrix(np.einsum("tji,tjk->tik", ra[ok], rb[ok]))
     vec = (rel.mean().inv() * rel).as_rotvec()
@@ -176,11 +175,12 @@ def _principal_rotations(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
 
 def rotation_sd_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
     """How much bone B turns against bone A about each axis: the principal SDs (3,, largest
-    first, degrees) of B's rotation relative to A's (:func:`_principal_rotations`). SCoRE
-    places a joint's centre only along the axes it turns about: a second SD near the noise
-    floor (the third's, about 1 degree at 0.3 mm of noise) leaves the centre free along the
-    first axis (docs/method.md, "The cluster protocol")."""
-    return np.degrees(np.std(_principal_rotations(pts_a, pts_b), axis=0, ddof=1))
+    first, degrees) of B's rotation relative to A's (each from its cluster,
+    :func:`_principal_rotations`). SCoRE places a joint's centre only along the axes it turns
+    about: a second SD near the noise floor (the third's, about 1 degree at 0.3 mm of noise)
+    leaves the centre free along the first axis (docs/method.md, "The cluster protocol")."""
+    rot = _principal_rotations(cluster_poses(pts_a)[0], cluster_poses(pts_b)[0])
+    return np.degrees(np.std(rot, axis=0, ddof=1))
 
 
 def rotation_span_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
@@ -189,7 +189,12 @@ def rotation_span_deg(pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarray:
     percentiles: how far a motion turns the joint about each axis, as long as it takes more
     than 2 % of the frames (an SD over the whole trial is diluted by every frame that holds
     the joint still; :data:`CMC_SPAN_DEG`)."""
-    rot = _principal_rotations(pts_a, pts_b)
+    return _span_deg(cluster_poses(pts_a)[0], cluster_poses(pts_b)[0])
+
+
+def _span_deg(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """:func:`rotation_span_deg` from the two clusters' rotations."""
+    rot = _principal_rotations(ra, rb)
     return np.degrees(np.percentile(rot, 99, axis=0) - np.percentile(rot, 1, axis=0))
 
 
@@ -455,14 +460,9 @@ def digit_estimate(
         raise FitError(f"{digit}: {rows.size} frames with every cluster complete, "
                        f"{MIN_FRAMES} needed")  # fmt: skip
     cache = {} if cache is None else cache
-    for c in clusters:  # a cluster's pose and shrinkage, once per trial (the palm's)
-        if id(c) not in cache:
-            rot, t, ref = cluster_poses(c)
-            # the array itself is kept, so that its id is not reused while the cache lives
-            cache[id(c)] = ((rot, t, ref), attenuation(c, rot, t, ref), c)
-    fitted = [cache[id(c)][0] for c in clusters]
-    poses = [(rot[rows], t[rows]) for rot, t, _ in fitted]
-    shrink = [cache[id(c)][1] for c in clusters]
+    fitted = [_pose(c, cache) for c in clusters]
+    poses = [(rot[rows], t[rows]) for (rot, t, _), _ in fitted]
+    shrink = [k for _, k in fitted]
     ref = joints[rows]
     # the midline on either side of each joint: a finger's metacarpal shaft marker, the triads
     sides = [None if digit == "thumb" else palm[rows, FINGERS.index(digit)],
@@ -517,6 +517,17 @@ def digit_estimate(
                          frame_sd, CLUSTERED_LINKS[digit])  # fmt: skip
 
 
+def _pose(cluster: np.ndarray, cache: dict):
+    """A cluster's pose (:func:`cluster_poses`) and its rotations' shrinkage
+    (:func:`attenuation`), computed once per array while ``cache`` lives (the palm's is shared
+    by a trial's digits)."""
+    if id(cluster) not in cache:
+        rot, t, ref = cluster_poses(cluster)
+        # the array itself is kept, so that its id is not reused while the cache lives
+        cache[id(cluster)] = ((rot, t, ref), attenuation(cluster, rot, t, ref), cluster)
+    return cache[id(cluster)][:2]
+
+
 def reference_centres(trial: MarkerTrial, depths_m: dict, side_sign: int) -> dict:
     """Per digit of ``depths_m`` (its three joint markers' depths, the marker fit's) the joint
     centres below its skin markers (T, 4, 3; the tip stays the tip marker): each marker moved
@@ -561,7 +572,7 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=(),
         bones = [_points(trial, bone) for bone in cluster_markers(d)]
         joints = np.stack([trial.marker(m) for m in digit_markers(d)], axis=1)
         links = CLUSTERED_LINKS[d]
-        if d == "thumb" and cmc_turns_twice(palm, bones[0]):
+        if d == "thumb" and cmc_turns_twice(_pose(palm, cache)[0][0], _pose(bones[0], cache)[0][0]):
             links = (1, *links)
             if d not in below:
                 below |= reference_centres(trial, {d: NOMINAL_MARKER_DEPTH_M[d]}, side_sign)
@@ -578,14 +589,21 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=(),
     return out
 
 
-def cmc_turns_twice(palm: np.ndarray, metacarpal: np.ndarray) -> bool:
-    """Whether the thumb's metacarpal cluster turns against the palm's about two axes by
-    :data:`CMC_SPAN_DEG` or more (the second largest range of :func:`rotation_span_deg`;
-    False with fewer than :data:`MIN_FRAMES` frames where both are complete)."""
-    both = np.isfinite(palm).all(axis=(1, 2)) & np.isfinite(metacarpal).all(axis=(1, 2))
-    if both.sum() < MIN_FRAMES:
-        return False
-    return bool(np.sort(rotation_span_deg(palm, metacarpal))[-2] >= CMC_SPAN_DEG)
+def cmc_span_deg(rot_palm: np.ndarray, rot_metacarpal: np.ndarray) -> float:
+    """How far the thumb's metacarpal turns against the palm about its second axis: the
+    second largest range of :func:`rotation_span_deg`, from the two clusters' rotations
+    (:func:`cluster_poses`); NaN with fewer than :data:`MIN_FRAMES` frames where both are
+    known."""
+    known = np.isfinite(rot_palm).all(axis=(1, 2)) & np.isfinite(rot_metacarpal).all(axis=(1, 2))
+    if known.sum() < MIN_FRAMES:
+        return float("nan")
+    return float(np.sort(_span_deg(rot_palm, rot_metacarpal))[-2])
+
+
+def cmc_turns_twice(rot_palm: np.ndarray, rot_metacarpal: np.ndarray) -> bool:
+    """Whether the thumb's CMC turns about two axes by :data:`CMC_SPAN_DEG` or more
+    (:func:`cmc_span_deg`; the clusters then give the thumb's metacarpal)."""
+    return bool(cmc_span_deg(rot_palm, rot_metacarpal) >= CMC_SPAN_DEG)
 
 
 @dataclass(frozen=True)
@@ -604,9 +622,13 @@ class ClusterFit:
     rate_hz: float
     trial_frames: tuple[int, ...]
 
+    def links(self, digit: str) -> tuple[int, ...]:
+        """The digit's links whose lengths are the clusters' (none without an estimate)."""
+        return self.digits[digit].links if digit in self.digits else ()
+
 
 def with_cluster_lengths(result, trial: MarkerTrial, options):
-    """A marker fit's result with the cluster protocol's lengths (:data:`CLUSTERED_LINKS`) in
+    """A marker fit's result with the cluster protocol's lengths (``DigitClusters.links``) in
     its hand and its link diagnostics, its clusters rigid on their links in its marker model
     (:func:`handmodel.estimate.shaftfit.with_rigid_markers`) and its estimate
     (:class:`ClusterFit`) in ``result.clusters``; the result as it is when the trial has no
@@ -630,13 +652,14 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
         digits[d] = dataclasses.replace(p, lengths_m=tuple(lengths))
         diagnostics[d] = dataclasses.replace(result.digits[d], links=tuple(links))
     missing = [d for d in DIGITS if d not in fits]
-    thumb_mc = "thumb" in fits and 1 in fits["thumb"].links
-    note = ("cluster protocol: the phalanges' lengths are the clusters' joint centres (the "
-            + ("palm's links the marker fit's; the thumb's metacarpal the clusters', its CMC "
-               "turned about two axes" if thumb_mc else
-               "thumb's metacarpal and the palm's links the marker fit's: the motion turns "
-               f"the CMC about a second axis by less than {CMC_SPAN_DEG:g} degrees")
-            + ")")  # fmt: skip
+    clusters = ClusterFit(fits, trial.n_frames, trial.rate_hz, frames)
+    if 1 in clusters.links("thumb"):
+        rest = "palm's links the marker fit's; the thumb's metacarpal the clusters', its CMC " \
+               "turned about two axes"  # fmt: skip
+    else:
+        rest = "thumb's metacarpal and the palm's links the marker fit's: the motion turns the " \
+               f"CMC about a second axis by less than {CMC_SPAN_DEG:g} degrees"  # fmt: skip
+    note = f"cluster protocol: the phalanges' lengths are the clusters' joint centres (the {rest})"
     if missing:
         note += f"; too few complete cluster frames for {', '.join(missing)}: marker fit there"
     params = result.params.replace(**digits)
@@ -645,7 +668,6 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
               for k, (bone, link) in enumerate(zip(cluster_markers(d), URDF_LINKS[d]))
               for lab in bone]  # fmt: skip
     params = with_rigid_markers(params, trial, [r for r in rigid if trial.has(r[0])])
-    clusters = ClusterFit(fits, trial.n_frames, trial.rate_hz, frames)
     return dataclasses.replace(result, params=params, digits={**result.digits, **diagnostics},
                                warnings=(*result.warnings, note), clusters=clusters)  # fmt: skip
 
@@ -705,6 +727,7 @@ __all__ = [
     "cluster_fit",
     "cluster_poses",
     "cluster_variances",
+    "cmc_span_deg",
     "cmc_turns_twice",
     "digit_estimate",
     "has_clusters",

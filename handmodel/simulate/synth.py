@@ -353,11 +353,10 @@ Am 63:1371)."""
 def circumduction(t: np.ndarray, seconds: float, rng: np.random.Generator):
     """The ``spread`` segment's thumb circle: the change (rad) of the CMC's flexion
     (``a sin 2 pi phase``) and abduction (``b (1 - cos 2 pi phase) / 2``) over ``seconds`` from
-    the segment's start jittered by up to 0.1 s (one draw of ``rng``, as :func:`_bump`), with
+    the segment's start jittered by up to 0.1 s (:func:`_segment_phase`), with
     ``(a, b)`` :data:`CIRCUMDUCTION_RAD`; zero outside the segment."""
-    phase = (t - 3 * seconds - rng.uniform(0.0, 0.1)) / seconds
-    inside = (phase > 0) & (phase < 1)
-    turn = 2 * np.pi * np.clip(phase, 0, 1)
+    phase, inside = _segment_phase(t, 3, seconds, rng)
+    turn = 2 * np.pi * phase
     a, b = CIRCUMDUCTION_RAD
     flexion = np.where(inside, a * np.sin(turn), 0.0)
     return flexion, np.where(inside, b * (1 - np.cos(turn)) / 2, 0.0)
@@ -370,11 +369,19 @@ def calibration_times(rate_hz: float, seconds_per_joint: float, spread: bool) ->
     return np.arange(n) / rate_hz
 
 
-def _bump(t: np.ndarray, level: int, seconds: float, rng: np.random.Generator) -> np.ndarray:
-    """The calibration's ``level``-th segment: 0 to 1 and back (sin^2) over ``seconds``, from a
-    start jittered by up to 0.1 s (one draw of ``rng``)."""
+def _segment_phase(t: np.ndarray, level: int, seconds: float, rng: np.random.Generator):
+    """Where in the calibration's ``level``-th segment of ``seconds`` each time is: its phase
+    (0-1, clipped) and whether it is inside, from a start jittered by up to 0.1 s (one draw
+    of ``rng``)."""
     phase = (t - level * seconds - rng.uniform(0.0, 0.1)) / seconds
-    return np.where((phase > 0) & (phase < 1), np.sin(np.pi * np.clip(phase, 0, 1)) ** 2, 0)
+    return np.clip(phase, 0, 1), (phase > 0) & (phase < 1)
+
+
+def _bump(t: np.ndarray, level: int, seconds: float, rng: np.random.Generator) -> np.ndarray:
+    """The calibration's ``level``-th segment: 0 to 1 and back (sin^2) over ``seconds``
+    (:func:`_segment_phase`)."""
+    phase, inside = _segment_phase(t, level, seconds, rng)
+    return np.where(inside, np.sin(np.pi * phase) ** 2, 0)
 
 
 def simulate_calibration(

@@ -300,8 +300,9 @@ def _calibration(
                 q_by_name[j] = _REST_Q[j] + gain * bump
         if spread and d == "thumb":  # the CMC's flexion and abduction
             flex, abd = synth.circumduction(t, seconds_per_joint, rng)
-            q_by_name["cmc_flexion_r"] = q_by_name["cmc_flexion_r"] + _FLEXION_SIGN[d] * flex
-            q_by_name["cmc_abduction_r"] = q_by_name["cmc_abduction_r"] + abd
+            cmc_flexion, cmc_abduction = _JOINTS[d][0]
+            q_by_name[cmc_flexion] = q_by_name[cmc_flexion] + _FLEXION_SIGN[d] * flex
+            q_by_name[cmc_abduction] = q_by_name[cmc_abduction] + abd
         elif spread:
             joint, change = MYOHAND_SPREAD[d]
             q_by_name[joint] = q_by_name[joint] + change * synth._bump(t, 3, seconds_per_joint, rng)
