@@ -227,6 +227,14 @@ def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():
             assert np.all(hi[cols] - lo[cols] < phi[cols] - plo[cols]), d
     # the thumb's metacarpal is not the clusters': its interval rests on the priors
     assert r.params.digit("thumb").links_sd_by_source_m["base"][1] > 0
+    # the JSON and the table say which estimator each length comes from
+    for d in DIGITS:
+        came = r.params.digit(d).links_estimated_by
+        assert [j for j in range(4) if came[j] == "clusters"] == list(fits[d].links), d
+        assert paper.params.digit(d).links_estimated_by == ("markers",) * 4
+    rows = [ln.split() for ln in r.table().splitlines() if ln.split()[:2] == ["index", "middle"]]
+    assert rows[0][7] == "clusters"
+    assert "from: markers = the marker fit" in r.table() and "clusters = the clusters'" in r.table()
     kinds = {m.label: (m.kind, m.link) for m in r.params.markers.placements}
     assert kinds["INDEX_PP_C2"] == ("segment", "index_proximal")
     assert kinds["THUMB_MC_C1"] == ("segment", "thumb_metacarpal")
@@ -256,6 +264,8 @@ def test_a_digit_whose_clusters_are_missing_keeps_the_marker_fit(how):
     note = next(w for w in r.warnings if w.startswith("cluster protocol"))
     assert "for ring" in note
     assert r.params.digit("ring").lengths_m == plain.params.digit("ring").lengths_m
+    assert r.params.digit("ring").links_estimated_by == ("markers",) * 4
+    assert r.params.digit("index").links_estimated_by == ("markers",) + ("clusters",) * 3
     assert r.params.digit("index").lengths_m != plain.params.digit("index").lengths_m
 
 

@@ -131,17 +131,19 @@ def test_wrist_links_are_flagged_as_weakly_constrained():
     assert "weak:" in table
     header = table.splitlines()[0].split()
     assert header == ["digit", "link", "length", "mm", "95%", "CI", "mm", "frame", "SD", "mm",
-                      "frames", "interval", "rests", "on;", "note"]  # fmt: skip
+                      "frames", "from", "interval", "rests", "on;", "note"]  # fmt: skip
     # one row per link: its length in mm, a note only on a weak link (sampled survivors of
     # ``make mutation`` printed metres / 1000 and flagged every constrained link)
-    rows = [line.split() for line in table.splitlines()[1:] if line.split()[0] != "depths"]
+    assert table.splitlines()[-1].startswith("from: markers = the marker fit")
+    rows = [line.split() for line in table.splitlines()[1:-1] if line.split()[0] != "depths"]
     links = [(d, link) for d, fit in result.digits.items() for link in fit.links]
     assert len(rows) == len(links) == 20
     for fields, (d, link) in zip(rows, links):
         assert fields[:2] == [d, link.name]
         assert float(fields[2]) == pytest.approx(link.length_m * 1000.0, abs=0.005)
         assert float(fields[4]) == pytest.approx(link.sd_m * 1000.0, abs=0.005)
-        assert len(fields) == (6 if link.constrained else 6 + len(f"weak: {link.note}".split()))
+        assert fields[6] == "markers"
+        assert len(fields) == (7 if link.constrained else 7 + len(f"weak: {link.note}".split()))
 
 
 def test_same_seed_same_parameters_and_side_inference():

@@ -122,6 +122,7 @@ def test_cli_fit_markerset_keypoints_writes_intervals(tmp_path, capsys):
     for d in DIGITS:
         digit = data["digits"][d]
         assert digit["marker_depths_m"] == [0.0, 0.0, 0.0]
+        assert digit["links_estimated_by"] == ["keypoints"] * 4
         ci = np.array(digit["links_ci95_m"])
         assert ci.shape == (4, 2) and np.all(ci[:, 0] < ci[:, 1])
         true = np.array(sim.truth.digit(d).links_m)

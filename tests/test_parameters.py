@@ -192,6 +192,21 @@ def test_a_malformed_value_is_named_as_such(right_params):
     assert str(info.value) == f"parameters: malformed value ({reason})"
 
 
+@pytest.mark.parametrize("value", [["markers"] * 3, ["markers", "clusters", "clusters", "tape"],
+                                   "markers"])  # fmt: skip
+def test_an_estimator_per_link_is_checked(right_params, value):
+    """Four names of LENGTH_ESTIMATORS, or the digit's field is named; a valid list comes
+    back from the JSON as it went in."""
+    data = right_params.to_dict()
+    data["digits"]["ring"]["links_estimated_by"] = value
+    _raises_on("ring.links_estimated_by", HandParameters.from_dict, data)
+    data["digits"]["ring"]["links_estimated_by"] = ["markers", "clusters", "clusters", "clusters"]
+    back = HandParameters.from_json(HandParameters.from_dict(data).to_json())
+    assert back.ring.links_estimated_by == ("markers", "clusters", "clusters", "clusters")
+    assert back.index.links_estimated_by is None  # optional: absent unless a fit says it
+    assert "links_estimated_by" not in json.dumps(right_params.to_dict())
+
+
 # ---------------------------------------------------------------------- Buchholz
 @pytest.mark.parametrize("hl, hb", [(0.19, 0.085), (0.1725, 0.0785), (0.2013, 0.0917)])
 def test_from_buchholz_metadata_and_priors(hl, hb):

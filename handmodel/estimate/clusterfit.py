@@ -645,11 +645,13 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
         p = result.params.digit(d)
         lengths = list(p.lengths_m)
         links = list(result.digits[d].links)
+        by = list(p.links_estimated_by or ("markers",) * 4)
         for j in f.links:
             lengths[j - 1] = float(f.lengths_m[j - 1])
+            by[j] = "clusters"
             links[j] = LinkDiagnostics(links[j].name, lengths[j - 1], float(f.frame_sd_m[j - 1]),
                                        int(f.rows.size))  # fmt: skip
-        digits[d] = dataclasses.replace(p, lengths_m=tuple(lengths))
+        digits[d] = dataclasses.replace(p, lengths_m=tuple(lengths), links_estimated_by=tuple(by))
         diagnostics[d] = dataclasses.replace(result.digits[d], links=tuple(links))
     missing = [d for d in DIGITS if d not in fits]
     clusters = ClusterFit(fits, trial.n_frames, trial.rate_hz, frames)

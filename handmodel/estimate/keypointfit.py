@@ -258,6 +258,7 @@ def fit_keypoints(
             (0.0, 0.0, 0.0),
             rest,
             name=d,
+            links_estimated_by=("keypoints",) * 4,
         )
         n = int(kept[:, k].sum())
         links = tuple(

@@ -640,7 +640,8 @@ def _assemble(prep, subject, side, fits, centres, options, method):
         if d == "thumb":
             rest = _thumb_rest_rpy(to_frame(centres[d], R, o), s, fit.depths_m[2], options)
         tip_h = options.nail_height_ratio * fit.depths_m[2]
-        digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, tip_h, name=d)
+        digits[d] = DigitParameters(tuple(base), lengths, fit.depths_m, rest, tip_h, name=d,
+                                    links_estimated_by=("markers",) * 4)  # fmt: skip
         links = list(fit.links)
         links[0] = LinkDiagnostics(
             links[0].name,

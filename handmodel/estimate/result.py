@@ -10,6 +10,7 @@ import numpy as np
 
 from ..errors import FitError
 from ..hand import anthropometry as anth
+from ..hand.digit import LENGTH_ESTIMATORS
 from ..hand.parameters import HandParameters
 from ..hand.placements import check_placements
 from ..names import FINGERS, WRIST_MARKER
@@ -284,13 +285,16 @@ class FitResult:
         interval gives)."""
         lines = [
             f"{'digit':<7} {'link':<11} {'length mm':>9} {'95% CI mm':>13} "
-            f"{'frame SD mm':>11} {'frames':>6}  interval rests on; note",
+            f"{'frame SD mm':>11} {'frames':>6} {'from':<9}  interval rests on; note",
         ]
         named: set[str] = set()  # the sources the table names, for its legend
+        estimators: set[str] = set()  # and the estimators
         for d, fit in self.digits.items():
             p = self.params.digit(d)
             ci = p.links_ci95_m or ((math.nan, math.nan),) * 4
             by = p.links_sd_by_source_m
+            came = p.links_estimated_by or ("-",) * 4
+            estimators.update(came)
             for j, (link, (lo, hi)) in enumerate(zip(fit.links, ci)):
                 flag = "" if link.constrained else f"weak: {link.note}"
                 if by:
@@ -300,11 +304,14 @@ class FitResult:
                 cell = f"{lo * 1e3:6.2f}-{hi * 1e3:6.2f}" if math.isfinite(lo) else "-"
                 lines.append(
                     f"{d:<7} {link.name:<11} {link.length_m * 1e3:9.2f} {cell:>13} "
-                    f"{link.sd_m * 1e3:11.2f} {link.n_frames:6d}  {flag}"
+                    f"{link.sd_m * 1e3:11.2f} {link.n_frames:6d} {came[j]:<9}  {flag}"
                 )
             depths = ", ".join(f"{v * 1e3:.1f}" for v in fit.depths_m)
             skin = "  (skin model)" if fit.skin_model else ""
             lines.append(f"{'':<7} {'depths':<11} {depths:>9} mm{skin}")
+        known = [k for k in LENGTH_ESTIMATORS if k in estimators]
+        if known:
+            lines.append("from: " + "; ".join(f"{k} = {LENGTH_ESTIMATORS[k]}" for k in known))
         if named:
             lines.append(source_legend(named))
         return "\n".join(lines)

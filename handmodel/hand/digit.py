@@ -22,6 +22,14 @@ _DEPTH_RANGE_M = (0.0, 0.035)
 _HAND_LENGTH_RANGE_M = (0.12, 0.28)
 _HAND_BREADTH_RANGE_M = (0.05, 0.13)
 
+LENGTH_ESTIMATORS = {
+    "markers": "the marker fit (skin markers over the joints, the paper's cost)",
+    "clusters": "the clusters' joint centres (cluster protocol)",
+    "keypoints": "the keypoint fit (distances between joint-centre keypoints)",
+}
+"""What a fitted link's length can come from (``DigitParameters.links_estimated_by``), in
+words."""
+
 
 def _vec(value: Any, n: int, name: str) -> tuple[float, ...]:
     try:
@@ -67,6 +75,9 @@ class DigitParameters:
             (:mod:`handmodel.estimate.uncertainty`).
         links_sd_by_source_m: optional per source of uncertainty (frame noise, drift, each
             prior: ``estimate.result.SOURCES``) the SD (m) it gives each of the four links.
+        links_estimated_by: optional per link (the four of ``links_ci95_m``) the estimator
+            its length comes from, a key of :data:`LENGTH_ESTIMATORS` (a cluster-protocol fit
+            takes some lengths from the clusters and the others from the marker fit).
         joint_axes: optional unit axis of each joint (``DIGIT_JOINTS`` order, the hand's own
             coordinates), in the joint's frame: the frame its link has when this joint and
             the ones distal to it are at zero. None: the standard axes of the paper's D-H
@@ -86,6 +97,7 @@ class DigitParameters:
     name: str = field(default="digit", compare=False)
     links_ci95_m: tuple[tuple[float, float], ...] | None = field(default=None, compare=False)
     links_sd_by_source_m: dict[str, tuple[float, ...]] | None = field(default=None, compare=False)
+    links_estimated_by: tuple[str, str, str, str] | None = field(default=None, compare=False)
     joint_axes: tuple[tuple[float, float, float], ...] | None = None
     joint_rpy_rad: tuple[tuple[float, float, float], ...] | None = None
     mcp_flexion_first: bool = False
@@ -117,6 +129,15 @@ class DigitParameters:
             if any(x < 0 for v in by.values() for x in v):
                 raise ParameterError(f"{n}.links_sd_by_source_m", "an SD is negative")
             object.__setattr__(self, "links_sd_by_source_m", by)
+        if self.links_estimated_by is not None:
+            by = self.links_estimated_by
+            name = f"{n}.links_estimated_by"
+            if isinstance(by, str) or not all(isinstance(v, str) for v in by) or len(by) != 4:
+                raise ParameterError(name, f"expected one estimator per link (4), got {by!r}")
+            if not set(by) <= set(LENGTH_ESTIMATORS):
+                known = ", ".join(LENGTH_ESTIMATORS)
+                raise ParameterError(name, f"unknown estimator in {list(by)}; known: {known}")
+            object.__setattr__(self, "links_estimated_by", tuple(by))
         _in_range(f"{n}.lengths_m", self.lengths_m, *_SEGMENT_RANGE_M)
         _in_range(
             f"{n}.base_in_palm_m (distance from the wrist)", (self.base_length_m,), *_BASE_RANGE_M
@@ -198,6 +219,8 @@ class DigitParameters:
             out["links_ci95_m"] = [list(pair) for pair in self.links_ci95_m]
         if self.links_sd_by_source_m is not None:
             out["links_sd_by_source_m"] = {k: list(v) for k, v in self.links_sd_by_source_m.items()}
+        if self.links_estimated_by is not None:
+            out["links_estimated_by"] = list(self.links_estimated_by)
         for attr in ("joint_axes", "joint_rpy_rad"):
             if getattr(self, attr) is not None:
                 out[attr] = [list(r) for r in getattr(self, attr)]

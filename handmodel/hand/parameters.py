@@ -275,6 +275,7 @@ class HandParameters:
                     name=d,
                     links_ci95_m=data["digits"][d].get("links_ci95_m"),
                     links_sd_by_source_m=data["digits"][d].get("links_sd_by_source_m"),
+                    links_estimated_by=data["digits"][d].get("links_estimated_by"),
                     joint_axes=data["digits"][d].get("joint_axes"),
                     joint_rpy_rad=data["digits"][d].get("joint_rpy_rad"),
                     mcp_flexion_first=data["digits"][d].get("mcp_flexion_first", False),
