@@ -176,6 +176,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
     out["half_width_per_link_mm"] = np.median(per_subject, axis=0).tolist()
     # every subject's own, so that the reference's sampling spread can be measured (bench_plan)
     out["half_width_per_subject_mm"] = per_subject.tolist()
+    out["error_per_subject_mm"] = err.tolist()  # estimate - truth, per subject, digit, phalanx
     out["without_skin_model_per_subject"] = without  # per subject and digit
     out["thumb_metacarpal_from_clusters"] = int(thumb_mc)  # subjects
     total = sum(sum(v.sum() for v in sh.values()) for sh in shares)

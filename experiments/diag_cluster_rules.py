@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Which directions should the cluster protocol take from the data? Its lengths under three
+"""Which directions should the cluster protocol take from the data? Its lengths under four
 rules, at three noise levels, on both simulators.
 
 Result: docs/results/cluster_rules.md and docs/results/cluster_rules.json.
@@ -15,8 +15,10 @@ counted as one, below the placement prior; SCoRE's first pass keeping singular v
 the skin under the palm's markers and the clusters' slides leave systematic parts, and the less
 noise a trial has the more directions that rule keeps on their account. Rows: that rule; the
 same with each hinge's axis (the model's PIP, DIP and thumb IP) left to the reference whatever
-the data; and the package's rule, a direction kept where its block-bootstrap SD is below the
-prior, in both passes, with the hinges. The simulators' default artefacts with 0, 0.1 and 0.3
+the data; a direction kept where its block-bootstrap SD is below the prior, in both passes,
+with the hinges; and the package's rule, every direction the data's value and the
+reference's weighed by their inverse variances (that SD against the prior), with the hinges
+(``clusterfit.SELECTION``). The simulators' default artefacts with 0, 0.1 and 0.3
 mm of marker noise, grasp + calibration, lengths from the clusters alone (no marker fit, no
 intervals). The rule was chosen for behaving at every noise level (the first rule's lengths
 were millimetres off on noise-free trials), not for its figure at the default noise.
@@ -51,10 +53,12 @@ from handmodel.simulate.synth import SkinArtefacts  # noqa: E402
 RULES = {
     "residual SD (the feasibility study's)": ("residual", {d: () for d in DIGITS}),
     "residual SD, hinges' axes to the reference": ("residual", clusterfit.HINGES),
-    "block-bootstrap SD, hinges' axes to the reference (the package's)": (
+    "block-bootstrap SD below the prior, hinges' axes to the reference": (
         "bootstrap",
         clusterfit.HINGES,
     ),
+    "data and reference weighed by block-bootstrap SD and prior, hinges' axes to the "
+    "reference (the package's)": ("weighted", clusterfit.HINGES),
 }
 """Each rule: (``clusterfit.SELECTION``, ``clusterfit.HINGES``)."""
 NOISE_MM = (0.0, 0.1, 0.3)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from helpers import assert_evaluated_on_the_paper_markers, marker_in_palm
 
-from handmodel.estimate import clusterfit
+from handmodel.estimate import clusterbootstrap, clusterfit
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.markerfit import combine_trials
 from handmodel.estimate.result import FitOptions
@@ -197,6 +197,64 @@ def test_the_reweighted_estimate_with_every_frame_once_is_the_estimate():
     fit = clusterfit.cluster_fit(trial, 0.0015)["middle"]
     again = fit.weighted_lengths(np.ones((1, fit.rows.size)))[0]
     np.testing.assert_allclose(again, fit.lengths_m, atol=1e-12)
+
+
+def test_score_weighs_the_data_against_the_reference_by_their_variances():
+    """A joint turning mostly about one axis (bone A still, B about z by up to 1 rad and about
+    x by 0.05 rad, 0.2 mm of noise): along each direction SCoRE's centre is the data's least
+    squares and the reference's weighed by prior^2 / (prior^2 + sd^2), recomputed here from
+    the least squares and the bootstrap SD. With the prior set to the weakest direction's own
+    SD the centre sits halfway there between the data's and the reference's, 5 mm off; an
+    all-or-nothing rule would give one or the other."""
+    rng = np.random.default_rng(0)
+    n = 600
+    t = np.arange(n) / 60.0
+    theta, phi = np.sin(2 * np.pi * t / 5), 0.05 * np.sin(2 * np.pi * t / 1.3)
+    rz = np.array([[[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+                   for a in theta])  # fmt: skip
+    rx = np.array([[[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]
+                   for a in phi])  # fmt: skip
+    rot_b, rot_a = rz @ rx, np.repeat(np.eye(3)[None], n, axis=0)
+    c_a, c_b = np.array([0.01, 0.02, 0.0]), np.array([0.03, 0.0, 0.0])
+    t_a = np.zeros((n, 3))
+    t_b = c_a - rot_b @ c_b + 2e-4 * rng.standard_normal((n, 3))
+    lifted = c_a + np.array([0.0, 0.0, 0.005])  # the reference, 5 mm along the axis
+    reference = np.repeat(lifted[None], n, axis=0)
+    a = np.concatenate([rot_a, -rot_b], axis=2)
+    _, _, vt = np.linalg.svd(a.reshape(3 * n, 6), full_matrices=False)
+    gram, rhs = np.einsum("tri,trj->tij", a, a), np.einsum("tri,tr->ti", a, t_b - t_a)
+    x0 = np.r_[lifted, np.einsum("tji,tj->ti", rot_b, reference - t_b).mean(0)]
+    x_ls = np.linalg.solve(gram.sum(0), rhs.sum(0))
+    sd = clusterbootstrap.direction_sd(gram, rhs, x0, vt.T, 60.0)
+    assert sd[-1] > 10 * sd[0]  # the axis it turns about is the weak one
+    for prior in (float(sd[-1]), 1.5e-3):
+        w = prior**2 / (prior**2 + sd**2)
+        expected = x0 + vt.T @ (w * (vt @ (x_ls - x0)))
+        got = np.concatenate(clusterfit.score(rot_a, t_a, rot_b, t_b, reference, 60.0, prior)[:2])
+        np.testing.assert_allclose(got, expected, atol=1e-9)
+    half = np.concatenate(clusterfit.score(rot_a, t_a, rot_b, t_b, reference, 60.0, sd[-1])[:2])
+    along = vt[-1] @ (half - x0), vt[-1] @ (x_ls - x0)
+    assert along[0] == pytest.approx(along[1] / 2, rel=1e-6) and abs(along[1]) > 1e-3
+
+
+def test_the_bootstrap_draws_within_each_trial():
+    """Two trials put together (600 and 306 frames at 60 Hz, as a grasp and the spread
+    calibration): every replicate holds each trial's frames exactly as often as the trial has
+    frames, drawn in blocks inside it; one trial is the plain circular block bootstrap, and a
+    digit's complete frames are split by the trial they come from."""
+    counts = clusterbootstrap.stratified_counts((600, 306), 60.0, 40, 3)
+    assert counts.shape == (40, 906)
+    np.testing.assert_array_equal(counts[:, :600].sum(axis=1), 600)
+    np.testing.assert_array_equal(counts[:, 600:].sum(axis=1), 306)
+    assert np.all(counts[:, 600:].std(axis=0) > 0)  # resampled, not copied
+    assert counts[:, 600:].sum(axis=0).min() > 0  # circular: the trial's last frames too
+    np.testing.assert_array_equal(clusterbootstrap.stratified_counts((906,), 60.0, 40, 3),
+                                  clusterbootstrap.bootstrap_counts(906, 60.0, 40, 3))  # fmt: skip
+    again = clusterbootstrap.stratified_counts((600, 306), 60.0, 40, 3)
+    np.testing.assert_array_equal(again, counts)  # the same seed, the same draw
+    rows = np.r_[np.arange(5, 590), np.arange(610, 900)]
+    assert clusterbootstrap.part_sizes(rows, (600, 306)) == (585, 290)
+    assert clusterbootstrap.part_sizes(rows, ()) == (875,)
 
 
 def test_a_cluster_fit_carries_the_clusters_lengths_intervals_and_markers():

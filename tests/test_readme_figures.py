@@ -241,7 +241,6 @@ ALLOWED: dict[str, str] = {
     "bars (0.4 mm RMS, +-0.2 mm bias per segment over\nall 15 phalanges, intervals of "
     "90-98 %) are met": "issue 23's identifying-protocol bars (targets)",
     "(by 20 degrees or more;": "the cluster protocol's rule (clusterfit.CMC_SPAN_DEG, a setting)",
-    "one pair of 300 above the band": "the count behind a tagged coverage (300 pairs per row)",
     "the 0.4 mm / 0.2 mm bars": "targets",
     "above the 0.4 mm\ntarget": "a target",
     "(95 % interval": "the interval's level",

@@ -14,18 +14,21 @@ cluster), as in the paper's model.
 Two things the motion cannot give are said as such:
 
 * the directions of the unknowns the data pin less well than the placement prior (what a
-  motion barely moves): those keep the reference, the point nearest the joint's skin marker
-  (along the axis a joint turns about, the digit's midline there: :func:`midline_place`).
-  A direction is kept where its block-bootstrap SD is below ``PriorWidths.placement_m``
-  (:func:`direction_sd`), first in each joint's SCoRE, which gives the reference of the
-  digit's system, then in that system. A hinge's axis (the model's PIP, DIP and thumb IP,
-  :data:`HINGES`) is left to the reference whatever the data seem to say. Their prior SD goes
-  into the intervals ("reference");
+  motion barely moves): those lean on the reference, the point nearest the joint's skin
+  marker (along the axis a joint turns about, the digit's midline there:
+  :func:`midline_place`). Along each direction the estimate weighs the data's value against
+  the reference's by their inverse variances (:func:`data_weight`: the data's block-bootstrap
+  SD, :func:`direction_sd`, drawn within each trial, against the prior, ``PriorWidths.
+  placement_m`` per coordinate), first in each joint's SCoRE, which gives the reference of
+  the digit's system, then in that system, where a bootstrap replicate or a time block weighs
+  them alike (the prior as a penalty on the normal equations). A hinge's axis (the model's
+  PIP, DIP and thumb IP, :data:`HINGES`) is left to the reference whatever the data seem to
+  say. The prior's part goes into the intervals ("reference");
 * the thumb's CMC: a grasp and the levels calibration turn its metacarpal about one axis (one
   synergy), and a centre fitted to them can be millimetres off along that axis with a
-  bootstrap SD of tenths (on ours 7 mm short). The metacarpal then keeps the marker fit's
-  length and interval, like the palm's links. Where the motion turns it about a second axis
-  by :data:`CMC_SPAN_DEG` or more (the calibration's thumb circumduction,
+  bootstrap SD of tenths (on ours 4.4 mm short on average). The metacarpal then keeps the
+  marker fit's length and interval, like the palm's links. Where the motion turns it about a
+  second axis by :data:`CMC_SPAN_DEG` or more (the calibration's thumb circumduction,
   ``synth --calibration spread``; :func:`rotation_span_deg`), its length is the clusters' too,
   with the CMC's reference below its marker by the nominal depth
   (:func:`reference_centres`). ``DigitClusters.links`` says which lengths the fit takes.
@@ -60,7 +63,15 @@ from ..names import (
 )
 from ..trials.markers import MarkerTrial
 from ..trials.markersets import CLUSTER_LINKS as URDF_LINKS
-from .bootstrap import block_count, block_rows
+from .bootstrap import block_count
+from .clusterbootstrap import (
+    bootstrap_counts,
+    data_weight,
+    direction_sd,
+    part_sizes,
+    reweighted,
+    stratified_counts,
+)
 from .markerfit import PRIOR_DEPTH_SD_M
 from .result import LinkDiagnostics
 from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames, with_rigid_markers
@@ -70,14 +81,17 @@ ATTENUATION_SAMPLES = 5000
 """Noisy copies of a cluster's shape :func:`attenuation` fits."""
 ATTENUATION_SEED = 0
 """Seed of :func:`attenuation`'s draws (the same trial gives the same lengths)."""
-SELECTION = "bootstrap"
-"""How a direction of the unknowns is judged pinned by the data, in both passes (SCoRE per
-joint, then the digit's system): ``"bootstrap"``, its block-bootstrap SD
-(:func:`direction_sd`) below the placement prior. The alternatives compared in
-``experiments/diag_cluster_rules.py``: ``"residual"`` (the SD the residuals give it, the
-moving average's frames counted as one, the feasibility study's rule, which kept directions
-that only the artefacts' systematic parts determine: with less noise the lengths got worse)
-and, for the first pass, a singular value above :data:`RANK_TOLERANCE` of the largest alone."""
+SELECTION = "weighted"
+"""How much of a direction of the unknowns is taken from the data, in both passes (SCoRE per
+joint, then the digit's system): ``"weighted"``, the data's value and the reference's weighed
+by their inverse variances, the data's its block-bootstrap SD (:func:`direction_sd`,
+:func:`data_weight`). The alternatives compared in ``experiments/diag_cluster_rules.py``:
+``"bootstrap"``, all or nothing, the data's where that SD is below the placement prior
+(where the SD is near the prior the choice flips with the bootstrap's draw: one MyoHand
+thumb's metacarpal came out 0.1 or 2.3 mm off with two draws), and
+``"residual"`` (the SD the residuals give it, the moving average's frames counted as one, the
+feasibility study's rule, which kept directions that only the artefacts' systematic parts
+determine: with less noise the lengths got worse)."""
 CMC_SPAN_DEG = 20.0
 """The thumb's metacarpal is the clusters' where its rotation against the palm's cluster spans
 at least this about two of its principal axes (:func:`rotation_span_deg`, the 1-99 % range):
@@ -85,17 +99,14 @@ SCoRE's error along the weakest axis is the markers' unmodelled motion over the 
 about it, and at 20 degrees (0.35 rad) the 0.2-0.4 mm that skin moves a cluster against its
 bone gives 0.6-1.2 mm, within the placement prior. Measured on 12 subjects of each simulator
 (docs/results/thumb_cmc.md): a grasp with the levels calibration spans 6-13 degrees (ours'
-metacarpal 4-11 mm short from the clusters), with the spread segment's circumduction 26-36."""
+metacarpal 4.4 mm short from the clusters on average), with the spread segment's circumduction
+26-36."""
 RANK_TOLERANCE = 1e-3
 """A direction of the unknowns whose singular value is below this fraction of the largest is
 never taken from the data, whatever the rule (:data:`SELECTION`): it amplifies any misfit of
 the rigid model a thousandfold. On MyoHand's error-free trials the middle finger's MCP, which
 its motions turn about its flexion axis alone (singular value 2e-5 of the largest), put the
 proximal phalanx 150-330 mm off: with no noise the bootstrap saw no spread."""
-SELECT_REPLICATES = 50
-"""Block-bootstrap replicates :func:`direction_sd` judges each direction by."""
-SELECT_SEED = 0
-"""Their seed (the same trial gives the same lengths)."""
 MIN_FRAMES = 30
 """Fewest complete frames (every cluster of the digit, the palm's and its tip marker) a digit
 needs."""
@@ -216,43 +227,8 @@ def attenuation(pts: np.ndarray, rot: np.ndarray, t: np.ndarray, ref: np.ndarray
     return 0.5 * (kk + kk.T)
 
 
-def _reweighted(gram, rhs, x0, basis, weights) -> np.ndarray:
-    """The least-squares solution's coordinates (W, r) along ``basis`` (N, r) about ``x0``
-    with the frames' normal equations (``gram`` (n, N, N), ``rhs`` (n, N)) weighted by
-    ``weights`` (W, n)."""
-    n, size = gram.shape[0], gram.shape[1]
-    g = (weights @ gram.reshape(n, size * size)).reshape(-1, size, size)  # BLAS, not einsum
-    h = weights @ rhs - g @ x0
-    small = basis.T @ g @ basis
-    return np.linalg.solve(small, (h @ basis)[..., None])[..., 0]
-
-
-def _bootstrap_counts(n_frames: int, rate_hz: float, replicates: int, seed: int, start: int = 0,
-                      length: int | None = None) -> np.ndarray:  # fmt: skip
-    """How often each of ``n_frames`` frames is drawn (replicates, n_frames) by the circular
-    block bootstrap (:func:`handmodel.estimate.bootstrap.block_rows`) of the ``length`` frames
-    from ``start`` (default: all)."""
-    length = n_frames if length is None else length
-    rows = start + block_rows(length, rate_hz, replicates, seed)
-    return np.stack([np.bincount(r, minlength=n_frames) for r in rows]).astype(float)
-
-
-def direction_sd(gram, rhs, x0, basis, rate_hz: float) -> np.ndarray:
-    """The SD (r,) of the least-squares solution's coordinate along each direction of
-    ``basis`` (N, r), from the frames' normal equations ``gram`` (n, N, N) and ``rhs``
-    (n, N) about ``x0``, by a block bootstrap over the frames (:data:`SELECT_REPLICATES`
-    replicates of 1 s blocks, :data:`SELECT_SEED`): what the data pin, whatever the residuals'
-    structure (the markers' filter, the skin under the palm's markers and the clusters' slides
-    make them neither white nor free of systematic parts)."""
-    n = gram.shape[0]
-    counts = _bootstrap_counts(n, rate_hz, SELECT_REPLICATES, SELECT_SEED)
-    coef = _reweighted(gram, rhs, x0, basis, counts)
-    k = max(block_count(n, rate_hz), 2.0)
-    return np.std(coef, axis=0) * np.sqrt(k / (k - 1.0))
-
-
 def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
-          hinge: bool = False, midline=None):  # fmt: skip
+          hinge: bool = False, midline=None, sizes=None):  # fmt: skip
     """SCoRE: the point fixed in bones A and B (in A's and B's frames) over the frames given,
     in the directions the data pin (:data:`SELECTION`); along the others the point nearest
     ``reference`` (T, 3, lab). A ``hinge`` leaves its axis (the direction of the smallest
@@ -263,7 +239,7 @@ def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
     ``midline`` (the digit's midline on either side of the joint, two (T, 3, lab):
     :func:`midline_place`) and the smallest singular value's direction (the axis the joint
     turns about most) left to the reference, the reference is moved along that axis to the
-    midline's place on it."""
+    midline's place on it. ``sizes``: the frames of each trial (:func:`direction_sd`)."""
     n = rot_a.shape[0]
     a = np.concatenate([rot_a, -rot_b], axis=2)  # (n, 3, 6)
     _, sv, vt = np.linalg.svd(a.reshape(3 * n, 6), full_matrices=False)
@@ -278,15 +254,18 @@ def score(rot_a, t_a, rot_b, t_b, reference, rate_hz: float, prior_sd_m: float,
         return np.concatenate([in_a, np.einsum("tji,tj->ti", rot_b, reference - t_b).mean(axis=0)])
 
     x0 = centre(reference)
-    if SELECTION == "bootstrap" and keep.any():
-        keep[keep] = direction_sd(gram, rhs, x0, vt[keep].T, rate_hz) < prior_sd_m
-    if midline is not None and not keep[-1]:  # the axis it turns about: the midline's place
+    weight = keep.astype(float)
+    if SELECTION in ("bootstrap", "weighted") and keep.any():
+        sd = direction_sd(gram, rhs, x0, vt[keep].T, rate_hz, sizes)
+        weight[keep] = data_weight(sd, prior_sd_m) if SELECTION == "weighted" else sd < prior_sd_m
+    if midline is not None and weight[-1] < 1.0:  # the axis it turns about: the midline's place
         axis = np.einsum("tij,j->ti", rot_a, vt[-1, :3] / np.linalg.norm(vt[-1, :3]))
         along = midline_place(reference, axis, *midline)
         x0 = centre(reference + along[:, None] * axis)
-    basis = vt[keep].T
+    use = weight > 0
+    basis = vt[use].T
     g, h = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
-    x = x0 + basis @ np.linalg.solve(basis.T @ g @ basis, basis.T @ h)
+    x = x0 + basis @ (weight[use] * np.linalg.solve(basis.T @ g @ basis, basis.T @ h))
     return x[:3], x[3:], (vt[-1] if hinge else None)
 
 
@@ -412,11 +391,17 @@ class DigitClusters:
     reference_var_m2: np.ndarray
     frame_sd_m: np.ndarray
     links: tuple[int, ...] = ()
+    penalty: np.ndarray | None = None
 
     def weighted_lengths(self, weights: np.ndarray) -> np.ndarray:
         """The lengths (W, 3) of the estimate with the frames reweighted (W, n) in the
-        directions it keeps (a bootstrap replicate, a time block)."""
-        coef = _reweighted(self.gram, self.rhs, self.x0, self.basis, weights)
+        directions it keeps (a bootstrap replicate, a time block), each held toward the
+        reference as the estimate holds it (``penalty`` in proportion to the frames weighed: a
+        time block's estimate weighs its data against the reference as the trial's does)."""
+        penalty = self.penalty
+        if penalty is not None:
+            penalty = penalty * (weights.sum(axis=1, keepdims=True) / weights.shape[1])
+        coef = reweighted(self.gram, self.rhs, self.x0, self.basis, weights, penalty)
         return lengths_of(self.x0 + coef @ self.basis.T)
 
 
@@ -430,6 +415,7 @@ def digit_estimate(
     window: int,
     cache: dict | None = None,
     base_sd_m: float | None = None,
+    trial_frames=(),
 ) -> DigitClusters:
     """One digit's cluster estimate (module doc).
 
@@ -447,6 +433,8 @@ def digit_estimate(
         base_sd_m: the SD of the base joint's reference in the directions left to it
             (default ``placement_sd_m``; below its marker by a prior depth, the depth's SD
             too: :func:`cluster_fit`).
+        trial_frames: the frames of each trial put together (:func:`direction_sd` draws
+            within each); default one trial.
 
     Raises:
         FitError: fewer than :data:`MIN_FRAMES` complete frames.
@@ -468,8 +456,9 @@ def digit_estimate(
     sides = [None if digit == "thumb" else palm[rows, FINGERS.index(digit)],
              *(_straddle(c[rows]) for c in bones)]  # fmt: skip
     midlines = [None if sides[j] is None else (sides[j], sides[j + 1]) for j in range(3)]
+    sizes = part_sizes(rows, trial_frames)
     first = [score(*poses[j], *poses[j + 1], ref[:, j], rate_hz, placement_sd_m,
-                   j in HINGES[digit], midlines[j]) for j in range(3)]  # fmt: skip
+                   j in HINGES[digit], midlines[j], sizes) for j in range(3)]  # fmt: skip
     centres = [(ca, cb) for ca, cb, _ in first]
     r3, t3 = poses[3]
     tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)
@@ -489,22 +478,30 @@ def digit_estimate(
     g_all, h_all = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
     lam, vec = np.linalg.eigh(g_all)
     pos = lam > RANK_TOLERANCE**2 * lam.max()
-    if SELECTION == "bootstrap":
+    base_sd = placement_sd_m if base_sd_m is None else base_sd_m
+    prior = np.r_[np.full(6, base_sd), np.full(15, placement_sd_m),
+                  np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
+    weight = np.zeros(24)
+    if SELECTION == "weighted":
+        sd = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz, sizes)
+        prior_sd = np.sqrt(np.einsum("ik,i,ik->k", vec[:, pos], prior, vec[:, pos]))
+        weight[pos] = data_weight(sd, prior_sd)
+        keep = weight > 0
+    elif SELECTION == "bootstrap":
         keep = pos.copy()
-        keep[pos] = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz) < placement_sd_m
+        keep[pos] = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz, sizes) < placement_sd_m
     else:
         full = vec[:, pos] @ ((vec[:, pos].T @ h_all) / lam[pos])
         resid = b - np.einsum("tri,i->tr", a, x0 + full)
         sigma2 = np.sum(resid**2) / max(resid.size - 24, 1)
         sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
         keep = pos & (sd < placement_sd_m)
-    basis = vec[:, keep]
-    x = x0 + basis @ ((basis.T @ h_all) / lam[keep])
-    drop = vec[:, ~keep]
-    base_sd = placement_sd_m if base_sd_m is None else base_sd_m
-    prior = np.r_[np.full(6, base_sd), np.full(15, placement_sd_m),
-                  np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
-    cov = drop @ (drop.T * prior) @ drop @ drop.T  # the prior's, in the dropped directions
+    if SELECTION != "weighted":
+        weight = keep.astype(float)
+    basis, w = vec[:, keep], weight[keep]
+    x = x0 + basis @ (w * (basis.T @ h_all) / lam[keep])
+    rest = np.eye(24) - (basis * w) @ basis.T  # how the reference reaches the estimate
+    cov = rest @ (rest.T * prior[:, None])  # the prior's, in the directions left to it
     jac = _length_jacobian(x)
     placement = np.einsum("ki,ij,kj->k", jac, cov, jac)
     p = x[:21].reshape(7, 3)
@@ -513,8 +510,9 @@ def digit_estimate(
     per_frame = [np.linalg.norm(lab[0] - lab[1], axis=1), np.linalg.norm(lab[2] - lab[3], axis=1),
                  np.linalg.norm(lab[4] - ref[:, 3], axis=1)]  # fmt: skip
     frame_sd = np.array([np.std(v) for v in per_frame])
+    penalty = lam[keep] * (1.0 - w) / w  # the reference's prior as data: w of the data's
     return DigitClusters(digit, lengths_of(x), rows, gram, rhs, x0, basis, x, placement,
-                         frame_sd, CLUSTERED_LINKS[digit])  # fmt: skip
+                         frame_sd, CLUSTERED_LINKS[digit], penalty)  # fmt: skip
 
 
 def _pose(cluster: np.ndarray, cache: dict):
@@ -582,7 +580,7 @@ def cluster_fit(trial: MarkerTrial, placement_sd_m: float, trial_frames=(),
             base_sd_m = float(np.hypot(placement_sd_m, PRIOR_DEPTH_SD_M))
         try:
             est = digit_estimate(d, palm, bones, joints, trial.rate_hz, placement_sd_m, window,
-                                 cache, base_sd_m)  # fmt: skip
+                                 cache, base_sd_m, trial_frames)  # fmt: skip
         except FitError:
             continue
         out[d] = dataclasses.replace(est, links=links)
@@ -678,8 +676,9 @@ def cluster_variances(fit: ClusterFit, seed: int,
                       replicates: int) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
     """Per digit of ``fit`` the variance (3,) of its clustered lengths per source.
 
-    * "frames": the circular block bootstrap of :mod:`handmodel.estimate.bootstrap` (the same
-      draw as the marker fit's), each replicate the estimate reweighted in its kept
+    * "frames": the circular block bootstrap of :mod:`handmodel.estimate.bootstrap` within
+      each trial (:func:`~handmodel.estimate.clusterbootstrap.stratified_counts`; for one
+      trial the marker fit's draw), each replicate the estimate reweighted in its kept
       directions.
     * "drift": the spread between the marker fit's time blocks
       (:func:`handmodel.estimate.uncertainty.time_blocks`) beyond each block's
@@ -689,13 +688,13 @@ def cluster_variances(fit: ClusterFit, seed: int,
     * "reference": the reference's prior in the directions left to it.
     """
     n, rate = fit.n_frames, fit.rate_hz
-    counts = _bootstrap_counts(n, rate, replicates, seed)
+    counts = stratified_counts(fit.trial_frames or (n,), rate, replicates, seed)
     kk = max(block_count(n, rate), 2.0)
     per_block = max(replicates // 4, 20)
     frame = np.arange(n)
     within = []  # per trial, per block: (frames' counts of its own bootstrap, its indicator)
     for trial_blocks in time_blocks(list(fit.trial_frames), rate):
-        within.append([(_bootstrap_counts(n, rate, per_block, seed + 1 + k, a, b - a),
+        within.append([(bootstrap_counts(n, rate, per_block, seed + 1 + k, a, b - a),
                         (frame >= a) & (frame < b))
                        for k, (a, b) in enumerate(trial_blocks)])  # fmt: skip
     out = {}
