@@ -167,6 +167,12 @@ def test_lengths_csv_holds_every_length(first):
                                        atol=1e-8)  # fmt: skip
         # no intervals in the parameters yet: the columns are there and empty
         assert all(r["ci95_low_m"] == "" and r["ci95_high_m"] == "" for r in mine)
+        # the paper's markers: every length the marker fit's, as the parameters say
+        assert (
+            [r["estimated_by"] for r in mine]
+            == [e for d in DIGITS for e in data["digits"][d]["links_estimated_by"]]
+            == ["markers"] * 20
+        )
 
 
 def test_interval_read_where_the_parameters_carry_one():

@@ -47,6 +47,7 @@ LENGTH_COLUMNS = (
     "sd_over_frames_m",
     "n_frames",
     "constrained",
+    "estimated_by",
     "hand_length_m",
     "hand_length_source",
     "buchholz_m",

@@ -148,7 +148,8 @@ def _interval_of(digit_params, i: int) -> tuple[float, float] | None:
 
 
 def lengths_rows(fit, spec: SubjectSpec) -> list[dict]:
-    """One row per link of every digit: length, interval where present, Buchholz's length."""
+    """One row per link of every digit: length, interval where present, the estimator it
+    comes from (``DigitParameters.links_estimated_by``), Buchholz's length."""
     from ...hand.parameters import HandParameters
 
     params = fit.params
@@ -159,6 +160,7 @@ def lengths_rows(fit, spec: SubjectSpec) -> list[dict]:
     rows = []
     for d in DIGITS:
         links = fit.digits[d].links
+        came = params.digit(d).links_estimated_by or ("",) * 4
         for i, (name, length) in enumerate(zip(LINK_NAMES[d], params.digit(d).links_m)):
             interval = _interval_of(params.digit(d), i)
             rows.append({
@@ -172,6 +174,7 @@ def lengths_rows(fit, spec: SubjectSpec) -> list[dict]:
                 "sd_over_frames_m": f"{links[i].sd_m:.9f}",
                 "n_frames": links[i].n_frames,
                 "constrained": "yes" if links[i].constrained else "no",
+                "estimated_by": came[i],
                 "hand_length_m": f"{hl:.9f}",
                 "hand_length_source": "given" if given else "fit",
                 "buchholz_m": f"{buchholz.digit(d).links_m[i]:.9f}",
