@@ -11,6 +11,10 @@ Usage: python benchmarks/bench_coverage.py [--subjects 8] [--replicates 200]
        python benchmarks/bench_coverage.py --protocols cluster --no-keypoints
        --motions grasp+spread --out docs/results/coverage_cluster_spread.md (the same with
        the calibration's spread segment, the thumb circling its CMC)
+       python benchmarks/bench_coverage.py --protocols cluster --no-keypoints
+       --motions grasp+spread --artefact-scale 2
+       --out docs/results/coverage_cluster_spread_harsh.md (the same with every skin
+       artefact twice the default's)
        python benchmarks/bench_coverage.py --no-markers --keypoint-bias-sd 0.04
        --out docs/results/coverage_detector_bias.md (the keypoint rows with a stated
        detector bias: what it does to trials whose keypoints have none)
@@ -21,7 +25,8 @@ Nominal 95 %; the target is 90-98 % over at least 100 pairs.
 * Keypoint fit: the simulator's true joint centres (synth.keypoint_trial) with white
   Gaussian noise per coordinate, at two noise levels; all 20 links per subject (the base
   link included).
-* Marker fit (default options, default skin artefacts): the 15 phalanges per subject, per
+* Marker fit (default options, default skin artefacts or ``--artefact-scale`` times them):
+  the 15 phalanges per subject, per
   simulator (ours, MyoHand), motion (grasp, grasp + calibration, ``--motions``: with the
   calibration's spread segment too) and protocol (the paper's
   markers; the same with a placements file; the shaft marker set, one more marker rigid on
@@ -39,6 +44,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -118,14 +124,28 @@ MARKERSETS = {"shaft markers": "shaft", "clusters": "cluster"}
 PLACEMENT_SD_M = 0.0005  # the measurement SD of a lab's placements file in the benchmark
 
 
+def scaled_artefacts(scale: float) -> synth.SkinArtefacts:
+    """The default skin artefacts with every amplitude (noise, joint and shaft sliding and
+    their spreads, compression) times ``scale``; gaps as by default."""
+    d = synth.SkinArtefacts()
+    return dataclasses.replace(
+        d, noise_m=d.noise_m * scale, sliding_m_per_rad=d.sliding_m_per_rad * scale,
+        sliding_sd_m_per_rad=d.sliding_sd_m_per_rad * scale, compression=d.compression * scale,
+        shaft_sliding_m_per_rad=d.shaft_sliding_m_per_rad * scale,
+        shaft_sliding_sd_m_per_rad=d.shaft_sliding_sd_m_per_rad * scale,
+    )  # fmt: skip
+
+
 def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
-                    motion: str, protocol: str) -> dict:  # fmt: skip
-    """One row: the marker fit (default options and intervals) on simulated subjects."""
+                    motion: str, protocol: str, artefact_scale: float = 1.0) -> dict:  # fmt: skip
+    """One row: the marker fit (default options and intervals) on simulated subjects, their
+    skin artefacts the defaults times ``artefact_scale``."""
     from handmodel.hand.placements import simulated_placements
 
     markerset = MARKERSETS.get(protocol, "paper")
     name = "myohand" if simulator.lower() == "myohand" else "ours"
-    study = studies.simulate_study(n_subjects, seed, "right", MARKER_SPEC, None, motion != "grasp",
+    skin = None if artefact_scale == 1.0 else scaled_artefacts(artefact_scale)
+    study = studies.simulate_study(n_subjects, seed, "right", MARKER_SPEC, skin, motion != "grasp",
                                    name, markerset, motion == "grasp+spread")  # fmt: skip
     true, est, ci, per_link, shares = [], [], [], [], []
     fit_s, without, thumb_mc = [], [], 0
@@ -183,7 +203,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
     out["variance_share"] = {s: float(sum(sh[s].sum() for sh in shares) / total) for s in shares[0]}
     out["fit_seconds_median"] = float(np.median(fit_s))
     out["simulator"], out["motion"], out["protocol"] = simulator, motion, protocol
-    out["replicates"] = replicates
+    out["replicates"], out["artefact_scale"] = replicates, artefact_scale
     return out
 
 
@@ -225,6 +245,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-markers", action="store_true", help="only the keypoint rows")
     ap.add_argument("--keypoint-bias-sd", type=float, default=0.0,
                     help="the keypoint fit's stated detector bias SD (FitOptions)")  # fmt: skip
+    ap.add_argument(
+        "--artefact-scale",
+        type=float,
+        default=1.0,
+        help="marker rows: every skin artefact's amplitude times this (default 1)",
+    )
     ap.add_argument("--out", type=Path, default=Path("docs/results/coverage.md"))
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
@@ -246,7 +272,7 @@ def main(argv=None) -> int:
         for motion in motions:
             for protocol in protocols:
                 m = marker_coverage(args.marker_subjects, args.marker_replicates, args.seed,
-                                    sim, motion, protocol)  # fmt: skip
+                                    sim, motion, protocol, args.artefact_scale)  # fmt: skip
                 results["markers"].append(m)
                 print(f"markers {sim} {motion} {protocol}: coverage "
                       f"{100 * m['coverage']:.1f} % of {m['pairs']}, RMS "
@@ -265,7 +291,8 @@ def main(argv=None) -> int:
         f"{f' --motions {args.motions}' if args.motions != 'grasp,grasp+calibration' else ''}"
         f"{' --no-keypoints' if args.no_keypoints else ''}"
         f"{' --no-markers' if args.no_markers else ''}"
-        f"{f' --keypoint-bias-sd {args.keypoint_bias_sd:g}' if args.keypoint_bias_sd else ''}` "
+        f"{f' --keypoint-bias-sd {args.keypoint_bias_sd:g}' if args.keypoint_bias_sd else ''}"
+        f"{f' --artefact-scale {args.artefact_scale:g}' if args.artefact_scale != 1 else ''}` "
         f"({machine}, one core, load average "
         f"{load_before:.1f} before, {results['load_average_1min']['after']:.1f} after). "
         "Intervals with every source (`handmodel/estimate/uncertainty.py`, docs/method.md "
@@ -275,8 +302,14 @@ def main(argv=None) -> int:
         "at 30 Hz (6 grasps), the true joint centres plus white noise; marker trials: the "
         "10 s grasp at 60 Hz (3 grasps) alone or with the 3.9 s calibration motion (grasp+spread: "
         "with its 1.2 s spread segment too, the fingers spreading and the thumb circling its CMC, "
-        "`synth --calibration spread`), default "
-        "skin artefacts (0.3 mm noise, sliding, compression, gaps), every fit with its default "
+        "`synth --calibration spread`), "
+        + (
+            "default "
+            if args.artefact_scale == 1
+            else f"the default's amplitudes times {args.artefact_scale:g} in every "
+        )
+        + "skin artefact (default 0.3 mm noise, sliding, compression, gaps), every fit with its "
+        "default "
         'options. Protocol "paper": the paper\'s 21 markers, placements at their priors; '
         '"placements file": the same markers plus each joint marker\'s offset along the digit '
         f"as a lab would measure it (the simulator's true offset plus an error of SD "
