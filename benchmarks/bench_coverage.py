@@ -128,12 +128,8 @@ def scaled_artefacts(scale: float) -> synth.SkinArtefacts:
     """The default skin artefacts with every amplitude (noise, joint and shaft sliding and
     their spreads, compression) times ``scale``; gaps as by default."""
     d = synth.SkinArtefacts()
-    return dataclasses.replace(
-        d, noise_m=d.noise_m * scale, sliding_m_per_rad=d.sliding_m_per_rad * scale,
-        sliding_sd_m_per_rad=d.sliding_sd_m_per_rad * scale, compression=d.compression * scale,
-        shaft_sliding_m_per_rad=d.shaft_sliding_m_per_rad * scale,
-        shaft_sliding_sd_m_per_rad=d.shaft_sliding_sd_m_per_rad * scale,
-    )  # fmt: skip
+    amplitudes = (f.name for f in dataclasses.fields(d) if f.name != "gaps")
+    return dataclasses.replace(d, **{k: getattr(d, k) * scale for k in amplitudes})
 
 
 def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,

@@ -84,8 +84,9 @@ def direction_sd(gram, rhs, x0, basis, rate_hz: float, sizes=None) -> np.ndarray
 
 def data_weight(sd, prior_sd) -> np.ndarray:
     """The weight of the data's estimate along a direction against the reference's
-    (:data:`SELECTION` ``"weighted"``): inverse-variance, ``prior^2 / (prior^2 + sd^2)``, from
-    the data's block-bootstrap SD ``sd`` and the reference's prior ``prior_sd`` there."""
+    (``clusterfit.SELECTION`` ``"weighted"``): inverse-variance, ``prior^2 / (prior^2 +
+    sd^2)``, from the data's block-bootstrap SD ``sd`` and the reference's prior ``prior_sd``
+    there."""
     sd2, p2 = np.square(sd), np.square(prior_sd)
     return p2 / (p2 + sd2)
 

@@ -481,23 +481,17 @@ def digit_estimate(
     base_sd = placement_sd_m if base_sd_m is None else base_sd_m
     prior = np.r_[np.full(6, base_sd), np.full(15, placement_sd_m),
                   np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
-    weight = np.zeros(24)
-    if SELECTION == "weighted":
-        sd = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz, sizes)
-        prior_sd = np.sqrt(np.einsum("ik,i,ik->k", vec[:, pos], prior, vec[:, pos]))
-        weight[pos] = data_weight(sd, prior_sd)
-        keep = weight > 0
-    elif SELECTION == "bootstrap":
-        keep = pos.copy()
-        keep[pos] = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz, sizes) < placement_sd_m
-    else:
+    weight = np.zeros(24)  # of the data, per direction (0: the reference alone)
+    if SELECTION == "residual":
         full = vec[:, pos] @ ((vec[:, pos].T @ h_all) / lam[pos])
         resid = b - np.einsum("tri,i->tr", a, x0 + full)
         sigma2 = np.sum(resid**2) / max(resid.size - 24, 1)
-        sd = np.sqrt(sigma2 * window / np.where(pos, lam, np.inf))
-        keep = pos & (sd < placement_sd_m)
-    if SELECTION != "weighted":
-        weight = keep.astype(float)
+        weight[pos] = np.sqrt(sigma2 * window / lam[pos]) < placement_sd_m
+    else:
+        sd = direction_sd(gram, rhs, x0, vec[:, pos], rate_hz, sizes)
+        prior_sd = np.sqrt(np.einsum("ik,i,ik->k", vec[:, pos], prior, vec[:, pos]))
+        weight[pos] = data_weight(sd, prior_sd) if SELECTION == "weighted" else sd < placement_sd_m
+    keep = weight > 0
     basis, w = vec[:, keep], weight[keep]
     x = x0 + basis @ (w * (basis.T @ h_all) / lam[keep])
     rest = np.eye(24) - (basis * w) @ basis.T  # how the reference reaches the estimate
