@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 
-from handmodel.estimate.bootstrap import block_count, block_rows, interval
+from handmodel.estimate.bootstrap import BlockDraw, block_count, block_rows, draw_blocks, interval
 from handmodel.estimate.fit import fit_trial
 from handmodel.estimate.result import SOURCES, FitOptions
 from handmodel.estimate.uncertainty import LEVEL_Z
@@ -29,6 +29,51 @@ def test_block_rows_are_seeded_blocks_of_about_a_second():
     jumps = np.nonzero(steps != 1)
     assert set((jumps[1] + 1) % 15) <= {0}
     assert block_rows(5, 100.0, 2, 0).shape == (2, 5)  # a block longer than the trial
+
+
+def test_trials_put_together_are_drawn_each_within_itself():
+    """Two trials put together (600 and 306 frames at 60 Hz, a grasp and a calibration):
+    every replicate holds each trial's frames exactly as often as the trial has frames, in
+    blocks that wrap inside the trial, never across into the other; one trial is the plain
+    circular block bootstrap; the same seed gives the same draw."""
+    draw = draw_blocks((600, 306), 60.0, 40, 3)
+    rows = draw.rows()
+    assert rows.shape == (40, 906) and draw.replicates == 40 and draw.n_frames == 906
+    counts = draw.counts()
+    np.testing.assert_array_equal(counts[:, :600].sum(axis=1), 600)
+    np.testing.assert_array_equal(counts[:, 600:].sum(axis=1), 306)
+    assert np.all(counts[:, 600:].std(axis=0) > 0)  # resampled, not copied
+    assert counts[:, 600:].sum(axis=0).min() > 0  # circular: the trial's last frames too
+    second = rows[:, 600:] - 600
+    steps = np.diff(second, axis=1) % 306  # wraps from frame 305 to 0 of the second trial
+    assert set((np.nonzero(steps != 1)[1] + 1) % 60) <= {0}  # new blocks every 60 frames
+    one = draw_blocks((906,), 60.0, 40, 3).rows()
+    np.testing.assert_array_equal(one, block_rows(906, 60.0, 40, 3))
+    np.testing.assert_array_equal(draw_blocks((600, 306), 60.0, 40, 3).rows(), rows)
+    np.testing.assert_array_equal(draw.rows(10, 20), rows[10:20])  # a slice of the replicates
+    np.testing.assert_array_equal(draw_blocks((600, 0, 306), 60.0, 40, 3).rows(), rows)
+
+
+def test_a_block_draw_refuses_what_it_cannot_hold():
+    import pytest
+
+    with pytest.raises(ValueError):
+        draw_blocks((0,), 60.0, 4, 0)
+    with pytest.raises(ValueError):
+        BlockDraw((10, 10), (5, 5), (np.zeros((3, 2), int), np.zeros((4, 2), int)))
+
+
+def test_trials_of_different_means_do_not_widen_the_frame_noise():
+    """A mean over two trials whose values differ (white noise of SD 1 about 0 in 600 frames
+    and about 5 in 300): the draw within each trial gives the SD of the mean of 900 frames of
+    noise, 1 / 30; one draw over both adds how many frames of the second trial a replicate
+    happens to hold (a binomial share p = 1/3 of 900 frames): sqrt(1 + 25 p (1 - p)) / 30."""
+    rng = np.random.default_rng(1)
+    x = np.r_[rng.normal(0, 1, 600), rng.normal(5, 1, 300)]
+    within = x[draw_blocks((600, 300), 60.0, 2000, 0, block_s=1 / 60).rows()].mean(axis=1)
+    across = x[block_rows(900, 60.0, 2000, 0, block_s=1 / 60)].mean(axis=1)
+    assert abs(within.std() * 30 - 1) < 0.08
+    assert abs(across.std() * 30 - np.sqrt(1 + 25 / 3 * 2 / 3)) < 0.2
 
 
 def _ar1(rng, n, phi):

@@ -237,21 +237,7 @@ def test_score_weighs_the_data_against_the_reference_by_their_variances():
     assert along[0] == pytest.approx(along[1] / 2, rel=1e-6) and abs(along[1]) > 1e-3
 
 
-def test_the_bootstrap_draws_within_each_trial():
-    """Two trials put together (600 and 306 frames at 60 Hz, as a grasp and the spread
-    calibration): every replicate holds each trial's frames exactly as often as the trial has
-    frames, drawn in blocks inside it; one trial is the plain circular block bootstrap, and a
-    digit's complete frames are split by the trial they come from."""
-    counts = clusterbootstrap.stratified_counts((600, 306), 60.0, 40, 3)
-    assert counts.shape == (40, 906)
-    np.testing.assert_array_equal(counts[:, :600].sum(axis=1), 600)
-    np.testing.assert_array_equal(counts[:, 600:].sum(axis=1), 306)
-    assert np.all(counts[:, 600:].std(axis=0) > 0)  # resampled, not copied
-    assert counts[:, 600:].sum(axis=0).min() > 0  # circular: the trial's last frames too
-    np.testing.assert_array_equal(clusterbootstrap.stratified_counts((906,), 60.0, 40, 3),
-                                  clusterbootstrap.bootstrap_counts(906, 60.0, 40, 3))  # fmt: skip
-    again = clusterbootstrap.stratified_counts((600, 306), 60.0, 40, 3)
-    np.testing.assert_array_equal(again, counts)  # the same seed, the same draw
+def test_a_digits_frames_are_split_by_the_trial_they_come_from():
     rows = np.r_[np.arange(5, 590), np.arange(610, 900)]
     assert clusterbootstrap.part_sizes(rows, (600, 306)) == (585, 290)
     assert clusterbootstrap.part_sizes(rows, ()) == (875,)

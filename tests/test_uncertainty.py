@@ -246,7 +246,7 @@ def test_intervals_in_chunks_are_the_whole_computation(fitted, monkeypatch):
     the model with chunks of 7 frames against one chunk."""
     from handmodel.estimate import markerfit
     from handmodel.estimate import uncertainty as U
-    from handmodel.estimate.bootstrap import block_rows, block_starts
+    from handmodel.estimate.bootstrap import block_rows, draw_blocks
 
     trial, opts, result = fitted
     prep = final_prep(trial, result, opts)
@@ -258,11 +258,10 @@ def test_intervals_in_chunks_are_the_whole_computation(fitted, monkeypatch):
     n = trial.n_frames
     full = U.full_step_lengths(m, n)
     rows = block_rows(n, trial.rate_hz, 60, 3)
-    starts, block = block_starts(n, trial.rate_hz, 60, 3)
     counts = np.zeros((60, n))
     np.add.at(counts, (np.repeat(np.arange(60), n), rows.ravel()), 1.0)
     whole = U.resampled_lengths(m, counts[:, m.rows], U.optimizer_weights(m, n, rows), full)
-    chunked = U.replicate_lengths(m, n, starts, block, full)
+    chunked = U.replicate_lengths(m, draw_blocks((n,), trial.rate_hz, 60, 3), full)
     assert np.std(whole, axis=0).min() > 1e-7  # replicates that differ
     np.testing.assert_allclose(chunked, whole, rtol=0, atol=1e-12)
     ranges = [(a, a + 10) for a in range(0, n - 10, 10)]
@@ -279,7 +278,7 @@ def test_intervals_in_chunks_are_the_whole_computation(fitted, monkeypatch):
     part = U.fitted_part(m)
     assert part.jac.shape[-1] == m.fitted.size < m.jac.shape[-1]
     np.testing.assert_allclose(U.full_step_lengths(part, n), full, rtol=0, atol=1e-12)
-    part_reps = U.replicate_lengths(part, n, starts, block, full)
+    part_reps = U.replicate_lengths(part, draw_blocks((n,), trial.rate_hz, 60, 3), full)
     np.testing.assert_allclose(part_reps, chunked, rtol=0, atol=1e-12)
     np.testing.assert_allclose(U.block_lengths(part, n, ranges, full)[0], est, rtol=0, atol=1e-12)
 

@@ -7,6 +7,8 @@ intervals that are too narrow. Instead blocks of consecutive frames (about a sec
 (the circular block bootstrap of Politis and Romano: blocks may wrap from the last frame
 to the first, so that every frame is drawn equally often); the 95 % interval of a length is
 its estimate -/+ a Student quantile times the SD of its replicates (:func:`interval`).
+Several trials put together are resampled each within itself (:func:`draw_blocks`), so every
+replicate holds each trial's frames as the fit does.
 
 * Keypoint fit: each replicate re-runs the whole estimator (a Huber mean per link), exact.
 * Marker fit (refined or ESM): :func:`marker_replicates` starts each replicate from the full
@@ -19,6 +21,7 @@ its estimate -/+ a Student quantile times the SD of its replicates (:func:`inter
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -66,6 +69,85 @@ def rows_from_starts(starts: np.ndarray, block: int, n_frames: int) -> np.ndarra
     """Frame indices (replicates, n_frames) of the blocks starting at ``starts``."""
     rows = (starts[..., None] + np.arange(block)).reshape(starts.shape[0], -1) % n_frames
     return rows[:, :n_frames]
+
+
+@dataclass(frozen=True, eq=False)
+class BlockDraw:
+    """A circular block bootstrap drawn within each trial of a recording put together.
+
+    Each replicate holds every trial's frames exactly as often as the trial has frames,
+    drawn in blocks that wrap inside the trial (one draw over all trials let a replicate hold
+    a short calibration's blocks several times or not at all, and what only it identifies
+    then swung with the draw, not with the data's noise). Built by :func:`draw_blocks`.
+
+    Attributes:
+        sizes: frames of each trial, consecutive.
+        block_frames: block length of each trial's draw (frames).
+        starts: per trial, the first frame (within the trial) of each block,
+            (replicates, blocks).
+    """
+
+    sizes: tuple[int, ...]
+    block_frames: tuple[int, ...]
+    starts: tuple[np.ndarray, ...]
+
+    def __post_init__(self) -> None:
+        if not (len(self.sizes) == len(self.block_frames) == len(self.starts) >= 1):
+            raise ValueError("a block draw needs one block length and draw per trial")
+        if len({s.shape[0] for s in self.starts}) != 1:
+            raise ValueError("every trial's draw needs the same number of replicates")
+
+    @property
+    def n_frames(self) -> int:
+        """Frames of the trials put together."""
+        return sum(self.sizes)
+
+    @property
+    def replicates(self) -> int:
+        """Number of replicates."""
+        return int(self.starts[0].shape[0])
+
+    def rows(self, lo: int = 0, hi: int | None = None) -> np.ndarray:
+        """Frame indices (replicates ``lo:hi``, n_frames) into the trials put together."""
+        offsets = np.cumsum([0, *self.sizes[:-1]])
+        return np.concatenate(
+            [a + rows_from_starts(s[lo:hi], b, n)
+             for a, n, b, s in zip(offsets, self.sizes, self.block_frames, self.starts)],
+            axis=1,
+        )  # fmt: skip
+
+    def counts(self, lo: int = 0, hi: int | None = None) -> np.ndarray:
+        """How often each frame is drawn (replicates ``lo:hi``, n_frames), as floats."""
+        rows = self.rows(lo, hi)
+        out = np.zeros((rows.shape[0], self.n_frames))
+        np.add.at(out, (np.repeat(np.arange(rows.shape[0]), rows.shape[1]), rows.ravel()), 1.0)
+        return out
+
+
+def draw_blocks(
+    sizes, rate_hz: float, replicates: int, seed: int, block_s: float = BLOCK_S
+) -> BlockDraw:
+    """The circular block bootstrap within each trial (:class:`BlockDraw`).
+
+    Args:
+        sizes: frames of each trial put together, in order (trials without frames are
+            left out).
+        rate_hz: the frame rate (sets the block length).
+        replicates: number of replicates.
+        seed: seed of the draw. One trial: exactly :func:`block_rows` with this seed; trial
+            ``i`` of several: its own seed spawned from ``(seed, i)``.
+        block_s: block length in seconds (at least one frame, at most the trial).
+    """
+    sizes = tuple(int(v) for v in sizes if int(v) > 0)
+    if not sizes:
+        raise ValueError("a block bootstrap needs at least one frame")
+    if len(sizes) == 1:
+        seeds = [seed]
+    else:
+        spawned = np.random.SeedSequence(seed).spawn(len(sizes))
+        seeds = [int(ss.generate_state(1)[0]) for ss in spawned]
+    drawn = [block_starts(n, rate_hz, replicates, sd, block_s) for n, sd in zip(sizes, seeds)]
+    return BlockDraw(sizes, tuple(b for _, b in drawn), tuple(s for s, _ in drawn))
 
 
 def block_count(n_frames: int, rate_hz: float, block_s: float = BLOCK_S) -> float:

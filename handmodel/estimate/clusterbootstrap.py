@@ -1,6 +1,5 @@
 """The cluster protocol's resampled normal equations (docs/method.md, "The cluster protocol"):
-how often a circular block bootstrap draws each frame, within each trial put together; the
-least squares of a digit's frames reweighted so, along the directions it keeps and held
+the least squares of a digit's frames reweighted so, along the directions it keeps and held
 toward the reference by the prior; each direction's bootstrap SD; and the data's weight
 against the reference's there. :mod:`handmodel.estimate.clusterfit` builds on it."""
 
@@ -8,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bootstrap import block_count, block_rows
+from .bootstrap import block_count, draw_blocks
 
 SELECT_REPLICATES = 50
 """Block-bootstrap replicates :func:`direction_sd` judges each direction by."""
@@ -30,33 +29,6 @@ def reweighted(gram, rhs, x0, basis, weights, penalty=None) -> np.ndarray:
     return np.linalg.solve(small, (h @ basis)[..., None])[..., 0]
 
 
-def bootstrap_counts(n_frames: int, rate_hz: float, replicates: int, seed: int, start: int = 0,
-                     length: int | None = None) -> np.ndarray:  # fmt: skip
-    """How often each of ``n_frames`` frames is drawn (replicates, n_frames) by the circular
-    block bootstrap (:func:`handmodel.estimate.bootstrap.block_rows`) of the ``length`` frames
-    from ``start`` (default: all)."""
-    length = n_frames if length is None else length
-    rows = start + block_rows(length, rate_hz, replicates, seed)
-    return np.stack([np.bincount(r, minlength=n_frames) for r in rows]).astype(float)
-
-
-def stratified_counts(sizes, rate_hz: float, replicates: int, seed: int) -> np.ndarray:
-    """:func:`bootstrap_counts` drawn within each of consecutive parts of ``sizes`` frames
-    (the trials put together: each replicate keeps every trial's frames, as the protocol does;
-    one draw over them all let a replicate hold a short calibration segment's blocks a few
-    times or not at all, and the directions only it pins then swung by centimetres). One part:
-    :func:`bootstrap_counts` with ``seed`` itself; part ``i`` of several: its own seed from
-    ``(seed, i)``."""
-    sizes = [int(v) for v in sizes if v > 0]
-    n = sum(sizes)
-    if len(sizes) == 1:
-        return bootstrap_counts(n, rate_hz, replicates, seed)
-    seeds = np.random.SeedSequence(seed).spawn(len(sizes))
-    starts = np.cumsum([0, *sizes[:-1]])
-    return sum(bootstrap_counts(n, rate_hz, replicates, int(ss.generate_state(1)[0]), a, m)
-               for ss, a, m in zip(seeds, starts, sizes))  # fmt: skip
-
-
 def part_sizes(rows: np.ndarray, trial_frames) -> tuple[int, ...]:
     """How many of the frames ``rows`` (sorted indices into the trials put together) each
     trial of ``trial_frames`` holds (all of them one part without ``trial_frames``)."""
@@ -76,7 +48,7 @@ def direction_sd(gram, rhs, x0, basis, rate_hz: float, sizes=None) -> np.ndarray
     structure (the markers' filter, the skin under the palm's markers and the clusters' slides
     make them neither white nor free of systematic parts)."""
     n = gram.shape[0]
-    counts = stratified_counts(sizes or (n,), rate_hz, SELECT_REPLICATES, SELECT_SEED)
+    counts = draw_blocks(sizes or (n,), rate_hz, SELECT_REPLICATES, SELECT_SEED).counts()
     coef = reweighted(gram, rhs, x0, basis, counts)
     k = max(block_count(n, rate_hz), 2.0)
     return np.std(coef, axis=0) * np.sqrt(k / (k - 1.0))
@@ -92,10 +64,8 @@ def data_weight(sd, prior_sd) -> np.ndarray:
 
 
 __all__ = [
-    "bootstrap_counts",
     "data_weight",
     "direction_sd",
     "part_sizes",
     "reweighted",
-    "stratified_counts",
 ]

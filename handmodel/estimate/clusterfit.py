@@ -63,15 +63,8 @@ from ..names import (
 )
 from ..trials.markers import MarkerTrial
 from ..trials.markersets import CLUSTER_LINKS as URDF_LINKS
-from .bootstrap import block_count
-from .clusterbootstrap import (
-    bootstrap_counts,
-    data_weight,
-    direction_sd,
-    part_sizes,
-    reweighted,
-    stratified_counts,
-)
+from .bootstrap import block_count, draw_blocks
+from .clusterbootstrap import data_weight, direction_sd, part_sizes, reweighted
 from .markerfit import PRIOR_DEPTH_SD_M
 from .result import LinkDiagnostics
 from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames, with_rigid_markers
@@ -666,14 +659,21 @@ def with_cluster_lengths(result, trial: MarkerTrial, options):
                                warnings=(*result.warnings, note), clusters=clusters)  # fmt: skip
 
 
+def _block_counts(n_frames, start, stop, rate_hz, replicates, seed) -> np.ndarray:
+    """How often a block bootstrap of frames ``start:stop`` alone draws each of ``n_frames``
+    (replicates, n_frames)."""
+    out = np.zeros((replicates, n_frames))
+    out[:, start:stop] = draw_blocks((stop - start,), rate_hz, replicates, seed).counts()
+    return out
+
+
 def cluster_variances(fit: ClusterFit, seed: int,
                       replicates: int) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
     """Per digit of ``fit`` the variance (3,) of its clustered lengths per source.
 
-    * "frames": the circular block bootstrap of :mod:`handmodel.estimate.bootstrap` within
-      each trial (:func:`~handmodel.estimate.clusterbootstrap.stratified_counts`; for one
-      trial the marker fit's draw), each replicate the estimate reweighted in its kept
-      directions.
+    * "frames": the circular block bootstrap within each trial
+      (:func:`~handmodel.estimate.bootstrap.draw_blocks`, the marker fit's draw), each
+      replicate the estimate reweighted in its kept directions.
     * "drift": the spread between the marker fit's time blocks
       (:func:`handmodel.estimate.uncertainty.time_blocks`) beyond each block's
       own frame noise (its own block bootstrap): a block holds part of the motion, so its
@@ -682,13 +682,13 @@ def cluster_variances(fit: ClusterFit, seed: int,
     * "reference": the reference's prior in the directions left to it.
     """
     n, rate = fit.n_frames, fit.rate_hz
-    counts = stratified_counts(fit.trial_frames or (n,), rate, replicates, seed)
+    counts = draw_blocks(fit.trial_frames or (n,), rate, replicates, seed).counts()
     kk = max(block_count(n, rate), 2.0)
     per_block = max(replicates // 4, 20)
     frame = np.arange(n)
     within = []  # per trial, per block: (frames' counts of its own bootstrap, its indicator)
     for trial_blocks in time_blocks(list(fit.trial_frames), rate):
-        within.append([(bootstrap_counts(n, rate, per_block, seed + 1 + k, a, b - a),
+        within.append([(_block_counts(n, a, b, rate, per_block, seed + 1 + k),
                         (frame >= a) & (frame < b))
                        for k, (a, b) in enumerate(trial_blocks)])  # fmt: skip
     out = {}

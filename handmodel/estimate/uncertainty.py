@@ -2,7 +2,8 @@
 
 A length's 95 % interval combines these kinds of uncertainty (docs/method.md, "Intervals"):
 
-* **frame noise**: a circular block bootstrap over the frames (:mod:`handmodel.bootstrap`).
+* **frame noise**: a circular block bootstrap of the frames within each trial
+  (:func:`handmodel.estimate.bootstrap.draw_blocks`).
   For the marker fit each replicate is one Gauss-Newton step of the digit's own estimator
   (its cost, its priors, its weights) from the full solution, computed from the per-frame
   Jacobian of the link lengths: linear algebra instead of 30 local refits.
@@ -40,7 +41,7 @@ from ..hand.landmarks import centres_from_markers
 from ..names import DIGITS, WRIST_MARKER, digit_markers
 from ..trials.markers import MarkerTrial
 from . import markerfit as F
-from .bootstrap import block_count, block_rows, block_starts, keypoint_replicates, rows_from_starts
+from .bootstrap import BlockDraw, block_count, draw_blocks, keypoint_replicates
 from .keypointfit import frame_steps, keypoint_distances, robust_lengths
 from .result import PRIOR_SOURCES, SOURCES, LinkDiagnostics, rests_on
 from .shaftfit import (
@@ -508,13 +509,13 @@ def resampled_lengths(m: _DigitModel, weights: np.ndarray, opt_weights, full) ->
     return lengths + np.einsum("bkn,bn->bk", Gl, step) - full
 
 
-def replicate_lengths(m: _DigitModel, n_frames: int, starts: np.ndarray, block: int, full):
-    """:func:`resampled_lengths` (B, 4) of the block-bootstrap replicates drawn as
-    ``starts`` (:func:`handmodel.estimate.bootstrap.block_starts`): their frame counts
-    built :data:`REPLICATE_CHUNK` replicates at a time, never all as frame indices."""
-    out = []
-    for i in range(0, starts.shape[0], REPLICATE_CHUNK):
-        rows = rows_from_starts(starts[i : i + REPLICATE_CHUNK], block, n_frames)
+def replicate_lengths(m: _DigitModel, draw: BlockDraw, full):
+    """:func:`resampled_lengths` (B, 4) of the block-bootstrap replicates ``draw``
+    (:func:`handmodel.estimate.bootstrap.draw_blocks`): their frame counts built
+    :data:`REPLICATE_CHUNK` replicates at a time, never all as frame indices."""
+    out, n_frames = [], draw.n_frames
+    for i in range(0, draw.replicates, REPLICATE_CHUNK):
+        rows = draw.rows(i, i + REPLICATE_CHUNK)
         counts = np.array([np.bincount(r, minlength=n_frames)[m.rows] for r in rows], float)
         out.append(resampled_lengths(m, counts, optimizer_weights(m, n_frames, rows), full))
     return np.concatenate(out)
@@ -654,7 +655,7 @@ def marker_uncertainty(
     trial = smoothed(trial, trial_frames)  # as the fit filtered it (the shaft protocol)
     prep = final_prep(trial, result, options)
     n = trial.n_frames
-    starts, block = block_starts(n, trial.rate_hz, replicates, options.seed)
+    draw = draw_blocks(trial_frames or (n,), trial.rate_hz, replicates, options.seed)
     k_blocks = block_count(n, trial.rate_hz)
     blocks = time_blocks(trial_frames, trial.rate_hz)
     var = {k: np.zeros((5, 4)) for k in SOURCES}
@@ -665,7 +666,7 @@ def marker_uncertainty(
             var[k][i] = v
         m = fitted_part(m)  # the steps below need the fitted parameters only
         full = full_step_lengths(m, n)
-        reps = replicate_lengths(m, n, starts, block, full)
+        reps = replicate_lengths(m, draw, full)
         kk = max(k_blocks, 2.0)
         var["frames"][i] = np.var(reps, axis=0) * kk / (kk - 1.0)
         est, frames = zip(*(block_lengths(m, n, b, full) for b in blocks))
@@ -692,7 +693,7 @@ def keypoint_uncertainty(
     from scipy.stats import t as student
 
     n = trial.n_frames
-    rows = block_rows(n, trial.rate_hz, replicates, seed)
+    rows = draw_blocks(trial_frames or (n,), trial.rate_hz, replicates, seed).rows()
     k_blocks = max(block_count(n, trial.rate_hz), 2.0)
     reps = keypoint_replicates(trial, rows)
     frame_var = np.nanvar(reps, axis=0) * k_blocks / (k_blocks - 1.0)
