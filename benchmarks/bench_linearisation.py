@@ -10,8 +10,8 @@ bootstrap is run with a local least-squares refit of every digit per replicate, 
 from the full solution (`handmodel.estimate.bootstrap.marker_replicates`, the method before
 the uncertainty model of `handmodel.estimate.uncertainty`),
 on both simulators (grasp + calibration, default artefacts), and the two SDs are compared
-phalanx by phalanx. The refits have their own sampling noise (40 replicates: about 11 % in
-an SD).
+phalanx by phalanx; both draw their blocks within each trial. The refits have their own
+sampling noise (40 replicates: about 11 % in an SD).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from bench_coverage import MARKER_SPEC, _simulator  # noqa: E402
 from benchrun import pin_to_one_core, result_json  # noqa: E402
 
-from handmodel.estimate.bootstrap import block_count, block_rows, marker_replicates  # noqa: E402
+from handmodel.estimate.bootstrap import block_count, draw_blocks, marker_replicates  # noqa: E402
 from handmodel.estimate.fit import fit_trial  # noqa: E402
 from handmodel.estimate.markerfit import combine_trials  # noqa: E402
 from handmodel.estimate.result import FitOptions  # noqa: E402
@@ -57,15 +57,15 @@ def main(argv=None) -> int:
             trial = combine_trials([grasp.trial, cal.trial])
             opts = FitOptions(seed=k)
             result = fit_trial(trial, options=opts)
-            draws = block_rows(trial.n_frames, trial.rate_hz, args.replicates, 7 + k)
+            sizes = (grasp.trial.n_frames, cal.trial.n_frames)
+            draws = draw_blocks(sizes, trial.rate_hz, args.replicates, 7 + k).rows()
             t0 = time.process_time()
             refits = marker_replicates(trial, result, opts, draws)[:, :, 1:]
             old_s.append(time.process_time() - t0)
             kb = block_count(trial.n_frames, trial.rate_hz)
             sd_old = refits.std(axis=0) * np.sqrt(kb / (kb - 1))
             t0 = time.process_time()
-            unc = marker_uncertainty(trial, result, opts, [grasp.trial.n_frames,
-                                     cal.trial.n_frames], replicates=REPLICATES)  # fmt: skip
+            unc = marker_uncertainty(trial, result, opts, list(sizes), replicates=REPLICATES)
             new_s.append(time.process_time() - t0)
             sd_new = unc.sd_by_source_m["frames"][:, 1:]
             ratios.append((sd_new / sd_old).ravel())
