@@ -94,7 +94,7 @@ def main(argv=None) -> int:
                     placements = simulated_placements(grasp, PLACEMENT_SD_M,
                                                       args.seed * 1000 + k,
                                                       FitOptions().nail_height_ratio)  # fmt: skip
-                opts = FitOptions(seed=args.seed + k, placements=placements)
+                opts = FitOptions(seed=args.seed + k, bootstrap=200, placements=placements)
                 trials = [grasp.trial, cal.trial]
                 fw, sw, hw = _fit(trials, opts, WITHIN)
                 fa, sa, ha = _fit(trials, opts, _one_draw)
