@@ -28,7 +28,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from bench_coverage import MARKER_SPEC, _simulator  # noqa: E402
+from bench_coverage import MARKER_SPEC  # noqa: E402
 from benchrun import pin_to_one_core, result_json  # noqa: E402
 
 from handmodel.estimate.bootstrap import block_count, draw_blocks, marker_replicates  # noqa: E402
@@ -37,6 +37,7 @@ from handmodel.estimate.markerfit import combine_trials  # noqa: E402
 from handmodel.estimate.result import FitOptions  # noqa: E402
 from handmodel.estimate.uncertainty import REPLICATES, marker_uncertainty  # noqa: E402
 from handmodel.output import write_atomic  # noqa: E402
+from handmodel.simulate import studies  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -51,7 +52,8 @@ def main(argv=None) -> int:
     pin_to_one_core()
     rows, out = [], {}
     for sim in ("ours", "MyoHand"):
-        study = _simulator(sim).simulate_study(args.subjects, args.seed, "right", MARKER_SPEC)
+        study = studies.simulate_study(args.subjects, args.seed, "right", MARKER_SPEC,
+                                       simulator=sim.lower())  # fmt: skip
         ratios, old_s, new_s = [], [], []
         for k, (grasp, cal) in enumerate(study):
             trial = combine_trials([grasp.trial, cal.trial])
