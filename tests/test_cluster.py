@@ -117,6 +117,25 @@ def _nearest_on_line(point, axis, a, b) -> float:
     return float(coef[0])
 
 
+def test_the_base_joints_reference_has_one_prior_in_both_passes(monkeypatch):
+    """Where the thumb's CMC reference is its marker moved by the nominal depth (the spread
+    calibration turns the metacarpal about two axes, so the clusters give it), that
+    reference's SD includes the depth prior's, in the per-joint SCoRE of the first pass as in
+    the digit's system; every other joint's reference has the placement prior alone."""
+    from handmodel.estimate.markerfit import PRIOR_DEPTH_SD_M
+
+    grasp, cal = studies.simulate_study(1, 6, "right", SPEC, CLEAN, True, "ours", "cluster",
+                                        True)[0]  # fmt: skip
+    trial = combine_trials([grasp.trial, cal.trial])
+    priors, score = [], clusterfit.score
+    monkeypatch.setattr(clusterfit, "score", lambda *a, **k: priors.append(a[6]) or score(*a, **k))
+    fits = clusterfit.cluster_fit(trial, 0.0015, (grasp.trial.n_frames, cal.trial.n_frames))
+    assert 1 in fits["thumb"].links  # the metacarpal is the clusters'
+    assert len(priors) == 3 * len(DIGITS)
+    assert priors[0] == pytest.approx(np.hypot(0.0015, PRIOR_DEPTH_SD_M))
+    assert priors[1:] == [0.0015] * (3 * len(DIGITS) - 1)
+
+
 def test_a_hinge_centre_lies_where_the_midline_placements_put_it_on_myohands_axes():
     """MyoHand, no artefact: a hinge's centre may lie anywhere on its axis, and the protocol
     takes the digit's dorsal midline's place on it (``clusterfit.midline_place``: halfway

@@ -425,7 +425,7 @@ def digit_estimate(
             by the digits of a trial).
         base_sd_m: the SD of the base joint's reference in the directions left to it
             (default ``placement_sd_m``; below its marker by a prior depth, the depth's SD
-            too: :func:`cluster_fit`).
+            too: :func:`cluster_fit`), in the first pass's SCoRE and the digit's system.
         trial_frames: the frames of each trial put together (:func:`direction_sd` draws
             within each); default one trial.
 
@@ -450,8 +450,10 @@ def digit_estimate(
              *(_straddle(c[rows]) for c in bones)]  # fmt: skip
     midlines = [None if sides[j] is None else (sides[j], sides[j + 1]) for j in range(3)]
     sizes = part_sizes(rows, trial_frames)
-    first = [score(*poses[j], *poses[j + 1], ref[:, j], rate_hz, placement_sd_m,
-                   j in HINGES[digit], midlines[j], sizes) for j in range(3)]  # fmt: skip
+    base_sd = placement_sd_m if base_sd_m is None else base_sd_m
+    first = [score(*poses[j], *poses[j + 1], ref[:, j], rate_hz,
+                   base_sd if j == 0 else placement_sd_m, j in HINGES[digit], midlines[j], sizes)
+             for j in range(3)]  # fmt: skip
     centres = [(ca, cb) for ca, cb, _ in first]
     r3, t3 = poses[3]
     tip = np.median(np.einsum("tji,tj->ti", r3, ref[:, 3] - t3), axis=0)
@@ -471,7 +473,6 @@ def digit_estimate(
     g_all, h_all = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
     lam, vec = np.linalg.eigh(g_all)
     pos = lam > RANK_TOLERANCE**2 * lam.max()
-    base_sd = placement_sd_m if base_sd_m is None else base_sd_m
     prior = np.r_[np.full(6, base_sd), np.full(15, placement_sd_m),
                   np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
     weight = np.zeros(24)  # of the data, per direction (0: the reference alone)
