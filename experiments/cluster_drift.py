@@ -45,20 +45,12 @@ from benchrun import cohort_study, write_cohort  # noqa: E402
 from benchrun import machine as benchrun_machine  # noqa: E402
 
 from handmodel.estimate import clusterfit  # noqa: E402
-from handmodel.estimate.bootstrap import block_count  # noqa: E402
 from handmodel.estimate.markerfit import combine_trials  # noqa: E402
-from handmodel.estimate.shaftfit import SHAFT_SLIDE_PRIOR_SD  # noqa: E402
-from handmodel.estimate.uncertainty import PriorWidths, time_blocks  # noqa: E402
+from handmodel.estimate.uncertainty import PriorWidths  # noqa: E402
 from handmodel.names import FINGERS  # noqa: E402
 from handmodel.simulate import studies  # noqa: E402
 
 PER_BLOCK = 50  # each block's own bootstrap replicates (cluster_variances: replicates // 4)
-
-
-def _prior(placement: float) -> np.ndarray:
-    """The reference's prior variance per unknown (24,), as ``digit_estimate`` builds it for a
-    finger (its base joint with the placement prior alone)."""
-    return np.r_[np.full(21, placement), np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2
 
 
 def reference_spread(dc, weights: np.ndarray, prior: np.ndarray) -> np.ndarray:
@@ -103,37 +95,38 @@ def main(argv=None) -> int:
                 trial = combine_trials([grasp.trial, cal.trial])
                 sizes = (grasp.trial.n_frames, cal.trial.n_frames)
                 fits = clusterfit.cluster_fit(trial, placement, sizes)
-                n, frame = trial.n_frames, np.arange(trial.n_frames)
-                parts = time_blocks(list(sizes), trial.rate_hz)
-                blocks.append([len(p) for p in parts])
+                fit = clusterfit.ClusterFit(fits, trial.n_frames, trial.rate_hz, sizes)
+                within = clusterfit.block_bootstraps(fit, args.seed + k, PER_BLOCK)
+                blocks.append([len(p) for p in within])
+                prior = clusterfit.reference_prior_var_m2(placement)  # a finger's
                 for d in FINGERS:
                     dc = fits[d]
-                    prior = _prior(placement)
-                    for p in parts:
-                        if len(p) < 2:
-                            continue
-                        w = np.array([((frame >= a) & (frame < b))[dc.rows] for a, b in p], float)
-                        est = dc.weighted_lengths(w)
-                        var = []
-                        for j, (a, b) in enumerate(p):
-                            boot = clusterfit._block_counts(n, a, b, trial.rate_hz, PER_BLOCK,
-                                                            args.seed + k + 1 + j)  # fmt: skip
-                            kb = max(block_count(b - a, trial.rate_hz), 2.0)
-                            var.append(np.var(dc.weighted_lengths(boot[:, dc.rows]), axis=0)
-                                       * kb / (kb - 1))  # fmt: skip
-                        ss = np.sum((est - est.mean(axis=0)) ** 2, axis=0)
-                        expected = np.sum(var, axis=0) * (len(p) - 1) / len(p)
-                        ref = reference_spread(dc, w, prior)
-                        tot["ss"] += ss
-                        tot["expected"] += expected
-                        tot["drift"] += np.maximum(ss - expected, 0.0) / (len(p) - 1)
-                        tot["reference"] += ref
-                        zero += int(np.sum(ss <= expected))
-                        links += 3
-                        if check is None and d == "index":
-                            check = {"formula_mm2": (ref * 1e6).tolist(),
-                                     "monte_carlo_mm2": (_monte_carlo(dc, w, prior, rng)
-                                                         * 1e6).tolist()}  # fmt: skip
+                    ss, expected, dof = clusterfit.drift_terms(dc, within, trial.rate_hz)
+                    if not dof:
+                        continue
+                    # the blocks drift_terms compares (a trial's blocks with enough frames)
+                    least = clusterfit.MIN_FRAMES
+                    w = np.array(
+                        [
+                            inside[dc.rows]
+                            for p in within
+                            if len(p) >= 2
+                            for _, inside in p
+                            if inside[dc.rows].sum() >= least
+                        ],
+                        float,
+                    )
+                    ref = reference_spread(dc, w, prior)
+                    tot["ss"] += ss
+                    tot["expected"] += expected
+                    tot["drift"] += np.maximum(ss - expected, 0.0) / dof
+                    tot["reference"] += ref
+                    zero += int(np.sum(ss <= expected))
+                    links += 3
+                    if check is None and d == "index":
+                        check = {"formula_mm2": (ref * 1e6).tolist(),
+                                 "monte_carlo_mm2": (_monte_carlo(dc, w, prior, rng)
+                                                     * 1e6).tolist()}  # fmt: skip
                 print(simulator, spread, k, file=sys.stderr)
             m = {key: float(v.sum() / links * 1e6) for key, v in tot.items()}  # mm^2 per link
             rows.append({

@@ -118,10 +118,15 @@ class BlockDraw:
 
     def counts(self, lo: int = 0, hi: int | None = None) -> np.ndarray:
         """How often each frame is drawn (replicates ``lo:hi``, n_frames), as floats."""
-        rows = self.rows(lo, hi)
-        out = np.zeros((rows.shape[0], self.n_frames))
-        np.add.at(out, (np.repeat(np.arange(rows.shape[0]), rows.shape[1]), rows.ravel()), 1.0)
-        return out
+        return frame_counts(self.rows(lo, hi), self.n_frames)
+
+
+def frame_counts(rows: np.ndarray, n_frames: int) -> np.ndarray:
+    """How often each of ``n_frames`` frames appears in each row of ``rows`` (R, m) of frame
+    indices: (R, n_frames) floats, one ``bincount`` over all rows."""
+    r = rows.shape[0]
+    flat = (np.arange(r)[:, None] * n_frames + rows).ravel()
+    return np.bincount(flat, minlength=r * n_frames).reshape(r, n_frames).astype(float)
 
 
 def draw_blocks(

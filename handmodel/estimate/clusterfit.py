@@ -398,6 +398,16 @@ class DigitClusters:
         return lengths_of(self.x0 + coef @ self.basis.T)
 
 
+def reference_prior_var_m2(placement_sd_m: float, base_sd_m: float | None = None) -> np.ndarray:
+    """The reference's prior variance (24,) per unknown of a digit's system: the base joint's
+    point in both its bones (6) with ``base_sd_m`` (default ``placement_sd_m``), the other two
+    joints' points and the tip point (15) with ``placement_sd_m``, the three bones' slides
+    with ``SHAFT_SLIDE_PRIOR_SD``."""
+    base = placement_sd_m if base_sd_m is None else base_sd_m
+    return np.r_[np.full(6, base), np.full(15, placement_sd_m),
+                 np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
+
+
 def digit_estimate(
     digit: str,
     palm: np.ndarray,
@@ -473,8 +483,7 @@ def digit_estimate(
     g_all, h_all = gram.sum(axis=0), rhs.sum(axis=0) - gram.sum(axis=0) @ x0
     lam, vec = np.linalg.eigh(g_all)
     pos = lam > RANK_TOLERANCE**2 * lam.max()
-    prior = np.r_[np.full(6, base_sd), np.full(15, placement_sd_m),
-                  np.full(3, SHAFT_SLIDE_PRIOR_SD)] ** 2  # fmt: skip
+    prior = reference_prior_var_m2(placement_sd_m, base_sd_m)
     weight = np.zeros(24)  # of the data, per direction (0: the reference alone)
     if SELECTION == "residual":
         full = vec[:, pos] @ ((vec[:, pos].T @ h_all) / lam[pos])
@@ -685,35 +694,50 @@ def cluster_variances(fit: ClusterFit, seed: int,
     n, rate = fit.n_frames, fit.rate_hz
     counts = draw_blocks(fit.trial_frames or (n,), rate, replicates, seed).counts()
     kk = max(block_count(n, rate), 2.0)
-    per_block = max(replicates // 4, 20)
-    frame = np.arange(n)
-    within = []  # per trial, per block: (frames' counts of its own bootstrap, its indicator)
-    for trial_blocks in time_blocks(list(fit.trial_frames), rate):
-        within.append([(_block_counts(n, a, b, rate, per_block, seed + 1 + k),
-                        (frame >= a) & (frame < b))
-                       for k, (a, b) in enumerate(trial_blocks)])  # fmt: skip
+    within = block_bootstraps(fit, seed, max(replicates // 4, 20))
     out = {}
     for d, dc in fit.digits.items():
         reps = dc.weighted_lengths(counts[:, dc.rows])
         frame_var = np.var(reps, axis=0) * kk / (kk - 1.0)
-        ss, expected, dof = np.zeros(3), np.zeros(3), 0
-        for parts in within:
-            est, var = [], []
-            for boot, inside in parts:
-                if inside[dc.rows].sum() < MIN_FRAMES:
-                    continue
-                est.append(dc.weighted_lengths(inside[None, dc.rows].astype(float))[0])
-                kb = max(block_count(int(inside.sum()), rate), 2.0)
-                var.append(np.var(dc.weighted_lengths(boot[:, dc.rows]), axis=0) * kb / (kb - 1))
-            if len(est) < 2:
-                continue
-            est, var = np.array(est), np.array(var)
-            ss += np.sum((est - est.mean(axis=0)) ** 2, axis=0)
-            expected += var.sum(axis=0) * (len(est) - 1) / len(est)
-            dof += len(est) - 1
+        ss, expected, dof = drift_terms(dc, within, rate)
         drift = np.maximum(ss - expected, 0.0) / dof if dof else np.full(3, np.nan)
         out[d] = {"frames": frame_var, "drift": drift, "reference": dc.reference_var_m2}
     return out
+
+
+def block_bootstraps(fit: ClusterFit, seed: int, replicates: int) -> list[list[tuple]]:
+    """Per trial of ``fit``, per time block of it (:func:`~handmodel.estimate.uncertainty.
+    time_blocks`): the frame counts (replicates, n) of the block's own bootstrap (seed ``seed
+    + 1 + k`` for its k-th block) and the block's frame indicator (n,)."""
+    n, rate = fit.n_frames, fit.rate_hz
+    frame = np.arange(n)
+    return [[(_block_counts(n, a, b, rate, replicates, seed + 1 + k), (frame >= a) & (frame < b))
+             for k, (a, b) in enumerate(trial_blocks)]
+            for trial_blocks in time_blocks(list(fit.trial_frames), rate)]  # fmt: skip
+
+
+def drift_terms(dc: DigitClusters, within, rate_hz: float):
+    """The digit's time blocks' spread against what their own bootstraps expect of it:
+    ``(ss, expected, dof)`` pooled over the trials (``within``: :func:`block_bootstraps`),
+    each (3,) but ``dof``; blocks with fewer than :data:`MIN_FRAMES` of the digit's frames are
+    left out, and trials with fewer than two blocks. The drift variance is the positive part
+    of ``(ss - expected) / dof`` (:func:`cluster_variances`)."""
+    ss, expected, dof = np.zeros(3), np.zeros(3), 0
+    for parts in within:
+        est, var = [], []
+        for boot, inside in parts:
+            if inside[dc.rows].sum() < MIN_FRAMES:
+                continue
+            est.append(dc.weighted_lengths(inside[None, dc.rows].astype(float))[0])
+            kb = max(block_count(int(inside.sum()), rate_hz), 2.0)
+            var.append(np.var(dc.weighted_lengths(boot[:, dc.rows]), axis=0) * kb / (kb - 1))
+        if len(est) < 2:
+            continue
+        est, var = np.array(est), np.array(var)
+        ss += np.sum((est - est.mean(axis=0)) ** 2, axis=0)
+        expected += var.sum(axis=0) * (len(est) - 1) / len(est)
+        dof += len(est) - 1
+    return ss, expected, dof
 
 
 __all__ = [

@@ -41,7 +41,7 @@ from ..hand.landmarks import centres_from_markers
 from ..names import DIGITS, WRIST_MARKER, digit_markers
 from ..trials.markers import MarkerTrial
 from . import markerfit as F
-from .bootstrap import BlockDraw, block_count, draw_blocks, keypoint_replicates
+from .bootstrap import BlockDraw, block_count, draw_blocks, frame_counts, keypoint_replicates
 from .keypointfit import frame_steps, keypoint_distances, robust_lengths
 from .result import PRIOR_SOURCES, SOURCES, LinkDiagnostics, rests_on
 from .shaftfit import (
@@ -516,7 +516,7 @@ def replicate_lengths(m: _DigitModel, draw: BlockDraw, full):
     out, n_frames = [], draw.n_frames
     for i in range(0, draw.replicates, REPLICATE_CHUNK):
         rows = draw.rows(i, i + REPLICATE_CHUNK)
-        counts = np.array([np.bincount(r, minlength=n_frames)[m.rows] for r in rows], float)
+        counts = frame_counts(rows, n_frames)[:, m.rows]
         out.append(resampled_lengths(m, counts, optimizer_weights(m, n_frames, rows), full))
     return np.concatenate(out)
 
