@@ -28,11 +28,12 @@ browser:
 demo: $(STAMP)
 	$(VENV)/bin/handmodel demo --force
 
-# Two workers, whole files each (a file's module fixtures are built once): the suite's wall
-# time about halves on two cores (9 to 5 minutes on a slow day here).
+# Two workers, whole files each (a file's module fixtures are built once; the files that
+# share the demo on one worker, tests/conftest.py): the suite's wall time about halves on two
+# cores (9 to 5 minutes on a slow day here).
 test: $(STAMP) browser
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

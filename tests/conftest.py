@@ -114,6 +114,15 @@ class _FixtureCredit:
                 stats.update(_FIXTURE_HITS.get(id(defs[-1]), ()))
 
 
+def pytest_collection_modifyitems(items):
+    """Under ``--dist loadgroup`` (``make test``) a worker takes whole files, as with
+    ``loadfile``, so a file's module fixtures are built once; files marked with one
+    ``xdist_group`` (the demo's two) go to one worker, so its session fixtures are too."""
+    for item in items:
+        if not any(item.iter_markers("xdist_group")):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
 def pytest_configure(config):
     if "mutmut" in sys.modules:
         config.pluginmanager.register(_FixtureCredit(), "handmodel-mutmut-fixture-credit")

@@ -15,6 +15,9 @@ from handmodel.apps.cli import main
 from handmodel.hand.parameters import HandParameters
 from handmodel.names import DIGITS
 
+# The demo (a session fixture, 40 s) runs once: both of its files on one worker.
+pytestmark = pytest.mark.xdist_group("demo")
+
 SUBJECTS = [f"S{i:02d}" for i in range(1, 6)]
 CELL = re.compile(r"^(\d+\.\d) \((\d+\.\d)\)$")
 

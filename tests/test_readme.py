@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+# The demo (a session fixture, 40 s) runs once: both of its files on one worker.
+pytestmark = pytest.mark.xdist_group("demo")
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
