@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import dataclasses
 import io
 import os
 import re
@@ -315,6 +316,54 @@ def _embedded_commands(page: str) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------------- tests
+def test_animation_keyframes_are_meshcats_own_per_frame(hand, baseline_hand):
+    """Every keyframe as meshcat's ``set_transform`` would write it frame by frame: the
+    posed joints' position and quaternion (meshcat's ``js_quaternion``), each point unrotated,
+    each error rod along its tip-to-tip direction with that length as its y scale."""
+    import meshcat.animation as ma
+
+    data = make_data(hand, baseline=True)
+    predicted = data.predicted_tips_m.copy()
+    predicted[3, 2] = data.measured_tips_m[3, 2]  # a rod of zero length
+    data = dataclasses.replace(data, predicted_tips_m=predicted)
+    anim = viewer.build_animation(hand, data, baseline_hand)
+    clips = {p.lower(): c for p, c in anim.clips.items()}
+
+    def track(path, name):
+        return np.array(clips[f"/meshcat/handmodel/{path}"].tracks[name].values, dtype=float)
+
+    for prefix, model, qs in (("hand", hand, data.q), ("ghost", baseline_hand, data.baseline_q)):
+        drawing = viewer._HandDrawing(model, "bones")
+        for k, name in enumerate(drawing.joint_names()):
+            poses = [drawing.poses(qi)[k] for qi in qs]
+            np.testing.assert_allclose(track(f"{prefix}/{name}", "position"),
+                                       [t[:3, 3] for t in poses], atol=1e-15)  # fmt: skip
+            meshcats = [ma.js_quaternion(t) for t in poses]
+            np.testing.assert_allclose(
+                track(f"{prefix}/{name}", "quaternion"), meshcats, atol=1e-12
+            )
+    np.testing.assert_array_equal(
+        track("markers/INDEX_PIP", "quaternion"), [[0, 0, 0, 1]] * N_FRAMES
+    )
+    for k, digit in enumerate(DIGITS):
+        a, b = data.predicted_tips_m[:, k], data.measured_tips_m[:, k]
+        np.testing.assert_allclose(
+            track(f"tips/error/{digit}", "position"), (a + b) / 2, atol=1e-15
+        )
+        length = np.linalg.norm(b - a, axis=1)
+        np.testing.assert_allclose(track(f"tips/error/{digit}", "scale")[:, 1],
+                                   np.maximum(length, 1e-6), atol=1e-15)  # fmt: skip
+        quats = track(f"tips/error/{digit}", "quaternion")
+        for i in range(N_FRAMES):
+            y = ma.tf.quaternion_matrix(np.roll(quats[i], 1))[:3, 1]  # meshcat's w first
+            if length[i] > 0:
+                np.testing.assert_allclose(y, (b[i] - a[i]) / length[i], atol=1e-12)
+            else:
+                np.testing.assert_allclose(quats[i], [0, 0, 0, 1])
+        visible = clips[f"/meshcat/handmodel/tips/error/{digit}"].tracks["visible"].values
+        assert visible == (length > 0).tolist()
+
+
 def test_animation_has_one_keyframe_per_frame(hand, baseline_hand):
     data = make_data(hand, baseline=True)
     anim = viewer.build_animation(hand, data, baseline_hand)

@@ -209,20 +209,46 @@ def _translation(p: np.ndarray) -> np.ndarray:
     return t
 
 
-def _rod(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
-    """Transform (without scale) and length of a unit y-cylinder from ``a`` to ``b``."""
+def _rods(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Transforms (T, 4, 4, without scale) and lengths (T,) of unit y-cylinders from ``a`` to
+    ``b`` (each (T, 3)); a rod shorter than 1 nm keeps the identity rotation."""
     d = b - a
-    length = float(np.linalg.norm(d))
-    t = _translation((a + b) / 2.0)
-    if length < 1e-9:
-        return t, 0.0
-    y = d / length
-    helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    length = np.linalg.norm(d, axis=1)
+    t = np.broadcast_to(np.eye(4), (len(a), 4, 4)).copy()
+    t[:, :3, 3] = (a + b) / 2.0
+    ok = length >= 1e-9
+    y = d[ok] / length[ok, None]
+    helper = np.where((np.abs(y[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
     x = np.cross(y, helper)
-    x /= np.linalg.norm(x)
-    z = np.cross(x, y)
-    t[:3, :3] = np.column_stack([x, y, z])
-    return t, length
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    t[ok, :3, :3] = np.stack([x, y, np.cross(x, y)], axis=2)
+    return t, np.where(ok, length, 0.0)
+
+
+def _quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
+    """(T, 4) unit quaternions ``[x, y, z, w]``, ``w >= 0``, of (T, 3, 3) rotations: what
+    meshcat's ``js_quaternion`` gives each, for all frames at once."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rotations).as_quat(canonical=True)
+
+
+def _set_tracks(anim: Any, path: str, transforms: np.ndarray, **properties) -> None:
+    """One clip of ``anim`` at scene ``path`` with a keyframe per frame: the position and
+    quaternion of ``transforms`` (T, 4, 4), then each ``name=(jstype, values)`` in turn, as
+    meshcat's ``AnimationFrameVisualizer.set_transform`` and ``set_property`` would make them
+    frame by frame (thousands of times slower: a 3x3 eigendecomposition per keyframe)."""
+    mc = _meshcat()
+    frames = list(range(len(transforms)))
+    tracks = {
+        "position": ("vector3", transforms[:, :3, 3].tolist()),
+        "quaternion": ("quaternion", _quaternions_xyzw(transforms[:, :3, :3]).tolist()),
+        **properties,
+    }
+    clip = mc.animation.AnimationClip(fps=anim.default_framerate)
+    for name, (jstype, values) in tracks.items():
+        clip.tracks[name] = mc.animation.AnimationTrack(name, jstype, list(frames), list(values))
+    anim.clips[mc.path.Path(("meshcat", *path.split("/")))] = clip
 
 
 def _fill_gaps(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -279,29 +305,21 @@ def build_animation(
     mc = _meshcat()
     _check_models(model, data, baseline_model)
     anim = mc.animation.Animation(default_framerate=data.rate_hz / data.frame_step)
-    root = mc.path.Path(("meshcat",))
     q = data.q_for(model)
     hands = [(prefix, drawing, q) for prefix, drawing in _hand_drawings(model)]
     if baseline_model is not None:
         ghost_q = data.baseline_q_for(baseline_model)
         hands.append((f"{_ROOT}/ghost", _HandDrawing(baseline_model, "bones"), ghost_q))
-
-    def frame(i: int):
-        return mc.animation.AnimationFrameVisualizer(anim, root, i)
-
     for prefix, drawing, qs in hands:
-        names = drawing.joint_names()
-        for i, qi in enumerate(qs):
-            f = frame(i)
-            for name, pose in zip(names, drawing.poses(qi)):
-                f[f"{prefix}/{name}"].set_transform(pose)
+        poses = np.array([drawing.poses(qi) for qi in qs]).reshape(len(qs), -1, 4, 4)
+        for k, name in enumerate(drawing.joint_names()):
+            _set_tracks(anim, f"{prefix}/{name}", poses[:, k])
 
     def animate_point(path: str, points: np.ndarray) -> None:
         filled, valid = _fill_gaps(points)
-        for i in range(len(points)):
-            f = frame(i)[path]
-            f.set_transform(_translation(filled[i]))
-            f.set_property("visible", "boolean", bool(valid[i]))
+        t = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
+        t[:, :3, 3] = filled
+        _set_tracks(anim, path, t, visible=("boolean", valid.tolist()))
 
     for k, path in enumerate(marker_paths(data.marker_labels)):
         animate_point(path, data.markers_m[:, k])
@@ -309,12 +327,10 @@ def build_animation(
         animate_point(f"{_ROOT}/tips/measured/{digit}", data.measured_tips_m[:, k])
         animate_point(f"{_ROOT}/tips/predicted/{digit}", data.predicted_tips_m[:, k])
         filled, valid = _fill_gaps(data.measured_tips_m[:, k])
-        for i in range(data.n_frames):
-            t, length = _rod(data.predicted_tips_m[i, k], filled[i])
-            f = frame(i)[f"{_ROOT}/tips/error/{digit}"]
-            f.set_transform(t)
-            f.set_property("scale", "vector3", [1.0, max(length, _TINY), 1.0])
-            f.set_property("visible", "boolean", bool(valid[i] and length > 0))
+        t, length = _rods(data.predicted_tips_m[:, k], filled)
+        scale = [[1.0, y, 1.0] for y in np.maximum(length, _TINY).tolist()]
+        _set_tracks(anim, f"{_ROOT}/tips/error/{digit}", t, scale=("vector3", scale),
+                    visible=("boolean", (valid & (length > 0)).tolist()))  # fmt: skip
     if data.ball_centres_m is not None:
         animate_point(f"{_ROOT}/ball", data.ball_centres_m)
     return anim
@@ -440,8 +456,8 @@ def build_scene(
         )
         rod = vis[f"{_ROOT}/tips/error/{digit}"]
         rod.set_object(g.Cylinder(1.0, ERROR_LINE_RADIUS_M), xray(ERROR_LINE_COLOR))
-        t, length = _rod(data.predicted_tips_m[0, k], _first_valid(measured))
-        rod.set_transform(t @ np.diag([1.0, max(length, _TINY), 1.0, 1.0]))
+        t, length = _rods(data.predicted_tips_m[:1, k], _first_valid(measured)[None])
+        rod.set_transform(t[0] @ np.diag([1.0, max(float(length[0]), _TINY), 1.0, 1.0]))
     if data.ball_centres_m is not None:
         ball = vis[f"{_ROOT}/ball"]
         ball.set_object(
