@@ -39,11 +39,15 @@ def _q_by_digit(sim):
 
 
 @pytest.mark.parametrize("side", ["right", "left"])
-@pytest.mark.parametrize("artefacts", [False, True])
+@pytest.mark.parametrize("artefacts", [False, True, "placements"])
 def test_reproduces_the_simulators_markers(side, artefacts):
-    """The derived model (plus the simulator's skin terms) gives the simulator's markers."""
+    """The derived model (plus the simulator's skin terms, and with a placement scatter each
+    marker's offset along the digit) gives the simulator's markers."""
     skin = SkinArtefacts(noise_m=0.0, gaps=False) if artefacts else SkinArtefacts.none()
+    if artefacts == "placements":
+        skin = dataclasses.replace(skin, placement_sd_m=0.0015)
     sim = synth.simulate_cohort(1, 4, side, GraspSpec(duration_s=1.5), skin)[0]
+    assert ("placement_m" in sim.skin_in_palm["index"]) == (artefacts == "placements")
     markers = MarkerModel.from_parameters(sim.truth)
     if artefacts:
         markers = markers.with_skin_terms(sim.skin_in_palm)
@@ -55,6 +59,12 @@ def test_reproduces_the_simulators_markers(side, artefacts):
     if artefacts:  # the skin terms matter: without them the markers are off by millimetres
         plain = MarkerKinematics(sim.truth).positions(_q_by_digit(sim))[1]
         assert np.abs(plain - measured[:, cols]).max() > 1e-3
+    if artefacts == "placements":  # and the placements: without them too
+        terms = {d: {k: v for k, v in t.items() if k != "placement_m"}
+                 for d, t in sim.skin_in_palm.items()}  # fmt: skip
+        unplaced_model = MarkerModel.from_parameters(sim.truth).with_skin_terms(terms)
+        unplaced = MarkerKinematics(sim.truth, unplaced_model).positions(_q_by_digit(sim))[1]
+        assert np.abs(unplaced - measured[:, cols]).max() > 1e-3
 
 
 def test_json_round_trip_and_explicit_model_wins(right_params):

@@ -287,6 +287,30 @@ def test_cli_files_hold_the_simulation(tmp_path):
         assert tuple(arrays["joint_names"]) == sim.joint_names
 
 
+def test_cli_placement_scatter_moves_the_joint_markers_along_their_digits(tmp_path, capsys):
+    """``--placement-sd-mm``: each subject's joint markers sit off the point over their
+    joints by draws of that SD along the digit (in the truth's marker model, the offsets'
+    x), the same subject otherwise; 0 is the default's files; MyoHand is refused."""
+    assert _synth(tmp_path / "a", "--seed", "3") == 0
+    assert _synth(tmp_path / "b", "--seed", "3", "--placement-sd-mm", "0") == 0
+    assert _synth(tmp_path / "c", "--seed", "3", "--placement-sd-mm", "1.5") == 0
+    for name in ("S01.trc", "S01.truth.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    plain, _ = synth.load_truth(tmp_path / "a" / "S01.trc")
+    placed, _ = synth.load_truth(tmp_path / "c" / "S01.trc")
+    assert placed.digits == plain.digits  # the same hand
+    along = np.array([[placed.markers[lab].offset_m[0] - plain.markers[lab].offset_m[0]
+                       for lab in digit_markers(d)[:3]] for d in DIGITS])  # fmt: skip
+    assert 0.0007 < np.sqrt(np.mean(along**2)) < 0.0025, along  # 15 draws of SD 1.5 mm
+    across = [placed.markers[lab].offset_m[1:] == plain.markers[lab].offset_m[1:]
+              for d in DIGITS for lab in digit_markers(d)]  # fmt: skip
+    assert all(across)
+    capsys.readouterr()
+    assert _synth(tmp_path / "d", "--simulator", "myohand", "--placement-sd-mm", "1") == 2
+    assert "--placement-sd-mm" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists() or not any((tmp_path / "d").iterdir())
+
+
 def test_cli_five_subjects(tmp_path, capsys):
     assert main(["synth", "--out", str(tmp_path), "--subjects", "5", "--seed", "2"]) == 0
     out = capsys.readouterr().out.split()

@@ -288,15 +288,19 @@ class MarkerModel:
         Args:
             skin: per digit ``compression_m_per_rad`` (depth change), ``excursion_m_per_rad``
                 and ``bend_ref_rad``, three values each (base joint first), the shape of
-                :attr:`handmodel.simulate.synth.SimulatedTrial.skin_in_palm`.
+                :attr:`handmodel.simulate.synth.SimulatedTrial.skin_in_palm`; optionally
+                ``placement_m``, each marker's offset along the digit (added to its offset's
+                x, the flexion frame's direction along the digit).
         """
         out = []
         for p in self.placements:
             ld = link_digit(p.link)
             if p.kind == "skin" and ld is not None and ld[0] in skin:
                 s, j = skin[ld[0]], ld[1]
+                along = float(np.asarray(s.get("placement_m", np.zeros(3)))[j])
+                offset = (p.offset_m[0] + along, p.offset_m[1], p.offset_m[2])
                 p = MarkerPlacement(
-                    p.label, p.kind, p.link, p.offset_m, p.blend,
+                    p.label, p.kind, p.link, offset, p.blend,
                     float(np.asarray(s["compression_m_per_rad"])[j]),
                     float(np.asarray(s["excursion_m_per_rad"])[j]),
                     float(np.asarray(s["bend_ref_rad"])[j]),

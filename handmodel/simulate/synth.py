@@ -66,6 +66,12 @@ class SkinArtefacts:
             set, :mod:`handmodel.simulate.shaft`), mean and between-marker SD: the skin over
             a bone's shaft moves far less than over a joint (markers on a finger segment
             deform by < 5 %, Yang et al. 2002, Tsinghua Univ. J. 42(8)).
+        placement_sd_m: SD of each joint marker's offset along the digit from the point over
+            its joint's centre where it is stuck (drawn once per subject, the same in all its
+            trials). 0 (the default): every marker on that point, the mean of the fit's
+            placement prior; the prior's own width (1.5 mm,
+            :class:`~handmodel.estimate.uncertainty.PriorWidths`) gives a cohort whose
+            placements scatter as the fit assumes.
     """
 
     noise_m: float = 0.0003
@@ -75,10 +81,12 @@ class SkinArtefacts:
     gaps: bool = True
     shaft_sliding_m_per_rad: float = 0.0003
     shaft_sliding_sd_m_per_rad: float = 0.00015
+    placement_sd_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("noise_m", "sliding_m_per_rad", "sliding_sd_m_per_rad", "compression",
-                     "shaft_sliding_m_per_rad", "shaft_sliding_sd_m_per_rad"):  # fmt: skip
+                     "shaft_sliding_m_per_rad", "shaft_sliding_sd_m_per_rad",
+                     "placement_sd_m"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise HandModelError(f"SkinArtefacts.{name} must be finite and >= 0, got {v}")
@@ -287,12 +295,21 @@ def skin_excursions(rng: np.random.Generator, skin: SkinArtefacts) -> dict[str, 
     }
 
 
+def marker_placements(rng: np.random.Generator, skin: SkinArtefacts) -> dict[str, np.ndarray]:
+    """One subject's joint markers' offsets along the digit (m) per digit and joint
+    (:attr:`SkinArtefacts.placement_sd_m`; zeros, drawing nothing from ``rng``, at SD 0)."""
+    if skin.placement_sd_m == 0:
+        return {d: np.zeros(3) for d in DIGITS}
+    return {d: skin.placement_sd_m * rng.standard_normal(3) for d in DIGITS}
+
+
 def simulate_grasp(
     truth: HandParameters,
     rng: np.random.Generator,
     spec: GraspSpec | None = None,
     skin: SkinArtefacts | None = None,
     excursions: dict[str, np.ndarray] | None = None,
+    placements: dict[str, np.ndarray] | None = None,
 ) -> SimulatedTrial:
     """Simulate one ball-grasp trial of a hand.
 
@@ -302,11 +319,15 @@ def simulate_grasp(
         spec: the task (defaults: 6 s at 60 Hz, 50 mm ball).
         skin: the marker artefacts (defaults: 0.3 mm noise, sliding, compression, gaps).
         excursions: the subject's skin excursion coefficients (default: drawn from ``rng``).
+        placements: the subject's joint markers' offsets along the digit
+            (:func:`marker_placements`; default: drawn from ``rng``).
     """
     spec = spec or GraspSpec()
     skin = skin or SkinArtefacts()
     if excursions is None:
         excursions = skin_excursions(rng, skin)
+    if placements is None:
+        placements = marker_placements(rng, skin)
     s = truth.mirror_sign
     n = round(spec.duration_s * spec.rate_hz)
     t = np.arange(n) / spec.rate_hz
@@ -327,7 +348,7 @@ def simulate_grasp(
         )
         grip &= (prof > 1 - 1e-9).all(axis=1)
         q_digits[d] = np.array(_EXTENSION[d]) + scale * prof * np.array(_SYNERGY[d])
-    sim = _simulate_markers(truth, q_digits, rng, spec.rate_hz, skin, excursions)
+    sim = _simulate_markers(truth, q_digits, rng, spec.rate_hz, skin, excursions, placements)
     return dataclasses.replace(
         sim, ball_centre_in_palm_m=ball, ball_radius_m=spec.ball_diameter_m / 2,
         grip_frames=np.nonzero(grip)[0],
@@ -392,6 +413,7 @@ def simulate_calibration(
     skin: SkinArtefacts | None = None,
     excursions: dict[str, np.ndarray] | None = None,
     spread: bool = False,
+    placements: dict[str, np.ndarray] | None = None,
 ) -> SimulatedTrial:
     """A calibration trial: from natural extension, each joint level flexes and extends alone.
 
@@ -401,11 +423,13 @@ def simulate_calibration(
     ``spread`` a fourth segment moves each base joint about its other axis: the fingers spread
     and close again (:data:`SPREAD`), the thumb circles its CMC (:func:`circumduction`), so
     that the base joints turn about two axes (what locates their centres, docs/method.md "The
-    cluster protocol").
+    cluster protocol"). ``excursions`` and ``placements`` as for :func:`simulate_grasp`.
     """
     skin = skin or SkinArtefacts()
     if excursions is None:
         excursions = skin_excursions(rng, skin)
+    if placements is None:
+        placements = marker_placements(rng, skin)
     t = calibration_times(rate_hz, seconds_per_joint, spread)
     groups = {  # joint indices per level, per digit kind
         "thumb": ((0, 1, 2), (3,), (5,)),
@@ -426,7 +450,7 @@ def simulate_calibration(
         elif spread:
             q[:, 0] = ext[0] + SPREAD[d] * _bump(t, 3, seconds_per_joint, rng)
         q_digits[d] = q
-    return _simulate_markers(truth, q_digits, rng, rate_hz, skin, excursions)
+    return _simulate_markers(truth, q_digits, rng, rate_hz, skin, excursions, placements)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -467,15 +491,17 @@ def joint_markers(
     flexion_ref_rad: np.ndarray,
     excursion_m_per_rad: np.ndarray,
     compression_per_rad: float,
+    placement_m: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     """Skin markers (..., 3, 3) over the three joints of a digit (the simulator's marker model).
 
     A joint's marker is a point fixed in the joint's half-angle frame: the proximal side's
     frame turned about the joint's axis by half the flexion, so that its x runs along the
     bisector of the two segment directions and its z (x cross axis) points dorsally. The
-    marker sits at ``depth (1 - compression * f)`` along that z and ``excursion * f`` along
-    that x, with ``f`` the flexion beyond ``flexion_ref_rad`` (the posture in which the markers
-    were placed): the skin slides distally and the tissue compresses as the joint flexes.
+    marker sits at ``depth (1 - compression * f)`` along that z and ``placement + excursion *
+    f`` along that x, with ``f`` the flexion beyond ``flexion_ref_rad`` (the posture in which
+    the markers were placed): the skin slides distally and the tissue compresses as the joint
+    flexes.
 
     Args:
         centres: (..., 4, 3) joint centres and tip (:func:`digit_fk`).
@@ -484,6 +510,7 @@ def joint_markers(
         flexion_ref_rad: (3,) flexion of the placement posture.
         excursion_m_per_rad: (3,) skin excursion per radian of flexion.
         compression_per_rad: fraction of the depth lost per radian of flexion.
+        placement_m: (3,) offsets along the digit where the markers were stuck.
     """
     axes, proximal, flexion = joint_frames(frames)
     half = 0.5 * flexion[..., None]
@@ -492,7 +519,7 @@ def joint_markers(
     z = np.cross(x, axes)
     f = flexion - flexion_ref_rad
     depth = np.asarray(depths_m) * (1 - compression_per_rad * f)
-    slide = np.asarray(excursion_m_per_rad) * f
+    slide = np.asarray(placement_m) + np.asarray(excursion_m_per_rad) * f
     return centres[..., :3, :] + slide[..., None] * x + depth[..., None] * z
 
 
@@ -576,6 +603,7 @@ def _simulate_markers(
     rate_hz: float,
     skin: SkinArtefacts,
     excursions: dict[str, np.ndarray],
+    placements: dict[str, np.ndarray],
 ) -> SimulatedTrial:
     """Markers in the lab for given digit motions (the shared part of every trial)."""
     s = truth.mirror_sign
@@ -603,12 +631,14 @@ def _simulate_markers(
         _, rest_frames = digit_fk(d, p, np.array(_EXTENSION[d]), s)
         flexion_ref = joint_frames(rest_frames)[2]
         m = joint_markers(centres[:, k], frames[:, k], np.array(p.marker_depths_m), flexion_ref,
-                          excursions[d], skin.compression)  # fmt: skip
+                          excursions[d], skin.compression, placements[d])  # fmt: skip
         skin_truth[d] = {
             "compression_m_per_rad": -skin.compression * np.array(p.marker_depths_m),
             "excursion_m_per_rad": excursions[d],
             "bend_ref_rad": np.abs(flexion_ref),
         }
+        if np.any(placements[d]):
+            skin_truth[d]["placement_m"] = np.asarray(placements[d], dtype=float)
         for j, lab in enumerate(digit_markers(d)[:3]):
             labels.append(lab)
             pts.append(m[:, j])
@@ -675,13 +705,14 @@ def simulate_study(
         rng = np.random.default_rng(grasp_seed)
         truth = sample_subject(rng, f"S{i + 1:02d}", side)
         excursions = skin_excursions(rng, skin)
-        grasp = simulate_grasp(truth, rng, spec, skin, excursions)
+        placements = marker_placements(rng, skin)
+        grasp = simulate_grasp(truth, rng, spec, skin, excursions, placements)
         cal = None
         if calibration:
             rate = (spec or GraspSpec()).rate_hz
             cal_rng = np.random.default_rng(cal_seed)
             cal = simulate_calibration(truth, cal_rng, rate, skin=skin, excursions=excursions,
-                                       spread=spread)  # fmt: skip
+                                       spread=spread, placements=placements)  # fmt: skip
         out.append((grasp, cal))
     return out
 
