@@ -18,6 +18,12 @@ Usage: python benchmarks/bench_coverage.py [--subjects 8] [--replicates 200]
        python benchmarks/bench_coverage.py --no-markers --keypoint-bias-sd 0.04
        --out docs/results/coverage_detector_bias.md (the keypoint rows with a stated
        detector bias: what it does to trials whose keypoints have none)
+       python benchmarks/bench_coverage.py --no-keypoints --simulators ours
+       --protocols paper,cluster --placement-sd-mm 1.5
+       --out docs/results/coverage_scattered.md (our simulator with every joint marker
+       stuck off the point over its joint as the fit's placement prior states), and
+       --protocols cluster --motions grasp+spread --out
+       docs/results/coverage_scattered_spread.md (the same for the identifying protocol)
 
 For every (subject, link) pair: does the interval the fit reports contain the true length?
 Nominal 95 %; the target is 90-98 % over at least 100 pairs.
@@ -60,6 +66,7 @@ from handmodel.estimate.result import (  # noqa: E402
     SOURCES,
     FitOptions,
 )
+from handmodel.estimate.uncertainty import PriorWidths  # noqa: E402
 from handmodel.names import DIGITS  # noqa: E402
 from handmodel.output import write_atomic  # noqa: E402
 from handmodel.simulate import studies, synth  # noqa: E402
@@ -133,14 +140,19 @@ def scaled_artefacts(scale: float) -> synth.SkinArtefacts:
 
 
 def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
-                    motion: str, protocol: str, artefact_scale: float = 1.0) -> dict:  # fmt: skip
+                    motion: str, protocol: str, artefact_scale: float = 1.0,
+                    placement_sd_m: float = 0.0) -> dict:  # fmt: skip
     """One row: the marker fit (default options and intervals) on simulated subjects, their
-    skin artefacts the defaults times ``artefact_scale``."""
+    skin artefacts the defaults times ``artefact_scale``, their joint markers stuck off the
+    point over the joint by draws of SD ``placement_sd_m`` along the digit (our simulator's
+    ``SkinArtefacts.placement_sd_m``)."""
     from handmodel.hand.placements import simulated_placements
 
     markerset = MARKERSETS.get(protocol, "paper")
     name = "myohand" if simulator.lower() == "myohand" else "ours"
     skin = None if artefact_scale == 1.0 else scaled_artefacts(artefact_scale)
+    if placement_sd_m:
+        skin = dataclasses.replace(skin or synth.SkinArtefacts(), placement_sd_m=placement_sd_m)
     study = studies.simulate_study(n_subjects, seed, "right", MARKER_SPEC, skin, motion != "grasp",
                                    name, markerset, motion == "grasp+spread")  # fmt: skip
     true, est, ci, per_link, shares = [], [], [], [], []
@@ -200,6 +212,7 @@ def marker_coverage(n_subjects: int, replicates: int, seed: int, simulator: str,
     out["fit_seconds_median"] = float(np.median(fit_s))
     out["simulator"], out["motion"], out["protocol"] = simulator, motion, protocol
     out["replicates"], out["artefact_scale"] = replicates, artefact_scale
+    out["placement_sd_m"] = placement_sd_m
     return out
 
 
@@ -247,9 +260,17 @@ def main(argv=None) -> int:
         default=1.0,
         help="marker rows: every skin artefact's amplitude times this (default 1)",
     )
+    ap.add_argument("--placement-sd-mm", type=float, default=0.0,
+                    help="our simulator: each joint marker stuck off the point over its joint "
+                    "by a draw of this SD along the digit (default 0: on it)")  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("docs/results/coverage.md"))
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
+    if args.placement_sd_mm and any(s.strip().lower() != "ours"
+                                    for s in args.simulators.split(",")):  # fmt: skip
+        ap.error(
+            "--placement-sd-mm: only our simulator scatters its placements (--simulators ours)"
+        )
     json_path = result_json(args.out, args.force)
     pin_to_one_core()
     load_before = os.getloadavg()[0]
@@ -268,7 +289,8 @@ def main(argv=None) -> int:
         for motion in motions:
             for protocol in protocols:
                 m = marker_coverage(args.marker_subjects, args.marker_replicates, args.seed,
-                                    sim, motion, protocol, args.artefact_scale)  # fmt: skip
+                                    sim, motion, protocol, args.artefact_scale,
+                                    args.placement_sd_mm * 1e-3)  # fmt: skip
                 results["markers"].append(m)
                 print(f"markers {sim} {motion} {protocol}: coverage "
                       f"{100 * m['coverage']:.1f} % of {m['pairs']}, RMS "
@@ -288,7 +310,9 @@ def main(argv=None) -> int:
         f"{' --no-keypoints' if args.no_keypoints else ''}"
         f"{' --no-markers' if args.no_markers else ''}"
         f"{f' --keypoint-bias-sd {args.keypoint_bias_sd:g}' if args.keypoint_bias_sd else ''}"
-        f"{f' --artefact-scale {args.artefact_scale:g}' if args.artefact_scale != 1 else ''}` "
+        f"{f' --artefact-scale {args.artefact_scale:g}' if args.artefact_scale != 1 else ''}"
+        f"{f' --simulators {args.simulators}' if args.simulators != 'ours,MyoHand' else ''}"
+        f"{f' --placement-sd-mm {args.placement_sd_mm:g}' if args.placement_sd_mm else ''}` "
         f"({machine}, one core, load average "
         f"{load_before:.1f} before, {results['load_average_1min']['after']:.1f} after). "
         "Intervals with every source (`handmodel/estimate/uncertainty.py`, docs/method.md "
@@ -306,7 +330,16 @@ def main(argv=None) -> int:
         )
         + "skin artefact (default 0.3 mm noise, sliding, compression, gaps), every fit with its "
         "default "
-        'options. Protocol "paper": the paper\'s 21 markers, placements at their priors; '
+        'options. Protocol "paper": the paper\'s 21 markers, placements at their priors'
+        + (
+            f" (here every joint marker stuck off the point over its joint by a draw of SD "
+            f"{args.placement_sd_mm:g} mm along the digit, once per subject, "
+            "`SkinArtefacts.placement_sd_m` of our simulator; the fit's placement prior "
+            f"states {PriorWidths().placement_m * 1e3:g} mm)"
+            if args.placement_sd_mm
+            else ""
+        )
+        + "; "
         '"placements file": the same markers plus each joint marker\'s offset along the digit '
         f"as a lab would measure it (the simulator's true offset plus an error of SD "
         f"{PLACEMENT_SD_M * 1e3:.1f} mm, stated with that SD; "
