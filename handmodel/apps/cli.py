@@ -164,9 +164,6 @@ def cmd_synth(args) -> int:
         else SkinArtefacts.shaft_sliding_sd_m_per_rad,
         placement_sd_m=args.placement_sd_mm / 1000.0,
     )
-    if args.placement_sd_mm and args.simulator != "ours":
-        raise HandModelError("--placement-sd-mm: only our simulator scatters its placements; "
-                             "MyoHand places its markers on its bone meshes")  # fmt: skip
     spec = GraspSpec(duration_s=args.duration_s, rate_hz=args.rate_hz)
     t0 = time.perf_counter()
     study = simulate(args.subjects, args.seed, args.side, spec, skin, bool(args.calibration),
@@ -511,9 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sliding", action="store_true", help="no skin sliding or compression")
     p.add_argument("--no-gaps", action="store_true", help="no occlusion gaps")
     p.add_argument("--placement-sd-mm", type=float, default=0.0,
-                   help="each joint marker stuck off the point over its joint by a draw of this "
-                   "SD along the digit, once per subject (default 0: on it, the mean of the "
-                   "fit's 1.5 mm placement prior); our simulator only")  # fmt: skip
+                   help="each joint marker off its joint by a draw of this SD along the digit, "
+                   "per subject (ours only; default 0; the fit's prior states 1.5)")  # fmt: skip
     p.add_argument("--calibration", nargs="?", const="levels", choices=("levels", "spread"),
                    help="also write ID_cal.<format>: each joint level flexing alone; 'spread': "
                    "then the fingers spread and the thumb circles its CMC (what lets the cluster "

@@ -47,7 +47,9 @@ def simulate_study(
     ``simulate_study``), with the marker set ``markerset`` (:data:`MARKERSETS`).
 
     Raises:
-        HandModelError: an unknown simulator or marker set.
+        HandModelError: an unknown simulator or marker set, or a placement scatter
+            (``SkinArtefacts.placement_sd_m``) asked of MyoHand, which places its markers on
+            its bone meshes.
     """
     if simulator not in SIMULATORS or markerset not in MARKERSETS:
         raise HandModelError(
@@ -55,6 +57,9 @@ def simulate_study(
             f"{', '.join(MARKERSETS)} (got {simulator!r}, {markerset!r})"
         )
     skin = skin or synth.SkinArtefacts()
+    if skin.placement_sd_m and simulator != "ours":
+        raise HandModelError("a placement scatter (--placement-sd-mm) is our simulator's only: "
+                             "MyoHand places its markers on its bone meshes")  # fmt: skip
     if simulator == "ours":
         study = synth.simulate_study(n_subjects, seed, side, spec, skin, calibration, spread)
     else:
