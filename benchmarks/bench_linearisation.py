@@ -25,11 +25,10 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from bench_coverage import MARKER_SPEC  # noqa: E402
-from benchrun import pin_to_one_core, result_json  # noqa: E402
+from benchrun import start  # noqa: E402
 
 from handmodel.estimate.bootstrap import block_count, draw_blocks, marker_replicates  # noqa: E402
 from handmodel.estimate.fit import fit_trial  # noqa: E402
@@ -45,11 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--subjects", type=int, default=2)
     ap.add_argument("--replicates", type=int, default=40, help="refit replicates")
     ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=Path("docs/results/linearisation.md"))
-    ap.add_argument("--force", action="store_true")
-    args = ap.parse_args(argv)
-    json_path = result_json(args.out, args.force)
-    pin_to_one_core()
+    args, json_path, _ = start(ap, "docs/results/linearisation.md", argv)
     rows, out = [], {}
     for sim in ("ours", "MyoHand"):
         study = studies.simulate_study(args.subjects, args.seed, "right", MARKER_SPEC,

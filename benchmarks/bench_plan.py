@@ -42,7 +42,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from bench_coverage import MARKERSETS, PLACEMENT_SD_M, PROTOCOL_KEYS  # noqa: E402
-from benchrun import pin_to_one_core, result_json, write_results  # noqa: E402
+from benchrun import start, write_results  # noqa: E402
 
 from handmodel.apps.planning import PLAN_SUBJECTS, plan, pooled_over_fingers, subject_spread  # noqa: E402
 from handmodel.hand.placements import JOINT_MARKERS  # noqa: E402
@@ -92,12 +92,7 @@ def main(argv=None) -> int:
     ap.add_argument("--subjects", type=int, default=PLAN_SUBJECTS)
     ap.add_argument("--protocols", default="paper,placements",
                     help="comma-separated: paper, placements, shaft, cluster")  # fmt: skip
-    ap.add_argument("--out", type=Path, default=Path("docs/results/plan.md"))
-    ap.add_argument("--force", action="store_true")
-    args = ap.parse_args(argv)
-    json_path = result_json(args.out, args.force)
-    pin_to_one_core()
-    load_before = os.getloadavg()[0]
+    args, json_path, load_before = start(ap, "docs/results/plan.md", argv)
     coverage = json.loads(args.coverage.read_text())
     bench = coverage["markers"]
     n_bench = coverage["args"]["marker_subjects"]

@@ -30,7 +30,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from benchrun import machine, pin_to_one_core, result_json, write_results  # noqa: E402
+from benchrun import machine, start, write_results  # noqa: E402
 
 from handmodel import viewer  # noqa: E402
 from handmodel.hand.model import HandModel  # noqa: E402
@@ -80,12 +80,7 @@ def timed(fn, *args, **kwargs) -> tuple[float, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=Path("docs/results/viewer_speed.md"))
-    ap.add_argument("--force", action="store_true")
-    args = ap.parse_args(argv)
-    json_path = result_json(args.out, args.force)
-    pin_to_one_core()
-    load = os.getloadavg()[0]
+    args, json_path, load = start(ap, "docs/results/viewer_speed.md", argv)
     hand = HandModel.from_parameters(HandParameters.from_buchholz(0.19, 0.085))
     ghost = HandModel.from_parameters(HandParameters.from_buchholz(0.18, 0.08))
     rows = []

@@ -47,10 +47,28 @@ def pin_to_one_core() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
 
+def start(ap, out: str, argv=None):
+    """The start of a script once its own arguments are on ``ap``: ``--out`` (default
+    ``out``) and ``--force`` added, the arguments parsed, the JSON path beside ``--out`` (both
+    checked writable), the process pinned to one core; returns ``(args, json_path, load)``,
+    the load average before the run. An existing result without ``--force`` is one line
+    (exit 2), not a traceback."""
+    from handmodel.errors import HandModelError
+
+    ap.add_argument("--out", type=Path, default=Path(out))
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        json_path = result_json(args.out, args.force)
+    except HandModelError as exc:
+        ap.error(str(exc))
+    pin_to_one_core()
+    return args, json_path, os.getloadavg()[0]
+
+
 def cohort_study(doc: str, subjects: int, out: str, argv=None):
     """The start of a study of a simulated cohort (``--subjects``, ``--seed``, ``--out``,
-    ``--force``): its parsed arguments, the JSON path beside ``--out`` (both checked
-    writable), pinned to one core; returns ``(args, json_path, t0, load)``, the start time
+    ``--force``, :func:`start`); returns ``(args, json_path, t0, load)``, the start time
     (``time.perf_counter``) and the load average before it."""
     import argparse
     import time
@@ -58,12 +76,8 @@ def cohort_study(doc: str, subjects: int, out: str, argv=None):
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=subjects)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=Path(out))
-    ap.add_argument("--force", action="store_true")
-    args = ap.parse_args(argv)
-    json_path = result_json(args.out, args.force)
-    pin_to_one_core()
-    return args, json_path, time.perf_counter(), os.getloadavg()[0]
+    args, json_path, load = start(ap, out, argv)
+    return args, json_path, time.perf_counter(), load
 
 
 def machine() -> str:

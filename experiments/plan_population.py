@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import numpy as np  # noqa: E402
 from bench_coverage import PLACEMENT_SD_M, PROTOCOL_KEYS  # noqa: E402
-from benchrun import pin_to_one_core, result_json, write_results  # noqa: E402
+from benchrun import start, write_results  # noqa: E402
 
 from handmodel.apps.planning import SIMULATORS, plan, subject_spread  # noqa: E402
 from handmodel.hand.placements import JOINT_MARKERS  # noqa: E402
@@ -46,12 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--subjects", type=int, default=20)
     ap.add_argument("--seed", type=int, default=2)
     ap.add_argument("--protocols", default="paper,placements,shaft")
-    ap.add_argument("--out", type=Path, default=Path("docs/results/plan_population.md"))
-    ap.add_argument("--force", action="store_true")
-    args = ap.parse_args(argv)
-    json_path = result_json(args.out, args.force)
-    pin_to_one_core()
-    load_before = os.getloadavg()[0]
+    args, json_path, load_before = start(ap, "docs/results/plan_population.md", argv)
     rows, lines = [], []
     for motion in ("grasp", "grasp+calibration"):
         for key in (k.strip() for k in args.protocols.split(",")):
