@@ -114,7 +114,7 @@ def _profile(step: str, trc: Path, model: Path | None) -> str:
 
         fit_trial([trial], subject="S01", options=FitOptions(bootstrap=REPLICATES))
     else:  # as `handmodel evaluate` does it
-        from handmodel.apps.cli import _load_params
+        from handmodel.apps.commands import _load_params
         from handmodel.evaluation.accuracy import evaluate
         from handmodel.simulate import synth
 
