@@ -68,7 +68,7 @@ from .clusterbootstrap import data_weight, direction_sd, part_sizes, reweighted
 from .markerfit import PRIOR_DEPTH_SD_M
 from .result import LinkDiagnostics
 from .shaftfit import SHAFT_SLIDE_PRIOR_SD, moving_average, smoothing_frames, with_rigid_markers
-from .uncertainty import PriorWidths, time_blocks
+from .uncertainty import PriorWidths, block_spread, time_blocks
 
 ATTENUATION_SAMPLES = 5000
 """Noisy copies of a cluster's shape :func:`attenuation` fits."""
@@ -722,7 +722,7 @@ def drift_terms(dc: DigitClusters, within, rate_hz: float):
     each (3,) but ``dof``; blocks with fewer than :data:`MIN_FRAMES` of the digit's frames are
     left out, and trials with fewer than two blocks. The drift variance is the positive part
     of ``(ss - expected) / dof`` (:func:`cluster_variances`)."""
-    ss, expected, dof = np.zeros(3), np.zeros(3), 0
+    estimates, variances = [], []
     for parts in within:
         est, var = [], []
         for boot, inside in parts:
@@ -731,13 +731,10 @@ def drift_terms(dc: DigitClusters, within, rate_hz: float):
             est.append(dc.weighted_lengths(inside[None, dc.rows].astype(float))[0])
             kb = max(block_count(int(inside.sum()), rate_hz), 2.0)
             var.append(np.var(dc.weighted_lengths(boot[:, dc.rows]), axis=0) * kb / (kb - 1))
-        if len(est) < 2:
-            continue
-        est, var = np.array(est), np.array(var)
-        ss += np.sum((est - est.mean(axis=0)) ** 2, axis=0)
-        expected += var.sum(axis=0) * (len(est) - 1) / len(est)
-        dof += len(est) - 1
-    return ss, expected, dof
+        estimates.append(est)
+        variances.append(var)
+    ss, expected, dof = block_spread(estimates, variances)
+    return ss + np.zeros(3), expected + np.zeros(3), dof
 
 
 __all__ = [

@@ -596,19 +596,36 @@ def drift_variance(
         (...) the drift variance (zero where the blocks agree within their frame noise), or
         NaN where no trial has two blocks.
     """
-    ss, dof, expected = 0.0, 0, 0.0
-    for est, frames in zip(block_estimates, block_frames):
-        if len(frames) < 2:
-            continue
-        est = np.asarray(est)
-        ss = ss + np.sum((est - est.mean(axis=0)) ** 2, axis=0)
-        dof += len(frames) - 1
-        expected = expected + frame_var * sum(n_frames / n for n in frames) * (
-            (len(frames) - 1) / len(frames)
-        )
+    block_vars = [[frame_var * (n_frames / n) for n in frames] for frames in block_frames]
+    ss, expected, dof = block_spread(block_estimates, block_vars)
     if dof == 0:
         return np.full(np.shape(frame_var), np.nan)
     return np.maximum(0.0, (ss - expected) / dof)
+
+
+def block_spread(block_estimates, block_vars):
+    """The time blocks' spread and what their own noise expects of it, pooled over trials.
+
+    Args:
+        block_estimates: per trial (K_i, ...) estimates of its K_i blocks.
+        block_vars: per trial the K_i blocks' own variances (...).
+
+    Returns:
+        ``(ss, expected, dof)``: the sum of squared deviations from each trial's block mean,
+        its expectation from the blocks' variances, and the degrees of freedom (trials of
+        fewer than two blocks left out). The drift variance is the positive part of
+        ``(ss - expected) / dof`` (:func:`drift_variance`, ``clusterfit.cluster_variances``).
+    """
+    ss, expected, dof = 0.0, 0.0, 0
+    for est, var in zip(block_estimates, block_vars):
+        k = len(est)
+        if k < 2:
+            continue
+        est = np.asarray(est)
+        ss = ss + np.sum((est - est.mean(axis=0)) ** 2, axis=0)
+        expected = expected + np.sum(var, axis=0) * ((k - 1) / k)
+        dof += k - 1
+    return ss, expected, dof
 
 
 def trial_ranges(trial_frames) -> list[tuple[int, int]]:
