@@ -316,6 +316,23 @@ def _embedded_commands(page: str) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------------- tests
+def test_measured_markers_are_drawn_over_the_predicted_tips(hand, tmp_path):
+    """The x-ray points carry a three.js renderOrder (later on top): every measured marker
+    and fingertip after the error rods, the rods after the larger predicted fingertips.
+    Sorted by depth alone, a predicted tip nearer the camera hid its measured one (seen on a
+    page mid-trial: the thumb's and little finger's measured tips gone)."""
+    page = viewer.write_html(hand, make_data(hand), tmp_path / "o.html").read_text()
+    order = {}
+    for c in _embedded_commands(page):
+        if c.get("type") == "set_object" and ("/tips/" in c["path"] or "/markers/" in c["path"]):
+            order[c["path"]] = c["object"]["object"].get("renderOrder")
+    kinds = {"predicted": "/tips/predicted/", "error": "/tips/error/", "measured": "/markers/"}
+    got = {k: {v for p, v in order.items() if part in p} for k, part in kinds.items()}
+    got["measured"] |= {v for p, v in order.items() if "/tips/measured/" in p}
+    assert all(len(v) == 1 and None not in v for v in got.values()), got
+    assert got["predicted"].pop() < got["error"].pop() < got["measured"].pop()
+
+
 def test_animation_keyframes_are_meshcats_own_per_frame(hand, baseline_hand):
     """Every keyframe as meshcat's ``set_transform`` would write it frame by frame: the
     posed joints' position and quaternion (meshcat's ``js_quaternion``), each point unrotated,

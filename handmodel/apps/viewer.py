@@ -390,6 +390,28 @@ def _set_camera(vis: meshcat.Visualizer, model: HandModel, data: ViewerData) -> 
     vis["/Background"].set_property("bottom_color", [0.78, 0.8, 0.83])
 
 
+RENDER_ORDER = {"predicted": 1, "error": 2, "measured": 3}
+"""Draw order of the x-ray points (three.js ``renderOrder``, later on top): each measured
+marker over the larger predicted fingertip, so that it shows inside an orange ring whichever
+is nearer the camera (sorted by depth alone, a predicted tip in front hid its measured one)."""
+
+
+def _ordered_mesh(geometry: Any, material: Any, order: str) -> Any:
+    """A meshcat mesh whose three.js object carries :data:`RENDER_ORDER` ``[order]`` (three's
+    ObjectLoader reads it; meshcat's ``set_property`` lower-cases property names, so
+    ``renderOrder`` cannot be set that way)."""
+    mesh = _meshcat().geometry.Mesh(geometry, material)
+    lower = mesh.lower
+
+    def lowered() -> dict:
+        data = lower()
+        data["object"]["renderOrder"] = RENDER_ORDER[order]
+        return data
+
+    mesh.lower = lowered
+    return mesh
+
+
 def build_scene(
     model: HandModel,
     data: ViewerData,
@@ -438,24 +460,22 @@ def build_scene(
             color=color, transparent=True, opacity=1.0, depthTest=False, depthWrite=False
         )
 
-    def point(path: str, radius: float, color: int, points: np.ndarray) -> None:
+    def point(path: str, radius: float, color: int, points: np.ndarray, order: str) -> None:
         node = vis[path]
-        node.set_object(g.Sphere(radius), xray(color))
+        node.set_object(_ordered_mesh(g.Sphere(radius), xray(color), order))
         node.set_transform(_translation(_first_valid(points)))
 
     for k, path in enumerate(marker_paths(data.marker_labels)):
-        point(path, MARKER_RADIUS_M, MEASURED_COLOR, data.markers_m[:, k])
+        point(path, MARKER_RADIUS_M, MEASURED_COLOR, data.markers_m[:, k], "measured")
     for k, digit in enumerate(DIGITS):
         measured = data.measured_tips_m[:, k]
-        point(f"{_ROOT}/tips/measured/{digit}", MEASURED_TIP_RADIUS_M, MEASURED_COLOR, measured)
-        point(
-            f"{_ROOT}/tips/predicted/{digit}",
-            PREDICTED_TIP_RADIUS_M,
-            PREDICTED_COLOR,
-            data.predicted_tips_m[:, k],
-        )
+        point(f"{_ROOT}/tips/measured/{digit}", MEASURED_TIP_RADIUS_M, MEASURED_COLOR, measured,
+              "measured")  # fmt: skip
+        point(f"{_ROOT}/tips/predicted/{digit}", PREDICTED_TIP_RADIUS_M, PREDICTED_COLOR,
+              data.predicted_tips_m[:, k], "predicted")  # fmt: skip
         rod = vis[f"{_ROOT}/tips/error/{digit}"]
-        rod.set_object(g.Cylinder(1.0, ERROR_LINE_RADIUS_M), xray(ERROR_LINE_COLOR))
+        rod.set_object(_ordered_mesh(g.Cylinder(1.0, ERROR_LINE_RADIUS_M),
+                                     xray(ERROR_LINE_COLOR), "error"))  # fmt: skip
         t, length = _rods(data.predicted_tips_m[:1, k], _first_valid(measured)[None])
         rod.set_transform(t[0] @ np.diag([1.0, max(float(length[0]), _TINY), 1.0, 1.0]))
     if data.ball_centres_m is not None:
